@@ -1,0 +1,182 @@
+"""Controllers (and, registered later, RL agents) as policies.
+
+>>> import agents
+>>> pol = agents.make("thesis", lambda_a=0.2)          # gains, saturation fields, dt, schedule=...
+>>> actions = pol.act(obs)                              # (N, 11) -> (N, 2): (v [m/s], omega [rad/s])
+
+``agents.names()`` lists the built-in controllers (``thesis`` is the default) and registered agents;
+``agents.register(name, factory)`` adds one (RL agents: ``agents.make("ppo:path/to/model.zip")`` calls
+``factory(path="path/to/model.zip", **kwargs)``). Importing this package imports numpy only (cvxpy is
+imported when a clf-qp / mpc policy is built).
+"""
+
+from __future__ import annotations
+
+import difflib
+import importlib
+import importlib.util
+from typing import Any, Callable
+
+from agents.base import (
+    ACT_SIZE,
+    OBS_A_X,
+    OBS_A_Y,
+    OBS_B_X,
+    OBS_B_Y,
+    OBS_C_X,
+    OBS_C_Y,
+    OBS_LEFT_SEEN,
+    OBS_NAMES,
+    OBS_OMEGA,
+    OBS_RIGHT_SEEN,
+    OBS_SIZE,
+    OBS_V,
+    OBS_VT,
+    Policy,
+    UnknownParameterError,
+)
+from agents.classical import PurePursuitPolicy, SamsonPolicy, StanleyPolicy
+from agents.convex import ClfQpPolicy, MpcPolicy
+from agents.lyapunov import HuangPolicy, HuangPrintedPolicy, ThesisPolicy, ThesisPrintedPolicy
+from agents.saturation import Saturation
+from agents.schedule import Schedule
+
+DEFAULT = "thesis"
+
+_BUILTIN: dict[str, type[Policy]] = {
+    cls.name: cls
+    for cls in (
+        ThesisPolicy,
+        ThesisPrintedPolicy,
+        HuangPolicy,
+        HuangPrintedPolicy,
+        PurePursuitPolicy,
+        StanleyPolicy,
+        SamsonPolicy,
+        ClfQpPolicy,
+        MpcPolicy,
+    )
+}
+_REGISTRY: dict[str, Callable[..., Any]] = {}
+#: agents provided by modules written later; importing the module is expected to call register()
+_PLUGINS: dict[str, tuple[str, ...]] = {
+    "ppo": ("agents.rl", "agents.sb3"),
+    "sac": ("agents.rl", "agents.sb3"),
+    "td3": ("agents.rl", "agents.sb3"),
+}
+
+
+def _normalise(name: str) -> str:
+    return name.strip().lower().replace("_", "-")
+
+
+def names() -> list[str]:
+    """Built-in controller names (default first), then registered agents."""
+    return list(_BUILTIN) + [n for n in _REGISTRY if n not in _BUILTIN]
+
+
+def register(name: str, factory: Callable[..., Any], *, overwrite: bool = False) -> None:
+    """Register ``factory(**kwargs) -> Policy`` under ``name`` (e.g. "ppo"; it receives ``path=...`` when
+    made as ``"ppo:path/to/model.zip"``). Built-in names cannot be replaced."""
+    if not isinstance(name, str) or not name.strip() or ":" in name:
+        raise ValueError(f"agent name must be a non-empty string without ':', got {name!r}")
+    if not callable(factory):
+        raise TypeError(f"factory for {name!r} must be callable, got {type(factory).__name__}")
+    key = _normalise(name)
+    if key in _BUILTIN:
+        raise ValueError(f"{key!r} is a built-in controller and cannot be re-registered")
+    if key in _REGISTRY and not overwrite and _REGISTRY[key] is not factory:
+        raise ValueError(f"agent {key!r} is already registered (pass overwrite=True to replace it)")
+    _REGISTRY[key] = factory
+
+
+def _unknown(name: str) -> ValueError:
+    known = names() + [p for p in _PLUGINS if p not in _REGISTRY]
+    close = difflib.get_close_matches(name, known, n=3, cutoff=0.5)
+    hint = f" Did you mean {', '.join(repr(c) for c in close)}?" if close else ""
+    return ValueError(f"unknown controller/agent {name!r}.{hint} Available: {', '.join(names())}")
+
+
+def _load_plugin(key: str) -> None:
+    """Import the module expected to register ``key`` (RL agents), if it exists."""
+    for mod in _PLUGINS.get(key, ()):
+        if importlib.util.find_spec(mod) is not None:
+            importlib.import_module(mod)
+            if key in _REGISTRY:
+                return
+
+
+def get_class(name: str) -> type[Policy]:
+    """The Policy class of a built-in controller (e.g. for ``get_class("thesis").tunable()``)."""
+    key = _normalise(name)
+    if key not in _BUILTIN:
+        raise _unknown(name)
+    return _BUILTIN[key]
+
+
+def tunable(name: str) -> dict[str, tuple[float, float, str]]:
+    """Tunable parameters of a built-in controller: ``name -> (low, high, "log" | "linear")``."""
+    return get_class(name).tunable()
+
+
+def make(name: str = DEFAULT, **kwargs: Any) -> Any:
+    """Build a policy by name.
+
+    ``kwargs``: gain fields (or aliases such as ``k_ratio``), ``gains=``, saturation fields
+    (``v_min``, ``v_max_offset``, ``omega_max``) or ``saturation=``, ``dt`` [s], ``schedule=`` (JSON path
+    or Schedule), controller options (``target_heading``, ``horizon``, ...). ``"agent:path"`` passes
+    ``path=`` to a registered factory. Unknown names raise ValueError (listing names()), unknown keywords
+    UnknownParameterError (a ConfigError and TypeError), bad values ConfigError.
+    """
+    if not isinstance(name, str):
+        raise TypeError(f"controller name must be a string, got {type(name).__name__}")
+    base, sep, path = name.partition(":")
+    key = _normalise(base)
+    if key in _BUILTIN:
+        if sep:
+            raise ValueError(f"controller {key!r} takes no path ('{name}'); 'name:path' is for RL agents")
+        return _BUILTIN[key](**kwargs)
+    if key not in _REGISTRY:
+        _load_plugin(key)
+    if key not in _REGISTRY:
+        if key in _PLUGINS:
+            raise ValueError(
+                f"agent {key!r} is not available: no module registered it (expected agents.rl or agents.sb3 to "
+                f"call agents.register({key!r}, factory)). Available: {', '.join(names())}"
+            )
+        raise _unknown(base)
+    if sep:
+        if not path:
+            raise ValueError(f"empty model path in {name!r}; use '{key}:path/to/model.zip'")
+        if "path" in kwargs:
+            raise ValueError(f"path given twice: in {name!r} and as path={kwargs['path']!r}")
+        kwargs["path"] = path
+    return _REGISTRY[key](**kwargs)
+
+
+__all__ = [
+    "ACT_SIZE",
+    "OBS_A_X",
+    "OBS_A_Y",
+    "OBS_B_X",
+    "OBS_B_Y",
+    "OBS_C_X",
+    "OBS_C_Y",
+    "OBS_LEFT_SEEN",
+    "OBS_NAMES",
+    "OBS_OMEGA",
+    "OBS_RIGHT_SEEN",
+    "OBS_SIZE",
+    "OBS_V",
+    "OBS_VT",
+    "DEFAULT",
+    "Policy",
+    "Saturation",
+    "Schedule",
+    "UnknownParameterError",
+    "get_class",
+    "make",
+    "names",
+    "register",
+    "tunable",
+]

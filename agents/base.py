@@ -1,0 +1,253 @@
+"""Policy base class, observation layout and the SB3-compatible ``predict``.
+
+Observation (float32, 11 entries; also accepted batched as ``(N, 11)``)::
+
+    [A_x, A_y, B_x, B_y, C_x, C_y, v, omega, v_t, left_seen, right_seen]
+
+A, B, C are the target points in the robot frame (x forward, y left) [m], nominally 2.0 / 2.5 / 3.0 m ahead;
+v [m/s] and omega [rad/s] are the measured robot velocities, v_t the target speed [m/s], the flags 0/1.
+The layout is the same as ``lanenav_gym.sim.obs`` (a test checks it).
+
+Actions are ``(v [m/s], omega [rad/s])`` rows, float64, always inside the policy's :class:`Saturation`.
+"""
+
+from __future__ import annotations
+
+import difflib
+from dataclasses import fields
+from pathlib import Path
+from typing import Any, ClassVar, Mapping
+
+import numpy as np
+from numpy.typing import ArrayLike, NDArray
+
+from lanenav_gym.errors import ConfigError
+
+OBS_A_X, OBS_A_Y, OBS_B_X, OBS_B_Y, OBS_C_X, OBS_C_Y = range(6)
+OBS_V, OBS_OMEGA, OBS_VT, OBS_LEFT_SEEN, OBS_RIGHT_SEEN = range(6, 11)
+OBS_SIZE = 11
+ACT_SIZE = 2
+OBS_NAMES = ("A_x", "A_y", "B_x", "B_y", "C_x", "C_y", "v", "omega", "v_t", "left_seen", "right_seen")
+
+#: Observation sanitisation: positions are clipped to +-POS_LIMIT [m], speeds to +-SPEED_LIMIT
+#: (v_t to [0, SPEED_LIMIT]) before the laws are evaluated, so no finite input can overflow float64.
+POS_LIMIT = 1.0e6
+SPEED_LIMIT = 1.0e6
+
+
+class UnknownParameterError(ConfigError, TypeError):
+    """An unknown keyword (gain, saturation field or option); names it and the allowed ones."""
+
+
+def unknown_parameter(kind: str, bad: str, allowed: list[str] | tuple[str, ...]) -> UnknownParameterError:
+    """Build the error for an unknown keyword ``bad`` with close matches among ``allowed``."""
+    close = difflib.get_close_matches(bad, list(allowed), n=3, cutoff=0.5)
+    hint = f" (did you mean {', '.join(repr(c) for c in close)}?)" if close else ""
+    return UnknownParameterError(
+        f"unknown {kind} {bad!r}{hint}; allowed: {', '.join(sorted(allowed))}"
+    )
+
+
+def as_obs_batch(obs: ArrayLike) -> tuple[NDArray[np.float64], bool]:
+    """Return ``(obs as a sanitised (N, 11) float64 array, was_single)``.
+
+    Raises TypeError for an ``(obs, info)`` tuple or a dict, ValueError for a wrong shape.
+    Non-finite entries are passed through (NaN in gives NaN out for that row).
+    """
+    if isinstance(obs, dict):
+        raise TypeError("policies take the vector observation array, got a dict (use obs='vector')")
+    if isinstance(obs, tuple) and len(obs) == 2 and not np.isscalar(obs[0]):
+        raise TypeError(
+            "got a 2-tuple: pass the observation only, not (obs, info) from env.reset(); "
+            "e.g. obs, info = env.reset(); policy.predict(obs)"
+        )
+    a = np.asarray(obs, dtype=np.float64)
+    if a.ndim == 1 and a.shape[0] == OBS_SIZE:
+        single = True
+        a = a[None, :]
+    elif a.ndim == 2 and a.shape[1] == OBS_SIZE:
+        single = False
+    else:
+        raise ValueError(f"observation must have shape ({OBS_SIZE},) or (N, {OBS_SIZE}), got {a.shape}")
+    a = a.copy()
+    a[:, :6] = np.clip(a[:, :6], -POS_LIMIT, POS_LIMIT)
+    a[:, OBS_V : OBS_OMEGA + 1] = np.clip(a[:, OBS_V : OBS_OMEGA + 1], -SPEED_LIMIT, SPEED_LIMIT)
+    a[:, OBS_VT] = np.clip(a[:, OBS_VT], 0.0, SPEED_LIMIT)
+    return a, single
+
+
+class Policy:
+    """A deterministic controller mapping observations to ``(v, omega)`` (batched, numpy).
+
+    Subclasses set ``name``, ``gains_cls``, ``TUNABLE`` and implement ``_control(obs, gains, sat)`` on an
+    ``(N, 11)`` float64 batch, returning ``(v, omega)`` arrays of shape ``(N,)`` (clipped again here).
+
+    Constructor keywords: ``gains`` (a ``gains_cls`` instance), any gain field (or alias such as
+    ``k_ratio``), ``saturation`` (a :class:`Saturation`) or its fields ``v_min``, ``v_max_offset``,
+    ``omega_max``, ``dt`` [s] (control period, only used by the as-printed ``omega_t``), ``schedule``
+    (path to a JSON gain schedule or a :class:`Schedule`: gains interpolated in v_t per row) and
+    ``blind_fallback`` (thesis 4.2: with no lane line seen, drive straight at v_min; default True).
+    """
+
+    name: ClassVar[str] = "policy"
+    gains_cls: ClassVar[type]
+    TUNABLE: ClassVar[Mapping[str, tuple[float, float, str]]] = {}
+    #: extra constructor options of the subclass (documented there), for error messages
+    OPTIONS: ClassVar[tuple[str, ...]] = ()
+
+    def __init__(
+        self,
+        *,
+        gains: Any = None,
+        saturation: Any = None,
+        dt: float = 0.02,
+        schedule: Any = None,
+        blind_fallback: bool = True,
+        **kwargs: Any,
+    ) -> None:
+        from agents.saturation import Saturation
+        from agents.schedule import Schedule
+
+        gcls = self.gains_cls
+        gain_names = set(gcls.field_names()) | set(gcls.ALIASES)
+        sat_names = {f.name for f in fields(Saturation)}
+        gain_kw = {k: v for k, v in kwargs.items() if k in gain_names}
+        sat_kw = {k: v for k, v in kwargs.items() if k in sat_names}
+        for k in kwargs:
+            if k not in gain_names and k not in sat_names:
+                allowed = sorted(gain_names | sat_names) + [
+                    "gains", "saturation", "dt", "schedule", "blind_fallback", *self.OPTIONS
+                ]
+                raise unknown_parameter(f"parameter for controller {self.name!r}:", k, allowed)
+        if gains is None:
+            gains = gcls.from_kwargs(**gain_kw)
+        else:
+            if not isinstance(gains, gcls):
+                raise ConfigError(f"gains for {self.name!r} must be {gcls.__name__}, got {type(gains).__name__}")
+            if gain_kw:
+                gains = gains.replace(**gain_kw)
+        if saturation is None:
+            saturation = Saturation(**sat_kw)
+        else:
+            if not isinstance(saturation, Saturation):
+                raise ConfigError(f"saturation must be a Saturation, got {type(saturation).__name__}")
+            if sat_kw:
+                saturation = saturation.replace(**sat_kw)
+        try:
+            dt_f = float(dt)
+        except (TypeError, ValueError):
+            raise ConfigError(f"dt must be a number [s], got {dt!r}") from None
+        if not np.isfinite(dt_f) or dt_f <= 0:
+            raise ConfigError(f"dt must be finite and > 0 [s], got {dt!r}")
+        if schedule is not None and not isinstance(schedule, Schedule):
+            if isinstance(schedule, (str, Path)):
+                schedule = Schedule.load(schedule)
+            elif isinstance(schedule, Mapping):
+                schedule = Schedule.from_dict(schedule)
+            else:
+                raise ConfigError(f"schedule must be a path, a dict or a Schedule, got {type(schedule).__name__}")
+        if schedule is not None:
+            schedule.check_for(self.name, gain_names)
+        self._gains = gains
+        self._saturation = saturation
+        self._dt = dt_f
+        self._schedule = schedule
+        self._blind_fallback = bool(blind_fallback)
+
+    # ------------------------------------------------------------------ properties
+    @property
+    def gains(self) -> Any:
+        """The (frozen) gains; with a schedule, the base values the schedule overrides per row."""
+        return self._gains
+
+    @property
+    def saturation(self) -> Any:
+        """The shared :class:`~agents.saturation.Saturation` block."""
+        return self._saturation
+
+    @property
+    def dt(self) -> float:
+        """Control period [s] (used only by the as-printed ``omega_t = (phi_BC - phi_AB)/dt``)."""
+        return self._dt
+
+    @property
+    def schedule(self) -> Any:
+        """The gain schedule or None."""
+        return self._schedule
+
+    @classmethod
+    def tunable(cls) -> dict[str, tuple[float, float, str]]:
+        """Tunable parameters: ``name -> (low, high, "log" | "linear")`` (keywords accepted by make())."""
+        return dict(cls.TUNABLE)
+
+    def __repr__(self) -> str:
+        return f"{type(self).__name__}(name={self.name!r}, gains={self._gains!r}, saturation={self._saturation!r})"
+
+    # ------------------------------------------------------------------ evaluation
+    def gains_for(self, v_t: NDArray[np.float64]) -> Any:
+        """Gains used for a batch with target speeds ``v_t`` (N,): the fixed gains or the schedule's."""
+        if self._schedule is None:
+            return self._gains
+        sched = self._schedule.evaluate(v_t)
+        base = self._gains.as_dict()
+        for alias, target in self.gains_cls.ALIASES.items():
+            if alias in sched:
+                base.pop(target, None)
+        base.update(sched)
+        return self.gains_cls.from_kwargs(**base)
+
+    def act(self, obs: ArrayLike) -> NDArray[np.float64]:
+        """Actions ``(v [m/s], omega [rad/s])`` for ``obs`` (11,) -> (2,) or (N, 11) -> (N, 2)."""
+        o, single = as_obs_batch(obs)
+        n = o.shape[0]
+        v_t = o[:, OBS_VT]
+        g = self.gains_for(v_t)
+        for what, bs in (("gains", g.batch_size), ("saturation", self._saturation.batch_size)):
+            if bs is not None and bs != n:
+                raise ValueError(f"{what} arrays have batch size {bs} but the observation batch is {n}")
+        sat = self._saturation
+        v, w = self._control(o, g, sat)
+        v, w = sat.apply(np.asarray(v, dtype=np.float64), np.asarray(w, dtype=np.float64), v_t)
+        if self._blind_fallback:
+            blind = (o[:, OBS_LEFT_SEEN] < 0.5) & (o[:, OBS_RIGHT_SEEN] < 0.5)
+            if np.any(blind):
+                v_lo, _ = sat.v_bounds(v_t)
+                v = np.where(blind, v_lo, v)
+                w = np.where(blind, 0.0, w)
+        out = np.empty((n, ACT_SIZE), dtype=np.float64)
+        out[:, 0] = v
+        out[:, 1] = w
+        return out[0] if single else out
+
+    __call__ = act
+
+    def _control(self, obs: NDArray[np.float64], gains: Any, sat: Any) -> tuple[NDArray, NDArray]:
+        raise NotImplementedError
+
+    def reset(self, mask: ArrayLike | None = None) -> None:
+        """Reset internal state of the rows in ``mask`` (all rows if None). Built-in controllers are
+        stateless, so this is a no-op unless a subclass documents state."""
+        return None
+
+    def predict(
+        self,
+        observation: ArrayLike,
+        state: Any = None,
+        episode_start: ArrayLike | None = None,
+        deterministic: bool = True,
+    ) -> tuple[NDArray[np.float64], Any]:
+        """SB3 ``PolicyPredictor.predict``: ``(actions, state)``, same rank as ``observation``.
+
+        ``episode_start`` (N,) bool resets those rows first; ``state`` is passed through (None);
+        ``deterministic`` is accepted for compatibility (controllers are deterministic).
+        """
+        if isinstance(observation, tuple) and len(observation) == 2:
+            raise TypeError(
+                "predict() got a 2-tuple: pass the observation only, not (obs, info) from env.reset(); "
+                "e.g. obs, info = env.reset(); action, _ = policy.predict(obs)"
+            )
+        if episode_start is not None:
+            mask = np.atleast_1d(np.asarray(episode_start, dtype=bool))
+            if mask.any():
+                self.reset(mask)
+        return self.act(observation), state

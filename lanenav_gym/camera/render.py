@@ -1,0 +1,744 @@
+"""Forward-camera renderer of a track's painted markings, with a per-pixel lane-line label map.
+
+How it works (fast, memory bounded on 5-7 km circuits):
+
+* Once per track (:class:`TrackScene`): every painted or surfaced element (road surface, kerbs, each
+  solid line, every dash / dot, zebra bar, stop line) becomes a *ribbon* between two lateral offsets over
+  a station interval, sampled every <= 0.25 m of station (dashes are measured along the line's own arc
+  length ``u = ds - d dheading``). Ribbons are cut into <= 5 m chunks with a centre and radius for a local
+  look-up. A few MB per km.
+* Per frame: chunks within the view range are selected (vectorised distance test), consecutive chunks of a
+  ribbon are merged into one polygon, transformed to the robot frame, clipped against the camera's near
+  plane and projected with the exact ground homography, then filled with ``cv2.fillPoly`` (anti-aliased,
+  sub-pixel) into the image and (aliased) into the label map. Projective maps keep straight edges straight,
+  so the only approximation is the 0.25 m chord of curved edges.
+* A world-fixed grain texture (one ``cv2.warpPerspective`` of a small periodic tile), fog and sky (per-pixel
+  weights precomputed per camera: the mount is rigid and the ground flat), world-fixed shadows, glare,
+  exposure / colour, motion blur and sensor noise follow, each switchable and seeded (:class:`Effects`).
+
+Label values: 0 background, 1 lane line, 2 zebra bar, 3 stop line, 255 ignore (sky, ground beyond
+``RenderConfig.label_range``). Images are RGB uint8.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import math
+from collections import OrderedDict
+from dataclasses import dataclass, field
+from typing import TYPE_CHECKING, Any
+
+import cv2
+import numpy as np
+from numpy.typing import NDArray
+
+from lanenav_gym.camera.model import Camera, CameraConfig, CameraRandomisation
+from lanenav_gym.errors import ConfigError, TrackError
+
+if TYPE_CHECKING:
+    from lanenav_gym.track import Track
+
+LABEL_BG = 0
+LABEL_LINE = 1
+LABEL_ZEBRA = 2
+LABEL_STOP = 3
+LABEL_IGNORE = 255
+
+# ribbon kinds, drawn in this order
+KIND_ROAD, KIND_KERB, KIND_LINE, KIND_ZEBRA, KIND_STOP = 0, 1, 2, 3, 4
+_KIND_LABEL = {KIND_ROAD: None, KIND_KERB: None, KIND_LINE: LABEL_LINE, KIND_ZEBRA: LABEL_ZEBRA,
+               KIND_STOP: LABEL_STOP}
+
+_SHIFT = 4  # fillPoly sub-pixel bits
+_SCALE = float(1 << _SHIFT)
+
+
+def _rgb(name: str, value: Any) -> tuple[int, int, int]:
+    try:
+        t = tuple(int(c) for c in value)
+    except TypeError:
+        raise ConfigError(f"RenderConfig.{name} must be an RGB triple of ints in [0, 255], got {value!r}") from None
+    if len(t) != 3 or not all(0 <= c <= 255 for c in t):
+        raise ConfigError(f"RenderConfig.{name} must be an RGB triple of ints in [0, 255], got {value!r}")
+    return t  # type: ignore[return-value]
+
+
+@dataclass(frozen=True)
+class RenderConfig:
+    """Scene appearance and geometry limits of the renderer.
+
+    Attributes:
+        view_range: ground drawn up to this distance from the robot [m] (fog hides the cut).
+        label_range: label map pixels whose ground point is farther than this are 255 (ignore) [m].
+        near_plane: polygons are clipped at this camera depth [m].
+        chord: maximum station spacing of ribbon edge samples [m].
+        chunk: ribbon chunk length for the local look-up [m].
+        kerb_width: width of the kerb strip just beyond each road edge [m].
+        fog_start, fog_end: haze blends in linearly between these ground distances [m].
+        asphalt, paint, kerb, grass, sky_top, sky_horizon, fog: RGB colours.
+        texture_res: metres per texel of the world-fixed grain tile; texture_amp: grain amplitude (0-1).
+        shadow_spacing: mean distance between world-fixed shadows along the track [m].
+    """
+
+    view_range: float = 45.0
+    label_range: float = 30.0
+    near_plane: float = 0.2
+    chord: float = 0.25
+    chunk: float = 5.0
+    kerb_width: float = 0.25
+    fog_start: float = 18.0
+    fog_end: float = 60.0
+    asphalt: tuple[int, int, int] = (78, 78, 82)
+    paint: tuple[int, int, int] = (225, 225, 218)
+    kerb: tuple[int, int, int] = (165, 163, 158)
+    grass: tuple[int, int, int] = (66, 112, 56)
+    sky_top: tuple[int, int, int] = (120, 160, 215)
+    sky_horizon: tuple[int, int, int] = (200, 212, 225)
+    fog: tuple[int, int, int] = (175, 180, 185)
+    texture_res: float = 0.03
+    texture_amp: float = 0.18
+    shadow_spacing: float = 12.0
+
+    def __post_init__(self) -> None:
+        for name in ("view_range", "label_range", "near_plane", "chord", "chunk", "fog_start", "fog_end",
+                     "texture_res", "shadow_spacing"):
+            v = getattr(self, name)
+            if not isinstance(v, (int, float)) or not math.isfinite(v) or v <= 0:
+                raise ConfigError(f"RenderConfig.{name} must be a finite number > 0, got {v!r}")
+        if not isinstance(self.kerb_width, (int, float)) or not 0 <= self.kerb_width <= 2:
+            raise ConfigError(f"RenderConfig.kerb_width must be in [0, 2] m, got {self.kerb_width!r}")
+        if self.fog_end <= self.fog_start:
+            raise ConfigError(f"RenderConfig.fog_end ({self.fog_end!r}) must exceed fog_start ({self.fog_start!r})")
+        if self.chord > self.chunk:
+            raise ConfigError(f"RenderConfig.chord ({self.chord!r}) must be <= chunk ({self.chunk!r})")
+        if not 0 <= self.texture_amp <= 0.5:
+            raise ConfigError(f"RenderConfig.texture_amp must be in [0, 0.5], got {self.texture_amp!r}")
+        for name in ("asphalt", "paint", "kerb", "grass", "sky_top", "sky_horizon", "fog"):
+            object.__setattr__(self, name, _rgb(name, getattr(self, name)))
+
+
+def _prob(name: str, v: Any) -> None:
+    if not isinstance(v, (int, float)) or not 0.0 <= float(v) <= 1.0:
+        raise ConfigError(f"Effects.{name} must be a probability in [0, 1], got {v!r}")
+
+
+def _range(name: str, v: Any, lo: float, hi: float) -> None:
+    try:
+        a, b = (float(x) for x in v)
+    except (TypeError, ValueError):
+        raise ConfigError(f"Effects.{name} must be a (min, max) pair, got {v!r}") from None
+    if not (lo <= a <= b <= hi):
+        raise ConfigError(f"Effects.{name} must satisfy {lo} <= min <= max <= {hi}, got {v!r}")
+
+
+@dataclass(frozen=True)
+class Effects:
+    """Image effects. Each ``p_*`` is the probability that the effect is applied to a frame (0 = off,
+    1 = always); ranges are uniform (min, max). All randomness comes from the generator passed to
+    :meth:`Renderer.render`, so a seed fixes the image.
+
+    Attributes:
+        texture: world-fixed asphalt/grass grain. fog: distance haze and sky gradient.
+        p_shadows: world-fixed tree/pole shadows; shadow_strength: remaining light fraction in a shadow.
+        p_glare: a sun-glare sprite near the horizon plus over-exposure; glare_gain: sprite peak gain.
+        p_exposure: global exposure gain and gamma; exposure_gain, gamma ranges.
+        p_colour: per-channel colour gains (white balance) of +-colour_jitter and scene colour jitter.
+        p_blur: motion blur along image rows or columns of blur_px pixels.
+        p_noise: additive Gaussian sensor noise of noise_sigma (grey levels).
+        p_camera: camera mount/intrinsics perturbed with ``camera_randomisation``.
+        p_wear: faded paint (paint brightness x wear range).
+    """
+
+    texture: bool = True
+    fog: bool = True
+    p_shadows: float = 0.0
+    shadow_strength: tuple[float, float] = (0.45, 0.7)
+    p_glare: float = 0.0
+    glare_gain: tuple[float, float] = (0.8, 1.6)
+    p_exposure: float = 0.0
+    exposure_gain: tuple[float, float] = (0.7, 1.35)
+    gamma: tuple[float, float] = (0.8, 1.25)
+    p_colour: float = 0.0
+    colour_jitter: float = 0.08
+    p_blur: float = 0.0
+    blur_px: tuple[float, float] = (2.0, 7.0)
+    p_noise: float = 0.0
+    noise_sigma: tuple[float, float] = (2.0, 8.0)
+    p_camera: float = 0.0
+    camera_randomisation: CameraRandomisation = field(default_factory=CameraRandomisation)
+    p_wear: float = 0.0
+    wear: tuple[float, float] = (0.6, 1.0)
+
+    def __post_init__(self) -> None:
+        for name in ("p_shadows", "p_glare", "p_exposure", "p_colour", "p_blur", "p_noise", "p_camera",
+                     "p_wear"):
+            _prob(name, getattr(self, name))
+        _range("shadow_strength", self.shadow_strength, 0.0, 1.0)
+        _range("glare_gain", self.glare_gain, 0.0, 5.0)
+        _range("exposure_gain", self.exposure_gain, 0.05, 5.0)
+        _range("gamma", self.gamma, 0.2, 5.0)
+        _range("blur_px", self.blur_px, 1.0, 31.0)
+        _range("noise_sigma", self.noise_sigma, 0.0, 64.0)
+        _range("wear", self.wear, 0.0, 1.0)
+        if not isinstance(self.colour_jitter, (int, float)) or not 0 <= self.colour_jitter <= 0.5:
+            raise ConfigError(f"Effects.colour_jitter must be in [0, 0.5], got {self.colour_jitter!r}")
+        if not isinstance(self.camera_randomisation, CameraRandomisation):
+            raise ConfigError("Effects.camera_randomisation must be a CameraRandomisation, "
+                              f"got {self.camera_randomisation!r}")
+
+    @classmethod
+    def none(cls) -> Effects:
+        """Flat colours only: no texture, fog, or lighting effects."""
+        return cls(texture=False, fog=False)
+
+    @classmethod
+    def default(cls) -> Effects:
+        """The simulator's vision-mode default: grain, haze, world-fixed shadows, mild sensor noise."""
+        return cls(p_shadows=1.0, p_noise=1.0, noise_sigma=(2.0, 3.0))
+
+    @classmethod
+    def domain_randomisation(cls) -> Effects:
+        """The training preset: every effect with a moderate probability, camera perturbed."""
+        return cls(p_shadows=0.5, p_glare=0.2, p_exposure=0.6, p_colour=0.6, p_blur=0.3, p_noise=0.7,
+                   p_camera=0.8, p_wear=0.4)
+
+    @classmethod
+    def preset(cls, name: str) -> Effects:
+        """One of ``"none"``, ``"default"``, ``"dr"`` (domain randomisation), ``"glare"``, ``"shadows"``."""
+        table = {"none": cls.none, "default": cls.default, "dr": cls.domain_randomisation,
+                 "domain_randomisation": cls.domain_randomisation,
+                 "glare": lambda: cls(p_glare=1.0, glare_gain=(1.2, 2.0), p_noise=1.0),
+                 "shadows": lambda: cls(p_shadows=1.0, shadow_strength=(0.35, 0.5), p_noise=1.0)}
+        if name not in table:
+            raise ConfigError(f"unknown effects preset {name!r}; allowed: {sorted(table)}")
+        return table[name]()
+
+
+@dataclass
+class Frame:
+    """One rendered frame: RGB image (H, W, 3) uint8, label map (H, W) uint8, the camera that took it
+    (possibly randomised) and which effects were applied (``info``)."""
+
+    image: NDArray[np.uint8]
+    label: NDArray[np.uint8]
+    camera: Camera
+    info: dict
+
+
+# --------------------------------------------------------------------------------------------- geometry
+def _ref_pose(track: Track, s: NDArray) -> tuple[NDArray, NDArray, NDArray]:
+    """Reference-line (x, y, heading) at stations s (wrapped into [0, length))."""
+    sm = np.mod(np.asarray(s, dtype=float), track.length)
+    x, y, h = track.pose_at(sm)
+    return (np.asarray(x, dtype=float).reshape(sm.shape), np.asarray(y, dtype=float).reshape(sm.shape),
+            np.asarray(h, dtype=float).reshape(sm.shape))
+
+
+def _interp_periodic(track: Track, values: NDArray, s: NDArray) -> NDArray:
+    return np.interp(np.mod(s, track.length), np.asarray(track.s, dtype=float), np.asarray(values, float),
+                     period=track.length)
+
+
+def _line_arclength(track: Track, s0: float, s1: float, offset: float, step: float = 0.05
+                    ) -> tuple[NDArray, NDArray]:
+    """Stations (n,) over [s0, s1] (unwrapped) and the arc length u (n,) of the line at ``offset``."""
+    n = max(2, int(math.ceil((s1 - s0) / step)) + 1)
+    ss = np.linspace(s0, s1, n)
+    _, _, h = _ref_pose(track, ss)
+    h = np.unwrap(h)
+    u = (ss - s0) - offset * (h - h[0])
+    return ss, u
+
+
+def _periodic_intervals(total: float, on: float, off: float, phase: float) -> list[tuple[float, float]]:
+    """Painted [a, b] sub-intervals of [0, total] for a pattern painted where (u - phase) mod period < on."""
+    period = on + off
+    out = []
+    k0 = math.floor(-phase / period) - 1
+    k = k0
+    while True:
+        a = phase + k * period
+        if a > total:
+            break
+        lo, hi = max(a, 0.0), min(a + on, total)
+        if hi - lo > 1e-6:
+            out.append((lo, hi))
+        k += 1
+    return out
+
+
+def _unwrap_range(a: float, b: float, length: float) -> tuple[float, float]:
+    """Station interval [a, b] on a closed track with wrap (b < a means it passes s = 0)."""
+    a = float(a) % length
+    b = float(b) % length
+    if b <= a:
+        b += length
+    return a, b
+
+
+@dataclass
+class _Ribbon:
+    kind: int
+    s0: float
+    s1: float
+    d_lo: Any  # float or callable(s) -> array
+    d_hi: Any
+    colour: str
+
+
+class TrackScene:
+    """Precomputed drawable geometry of one track (ribbon edges, chunks, shadows). Memory: a few MB/km."""
+
+    def __init__(self, track: Track, config: RenderConfig | None = None, seed: int = 0) -> None:
+        self.track = track
+        self.config = cfg = config if config is not None else RenderConfig()
+        L = float(track.length)
+        if not math.isfinite(L) or L <= 0:
+            raise TrackError(f"track {getattr(track, 'name', '?')!r}: length must be > 0, got {L!r}")
+        ribbons: list[_Ribbon] = []
+        road_left = np.asarray(track.road_left, dtype=float)
+        road_right = np.asarray(track.road_right, dtype=float)
+
+        def rl(s: NDArray) -> NDArray:
+            return _interp_periodic(track, road_left, s)
+
+        def rr(s: NDArray) -> NDArray:
+            return -_interp_periodic(track, road_right, s)
+
+        ribbons.append(_Ribbon(KIND_ROAD, 0.0, L, rr, rl, "asphalt"))
+        if cfg.kerb_width > 0:
+            kw = cfg.kerb_width
+            ribbons.append(_Ribbon(KIND_KERB, 0.0, L, rl, lambda s: rl(s) + kw, "kerb"))
+            ribbons.append(_Ribbon(KIND_KERB, 0.0, L, lambda s: rr(s) - kw, rr, "kerb"))
+        markings = getattr(track, "markings", None)
+        for ln in (getattr(markings, "lines", ()) or ()):
+            a, b = _unwrap_range(ln.s_start, ln.s_end, L)
+            off, hw = float(ln.offset_m), 0.5 * float(ln.width_m)
+            if ln.pattern == "solid":
+                ribbons.append(_Ribbon(KIND_LINE, a, b, off - hw, off + hw, "paint"))
+                continue
+            ss, u = _line_arclength(track, a, b, off)
+            for ua, ub in _periodic_intervals(float(u[-1]), float(ln.on_m), float(ln.off_m),
+                                              float(getattr(ln, "phase_m", 0.0))):
+                sa, sb = np.interp([ua, ub], u, ss)
+                ribbons.append(_Ribbon(KIND_LINE, float(sa), float(sb), off - hw, off + hw, "paint"))
+        for z in (getattr(markings, "zebras", ()) or ()):
+            a, b = _unwrap_range(z.s_start, z.s_end, L)
+            for k in range(int(z.n_bars)):
+                lo = float(z.d_min) + k * (float(z.bar_width_m) + float(z.gap_m))
+                hi = min(lo + float(z.bar_width_m), float(z.d_max))
+                if hi > lo:
+                    ribbons.append(_Ribbon(KIND_ZEBRA, a, b, lo, hi, "paint"))
+        for st in (getattr(markings, "stop_lines", ()) or ()):
+            w = float(st.width_m)
+            ribbons.append(_Ribbon(KIND_STOP, float(st.s) - 0.5 * w, float(st.s) + 0.5 * w,
+                                   float(st.d_min), float(st.d_max), "paint"))
+        self._build(ribbons)
+        self._build_shadows(np.random.default_rng(np.random.SeedSequence([int(seed), 7])))
+
+    # --------------------------------------------------------------------------------- construction
+    def _build(self, ribbons: list[_Ribbon]) -> None:
+        cfg, track = self.config, self.track
+        lefts, rights, kinds, colours = [], [], [], []
+        ch_rib, ch_a, ch_b, ch_c, ch_r = [], [], [], [], []
+        offset = 0
+        for ri, rb in enumerate(ribbons):
+            length = rb.s1 - rb.s0
+            n_chunks = max(1, int(math.ceil(length / cfg.chunk - 1e-9)))
+            per = max(1, int(math.ceil(length / n_chunks / cfg.chord - 1e-9)))
+            n = n_chunks * per + 1
+            ss = np.linspace(rb.s0, rb.s1, n)
+            x, y, h = _ref_pose(track, ss)
+            nx, ny = -np.sin(h), np.cos(h)
+            dlo = rb.d_lo(ss) if callable(rb.d_lo) else np.full(n, float(rb.d_lo))
+            dhi = rb.d_hi(ss) if callable(rb.d_hi) else np.full(n, float(rb.d_hi))
+            lefts.append(np.stack((x + nx * dhi, y + ny * dhi), axis=1))
+            rights.append(np.stack((x + nx * dlo, y + ny * dlo), axis=1))
+            kinds.append(rb.kind)
+            colours.append(rb.colour)
+            for c in range(n_chunks):
+                i0, i1 = c * per, (c + 1) * per
+                pts = np.concatenate((lefts[-1][i0:i1 + 1], rights[-1][i0:i1 + 1]))
+                cen = pts.mean(axis=0)
+                ch_rib.append(ri)
+                ch_a.append(offset + i0)
+                ch_b.append(offset + i1)
+                ch_c.append(cen)
+                ch_r.append(float(np.max(np.hypot(*(pts - cen).T))))
+            offset += n
+        self.left = np.concatenate(lefts)
+        self.right = np.concatenate(rights)
+        self.ribbon_kind = np.asarray(kinds, dtype=np.int32)
+        self.ribbon_colour = colours
+        self.chunk_ribbon = np.asarray(ch_rib, dtype=np.int64)
+        self.chunk_a = np.asarray(ch_a, dtype=np.int64)
+        self.chunk_b = np.asarray(ch_b, dtype=np.int64)
+        self.chunk_centre = np.asarray(ch_c, dtype=float)
+        self.chunk_radius = np.asarray(ch_r, dtype=float)
+
+    def _build_shadows(self, rng: np.random.Generator) -> None:
+        """World-fixed shadow polygons: tree blobs (ellipses) and pole bars across the road."""
+        track, cfg = self.track, self.config
+        n = max(1, int(track.length / cfg.shadow_spacing))
+        s = rng.uniform(0, track.length, n)
+        x, y, h = _ref_pose(track, s)
+        rl = _interp_periodic(track, np.asarray(track.road_left, float), s)
+        rr = _interp_periodic(track, np.asarray(track.road_right, float), s)
+        d = rng.uniform(-rr - 1.0, rl + 1.0)
+        polys = np.empty((n, 12, 2))
+        ang = np.linspace(0, 2 * np.pi, 12, endpoint=False)
+        is_pole = rng.random(n) < 0.3
+        for i in range(n):
+            cx, cy = x[i] - np.sin(h[i]) * d[i], y[i] + np.cos(h[i]) * d[i]
+            if is_pole[i]:
+                a = rng.uniform(0, np.pi)
+                ln, w = rng.uniform(3, 8), rng.uniform(0.08, 0.2)
+                ca, sa = np.cos(a), np.sin(a)
+                t = np.linspace(-0.5, 0.5, 6)
+                px = np.concatenate((t * ln, t[::-1] * ln))
+                py = np.concatenate((np.full(6, -w), np.full(6, w)))
+            else:
+                ra, rb_ = rng.uniform(0.8, 3.0), rng.uniform(0.6, 2.0)
+                wob = 1.0 + 0.15 * rng.uniform(-1, 1, 12)
+                px, py = ra * np.cos(ang) * wob, rb_ * np.sin(ang) * wob
+                a = rng.uniform(0, np.pi)
+                ca, sa = np.cos(a), np.sin(a)
+            polys[i, :, 0] = cx + ca * px - sa * py
+            polys[i, :, 1] = cy + sa * px + ca * py
+        self.shadow_polys = polys
+        self.shadow_centre = polys.mean(axis=1)
+        self.shadow_radius = np.max(np.hypot(*(polys - self.shadow_centre[:, None, :]).transpose(2, 0, 1)),
+                                    axis=1)
+
+    @property
+    def nbytes(self) -> int:
+        """Memory of the precomputed arrays [bytes]."""
+        return int(sum(a.nbytes for a in (self.left, self.right, self.chunk_ribbon, self.chunk_a, self.chunk_b,
+                                            self.chunk_centre, self.chunk_radius, self.shadow_polys)))
+
+    # ------------------------------------------------------------------------------------- per frame
+    def visible_polygons(self, pose: NDArray, reach: float) -> list[tuple[int, str, NDArray]]:
+        """World polygons (kind, colour name, (n, 2)) of the ribbons within ``reach`` m of the pose."""
+        d = np.hypot(self.chunk_centre[:, 0] - pose[0], self.chunk_centre[:, 1] - pose[1])
+        # behind-the-robot culling: chunk centre projected on the heading
+        c, s_ = math.cos(pose[2]), math.sin(pose[2])
+        fwd = (self.chunk_centre[:, 0] - pose[0]) * c + (self.chunk_centre[:, 1] - pose[1]) * s_
+        sel = np.flatnonzero((d < reach + self.chunk_radius) & (fwd > -self.chunk_radius - 0.5))
+        if sel.size == 0:
+            return []
+        rib = self.chunk_ribbon[sel]
+        brk = np.flatnonzero((np.diff(sel) != 1) | (np.diff(rib) != 0)) + 1
+        starts = np.concatenate(([0], brk))
+        ends = np.concatenate((brk, [sel.size])) - 1
+        out = []
+        for g0, g1 in zip(starts, ends):
+            a, b = self.chunk_a[sel[g0]], self.chunk_b[sel[g1]]
+            r = int(rib[g0])
+            poly = np.concatenate((self.left[a:b + 1], self.right[b:a - 1 if a > 0 else None:-1]))
+            out.append((int(self.ribbon_kind[r]), self.ribbon_colour[r], poly))
+        return out
+
+    def visible_shadows(self, pose: NDArray, reach: float) -> NDArray:
+        d = np.hypot(self.shadow_centre[:, 0] - pose[0], self.shadow_centre[:, 1] - pose[1])
+        return self.shadow_polys[d < reach + self.shadow_radius]
+
+
+def _clip_near(pts: NDArray, w: NDArray, w_min: float) -> NDArray | None:
+    """Sutherland-Hodgman clip of a polygon (n, 2) to the half-plane w >= w_min (w linear in the points)."""
+    inside = w >= w_min
+    if inside.all():
+        return pts
+    if not inside.any():
+        return None
+    nxt = np.roll(np.arange(len(pts)), -1)
+    cross = inside != inside[nxt]
+    denom = np.where(cross, w[nxt] - w, 1.0)
+    tt = ((w_min - w) / denom)[:, None]
+    inter = pts + tt * (pts[nxt] - pts)
+    cand = np.stack((pts, inter), axis=1)
+    keep = np.stack((inside, cross), axis=1)
+    out = cand[keep]
+    return out if len(out) >= 3 else None
+
+
+def _project_polys(polys: list[NDArray], pose: NDArray, cam: Camera, near: float) -> tuple[list[NDArray], list[int]]:
+    """World polygons -> fixed-point image polygons (clipped at the near plane) and their list indices."""
+    if not polys:
+        return [], []
+    counts = np.fromiter((len(p) for p in polys), dtype=np.int64, count=len(polys))
+    allp = np.concatenate(polys)
+    c, s = math.cos(pose[2]), math.sin(pose[2])
+    dx, dy = allp[:, 0] - pose[0], allp[:, 1] - pose[1]
+    vx, vy = c * dx + s * dy, -s * dx + c * dy
+    H = cam.H_img_from_ground
+    depth = H[2, 0] * vx + H[2, 1] * vy + H[2, 2]
+    ends = np.cumsum(counts)
+    starts = ends - counts
+    # per-polygon min / max depth
+    dmin = np.minimum.reduceat(depth, starts)
+    pv = np.stack((vx, vy), axis=1)
+    keep_pts, keep_idx = [], []
+    for i in np.flatnonzero(dmin < near):
+        a, b = starts[i], ends[i]
+        q = _clip_near(pv[a:b], depth[a:b], near)
+        if q is not None:
+            keep_pts.append((i, q))
+    full = np.flatnonzero(dmin >= near)
+    pieces = [(int(i), pv[starts[i]:ends[i]]) for i in full] + [(int(i), q) for i, q in keep_pts]
+    if not pieces:
+        return [], []
+    pieces.sort(key=lambda t: t[0])
+    idx = [i for i, _ in pieces]
+    cat = np.concatenate([q for _, q in pieces])
+    uv, _ = cam.ground_to_image(cat)
+    fp = np.round(uv * _SCALE).astype(np.int32)
+    splits = np.cumsum([len(q) for _, q in pieces])[:-1]
+    return np.split(fp, splits), idx
+
+
+class _CameraCache:
+    """Per-camera precomputed maps: ignore mask, fog/sky blend, row band."""
+
+    def __init__(self, cam: Camera, cfg: RenderConfig) -> None:
+        dist = cam.ground_distance_map()  # forward x of the ground hit, inf above the horizon
+        rays = cam.pixel_rays()
+        with np.errstate(divide="ignore", invalid="ignore"):
+            lam = -cam.t[2] / rays[..., 2]
+        gx = cam.t[0] + lam * rays[..., 0]
+        gy = cam.t[1] + lam * rays[..., 1]
+        rng_m = np.where(np.isfinite(dist), np.hypot(gx, gy), np.inf)
+        self.ground_range = rng_m
+        self.ignore = np.where(rng_m > cfg.label_range, 255, 0).astype(np.uint8)
+        fog_w = np.clip((rng_m - cfg.fog_start) / (cfg.fog_end - cfg.fog_start), 0.0, 1.0)
+        fog_w = np.where(np.isfinite(rng_m), fog_w, 1.0)
+        sky = ~np.isfinite(rng_m)
+        # sky gradient by elevation of the ray
+        h, w = dist.shape
+        elev = np.clip(rays[..., 2] / np.linalg.norm(rays, axis=-1), 0.0, 1.0) / 0.6
+        top = np.asarray(cfg.sky_top, float)
+        hor = np.asarray(cfg.sky_horizon, float)
+        sky_img = hor + np.clip(elev, 0, 1)[..., None] * (top - hor)
+        fog_col = np.asarray(cfg.fog, float)
+        # background colour B and weight of the rendered image a: out = a*img + (1-a)*B
+        self.blend_w1 = (1.0 - fog_w).astype(np.float32)
+        self.blend_bg = np.where(sky[..., None], sky_img, fog_col).astype(np.uint8)
+        rows = np.flatnonzero((fog_w > 0).any(axis=1))
+        self.band = int(rows.max()) + 1 if rows.size else 0
+        self.w1 = np.ascontiguousarray(self.blend_w1[: self.band])
+        self.w2 = np.ascontiguousarray(1.0 - self.w1)
+        self.bg = np.ascontiguousarray(self.blend_bg[: self.band])
+        self.sky = sky
+
+
+class Renderer:
+    """Renders camera frames and label maps of a track from robot poses.
+
+    Args:
+        track: the Track (its markings, road edges and reference line are used).
+        camera: CameraConfig or Camera (default: ZED X SVGA scaled to 320 x 200, 0.54 m high, no pitch).
+        config: RenderConfig (appearance, ranges).
+        effects: default Effects of :meth:`render` (default ``Effects.default()``).
+        seed: seed of the scene's world-fixed randomness (shadow layout, grain texture).
+    """
+
+    def __init__(self, track: Track, camera: CameraConfig | Camera | None = None,
+                 config: RenderConfig | None = None, effects: Effects | None = None, seed: int = 0) -> None:
+        self.config = config if config is not None else RenderConfig()
+        if camera is None:
+            camera = Camera(CameraConfig())
+        elif isinstance(camera, CameraConfig):
+            camera = Camera(camera)
+        elif not isinstance(camera, Camera):
+            raise ConfigError(f"camera must be a CameraConfig or Camera, got {type(camera).__name__}")
+        self.camera = camera
+        self.effects = effects if effects is not None else Effects.default()
+        if not isinstance(self.effects, Effects):
+            raise ConfigError(f"effects must be an Effects, got {type(self.effects).__name__}")
+        self.track = track
+        self.scene = TrackScene(track, self.config, seed=seed)
+        rng = np.random.default_rng(np.random.SeedSequence([int(seed), 11]))
+        self._tex = self._make_texture(rng)
+        self._noise_tiles = self._make_noise(rng)
+        self._glare = self._make_glare()
+        self._caches: OrderedDict[Any, _CameraCache] = OrderedDict()
+
+    # ------------------------------------------------------------------------------------ resources
+    def _make_texture(self, rng: np.random.Generator) -> NDArray[np.uint8]:
+        """Periodic grain tile (256 x 256) around 128: multi-scale value noise."""
+        n = 256
+        acc = np.zeros((n, n), np.float32)
+        for cells, amp in ((8, 0.5), (32, 0.3), (128, 0.35), (256, 0.25)):
+            g = rng.standard_normal((cells, cells)).astype(np.float32)
+            g = np.tile(g, (3, 3))
+            up = cv2.resize(g, (3 * n, 3 * n), interpolation=cv2.INTER_CUBIC)[n:2 * n, n:2 * n]
+            acc += amp * up
+        acc /= acc.std() + 1e-9
+        amp = self.config.texture_amp
+        return np.clip(128.0 * (1.0 + amp * acc), 0, 255).astype(np.uint8)
+
+    def _make_noise(self, rng: np.random.Generator) -> tuple[NDArray[np.int16], ...]:
+        h, w = self.camera.height, self.camera.width
+        return tuple(rng.standard_normal((h + 32, w + 32, 3)).astype(np.float32) for _ in range(1))
+
+    def _make_glare(self) -> NDArray[np.float32]:
+        n = 129
+        yy, xx = np.mgrid[-64:65, -64:65] / 64.0
+        r2 = xx ** 2 + yy ** 2
+        return (np.exp(-r2 * 4.0) + 0.35 * np.exp(-r2 * 0.8)).astype(np.float32)
+
+    def _cache(self, cam: Camera) -> _CameraCache:
+        key = (cam.config, cam.K.tobytes())
+        c = self._caches.get(key)
+        if c is None:
+            c = _CameraCache(cam, self.config)
+            self._caches[key] = c
+            if len(self._caches) > 16:
+                self._caches.popitem(last=False)
+        else:
+            self._caches.move_to_end(key)
+        return c
+
+    # ----------------------------------------------------------------------------------- rendering
+    def render(self, pose: NDArray, rng: np.random.Generator | None = None, effects: Effects | None = None,
+               camera: Camera | None = None, label: bool = True) -> Frame:
+        """Render the camera frame and label map of a robot at world pose (x, y, phi) [m, m, rad].
+
+        ``rng`` drives the per-frame effects (default: a generator seeded 0, i.e. deterministic);
+        ``camera`` overrides the renderer's camera (randomisation in ``effects`` perturbs it further).
+        """
+        pose = np.asarray(pose, dtype=float).reshape(3)
+        if rng is None:
+            rng = np.random.default_rng(0)
+        fx = effects if effects is not None else self.effects
+        cam = camera if camera is not None else self.camera
+        info: dict[str, Any] = {}
+        if fx.p_camera > 0 and rng.random() < fx.p_camera:
+            cam = Camera(fx.camera_randomisation.sample(cam.config, rng))
+            info["camera_randomised"] = True
+        cc = self._cache(cam)
+        cfg = self.config
+        h, w = cam.height, cam.width
+        colours = {"asphalt": np.asarray(cfg.asphalt, float), "paint": np.asarray(cfg.paint, float),
+                   "kerb": np.asarray(cfg.kerb, float), "grass": np.asarray(cfg.grass, float)}
+        if fx.p_colour > 0 and rng.random() < fx.p_colour:
+            for k in colours:
+                colours[k] = colours[k] * rng.uniform(0.8, 1.2) + rng.uniform(-12, 12, 3)
+            info["scene_colour"] = True
+        if fx.p_wear > 0 and rng.random() < fx.p_wear:
+            wear = rng.uniform(*fx.wear)
+            colours["paint"] = colours["asphalt"] + wear * (colours["paint"] - colours["asphalt"])
+            info["wear"] = float(wear)
+        col = {k: tuple(float(c) for c in np.clip(v, 0, 255)) for k, v in colours.items()}
+
+        img = np.empty((h, w, 3), np.uint8)
+        img[:] = np.asarray(col["grass"], np.uint8)
+        lab = np.zeros((h, w), np.uint8) if label else None
+
+        c, s = math.cos(pose[2]), math.sin(pose[2])
+        polys = self.scene.visible_polygons(pose, cfg.view_range)
+        fpolys, idx = _project_polys([p for _, _, p in polys], pose, cam, cfg.near_plane)
+        by_kind: dict[tuple[int, str], list[NDArray]] = {}
+        for fp, i in zip(fpolys, idx):
+            kind, cname, _ = polys[i]
+            by_kind.setdefault((kind, cname), []).append(fp)
+        for (kind, cname), plist in sorted(by_kind.items(), key=lambda kv: kv[0][0]):
+            cv2.fillPoly(img, plist, col[cname], cv2.LINE_AA, _SHIFT)
+            lv = _KIND_LABEL[kind]
+            if lab is not None and lv is not None:
+                cv2.fillPoly(lab, plist, lv, cv2.LINE_8, _SHIFT)
+
+        # world-fixed grain texture
+        if fx.texture:
+            per = cfg.texture_res * self._tex.shape[0]
+            ox, oy = pose[0] % per, pose[1] % per
+            t_wv = np.array([[c, -s, ox], [s, c, oy], [0.0, 0.0, 1.0]])
+            S = np.array([[1.0 / cfg.texture_res, 0, 0], [0, 1.0 / cfg.texture_res, 0], [0, 0, 1]])
+            M = S @ t_wv @ cam.H_ground_from_img
+            g = cv2.warpPerspective(self._tex, M, (w, h), flags=cv2.INTER_LINEAR | cv2.WARP_INVERSE_MAP,
+                                    borderMode=cv2.BORDER_WRAP)
+            img = cv2.multiply(img, cv2.merge((g, g, g)), scale=1.0 / 128.0)
+
+        # world-fixed shadows
+        if fx.p_shadows > 0 and rng.random() < fx.p_shadows:
+            light = np.full((h, w), 255, np.uint8)
+            strength = rng.uniform(*fx.shadow_strength)
+            plist, _ = _project_polys(list(self.scene.visible_shadows(pose, cfg.view_range)), pose, cam,
+                                      cfg.near_plane)
+            if plist:
+                for p in plist:  # one call each: overlapping shadows must not cancel (even-odd fill)
+                    cv2.fillPoly(light, [p], int(255 * strength), cv2.LINE_AA, _SHIFT)
+                light = cv2.blur(light, (5, 5))
+                img = cv2.multiply(img, cv2.merge((light, light, light)), scale=1.0 / 255.0)
+                info["shadows"] = float(strength)
+
+        # fog and sky
+        if fx.fog and cc.band > 0:
+            b = cc.band
+            img[:b] = cv2.blendLinear(img[:b], cc.bg, cc.w1, cc.w2)
+        elif not fx.fog:
+            img[cc.sky] = np.asarray(cfg.sky_horizon, np.uint8)
+
+        # exposure / gamma / white balance (one LUT)
+        lut_needed = False
+        gain = np.ones(3)
+        gamma = 1.0
+        if fx.p_exposure > 0 and rng.random() < fx.p_exposure:
+            gain *= rng.uniform(*fx.exposure_gain)
+            gamma = rng.uniform(*fx.gamma)
+            lut_needed = True
+            info["exposure"] = (float(gain[0]), float(gamma))
+        if fx.p_colour > 0 and rng.random() < fx.p_colour:
+            gain *= 1.0 + rng.uniform(-fx.colour_jitter, fx.colour_jitter, 3)
+            lut_needed = True
+        if lut_needed:
+            x = np.arange(256, dtype=float)[:, None] / 255.0
+            lut = np.clip(255.0 * (x ** gamma) * gain[None, :], 0, 255).astype(np.uint8)
+            img = cv2.LUT(img, lut.reshape(256, 1, 3))
+
+        # sun glare and over-exposure
+        if fx.p_glare > 0 and rng.random() < fx.p_glare:
+            g = rng.uniform(*fx.glare_gain)
+            radius = int(rng.uniform(0.25, 0.8) * w)
+            hz = cam.horizon_line()
+            u0 = rng.uniform(0.1, 0.9) * w
+            v_h = -(hz[0] * u0 + hz[2]) / hz[1] if abs(hz[1]) > 1e-9 else h / 2
+            v0 = v_h + rng.uniform(-0.15, 0.35) * h
+            spr = cv2.resize(self._glare, (2 * radius + 1, 2 * radius + 1), interpolation=cv2.INTER_LINEAR)
+            x0, y0 = int(u0) - radius, int(v0) - radius
+            xa, ya = max(x0, 0), max(y0, 0)
+            xb, yb = min(x0 + 2 * radius + 1, w), min(y0 + 2 * radius + 1, h)
+            if xb > xa and yb > ya:
+                patch = spr[ya - y0:yb - y0, xa - x0:xb - x0]
+                roi = img[ya:yb, xa:xb].astype(np.float32)
+                roi = roi * (1.0 + 0.6 * g * patch[..., None]) + 255.0 * g * patch[..., None]
+                img[ya:yb, xa:xb] = np.clip(roi, 0, 255).astype(np.uint8)
+            lift = rng.uniform(0, 40) * g
+            img = cv2.add(img, (lift, lift, lift, 0))
+            info["glare"] = float(g)
+
+        # motion blur
+        if fx.p_blur > 0 and rng.random() < fx.p_blur:
+            k = int(round(rng.uniform(*fx.blur_px)))
+            if k >= 2:
+                img = cv2.blur(img, (k, 1) if rng.random() < 0.5 else (1, k))
+                info["blur"] = k
+
+        # sensor noise
+        if fx.p_noise > 0 and rng.random() < fx.p_noise:
+            sigma = rng.uniform(*fx.noise_sigma)
+            tile = self._noise_tiles[0]
+            oy, ox = int(rng.integers(0, 32)), int(rng.integers(0, 32))
+            noisy = img.astype(np.float32) + sigma * tile[oy:oy + h, ox:ox + w]
+            img = np.clip(noisy, 0, 255).astype(np.uint8)
+            info["noise"] = float(sigma)
+
+        if lab is not None:
+            lab = cv2.bitwise_or(lab, cc.ignore)
+        else:
+            lab = cc.ignore.copy()
+        return Frame(image=img, label=lab, camera=cam, info=info)
+
+
+def label_lines(label: NDArray[np.uint8]) -> NDArray[np.bool_]:
+    """Binary lane-line mask of a label map (zebras and stop lines are background)."""
+    return label == LABEL_LINE

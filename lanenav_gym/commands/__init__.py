@@ -1,0 +1,1 @@
+"""Subcommands of the ``lanenav`` CLI that belong to the core package."""

@@ -1,0 +1,145 @@
+"""``lanenav bench``: throughput of the single env, the batched core, each controller, a full lap."""
+
+from __future__ import annotations
+
+import argparse
+import time
+
+
+def register(sub) -> None:
+    p = sub.add_parser("bench", help="print steps/s of the env, the batched core and the controllers")
+    p.add_argument("--track", default="ai-formula")
+    p.add_argument("--seconds", type=float, default=1.0, help="time per measurement [s]")
+    p.add_argument("--sizes", type=int, nargs="+", default=[1, 4, 16, 64, 256, 1024, 4096])
+    p.add_argument("--vision", action="store_true", help="also benchmark vision mode stages")
+    p.add_argument("--json", default=None)
+    p.set_defaults(func=run)
+
+
+def _rate(fn, seconds: float, per_call: int = 1) -> float:
+    fn()  # warm-up
+    n, t0 = 0, time.perf_counter()
+    while True:
+        fn()
+        n += 1
+        dt = time.perf_counter() - t0
+        if dt >= seconds:
+            return n * per_call / dt
+
+
+def single_env_rate(seconds: float, **kw) -> tuple[float, float]:
+    """Steps/s of gym.make('LaneNav-v0') (with Gymnasium's wrappers) and of the unwrapped env."""
+    import gymnasium as gym
+    import numpy as np
+
+    import lanenav_gym  # noqa: F401
+
+    rates = []
+    for unwrap in (False, True):
+        env = gym.make("LaneNav-v0", disable_env_checker=True, **kw)
+        e = env.unwrapped if unwrap else env
+        e.reset(seed=0)
+        a = np.array([1.5, 0.05], dtype=np.float32)
+
+        def f(e=e):
+            for _ in range(100):
+                _, _, term, trunc, _ = e.step(a)
+                if term or trunc:
+                    e.reset()
+
+        rates.append(_rate(f, seconds, 100))
+    return rates[0], rates[1]
+
+
+def batch_rate(n: int, seconds: float, policy=None, **kw) -> float:
+    """Robot-steps/s of BatchSim with N rows (constant action, or a policy's actions)."""
+    import numpy as np
+
+    from lanenav_gym.sim import BatchSim, SimConfig
+
+    sim = BatchSim(SimConfig(**kw), n)
+    sim.seed(0)
+    obs = sim.reset()
+    a = np.tile([1.5, 0.05], (n, 1))
+
+    def f():
+        nonlocal obs
+        for _ in range(10):
+            act = a if policy is None else policy.act(obs)
+            obs, _, term, trunc, _ = sim.step(act)
+            done = term | trunc
+            if done.any():
+                obs = sim.reset(mask=done)
+
+    return _rate(f, seconds, 10 * n)
+
+
+def run(args: argparse.Namespace) -> int:
+    import numpy as np
+    from rich.console import Console
+    from rich.table import Table
+
+    import agents
+    from lanenav_gym.cli import write_json
+    from lanenav_gym.commands.evaluate import evaluate
+    from lanenav_gym.sim import SimConfig
+
+    con = Console()
+    res: dict = {}
+    s = args.seconds
+    wrapped, bare = single_env_rate(s, track=args.track)
+    res["single_env_steps_per_s"] = {"gym.make": wrapped, "unwrapped": bare}
+    t = Table(title="single env (preset mode, one core)")
+    t.add_column("env")
+    t.add_column("steps/s", justify="right")
+    t.add_row("gym.make('LaneNav-v0')", f"{wrapped:,.0f}")
+    t.add_row("env.unwrapped", f"{bare:,.0f}")
+    con.print(t)
+
+    t = Table(title="batched core: robot-steps/s")
+    t.add_column("N", justify="right")
+    t.add_column("constant action", justify="right")
+    t.add_column("+ thesis controller", justify="right")
+    res["batch_robot_steps_per_s"] = {}
+    for n in args.sizes:
+        r0 = batch_rate(n, s, track=args.track)
+        r1 = batch_rate(n, s, policy=agents.make("thesis"), track=args.track)
+        res["batch_robot_steps_per_s"][n] = {"constant": r0, "thesis": r1}
+        t.add_row(str(n), f"{r0:,.0f}", f"{r1:,.0f}")
+    con.print(t)
+
+    t = Table(title="controllers: act() calls/s")
+    t.add_column("controller")
+    t.add_column("N=1 [calls/s]", justify="right")
+    t.add_column("N=1024 [robot-steps/s]", justify="right")
+    res["controllers"] = {}
+    rng = np.random.default_rng(0)
+    for name in agents.names():
+        pol = agents.make(name)
+        slow = name in ("clf-qp", "mpc")
+        obs1 = np.array([2.0, 0.1, 2.5, 0.15, 3.0, 0.22, 1.5, 0.0, 1.5, 1, 1], dtype=np.float32)
+        obsn = np.tile(obs1, (1 if slow else 1024, 1))
+        obsn[:, 1:6:2] += rng.normal(0, 0.1, (obsn.shape[0], 3)).astype(np.float32)
+        r1 = _rate(lambda: pol.act(obs1), min(s, 0.5))
+        rn = _rate(lambda: pol.act(obsn), min(s, 0.5), obsn.shape[0])
+        res["controllers"][name] = {"n1_calls_per_s": r1, "batch_robot_steps_per_s": rn}
+        t.add_row(name, f"{r1:,.0f}", f"{rn:,.0f}" + (" (N=1)" if slow else ""))
+    con.print(t)
+
+    cfg = SimConfig(track=args.track, target_speed=2.0)
+    t0 = time.perf_counter()
+    roll = evaluate("thesis", cfg, record=False)
+    lap = time.perf_counter() - t0
+    res["full_lap_thesis_preset_s"] = lap
+    con.print(f"full preset lap of {args.track} with thesis at 2.0 m/s: {lap:.3f} s wall "
+              f"({roll.robot_steps} steps, lap completed: {roll.metrics[0]['lap_completed']})")
+    if args.vision:
+        try:
+            from lanenav_gym.perception.bench import bench as vision_bench
+        except ImportError as exc:
+            con.print(f"vision benchmark unavailable: {exc}")
+        else:
+            res["vision"] = vision_bench(seconds=s, console=con)
+    if args.json:
+        write_json(args.json, res)
+    return 0

@@ -1,0 +1,101 @@
+"""``lanenav reproduce``: the thesis's experiments (tables 5.2-5.5, figs. 5.7-5.14) in simulation."""
+
+from __future__ import annotations
+
+import argparse
+import csv
+from pathlib import Path
+
+from lanenav_gym.cli import positive_float
+
+CONTROLLERS = ("thesis", "thesis-as-printed", "huang2009", "huang2009-as-printed")
+SPEEDS = (1.5, 2.0)
+
+
+def register(sub) -> None:
+    p = sub.add_parser("reproduce", help="the thesis's lap experiments side by side with its tables")
+    p.add_argument("--mode", choices=("preset", "vision"), default="preset")
+    p.add_argument("--perception", choices=("net", "classical", "oracle"), default="net")
+    p.add_argument("--track", default="ai-formula")
+    p.add_argument("--controllers", nargs="+", default=list(CONTROLLERS))
+    p.add_argument("--speeds", nargs="+", type=positive_float, default=list(SPEEDS))
+    p.add_argument("--seed", type=int, default=0)
+    p.add_argument("--out", default="runs/reproduce")
+    p.set_defaults(func=run)
+
+
+def fmt(v, nd=3) -> str:
+    if v is None:
+        return "-"
+    if isinstance(v, bool):
+        return "yes" if v else "no"
+    return f"{v:.{nd}f}" if isinstance(v, float) else str(v)
+
+
+def markdown_table(results: list[dict], mode: str) -> str:
+    """Markdown table: ours beside the thesis's numbers for every (speed, controller)."""
+    from lanenav_gym.reference import COLUMNS, thesis_row
+
+    heads = ["time s", "mean v", "mean |omega|", "MAE lat m", "MAE head rad", "std v", "v dev %", "accum. heading"]
+    lines = [f"| v_t | controller | lap | {' | '.join(heads)} | max lat m | lane dep. | v/omega/accel hits |",
+             "|" + "---|" * (len(heads) + 6)]
+    for r in results:
+        m = r["metrics"]
+        ref = thesis_row(mode, r["speed"], r["controller"])
+        cells = []
+        for c in COLUMNS:
+            ours = fmt(m[c], 1 if c in ("completion_time_s", "speed_deviation_pct") else 3)
+            cells.append(ours + (f" ({fmt(ref[c], 3 if ref[c] < 1 else 2)})" if ref else ""))
+        hits = f"{m['v_limit_hits']}/{m['omega_limit_hits']}/{m['accel_limit_hits']}"
+        lines.append(f"| {r['speed']} | {r['controller']} | {fmt(m['lap_completed'])} | {' | '.join(cells)} | "
+                     f"{fmt(m['max_abs_lateral_m'])} | {m['lane_departures']} | {hits} |")
+    lines.append("")
+    lines.append("Ours first, the thesis's value in parentheses (tables 5.2/5.3 preset, 5.4/5.5 vision; "
+                 "'proposed' beside thesis*, 'comparative' beside huang2009*). 'std v' is the thesis's "
+                 "'RMSE v' (see lanenav_gym.metrics).")
+    return "\n".join(lines) + "\n"
+
+
+def run(args: argparse.Namespace) -> int:
+    from tqdm import tqdm
+
+    from lanenav_gym.cli import write_json
+    from lanenav_gym.commands.common import load_track, metrics_table, write_trace_csv
+    from lanenav_gym.commands.evaluate import evaluate
+    from lanenav_gym.plots import bar_figure, timeseries_figure, trajectory_figure
+    from lanenav_gym.sim import SimConfig
+
+    out = Path(args.out)
+    out.mkdir(parents=True, exist_ok=True)
+    track = load_track(args.track)
+    results = []
+    jobs = [(v, c) for v in args.speeds for c in args.controllers]
+    traces: dict[float, dict[str, dict]] = {}
+    for v, c in tqdm(jobs, desc=f"reproduce {args.mode}", unit="lap"):
+        cfg = SimConfig(track=track, mode=args.mode, perception=args.perception, target_speed=v)
+        roll = evaluate(c, cfg, seed=args.seed)
+        m = roll.metrics[0]
+        results.append({"speed": v, "controller": c, "metrics": m})
+        traces.setdefault(v, {})[c] = roll.traces[0]
+        write_trace_csv(out / "traces" / f"{c}_v{v}.csv", roll.traces[0])
+    for v in args.speeds:
+        metrics_table([(c, r["metrics"]) for r in results for c in [r["controller"]] if r["speed"] == v],
+                      title=f"{args.mode} mode, v_t = {v} m/s")
+        trajectory_figure(track, traces[v], out / f"trajectory_v{v}.png",
+                          title=f"{args.mode} mode, {track.name}, v_t = {v} m/s")
+        timeseries_figure(traces[v], out / f"timeseries_v{v}.png", title=f"{args.mode} mode, v_t = {v} m/s",
+                          target_speed=v)
+    flat = [{"speed": r["speed"], "controller": r["controller"], **{k: val for k, val in r["metrics"].items()
+                                                                   if not isinstance(val, dict)}}
+            for r in results]
+    bar_figure(flat, "mae_lateral_m", out / "mae_lateral.png")
+    table = markdown_table(results, args.mode)
+    (out / "table.md").write_text(f"# Reproduction, {args.mode} mode, {track.name}\n\n" + table)
+    write_json(out / "results.json", {"mode": args.mode, "track": track.name, "results": results})
+    with (out / "results.csv").open("w", newline="") as fh:
+        w = csv.DictWriter(fh, fieldnames=list(flat[0]))
+        w.writeheader()
+        w.writerows(flat)
+    print(table)
+    print(f"wrote {out}/table.md, results.json, results.csv and figures")
+    return 0

@@ -1,0 +1,81 @@
+"""Top-down view of the course with the robot, its trace and the target points (OpenCV, no window)."""
+
+from __future__ import annotations
+
+import numpy as np
+from numpy.typing import NDArray
+
+
+class TopDownRenderer:
+    """Draws a track once into a background image; frames add the robot, trace and targets.
+
+    Args:
+        track: the Track to draw.
+        size_px: output (width, height) [px] of the full-course view.
+        margin_m: border around the course [m].
+    """
+
+    def __init__(self, track, size_px: tuple[int, int] = (640, 640), margin_m: float = 8.0) -> None:
+        import cv2
+
+        self.cv2 = cv2
+        self.track = track
+        w, h = size_px
+        xy = np.asarray(track.xy)
+        lo = xy.min(axis=0) - margin_m
+        hi = xy.max(axis=0) + margin_m
+        self.scale = min(w / (hi[0] - lo[0]), h / (hi[1] - lo[1]))  # px per metre
+        self.lo = lo
+        self.size = (w, h)
+        img = np.full((h, w, 3), (60, 110, 60), dtype=np.uint8)  # grass
+        rl, rr = np.asarray(track.road_left), np.asarray(track.road_right)
+        mid_x, mid_y, _ = track.pose_at(np.asarray(track.s), 0.5 * (rl - rr))
+        width_px = max(1, int(round(self.scale * float(np.median(rl + rr)))))
+        cv2.polylines(img, [self._px(np.stack([mid_x, mid_y], axis=1))], True, (90, 90, 90), width_px)
+        half = 0.5 * float(track.lane_width)
+        for off in (half, -half):
+            cv2.polylines(img, [self._px(track.polyline(off))], True, (235, 235, 235), 1, cv2.LINE_AA)
+        cv2.polylines(img, [self._px(track.xy)], True, (120, 120, 200), 1, cv2.LINE_AA)
+        self.background = img
+
+    def _px(self, xy: NDArray) -> NDArray[np.int32]:
+        """World xy (M, 2) [m] to integer pixel coordinates (y up)."""
+        xy = np.asarray(xy, dtype=float)
+        u = (xy[:, 0] - self.lo[0]) * self.scale
+        v = self.size[1] - (xy[:, 1] - self.lo[1]) * self.scale
+        return np.stack([u, v], axis=1).round().astype(np.int32).reshape(-1, 1, 2)
+
+    def frame(self, pose: NDArray, trace: NDArray | None, targets_world: NDArray | None) -> NDArray[np.uint8]:
+        """RGB frame (H, W, 3) uint8 for one robot pose (x, y, phi)."""
+        cv2 = self.cv2
+        img = self.background.copy()
+        if trace is not None and len(trace) > 1:
+            cv2.polylines(img, [self._px(trace)], False, (255, 200, 0), 1, cv2.LINE_AA)
+        if targets_world is not None:
+            for p, c in zip(self._px(targets_world).reshape(-1, 2), ((255, 60, 60), (255, 140, 0), (255, 220, 0))):
+                cv2.circle(img, tuple(int(q) for q in p), 3, c, -1, cv2.LINE_AA)
+        x, y, phi = pose[:3]
+        body = np.array([[0.6, 0.0], [-0.4, 0.35], [-0.4, -0.35]])
+        c, s = np.cos(phi), np.sin(phi)
+        pts = body @ np.array([[c, s], [-s, c]]) + (x, y)
+        cv2.fillPoly(img, [self._px(pts)], (220, 30, 30), cv2.LINE_AA)
+        return img
+
+
+def render_frame(renderer: TopDownRenderer, sim, i: int, trace: NDArray | None) -> NDArray[np.uint8]:
+    """Frame of robot ``i`` of a BatchSim, with its target points transformed to the world frame."""
+    pose = sim.pose[i]
+    c, s = np.cos(pose[2]), np.sin(pose[2])
+    tg = sim.targets[i]
+    world = np.stack([pose[0] + c * tg[:, 0] - s * tg[:, 1], pose[1] + s * tg[:, 0] + c * tg[:, 1]], axis=1)
+    top = renderer.frame(pose, trace, world)
+    cam = getattr(sim.perception, "render_overlay", None)
+    if cam is not None and sim.images is not None:
+        view = cam(sim, i)
+        if view is not None:
+            import cv2
+
+            h = top.shape[0]
+            view = cv2.resize(view, (int(view.shape[1] * h / view.shape[0]), h))
+            return np.concatenate([view, top], axis=1)
+    return top

@@ -1,0 +1,171 @@
+"""Batched differential-drive dynamics of the AI Formula robot.
+
+The robot is a unicycle driven by two wheels (plus a passive caster): ``v = (v_R + v_L)/2``,
+``omega = (v_R - v_L)/tread``. A commanded ``(v, omega)`` passes, in every physics substep, through
+
+1. acceleration limits (linear [m/s^2] and angular [rad/s^2]) on the reference,
+2. the wheel-speed limit (wheel rim speed [m/s]; both wheels scaled together so the turn radius is kept),
+3. optional actuator noise (Gaussian on the wheel-speed targets, drawn once per control period),
+4. a first-order motor lag (time constant [s]) from wheel target to wheel speed,
+5. exact integration of the unicycle over the substep (constant v, omega: a circular arc).
+
+Public AI Formula parameters (aiformula-support/aiformula, MIT): tread 0.60 m, wheel diameter 0.254 m.
+Everything else is unknown for the real robot; the defaults below are documented choices.
+All functions work on batches of N robots and update the state arrays in place.
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass, field
+
+import numpy as np
+from numpy.typing import NDArray
+
+from lanenav_gym.errors import ConfigError, check_positive
+
+
+@dataclass(frozen=True, kw_only=True)
+class DiffDriveParams:
+    """Differential-drive parameters (SI units).
+
+    Attributes:
+        tread_m: distance between the two driven wheels [m] (AI Formula: 0.60).
+        wheel_diameter_m: driven wheel diameter [m] (AI Formula: 0.254).
+        max_wheel_speed_mps: wheel rim speed limit [m/s] (4.0 m/s = 31.5 rad/s at the wheel).
+        max_linear_accel_mps2: limit on dv/dt of the speed reference [m/s^2].
+        max_angular_accel_radps2: limit on domega/dt of the yaw-rate reference [rad/s^2].
+        motor_time_constant_s: first-order lag from wheel target to wheel speed [s]; 0 = ideal motors.
+        physics_dt_s: physics substep [s]; the control period is split into round(dt / physics_dt) substeps.
+        wheel_noise_std_mps: std of Gaussian noise added to each wheel-speed target per control period [m/s].
+        latency_steps: actuation delay in control periods (0 = the command acts in the same period).
+    """
+
+    tread_m: float = 0.60
+    wheel_diameter_m: float = 0.254
+    max_wheel_speed_mps: float = 4.0
+    max_linear_accel_mps2: float = 1.0
+    max_angular_accel_radps2: float = 2.0
+    motor_time_constant_s: float = 0.05
+    physics_dt_s: float = 0.01
+    wheel_noise_std_mps: float = 0.0
+    latency_steps: int = 0
+
+    def __post_init__(self) -> None:
+        for name in ("tread_m", "wheel_diameter_m", "max_wheel_speed_mps", "max_linear_accel_mps2",
+                     "max_angular_accel_radps2", "physics_dt_s"):
+            check_positive(f"DiffDriveParams.{name}", getattr(self, name))
+        for name in ("motor_time_constant_s", "wheel_noise_std_mps"):
+            check_positive(f"DiffDriveParams.{name}", getattr(self, name), allow_zero=True)
+        if not isinstance(self.latency_steps, (int, np.integer)) or self.latency_steps < 0:
+            raise ConfigError(f"DiffDriveParams.latency_steps must be an integer >= 0, got {self.latency_steps!r}")
+
+    @property
+    def half_tread_m(self) -> float:
+        """Half the tread [m]: wheel speeds are v +- omega * half_tread."""
+        return 0.5 * self.tread_m
+
+    @property
+    def max_wheel_speed_radps(self) -> float:
+        """Wheel-speed limit as an angular speed of the wheel [rad/s]."""
+        return self.max_wheel_speed_mps / (0.5 * self.wheel_diameter_m)
+
+    def substeps(self, dt: float) -> int:
+        """Number of physics substeps in a control period ``dt`` [s] (at least 1)."""
+        return max(1, int(round(dt / self.physics_dt_s)))
+
+
+@dataclass
+class DriveState:
+    """State of N robots (arrays of shape (N,), world frame, SI units).
+
+    ``pose`` is (N, 3) = (x [m], y [m], phi [rad], phi unwrapped), ``ref`` (N, 2) the acceleration-limited
+    (v [m/s], omega [rad/s]) reference, ``wheels`` (N, 2) the actual (v_L, v_R) rim speeds [m/s],
+    ``queue`` (latency_steps, N, 2) the commands still in the actuation delay line.
+    """
+
+    pose: NDArray[np.float64]
+    ref: NDArray[np.float64]
+    wheels: NDArray[np.float64]
+    queue: NDArray[np.float64] = field(default_factory=lambda: np.zeros((0, 0, 2)))
+
+    @classmethod
+    def zeros(cls, n: int, latency_steps: int = 0) -> DriveState:
+        return cls(np.zeros((n, 3)), np.zeros((n, 2)), np.zeros((n, 2)), np.zeros((latency_steps, n, 2)))
+
+
+@dataclass
+class LimitHits:
+    """Per-robot flags of the limits that acted during the last control period (arrays of (N,) bool)."""
+
+    accel: NDArray[np.bool_]
+    wheel: NDArray[np.bool_]
+
+
+def wheel_speeds(v: NDArray, omega: NDArray, params: DiffDriveParams) -> tuple[NDArray, NDArray]:
+    """Rim speeds (v_L, v_R) [m/s] for body speeds v [m/s], omega [rad/s]."""
+    return v - omega * params.half_tread_m, v + omega * params.half_tread_m
+
+
+def body_velocity(state: DriveState, params: DiffDriveParams) -> NDArray[np.float64]:
+    """(N, 2) body (v [m/s], omega [rad/s]) from the actual wheel speeds."""
+    w = state.wheels
+    out = np.empty_like(w)
+    out[:, 0] = 0.5 * (w[:, 0] + w[:, 1])
+    out[:, 1] = (w[:, 1] - w[:, 0]) / params.tread_m
+    return out
+
+
+def drive_step(
+    state: DriveState,
+    command: NDArray[np.float64],
+    params: DiffDriveParams,
+    dt: float,
+    noise: NDArray[np.float64] | None = None,
+) -> LimitHits:
+    """Advance N robots by one control period ``dt`` [s] under ``command`` (N, 2) = (v, omega).
+
+    ``noise`` (N, 2) [m/s] is added to the (v_L, v_R) targets for the whole period (actuator noise).
+    The state arrays are updated in place; the returned flags say which limits acted.
+    """
+    if params.latency_steps:
+        q = state.queue
+        delayed = q[0].copy()
+        q[:-1] = q[1:]
+        q[-1] = command
+        command = delayed
+    n_sub = params.substeps(dt)
+    h = dt / n_sub
+    acc = np.array([params.max_linear_accel_mps2 * h, params.max_angular_accel_radps2 * h])
+    # (v, omega) -> (v_L, v_R): columns of the matrix below
+    b = params.half_tread_m
+    to_wheels = np.array([[1.0, 1.0], [-b, b]])
+    vmax = params.max_wheel_speed_mps
+    lag = 1.0 - math.exp(-h / params.motor_time_constant_s) if params.motor_time_constant_s > 0 else 1.0
+    ref, wheels, pose = state.ref, state.wheels, state.pose
+    accel_hit = np.zeros(ref.shape[0], dtype=bool)
+    wheel_hit = np.zeros(ref.shape[0], dtype=bool)
+    inv_tread = 1.0 / params.tread_m
+    for _ in range(n_sub):
+        delta = command - ref
+        clipped = np.clip(delta, -acc, acc)
+        accel_hit |= (delta != clipped).any(axis=1)
+        ref += clipped
+        target = ref @ to_wheels
+        if noise is not None:
+            target += noise
+        peak = np.abs(target).max(axis=1)
+        over = peak > vmax
+        if over.any():
+            wheel_hit |= over
+            target[over] *= (vmax / peak[over])[:, None]
+        wheels += lag * (target - wheels)
+        v = 0.5 * (wheels[:, 0] + wheels[:, 1])
+        dphi = (wheels[:, 1] - wheels[:, 0]) * (inv_tread * h)
+        mid = pose[:, 2] + 0.5 * dphi
+        # exact arc: chord length v h sinc(dphi/2) along the mid heading
+        chord = v * h * np.sinc(dphi / (2.0 * np.pi))
+        pose[:, 0] += chord * np.cos(mid)
+        pose[:, 1] += chord * np.sin(mid)
+        pose[:, 2] += dphi
+    return LimitHits(accel=accel_hit, wheel=wheel_hit)

@@ -1,0 +1,159 @@
+"""Configuration of the simulation core (frozen, validated dataclasses)."""
+
+from __future__ import annotations
+
+import dataclasses
+import difflib
+import math
+from dataclasses import dataclass, field
+from typing import Any, Mapping
+
+from lanenav_gym.errors import ConfigError, check_positive
+from lanenav_gym.robot import DiffDriveParams
+
+MODES = ("preset", "vision")
+PERCEPTIONS = ("net", "classical", "oracle")
+OBS_KINDS = ("vector", "image", "dict")
+
+
+@dataclass(frozen=True, kw_only=True)
+class RewardWeights:
+    """Per-step reward ``r = progress - lateral - heading - smoothness - departure`` (see envs docs).
+
+    Attributes:
+        progress: weight of the normalised progress ``ds / (v_t dt)`` (1 per step at target speed).
+        lateral: weight of ``(e_y / half lane width)^2``.
+        heading: weight of ``(e_psi / 0.5 rad)^2``.
+        smoothness: weight of ``|omega_cmd - omega_cmd_prev| / omega_max``.
+        departure: one-off penalty when the robot leaves the road (episode terminates).
+    """
+
+    progress: float = 1.0
+    lateral: float = 0.5
+    heading: float = 0.2
+    smoothness: float = 0.05
+    departure: float = 50.0
+
+    def __post_init__(self) -> None:
+        for f in dataclasses.fields(self):
+            check_positive(f"RewardWeights.{f.name}", getattr(self, f.name), allow_zero=True)
+
+
+@dataclass(frozen=True, kw_only=True)
+class SimConfig:
+    """Everything that defines a LaneNav simulation (SI units).
+
+    Attributes:
+        track: a built-in track name (``lanenav_gym.tracks.names()``), a CSV path, or a Track object.
+        mode: ``"preset"`` (ground-truth targets) or ``"vision"`` (camera + lane pipeline).
+        perception: lane segmentation in vision mode: ``"net"``, ``"classical"`` or ``"oracle"``.
+        obs: observation kind: ``"vector"`` (11 floats), ``"image"`` (camera, vision mode) or ``"dict"``.
+        target_speed: v_t [m/s], also the observation's v_t.
+        dt: control period [s].
+        lookahead_m: distances [m] of the target points A, B, C ahead of the robot along robot x.
+        laps: laps until truncation (lap completion).
+        max_time_s: episode time limit [s]; None = ``laps * length / (0.3 v_t) + 30``.
+        v_min, omega_max: action bounds: v in [v_min, v_t + v_max_offset] [m/s], |omega| <= omega_max [rad/s].
+        v_max_offset: see v_min.
+        robot: differential-drive parameters.
+        reward: reward weights.
+        start_offset_m: start lateral offset drawn uniformly in [-start_offset_m, start_offset_m] [m].
+        start_heading_rad: start heading error drawn uniformly in [-start_heading_rad, start_heading_rad].
+        random_start: draw the start station uniformly over the lap (else ``track.start_s``).
+        initial_speed: initial speed [m/s] (0 = from rest, as the real robot).
+        track_seed: seed of a procedural track when ``track == "random"``.
+    """
+
+    track: Any = "ai-formula"
+    mode: str = "preset"
+    perception: str = "net"
+    obs: str = "vector"
+    target_speed: float = 1.5
+    dt: float = 0.02
+    lookahead_m: tuple[float, ...] = (2.0, 2.5, 3.0)
+    laps: int = 1
+    max_time_s: float | None = None
+    v_min: float = 0.6
+    v_max_offset: float = 0.25
+    omega_max: float = 0.4
+    robot: DiffDriveParams = field(default_factory=DiffDriveParams)
+    reward: RewardWeights = field(default_factory=RewardWeights)
+    start_offset_m: float = 0.0
+    start_heading_rad: float = 0.0
+    random_start: bool = False
+    initial_speed: float = 0.0
+    track_seed: int | None = None
+
+    def __post_init__(self) -> None:
+        if self.mode not in MODES:
+            raise ConfigError(f"mode must be one of {MODES}, got {self.mode!r}")
+        if self.perception not in PERCEPTIONS:
+            raise ConfigError(f"perception must be one of {PERCEPTIONS}, got {self.perception!r}")
+        if self.obs not in OBS_KINDS:
+            raise ConfigError(f"obs must be one of {OBS_KINDS}, got {self.obs!r}")
+        if self.obs != "vector" and self.mode != "vision":
+            raise ConfigError(f"obs={self.obs!r} needs mode='vision' (a camera), got mode={self.mode!r}")
+        check_positive("target_speed", self.target_speed)
+        check_positive("dt", self.dt)
+        check_positive("v_max_offset", self.v_max_offset, allow_zero=True)
+        check_positive("v_min", self.v_min, allow_zero=True)
+        check_positive("omega_max", self.omega_max)
+        if self.v_min >= self.v_max:
+            raise ConfigError(
+                f"v_min ({self.v_min}) must be below v_max = target_speed + v_max_offset ({self.v_max})")
+        if self.target_speed > self.robot.max_wheel_speed_mps:
+            raise ConfigError(f"target_speed {self.target_speed} m/s exceeds the wheel-speed limit "
+                              f"{self.robot.max_wheel_speed_mps} m/s (robot.max_wheel_speed_mps)")
+        la = tuple(float(x) for x in self.lookahead_m)
+        if len(la) != 3 or any(not math.isfinite(x) or x <= 0 for x in la) or list(la) != sorted(la):
+            raise ConfigError(f"lookahead_m must be 3 increasing positive distances, got {self.lookahead_m!r}")
+        object.__setattr__(self, "lookahead_m", la)
+        if not isinstance(self.laps, (int,)) or isinstance(self.laps, bool) or self.laps < 1:
+            raise ConfigError(f"laps must be an integer >= 1, got {self.laps!r}")
+        if self.max_time_s is not None:
+            check_positive("max_time_s", self.max_time_s)
+        for name in ("start_offset_m", "start_heading_rad", "initial_speed"):
+            check_positive(name, getattr(self, name), allow_zero=True)
+        if self.initial_speed > self.v_max:
+            raise ConfigError(f"initial_speed {self.initial_speed} exceeds v_max {self.v_max}")
+
+    @property
+    def v_max(self) -> float:
+        """Upper speed bound [m/s] = target_speed + v_max_offset."""
+        return self.target_speed + self.v_max_offset
+
+    @classmethod
+    def from_dict(cls, data: Mapping[str, Any]) -> SimConfig:
+        """Build from a mapping, rejecting unknown keys (with close-match suggestions)."""
+        names = {f.name for f in dataclasses.fields(cls)}
+        kwargs = dict(data)
+        for key in list(kwargs):
+            if key not in names:
+                close = difflib.get_close_matches(key, names, n=3)
+                hint = f" (did you mean {', '.join(close)}?)" if close else ""
+                raise ConfigError(f"unknown option {key!r}{hint}; allowed: {', '.join(sorted(names))}")
+        if isinstance(kwargs.get("robot"), Mapping):
+            kwargs["robot"] = _strict(DiffDriveParams, kwargs["robot"])
+        if isinstance(kwargs.get("reward"), Mapping):
+            kwargs["reward"] = _strict(RewardWeights, kwargs["reward"])
+        if "lookahead_m" in kwargs:
+            kwargs["lookahead_m"] = tuple(kwargs["lookahead_m"])
+        return cls(**kwargs)
+
+    def to_dict(self) -> dict[str, Any]:
+        """JSON-friendly dict (a Track object is replaced by its name)."""
+        d = dataclasses.asdict(self)
+        if not isinstance(self.track, str):
+            d["track"] = getattr(self.track, "name", str(self.track))
+        d["lookahead_m"] = list(self.lookahead_m)
+        return d
+
+
+def _strict(cls, data: Mapping[str, Any]):
+    names = {f.name for f in dataclasses.fields(cls)}
+    for key in data:
+        if key not in names:
+            close = difflib.get_close_matches(key, names, n=3)
+            hint = f" (did you mean {', '.join(close)}?)" if close else ""
+            raise ConfigError(f"unknown {cls.__name__} option {key!r}{hint}; allowed: {', '.join(sorted(names))}")
+    return cls(**data)
