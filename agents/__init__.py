@@ -141,8 +141,8 @@ def make(name: str = DEFAULT, **kwargs: Any) -> Any:
     if key not in _REGISTRY:
         if key in _PLUGINS:
             raise ValueError(
-                f"agent {key!r} is not available: no module registered it (expected agents.rl or agents.sb3 to "
-                f"call agents.register({key!r}, factory)). Available: {', '.join(names())}"
+                f"agent {key!r} is not available: no module registered it (expected agents.rl or "
+                f"agents.sb3 to call agents.register({key!r}, factory)). Available: {', '.join(names())}"
             )
         raise _unknown(base)
     if sep:

@@ -123,7 +123,9 @@ class Policy:
             gains = gcls.from_kwargs(**gain_kw)
         else:
             if not isinstance(gains, gcls):
-                raise ConfigError(f"gains for {self.name!r} must be {gcls.__name__}, got {type(gains).__name__}")
+                raise ConfigError(
+                    f"gains for {self.name!r} must be {gcls.__name__}, got {type(gains).__name__}"
+                )
             if gain_kw:
                 gains = gains.replace(**gain_kw)
         if saturation is None:
@@ -145,7 +147,9 @@ class Policy:
             elif isinstance(schedule, Mapping):
                 schedule = Schedule.from_dict(schedule)
             else:
-                raise ConfigError(f"schedule must be a path, a dict or a Schedule, got {type(schedule).__name__}")
+                raise ConfigError(
+                    f"schedule must be a path, a dict or a Schedule, got {type(schedule).__name__}"
+                )
         if schedule is not None:
             schedule.check_for(self.name, gain_names)
         self._gains = gains
@@ -181,7 +185,10 @@ class Policy:
         return dict(cls.TUNABLE)
 
     def __repr__(self) -> str:
-        return f"{type(self).__name__}(name={self.name!r}, gains={self._gains!r}, saturation={self._saturation!r})"
+        return (
+            f"{type(self).__name__}(name={self.name!r}, gains={self._gains!r}, "
+            f"saturation={self._saturation!r})"
+        )
 
     # ------------------------------------------------------------------ evaluation
     def gains_for(self, v_t: NDArray[np.float64]) -> Any:

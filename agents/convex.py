@@ -10,7 +10,8 @@ not for population tuning. ``solve_stats()`` reports solve counts, failures and 
       min  w_v (v - v_ref)^2 + w_omega (omega - omega_ref)^2 + p d^2
       s.t. a0 + a_v v + a_w omega <= -gamma V2 + d,  d >= 0,  v_min <= v <= v_max,  |omega| <= omega_max
 
-  ``a0 = -(v_t sin b/rho)(sin a/k1 + sin b/k2) - omega_t sin b/k2``, ``a_v = (sin a/rho)(sin a/k1 + sin b/k2)``,
+  ``a0 = -(v_t sin b/rho)(sin a/k1 + sin b/k2) - omega_t sin b/k2``,
+  ``a_v = (sin a/rho)(sin a/k1 + sin b/k2)``,
   ``a_w = -sin a/k1`` (rho floored at rho_min), ``v_ref`` = eq. 4.25 saturated, ``omega_ref = T`` (holds a),
   phi_t = chord AB, unit-consistent omega_t (as ``thesis``). Fallback: ``(v_ref, clip(omega_ref))``.
 * ``mpc`` (controllers.md 6.2, Frenet variant): state (e_y, e_psi) from the path estimate of A, B, C, input
@@ -27,6 +28,7 @@ not for population tuning. ``solve_stats()`` reports solve counts, failures and 
 from __future__ import annotations
 
 import time
+import warnings
 from collections import deque
 from typing import Any, ClassVar
 
@@ -81,12 +83,12 @@ class _ConvexPolicy(Policy):
         cp = self._cp
         t0 = time.perf_counter()
         ok = False
-        for solver in (self._solver, self.FALLBACK_SOLVER):
+        for solver in dict.fromkeys((self._solver, self.FALLBACK_SOLVER)):
             try:
-                if solver == "OSQP":
-                    self._problem.solve(solver=solver, warm_start=True, eps_abs=1e-6, eps_rel=1e-6, max_iter=4000)
-                else:
-                    self._problem.solve(solver=solver)
+                with warnings.catch_warnings():
+                    # "Solution may be inaccurate": the status and finiteness are checked below
+                    warnings.simplefilter("ignore", UserWarning)
+                    self._solve_with(solver)
             except (cp.error.SolverError, ValueError, ArithmeticError):
                 continue
             if self._problem.status in _OK and self._solution_finite():
@@ -98,6 +100,12 @@ class _ConvexPolicy(Policy):
         self._n_solves += 1
         self._n_failures += not ok
         return ok
+
+    def _solve_with(self, solver: str) -> None:
+        if solver == "OSQP":
+            self._problem.solve(solver=solver, warm_start=True, eps_abs=1e-6, eps_rel=1e-6, max_iter=4000)
+        else:
+            self._problem.solve(solver=solver)
 
     def _solution_finite(self) -> bool:
         return all(v.value is not None and np.all(np.isfinite(v.value)) for v in self._problem.variables())
@@ -204,7 +212,8 @@ class MpcPolicy(_ConvexPolicy):
     TUNABLE = {"q_y": (0.5, 100.0, "log"), "q_psi": (0.1, 50.0, "log"), "r_dw": (0.1, 50.0, "log")}
 
     def __init__(self, *, horizon: int = 20, dt_model: float = 0.1, **kwargs: Any) -> None:
-        if isinstance(horizon, bool) or not isinstance(horizon, (int, np.integer)) or not 2 <= int(horizon) <= 200:
+        int_like = isinstance(horizon, (int, np.integer)) and not isinstance(horizon, bool)
+        if not int_like or not 2 <= int(horizon) <= 200:
             raise ConfigError(f"horizon must be an integer in [2, 200] steps, got {horizon!r}")
         try:
             dtm = float(dt_model)
@@ -224,8 +233,8 @@ class MpcPolicy(_ConvexPolicy):
         w = cp.Variable(H, name="omega")
         names = ("ey0", "ep0", "vdt", "hv", "cy", "cpsi", "w_max", "c_w", "c_dw", "sq_y", "sq_psi",
                  "sq_yN", "sq_psiN", "sr_w", "sr_dw")
-        P = {k: cp.Parameter(name=k, nonneg=k in ("w_max", "sq_y", "sq_psi", "sq_yN", "sq_psiN", "sr_w", "sr_dw"))
-             for k in names}
+        nonneg = ("w_max", "sq_y", "sq_psi", "sq_yN", "sq_psiN", "sr_w", "sr_dw")
+        P = {k: cp.Parameter(name=k, nonneg=k in nonneg) for k in names}
         self._p = P
         self._omega = w
         cons = [

@@ -26,7 +26,9 @@ def _coerce(
     try:
         arr = np.asarray(value, dtype=np.float64)
     except (TypeError, ValueError):
-        raise ConfigError(f"{owner}.{name} must be a number or a 1-D array of numbers, got {value!r}") from None
+        raise ConfigError(
+            f"{owner}.{name} must be a number or a 1-D array of numbers, got {value!r}"
+        ) from None
     if arr.ndim > 1:
         raise ConfigError(f"{owner}.{name} must be a scalar or a 1-D array (N,), got shape {arr.shape}")
     with np.errstate(invalid="ignore"):
@@ -63,7 +65,11 @@ class Gains:
         owner = type(self).__name__
         for f in fields(self):
             val = _coerce(
-                owner, f.name, getattr(self, f.name), positive=f.name in self.POSITIVE, bounds=self.BOUNDS.get(f.name)
+                owner,
+                f.name,
+                getattr(self, f.name),
+                positive=f.name in self.POSITIVE,
+                bounds=self.BOUNDS.get(f.name),
             )
             object.__setattr__(self, f.name, val)
             if isinstance(val, np.ndarray):
@@ -131,12 +137,9 @@ class Gains:
         return all(np.array_equal(getattr(self, n), getattr(other, n)) for n in self.field_names())
 
     def __hash__(self) -> int:
-        return hash(
-            (type(self).__name__,)
-            + tuple(
-                v.tobytes() if isinstance(v, np.ndarray) else v for v in (getattr(self, n) for n in self.field_names())
-            )
-        )
+        vals = (getattr(self, n) for n in self.field_names())
+        key = tuple(v.tobytes() if isinstance(v, np.ndarray) else v for v in vals)
+        return hash((type(self).__name__,) + key)
 
 
 @dataclass(frozen=True, eq=False)

@@ -15,7 +15,8 @@ Polar state of the target point A in the robot frame (robot heading phi = 0):
   the steady-state offset on curves, controllers.md 4.2). When omega is not clipped,
   ``V2' = -lambda_a sin^2 a / k1 + eps^2/(sin^2 a + eps^2) sin b beta' / k2``.
 * ``thesis-as-printed``: eq. 4.29 exactly as printed (the misplaced bracket included), eq. 4.25 for v,
-  ``omega_t = (arctan(dy_BC/dx_BC) - arctan(dy_AB/dx_AB))/dt`` (eqs. 3.17-3.19), ``phi_t = arctan(dy_AB/dx_AB)``;
+  ``omega_t = (arctan(dy_BC/dx_BC) - arctan(dy_AB/dx_AB))/dt`` (eqs. 3.17-3.19),
+  ``phi_t = arctan(dy_AB/dx_AB)``;
   only 1e-12 guards on sin a, alpha, rho and dx against 0/0; then the same saturation.
 * ``huang2009``: ``omega = T + lambda_a a + b a/(a^2 + eps^2) (T - omega_t)`` (the exact simplification of
   the printed law, regularised; T from the saturated v and the floored rho; unit-consistent omega_t).
@@ -144,7 +145,9 @@ class _PolarPolicy(Policy):
 
     def __init__(self, *, target_heading: str = "chord", **kwargs: Any) -> None:
         if self.printed and target_heading != "chord":
-            raise ConfigError(f"{self.name!r} uses the printed chord heading only; got target_heading={target_heading!r}")
+            raise ConfigError(
+                f"{self.name!r} uses the printed chord heading only; got target_heading={target_heading!r}"
+            )
         if target_heading not in _TARGET_HEADINGS:
             raise ConfigError(f"target_heading must be one of {_TARGET_HEADINGS}, got {target_heading!r}")
         self.target_heading = target_heading

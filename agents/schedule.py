@@ -52,13 +52,17 @@ class Schedule:
         if any(b <= a for a, b in zip(speeds, speeds[1:])):
             raise ConfigError(f"Schedule.speeds must be strictly increasing, got {list(speeds)}")
         if not isinstance(self.gains, Mapping) or not self.gains:
-            raise ConfigError(f"Schedule.gains must be a non-empty mapping name -> values, got {self.gains!r}")
+            raise ConfigError(
+                f"Schedule.gains must be a non-empty mapping name -> values, got {self.gains!r}"
+            )
         table: dict[str, tuple[float, ...]] = {}
         for name, vals in self.gains.items():
             try:
                 tv = tuple(float(x) for x in vals)
             except (TypeError, ValueError):
-                raise ConfigError(f"Schedule.gains[{name!r}] must be a list of numbers, got {vals!r}") from None
+                raise ConfigError(
+                    f"Schedule.gains[{name!r}] must be a list of numbers, got {vals!r}"
+                ) from None
             if len(tv) != len(speeds):
                 raise ConfigError(
                     f"Schedule.gains[{name!r}] has {len(tv)} values but there are {len(speeds)} speeds"
@@ -79,14 +83,18 @@ class Schedule:
             raise ConfigError(f"a gain schedule must be a JSON object, got {type(d).__name__}")
         extra = set(d) - {"speeds", "gains", "controller", "meta"}
         if extra:
-            raise ConfigError(f"unknown schedule keys {sorted(extra)}; allowed: controller, speeds, gains, meta")
+            raise ConfigError(
+                f"unknown schedule keys {sorted(extra)}; allowed: controller, speeds, gains, meta"
+            )
         for k in ("speeds", "gains"):
             if k not in d:
                 raise ConfigError(f"gain schedule is missing {k!r}")
         return cls(speeds=tuple(d["speeds"]), gains=dict(d["gains"]), controller=d.get("controller"))
 
     @classmethod
-    def from_points(cls, points: Mapping[float, Mapping[str, float]], controller: str | None = None) -> "Schedule":
+    def from_points(
+        cls, points: Mapping[float, Mapping[str, float]], controller: str | None = None
+    ) -> "Schedule":
         """Build from ``{v_t: {field: value}}``; every point must give the same fields."""
         items = sorted((float(k), dict(v)) for k, v in points.items())
         if not items:
@@ -118,7 +126,10 @@ class Schedule:
 
     def to_dict(self) -> dict[str, Any]:
         """The JSON structure."""
-        d: dict[str, Any] = {"speeds": list(self.speeds), "gains": {k: list(v) for k, v in self.gains.items()}}
+        d: dict[str, Any] = {
+            "speeds": list(self.speeds),
+            "gains": {k: list(v) for k, v in self.gains.items()},
+        }
         if self.controller is not None:
             d = {"controller": self.controller, **d}
         return d
@@ -135,7 +146,9 @@ class Schedule:
         allowed = sorted(set(allowed))
         for k in self.gains:
             if k not in allowed:
-                raise ConfigError(f"gain schedule field {k!r} is not a gain of {controller!r}; allowed: {allowed}")
+                raise ConfigError(
+                    f"gain schedule field {k!r} is not a gain of {controller!r}; allowed: {allowed}"
+                )
 
     def evaluate(self, v_t: ArrayLike) -> dict[str, NDArray[np.float64]]:
         """Interpolated gains at target speeds ``v_t`` (N,) -> field -> (N,) arrays."""

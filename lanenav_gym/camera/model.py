@@ -208,9 +208,9 @@ class Camera:
         with np.errstate(divide="ignore", invalid="ignore"):
             x = (g[0, 0] * q[:, 0] + g[0, 1] * q[:, 1] + g[0, 2]) / w
             y = (g[1, 0] * q[:, 0] + g[1, 1] * q[:, 1] + g[1, 2]) / w
-        # the ray direction's vertical component must point down
-        d = np.column_stack((q, np.ones(len(q)))) @ self.K_inv.T @ self.R.T
-        valid = d[:, 2] < -1e-12
+        # the ray direction's vertical component must point down (elementwise: no BLAS threads)
+        m = self.R[2] @ self.K_inv
+        valid = (m[0] * q[:, 0] + m[1] * q[:, 1] + m[2]) < -1e-12
         return np.stack((x, y), axis=1), valid
 
     def pixel_rays(self) -> NDArray[np.float64]:

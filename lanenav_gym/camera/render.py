@@ -50,6 +50,7 @@ _KIND_LABEL = {KIND_ROAD: None, KIND_KERB: None, KIND_LINE: LABEL_LINE, KIND_ZEB
                KIND_STOP: LABEL_STOP}
 
 _SHIFT = 4  # fillPoly sub-pixel bits
+_FRUSTUM_MARGIN = 8  # polygons are clipped this many image sizes outside the image (fixed-point range)
 _SCALE = float(1 << _SHIFT)
 
 
@@ -82,7 +83,7 @@ class RenderConfig:
 
     view_range: float = 45.0
     label_range: float = 30.0
-    near_plane: float = 0.2
+    near_plane: float = 0.4
     chord: float = 0.25
     chunk: float = 5.0
     kerb_width: float = 0.25
@@ -96,7 +97,7 @@ class RenderConfig:
     sky_horizon: tuple[int, int, int] = (200, 212, 225)
     fog: tuple[int, int, int] = (175, 180, 185)
     texture_res: float = 0.03
-    texture_amp: float = 0.18
+    texture_amp: float = 0.12
     shadow_spacing: float = 12.0
 
     def __post_init__(self) -> None:
@@ -154,7 +155,7 @@ class Effects:
     p_shadows: float = 0.0
     shadow_strength: tuple[float, float] = (0.45, 0.7)
     p_glare: float = 0.0
-    glare_gain: tuple[float, float] = (0.8, 1.6)
+    glare_gain: tuple[float, float] = (0.5, 1.2)
     p_exposure: float = 0.0
     exposure_gain: tuple[float, float] = (0.7, 1.35)
     gamma: tuple[float, float] = (0.8, 1.25)
@@ -207,7 +208,7 @@ class Effects:
         """One of ``"none"``, ``"default"``, ``"dr"`` (domain randomisation), ``"glare"``, ``"shadows"``."""
         table = {"none": cls.none, "default": cls.default, "dr": cls.domain_randomisation,
                  "domain_randomisation": cls.domain_randomisation,
-                 "glare": lambda: cls(p_glare=1.0, glare_gain=(1.2, 2.0), p_noise=1.0),
+                 "glare": lambda: cls(p_glare=1.0, glare_gain=(0.9, 1.5), p_noise=1.0),
                  "shadows": lambda: cls(p_shadows=1.0, shadow_strength=(0.35, 0.5), p_noise=1.0)}
         if name not in table:
             raise ConfigError(f"unknown effects preset {name!r}; allowed: {sorted(table)}")
@@ -417,26 +418,22 @@ class TrackScene:
                                             self.chunk_centre, self.chunk_radius, self.shadow_polys)))
 
     # ------------------------------------------------------------------------------------- per frame
-    def visible_polygons(self, pose: NDArray, reach: float) -> list[tuple[int, str, NDArray]]:
-        """World polygons (kind, colour name, (n, 2)) of the ribbons within ``reach`` m of the pose."""
-        d = np.hypot(self.chunk_centre[:, 0] - pose[0], self.chunk_centre[:, 1] - pose[1])
-        # behind-the-robot culling: chunk centre projected on the heading
+    def visible_runs(self, pose: NDArray, reach: float) -> tuple[NDArray, NDArray, NDArray]:
+        """Runs of consecutive visible chunks: (ribbon index, first sample, last sample) arrays."""
+        dx = self.chunk_centre[:, 0] - pose[0]
+        dy = self.chunk_centre[:, 1] - pose[1]
         c, s_ = math.cos(pose[2]), math.sin(pose[2])
-        fwd = (self.chunk_centre[:, 0] - pose[0]) * c + (self.chunk_centre[:, 1] - pose[1]) * s_
-        sel = np.flatnonzero((d < reach + self.chunk_radius) & (fwd > -self.chunk_radius - 0.5))
+        fwd = dx * c + dy * s_
+        sel = np.flatnonzero((dx * dx + dy * dy < (reach + self.chunk_radius) ** 2)
+                             & (fwd > -self.chunk_radius - 0.5))
         if sel.size == 0:
-            return []
+            e = np.zeros(0, np.int64)
+            return e, e, e
         rib = self.chunk_ribbon[sel]
         brk = np.flatnonzero((np.diff(sel) != 1) | (np.diff(rib) != 0)) + 1
         starts = np.concatenate(([0], brk))
         ends = np.concatenate((brk, [sel.size])) - 1
-        out = []
-        for g0, g1 in zip(starts, ends):
-            a, b = self.chunk_a[sel[g0]], self.chunk_b[sel[g1]]
-            r = int(rib[g0])
-            poly = np.concatenate((self.left[a:b + 1], self.right[b:a - 1 if a > 0 else None:-1]))
-            out.append((int(self.ribbon_kind[r]), self.ribbon_colour[r], poly))
-        return out
+        return rib[starts], self.chunk_a[sel[starts]], self.chunk_b[sel[ends]]
 
     def visible_shadows(self, pose: NDArray, reach: float) -> NDArray:
         d = np.hypot(self.shadow_centre[:, 0] - pose[0], self.shadow_centre[:, 1] - pose[1])
@@ -450,50 +447,107 @@ def _clip_near(pts: NDArray, w: NDArray, w_min: float) -> NDArray | None:
         return pts
     if not inside.any():
         return None
-    nxt = np.roll(np.arange(len(pts)), -1)
-    cross = inside != inside[nxt]
-    denom = np.where(cross, w[nxt] - w, 1.0)
-    tt = ((w_min - w) / denom)[:, None]
-    inter = pts + tt * (pts[nxt] - pts)
-    cand = np.stack((pts, inter), axis=1)
-    keep = np.stack((inside, cross), axis=1)
-    out = cand[keep]
+    w_n = np.concatenate((w[1:], w[:1]))
+    p_n = np.concatenate((pts[1:], pts[:1]))
+    cross = inside != (w_n >= w_min)
+    wc = w[cross]
+    tt = (w_min - wc) / (w_n[cross] - wc)
+    pc = pts[cross]
+    inter = pc + tt[:, None] * (p_n[cross] - pc)
+    keys = np.concatenate((2 * np.flatnonzero(inside), 2 * np.flatnonzero(cross) + 1))
+    out = np.concatenate((pts[inside], inter))[np.argsort(keys, kind="stable")]
     return out if len(out) >= 3 else None
 
 
-def _project_polys(polys: list[NDArray], pose: NDArray, cam: Camera, near: float) -> tuple[list[NDArray], list[int]]:
-    """World polygons -> fixed-point image polygons (clipped at the near plane) and their list indices."""
-    if not polys:
-        return [], []
-    counts = np.fromiter((len(p) for p in polys), dtype=np.int64, count=len(polys))
-    allp = np.concatenate(polys)
+def _to_vehicle(pts: NDArray, pose: NDArray) -> NDArray:
     c, s = math.cos(pose[2]), math.sin(pose[2])
-    dx, dy = allp[:, 0] - pose[0], allp[:, 1] - pose[1]
-    vx, vy = c * dx + s * dy, -s * dx + c * dy
-    H = cam.H_img_from_ground
-    depth = H[2, 0] * vx + H[2, 1] * vy + H[2, 2]
-    ends = np.cumsum(counts)
-    starts = ends - counts
-    # per-polygon min / max depth
-    dmin = np.minimum.reduceat(depth, starts)
-    pv = np.stack((vx, vy), axis=1)
-    keep_pts, keep_idx = [], []
-    for i in np.flatnonzero(dmin < near):
-        a, b = starts[i], ends[i]
-        q = _clip_near(pv[a:b], depth[a:b], near)
-        if q is not None:
-            keep_pts.append((i, q))
-    full = np.flatnonzero(dmin >= near)
-    pieces = [(int(i), pv[starts[i]:ends[i]]) for i in full] + [(int(i), q) for i, q in keep_pts]
+    dx, dy = pts[:, 0] - pose[0], pts[:, 1] - pose[1]
+    return np.stack((c * dx + s * dy, -s * dx + c * dy), axis=1)
+
+
+def _finish(pieces: list[NDArray], cam: Camera) -> list[NDArray]:
+    """Vehicle-frame polygons -> fixed-point image polygons (one projection for all)."""
     if not pieces:
-        return [], []
-    pieces.sort(key=lambda t: t[0])
-    idx = [i for i, _ in pieces]
-    cat = np.concatenate([q for _, q in pieces])
+        return []
+    cat = np.concatenate(pieces)
     uv, _ = cam.ground_to_image(cat)
     fp = np.round(uv * _SCALE).astype(np.int32)
-    splits = np.cumsum([len(q) for _, q in pieces])[:-1]
-    return np.split(fp, splits), idx
+    return np.split(fp, np.cumsum([len(q) for q in pieces])[:-1])
+
+
+def _clip_planes(cam: Camera, near: float) -> NDArray:
+    """(4, 3) half-planes a x + b y + c >= 0 (vehicle ground frame) bounding what is drawn: the near plane
+    (camera depth >= near) and a frustum one image-size wide around the image (left, right, bottom), which
+    keeps fixed-point polygon coordinates far from overflow."""
+    H = cam.H_img_from_ground
+    w, h = cam.width, cam.height
+    m = _FRUSTUM_MARGIN * max(w, h)
+    return np.array([H[2] - np.array([0.0, 0.0, near]), H[0] + m * H[2], (w + m) * H[2] - H[0],
+                     (h + m) * H[2] - H[1]])
+
+
+def _clip_poly(poly: NDArray, planes: NDArray) -> NDArray | None:
+    """Clip a vehicle-frame polygon (n, 2) against all half-planes (vectorised test, SH where needed)."""
+    # elementwise on purpose: tiny matmuls would wake BLAS threads
+    vals = poly[:, 0:1] * planes[:, 0] + poly[:, 1:2] * planes[:, 1] + planes[:, 2]
+    if (vals >= 0).all():
+        return poly
+    for k in range(planes.shape[0]):
+        col = poly[:, 0] * planes[k, 0] + poly[:, 1] * planes[k, 1] + planes[k, 2]
+        if (col >= 0).all():
+            continue
+        poly = _clip_near(poly, col, 0.0)
+        if poly is None:
+            return None
+    return poly
+
+
+def _project_polys(polys: list[NDArray], pose: NDArray, cam: Camera, near: float) -> list[NDArray]:
+    """World polygons -> fixed-point image polygons clipped to the view (dropped when outside)."""
+    planes = _clip_planes(cam, near)
+    pieces = []
+    for p in polys:
+        q = _clip_poly(_to_vehicle(p, pose), planes)
+        if q is not None:
+            pieces.append(q)
+    return _finish(pieces, cam)
+
+
+def _project_runs(scene: TrackScene, runs: tuple[NDArray, NDArray, NDArray], pose: NDArray, cam: Camera,
+                  near: float) -> tuple[list[NDArray], list[int]]:
+    """Ribbon runs -> image polygons and their ribbon indices.
+
+    Each run's polygon is its left edge forward and right edge backward, trimmed to the samples near or in
+    front of the near plane, then clipped exactly to the drawing frustum."""
+    rib, a, b = runs
+    if rib.size == 0:
+        return [], []
+    planes = _clip_planes(cam, near)
+    counts = b - a + 1
+    idx = np.repeat(a - np.cumsum(np.concatenate(([0], counts[:-1]))), counts) + np.arange(int(counts.sum()))
+    lv = _to_vehicle(scene.left[idx], pose)
+    rv = _to_vehicle(scene.right[idx], pose)
+    H = cam.H_img_from_ground
+    dl = H[2, 0] * lv[:, 0] + H[2, 1] * lv[:, 1] + H[2, 2]
+    dr = H[2, 0] * rv[:, 0] + H[2, 1] * rv[:, 1] + H[2, 2]
+    anyok = (dl >= near) | (dr >= near)
+    ends = np.cumsum(counts)
+    starts = ends - counts
+    pieces, out_rib = [], []
+    for k in range(rib.size):
+        s0, s1 = starts[k], ends[k]
+        nz = np.flatnonzero(anyok[s0:s1])
+        if nz.size == 0:
+            continue
+        # samples with an edge in front, one more each side; the exact clip cuts the rest
+        i, j = max(int(nz[0]) - 1, 0), min(int(nz[-1]) + 1, s1 - s0 - 1)
+        poly = np.concatenate((lv[s0 + i:s0 + j + 1], rv[s0 + i:s0 + j + 1][::-1]))
+        poly = _clip_poly(poly, planes)
+        if poly is None:
+            continue
+        pieces.append(poly)
+        out_rib.append(int(rib[k]))
+    return _finish(pieces, cam), out_rib
 
 
 class _CameraCache:
@@ -528,6 +582,15 @@ class _CameraCache:
         self.w2 = np.ascontiguousarray(1.0 - self.w1)
         self.bg = np.ascontiguousarray(self.blend_bg[: self.band])
         self.sky = sky
+        near_rows = np.flatnonzero((rng_m <= cfg.fog_start * 1.5).any(axis=1))
+        self.tex_row = int(near_rows.min()) if near_rows.size else h
+        self.sky_u8 = sky.astype(np.uint8)
+        self.sky_flat = np.empty((h, w, 3), np.uint8)
+        self.sky_flat[:] = np.asarray(cfg.sky_horizon, np.uint8)
+
+
+# per-camera maps shared by all renderers (keyed by camera and render config), least recently used out
+_CAMERA_CACHES: OrderedDict[Any, _CameraCache] = OrderedDict()
 
 
 class Renderer:
@@ -560,7 +623,6 @@ class Renderer:
         self._tex = self._make_texture(rng)
         self._noise_tiles = self._make_noise(rng)
         self._glare = self._make_glare()
-        self._caches: OrderedDict[Any, _CameraCache] = OrderedDict()
 
     # ------------------------------------------------------------------------------------ resources
     def _make_texture(self, rng: np.random.Generator) -> NDArray[np.uint8]:
@@ -576,26 +638,31 @@ class Renderer:
         amp = self.config.texture_amp
         return np.clip(128.0 * (1.0 + amp * acc), 0, 255).astype(np.uint8)
 
+    _NOISE_LEVELS = (1.0, 2.0, 3.0, 4.0, 6.0, 8.0, 12.0, 16.0)
+
     def _make_noise(self, rng: np.random.Generator) -> tuple[NDArray[np.int16], ...]:
+        """Gaussian noise tiles (int16) at the sigmas of ``_NOISE_LEVELS``, cropped at random offsets."""
         h, w = self.camera.height, self.camera.width
-        return tuple(rng.standard_normal((h + 32, w + 32, 3)).astype(np.float32) for _ in range(1))
+        base = rng.standard_normal((h + 32, w + 32, 3)).astype(np.float32)
+        return tuple(np.round(base * sg).astype(np.int16) for sg in self._NOISE_LEVELS)
 
     def _make_glare(self) -> NDArray[np.float32]:
         n = 129
         yy, xx = np.mgrid[-64:65, -64:65] / 64.0
         r2 = xx ** 2 + yy ** 2
-        return (np.exp(-r2 * 4.0) + 0.35 * np.exp(-r2 * 0.8)).astype(np.float32)
+        window = np.clip(1.0 - r2, 0.0, 1.0) ** 2  # zero at the sprite border: no visible box
+        return ((np.exp(-r2 * 4.0) + 0.35 * np.exp(-r2 * 0.8)) * window).astype(np.float32)
 
     def _cache(self, cam: Camera) -> _CameraCache:
-        key = (cam.config, cam.K.tobytes())
-        c = self._caches.get(key)
+        key = (cam.config, cam.K.tobytes(), self.config)
+        c = _CAMERA_CACHES.get(key)
         if c is None:
             c = _CameraCache(cam, self.config)
-            self._caches[key] = c
-            if len(self._caches) > 16:
-                self._caches.popitem(last=False)
+            _CAMERA_CACHES[key] = c
+            if len(_CAMERA_CACHES) > 64:
+                _CAMERA_CACHES.popitem(last=False)
         else:
-            self._caches.move_to_end(key)
+            _CAMERA_CACHES.move_to_end(key)
         return c
 
     # ----------------------------------------------------------------------------------- rendering
@@ -631,42 +698,45 @@ class Renderer:
         col = {k: tuple(float(c) for c in np.clip(v, 0, 255)) for k, v in colours.items()}
 
         img = np.empty((h, w, 3), np.uint8)
-        img[:] = np.asarray(col["grass"], np.uint8)
+        cv2.rectangle(img, (0, 0), (w, h), col["grass"], -1)
         lab = np.zeros((h, w), np.uint8) if label else None
 
         c, s = math.cos(pose[2]), math.sin(pose[2])
-        polys = self.scene.visible_polygons(pose, cfg.view_range)
-        fpolys, idx = _project_polys([p for _, _, p in polys], pose, cam, cfg.near_plane)
+        runs = self.scene.visible_runs(pose, cfg.view_range)
+        fpolys, ribs = _project_runs(self.scene, runs, pose, cam, cfg.near_plane)
         by_kind: dict[tuple[int, str], list[NDArray]] = {}
-        for fp, i in zip(fpolys, idx):
-            kind, cname, _ = polys[i]
-            by_kind.setdefault((kind, cname), []).append(fp)
+        for fp, r in zip(fpolys, ribs):
+            by_kind.setdefault((int(self.scene.ribbon_kind[r]), self.scene.ribbon_colour[r]), []).append(fp)
         for (kind, cname), plist in sorted(by_kind.items(), key=lambda kv: kv[0][0]):
             cv2.fillPoly(img, plist, col[cname], cv2.LINE_AA, _SHIFT)
             lv = _KIND_LABEL[kind]
             if lab is not None and lv is not None:
                 cv2.fillPoly(lab, plist, lv, cv2.LINE_8, _SHIFT)
 
-        # world-fixed grain texture
-        if fx.texture:
+        # world-fixed grain texture (rows whose ground lies within fog_start; haze hides the rest)
+        if fx.texture and cc.tex_row < h:
+            r0 = cc.tex_row
             per = cfg.texture_res * self._tex.shape[0]
             ox, oy = pose[0] % per, pose[1] % per
             t_wv = np.array([[c, -s, ox], [s, c, oy], [0.0, 0.0, 1.0]])
             S = np.array([[1.0 / cfg.texture_res, 0, 0], [0, 1.0 / cfg.texture_res, 0], [0, 0, 1]])
-            M = S @ t_wv @ cam.H_ground_from_img
-            g = cv2.warpPerspective(self._tex, M, (w, h), flags=cv2.INTER_LINEAR | cv2.WARP_INVERSE_MAP,
+            # warped at half resolution (grain is smooth), then upsampled
+            M = S @ t_wv @ cam.H_ground_from_img @ np.array([[2.0, 0, 0.5], [0, 2.0, r0 + 0.5], [0, 0, 1.0]])
+            hw, hh = (w + 1) // 2, (h - r0 + 1) // 2
+            g = cv2.warpPerspective(self._tex, M, (hw, hh), flags=cv2.INTER_LINEAR | cv2.WARP_INVERSE_MAP,
                                     borderMode=cv2.BORDER_WRAP)
-            img = cv2.multiply(img, cv2.merge((g, g, g)), scale=1.0 / 128.0)
+            g = cv2.resize(g, (w, h - r0), interpolation=cv2.INTER_LINEAR)
+            img[r0:] = cv2.multiply(img[r0:], cv2.merge((g, g, g)), scale=1.0 / 128.0)
 
         # world-fixed shadows
         if fx.p_shadows > 0 and rng.random() < fx.p_shadows:
             light = np.full((h, w), 255, np.uint8)
             strength = rng.uniform(*fx.shadow_strength)
-            plist, _ = _project_polys(list(self.scene.visible_shadows(pose, cfg.view_range)), pose, cam,
-                                      cfg.near_plane)
+            plist = _project_polys(list(self.scene.visible_shadows(pose, cfg.view_range)), pose, cam,
+                                   cfg.near_plane)
             if plist:
-                for p in plist:  # one call each: overlapping shadows must not cancel (even-odd fill)
-                    cv2.fillPoly(light, [p], int(255 * strength), cv2.LINE_AA, _SHIFT)
+                # one call (even-odd fill: rare overlaps of two shadows stay lit)
+                cv2.fillPoly(light, plist, int(255 * strength), cv2.LINE_AA, _SHIFT)
                 light = cv2.blur(light, (5, 5))
                 img = cv2.multiply(img, cv2.merge((light, light, light)), scale=1.0 / 255.0)
                 info["shadows"] = float(strength)
@@ -676,7 +746,7 @@ class Renderer:
             b = cc.band
             img[:b] = cv2.blendLinear(img[:b], cc.bg, cc.w1, cc.w2)
         elif not fx.fog:
-            img[cc.sky] = np.asarray(cfg.sky_horizon, np.uint8)
+            cv2.copyTo(cc.sky_flat, cc.sky_u8, img)
 
         # exposure / gamma / white balance (one LUT)
         lut_needed = False
@@ -698,7 +768,7 @@ class Renderer:
         # sun glare and over-exposure
         if fx.p_glare > 0 and rng.random() < fx.p_glare:
             g = rng.uniform(*fx.glare_gain)
-            radius = int(rng.uniform(0.25, 0.8) * w)
+            radius = int(rng.uniform(0.15, 0.45) * w)
             hz = cam.horizon_line()
             u0 = rng.uniform(0.1, 0.9) * w
             v_h = -(hz[0] * u0 + hz[2]) / hz[1] if abs(hz[1]) > 1e-9 else h / 2
@@ -710,9 +780,9 @@ class Renderer:
             if xb > xa and yb > ya:
                 patch = spr[ya - y0:yb - y0, xa - x0:xb - x0]
                 roi = img[ya:yb, xa:xb].astype(np.float32)
-                roi = roi * (1.0 + 0.6 * g * patch[..., None]) + 255.0 * g * patch[..., None]
+                roi = roi * (1.0 + 0.3 * g * patch[..., None]) + 150.0 * g * patch[..., None]
                 img[ya:yb, xa:xb] = np.clip(roi, 0, 255).astype(np.uint8)
-            lift = rng.uniform(0, 40) * g
+            lift = rng.uniform(0, 25) * g
             img = cv2.add(img, (lift, lift, lift, 0))
             info["glare"] = float(g)
 
@@ -726,11 +796,12 @@ class Renderer:
         # sensor noise
         if fx.p_noise > 0 and rng.random() < fx.p_noise:
             sigma = rng.uniform(*fx.noise_sigma)
-            tile = self._noise_tiles[0]
+            lv = int(np.argmin(np.abs(np.asarray(self._NOISE_LEVELS) - sigma)))
+            tile = self._noise_tiles[lv]
             oy, ox = int(rng.integers(0, 32)), int(rng.integers(0, 32))
-            noisy = img.astype(np.float32) + sigma * tile[oy:oy + h, ox:ox + w]
-            img = np.clip(noisy, 0, 255).astype(np.uint8)
-            info["noise"] = float(sigma)
+            if tile.shape[0] >= h + oy and tile.shape[1] >= w + ox:
+                img = cv2.add(img, tile[oy:oy + h, ox:ox + w], dtype=cv2.CV_8U)
+                info["noise"] = self._NOISE_LEVELS[lv]
 
         if lab is not None:
             lab = cv2.bitwise_or(lab, cc.ignore)

@@ -22,6 +22,8 @@ from dataclasses import dataclass, field
 import numpy as np
 from numpy.typing import NDArray
 
+from numba import njit
+
 from lanenav_gym.errors import ConfigError, check_positive
 
 
@@ -136,36 +138,74 @@ def drive_step(
         command = delayed
     n_sub = params.substeps(dt)
     h = dt / n_sub
-    acc = np.array([params.max_linear_accel_mps2 * h, params.max_angular_accel_radps2 * h])
-    # (v, omega) -> (v_L, v_R): columns of the matrix below
-    b = params.half_tread_m
-    to_wheels = np.array([[1.0, 1.0], [-b, b]])
-    vmax = params.max_wheel_speed_mps
     lag = 1.0 - math.exp(-h / params.motor_time_constant_s) if params.motor_time_constant_s > 0 else 1.0
-    ref, wheels, pose = state.ref, state.wheels, state.pose
-    accel_hit = np.zeros(ref.shape[0], dtype=bool)
-    wheel_hit = np.zeros(ref.shape[0], dtype=bool)
-    inv_tread = 1.0 / params.tread_m
-    for _ in range(n_sub):
-        delta = command - ref
-        clipped = np.clip(delta, -acc, acc)
-        accel_hit |= (delta != clipped).any(axis=1)
-        ref += clipped
-        target = ref @ to_wheels
-        if noise is not None:
-            target += noise
-        peak = np.abs(target).max(axis=1)
-        over = peak > vmax
-        if over.any():
-            wheel_hit |= over
-            target[over] *= (vmax / peak[over])[:, None]
-        wheels += lag * (target - wheels)
-        v = 0.5 * (wheels[:, 0] + wheels[:, 1])
-        dphi = (wheels[:, 1] - wheels[:, 0]) * (inv_tread * h)
-        mid = pose[:, 2] + 0.5 * dphi
-        # exact arc: chord length v h sinc(dphi/2) along the mid heading
-        chord = v * h * np.sinc(dphi / (2.0 * np.pi))
-        pose[:, 0] += chord * np.cos(mid)
-        pose[:, 1] += chord * np.sin(mid)
-        pose[:, 2] += dphi
+    n = state.pose.shape[0]
+    accel_hit = np.zeros(n, dtype=np.bool_)
+    wheel_hit = np.zeros(n, dtype=np.bool_)
+    cmd = np.ascontiguousarray(command, dtype=np.float64)
+    _drive_kernel(state.pose, state.ref, state.wheels, cmd, _NO_NOISE if noise is None else noise,
+                  noise is not None, n_sub, h, params.max_linear_accel_mps2 * h,
+                  params.max_angular_accel_radps2 * h, params.half_tread_m, params.max_wheel_speed_mps, lag,
+                  accel_hit, wheel_hit)
     return LimitHits(accel=accel_hit, wheel=wheel_hit)
+
+
+_NO_NOISE = np.zeros((1, 2))
+
+
+@njit(cache=True, nogil=True)
+def _drive_kernel(pose, ref, wheels, cmd, noise, has_noise, n_sub, h, acc_v, acc_w, half_tread, vmax, lag,
+                  accel_hit, wheel_hit):  # pragma: no cover - compiled
+    """Per-robot substep loop (see the module docstring for the model)."""
+    inv_tread = 0.5 / half_tread
+    for i in range(pose.shape[0]):
+        x, y, phi = pose[i, 0], pose[i, 1], pose[i, 2]
+        v_ref, w_ref = ref[i, 0], ref[i, 1]
+        v_l, v_r = wheels[i, 0], wheels[i, 1]
+        vc, wc = cmd[i, 0], cmd[i, 1]
+        ah = False
+        wh = False
+        for _ in range(n_sub):
+            d = vc - v_ref
+            if d > acc_v:
+                d = acc_v
+                ah = True
+            elif d < -acc_v:
+                d = -acc_v
+                ah = True
+            v_ref += d
+            d = wc - w_ref
+            if d > acc_w:
+                d = acc_w
+                ah = True
+            elif d < -acc_w:
+                d = -acc_w
+                ah = True
+            w_ref += d
+            t_l = v_ref - w_ref * half_tread
+            t_r = v_ref + w_ref * half_tread
+            if has_noise:
+                t_l += noise[i, 0]
+                t_r += noise[i, 1]
+            peak = max(abs(t_l), abs(t_r))
+            if peak > vmax:
+                sc = vmax / peak
+                t_l *= sc
+                t_r *= sc
+                wh = True
+            v_l += lag * (t_l - v_l)
+            v_r += lag * (t_r - v_r)
+            v = 0.5 * (v_l + v_r)
+            dphi = (v_r - v_l) * inv_tread * h
+            half = 0.5 * dphi
+            sinc = 1.0 - half * half / 6.0 if abs(half) < 1e-4 else math.sin(half) / half
+            chord = v * h * sinc  # exact arc: chord along the mid heading
+            mid = phi + half
+            x += chord * math.cos(mid)
+            y += chord * math.sin(mid)
+            phi += dphi
+        pose[i, 0], pose[i, 1], pose[i, 2] = x, y, phi
+        ref[i, 0], ref[i, 1] = v_ref, w_ref
+        wheels[i, 0], wheels[i, 1] = v_l, v_r
+        accel_hit[i] = ah
+        wheel_hit[i] = wh

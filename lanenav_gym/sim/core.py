@@ -27,7 +27,9 @@ from typing import Any
 import numpy as np
 from numpy.typing import NDArray
 
-from lanenav_gym.geometry import polar_errors, wrap_angle
+from numba import njit
+
+from lanenav_gym.geometry import wrap_angle
 from lanenav_gym.perception.base import GroundTruthPerception, PerceptionResult, PerceptionStage
 from lanenav_gym.robot import DriveState, drive_step
 from lanenav_gym.sim.config import SimConfig
@@ -73,9 +75,9 @@ def make_perception(cfg: SimConfig) -> PerceptionStage:
 
 def resolve_track(cfg: SimConfig):
     """The Track object of a config (name, path or Track)."""
-    from lanenav_gym import tracks
-
     if isinstance(cfg.track, str):
+        from lanenav_gym import tracks
+
         if cfg.track == "random" and cfg.track_seed is not None:
             return tracks.load(f"random:{cfg.track_seed}")
         return tracks.load(cfg.track)
@@ -201,9 +203,10 @@ class BatchSim:
 
     def _step_rows(self, a: NDArray, idx: NDArray | None):
         cfg, tr, dt = self.cfg, self.track, self.dt
-        cmd = np.clip(a, self.act_low, self.act_high)
-        v_lim = (a[:, 0] <= self.act_low[0] + self._tol[0]) | (a[:, 0] >= self.act_high[0] - self._tol[0])
-        w_lim = np.abs(a[:, 1]) >= self.act_high[1] - self._tol[1]
+        n = a.shape[0]
+        cmd = np.empty((n, 2))
+        lim = np.empty((n, 2), dtype=np.bool_)
+        _clip_kernel(a, self.act_low, self.act_high, self._tol, cmd, lim)
         rows = range(self.num) if idx is None else idx
         noise = None
         if self._noise_std > 0:
@@ -219,66 +222,67 @@ class BatchSim:
             d.queue[:, idx] = drive.queue
         sel = slice(None) if idx is None else idx
         pose = drive.pose
-        s_old = self.s[sel]
+        s_old = self.s[sel].copy()
         s_new, e_y, href = tr.project(pose[:, :2], s_old)
-        ds = (s_new - s_old + 0.5 * self.length) % self.length - 0.5 * self.length
-        e_psi = wrap_angle(pose[:, 2] - href)
-        self.s[sel], self.e_y[sel], self.e_psi[sel] = s_new, e_y, e_psi
-        self.progress[sel] += ds
-        self.t[sel] += dt
-        self.steps[sel] += 1
+        self.s[sel], self.e_y[sel] = s_new, e_y
         self._observe(idx)
-        # reward (documented in lanenav_gym.envs.lanenav)
         rw = cfg.reward
-        r_prog = rw.progress * ds / (cfg.target_speed * dt)
-        r_lat = rw.lateral * (e_y / self.half_lane) ** 2
-        r_head = rw.heading * (e_psi / 0.5) ** 2
-        r_smooth = rw.smoothness * np.abs(cmd[:, 1] - self.prev_cmd[sel, 1]) / cfg.omega_max
-        k = (s_new * self._inv_ds).astype(np.int64) % self._m
-        off_road = (e_y > tr.road_left[k]) | (-e_y > tr.road_right[k])
-        r_dep = rw.departure * off_road
-        terms = {"progress": r_prog, "lateral": -r_lat, "heading": -r_head, "smoothness": -r_smooth,
-                 "departure": -r_dep}
-        self.prev_cmd[sel] = cmd
-        progress, t = self.progress[sel], self.t[sel]
-        terminated = off_road
-        truncated = ~terminated & ((progress >= cfg.laps * self.length) | (t >= self.max_time - 1e-9))
-        wheels = drive.wheels
-        v = 0.5 * (wheels[:, 0] + wheels[:, 1])
-        om = (wheels[:, 1] - wheels[:, 0]) / cfg.robot.tread_m
-        tg = self.targets[sel]
-        rho, alpha, beta, _ = polar_errors(tg[:, 0], tg[:, 1])
-        lines = self.left_seen[sel].astype(np.int64) + self.right_seen[sel]
-        self.hit_counts[sel] += np.stack((v_lim, w_lim, hits.accel), axis=1)
-        n = self.num
+        prev = self.prev_cmd[sel]
+        progress = self.progress[sel]
+        t = self.t[sel]
+        f = np.empty((n, _NF))
+        b = np.empty((n, _NB), dtype=np.bool_)
+        _post_kernel(pose, self.drive.wheels if idx is None else drive.wheels, s_old, s_new, e_y, href, cmd,
+                     prev, self.targets[sel], progress, t, tr.road_left, tr.road_right,
+                     self._inv_ds, self.length, self.half_lane, dt, cfg.target_speed, cfg.omega_max,
+                     cfg.robot.tread_m, cfg.laps * self.length, self.max_time,
+                     rw.progress, rw.lateral, rw.heading, rw.smoothness, rw.departure, f, b)
         if idx is None:
-            reward = r_prog - r_lat - r_head - r_smooth - r_dep
+            self.e_psi[:] = f[:, _E_PSI]
+            self.progress[:] = progress
+            self.t[:] = t
+            self.steps += 1
+            self.prev_cmd[:] = cmd
+        else:
+            self.e_psi[idx] = f[:, _E_PSI]
+            self.progress[idx] = progress
+            self.t[idx] = t
+            self.steps[idx] += 1
+            self.prev_cmd[idx] = cmd
+        self.hit_counts[sel] += np.stack((lim[:, 0], lim[:, 1], hits.accel), axis=1)
+        lines = self.left_seen[sel].astype(np.int64) + self.right_seen[sel]
+        terms = {"progress": f[:, _R_PROG], "lateral": f[:, _R_LAT], "heading": f[:, _R_HEAD],
+                 "smoothness": f[:, _R_SMOOTH], "departure": f[:, _R_DEP]}
+        terminated, truncated = b[:, _TERM], b[:, _TRUNC]
+        if idx is None:
             self.done = terminated | truncated
             info = StepInfo(
-                s=s_new, lap=np.floor(np.maximum(progress, 0.0) / self.length).astype(np.int64),
-                progress=progress.copy(), e_y=e_y, e_psi=e_psi, rho=rho, alpha=alpha, beta=beta,
-                v=v, omega=om, v_cmd=cmd[:, 0], omega_cmd=cmd[:, 1], v_limit=v_lim, omega_limit=w_lim,
-                accel_limit=hits.accel, wheel_limit=hits.wheel, off_road=off_road,
-                in_lane=np.abs(e_y) <= self.half_lane, lines_seen=lines, t=t.copy(), reward_terms=terms)
-            return self.obs, reward, terminated, truncated, info
+                s=s_new, lap=(np.maximum(progress, 0.0) // self.length).astype(np.int64),
+                progress=progress.copy(), e_y=e_y, e_psi=f[:, _E_PSI], rho=f[:, _RHO], alpha=f[:, _ALPHA],
+                beta=f[:, _BETA], v=f[:, _V], omega=f[:, _OMEGA], v_cmd=cmd[:, 0], omega_cmd=cmd[:, 1],
+                v_limit=lim[:, 0], omega_limit=lim[:, 1], accel_limit=hits.accel, wheel_limit=hits.wheel,
+                off_road=b[:, _OFF], in_lane=b[:, _IN_LANE], lines_seen=lines, t=t.copy(), reward_terms=terms)
+            return self.obs, f[:, _REWARD], terminated, truncated, info
         # scatter the stepped rows into full-size arrays (inactive rows: zeros / False)
+        nn = self.num
+
         def full(x, dtype=float):
-            out = np.zeros(n, dtype=dtype)
+            out = np.zeros(nn, dtype=dtype)
             out[idx] = x
             return out
-        reward = full(r_prog - r_lat - r_head - r_smooth - r_dep)
-        term_f, trunc_f = full(terminated, bool), full(truncated, bool)
+
         self.done[idx] = terminated | truncated
         info = StepInfo(
-            s=self.s.copy(), lap=np.floor(np.maximum(self.progress, 0.0) / self.length).astype(np.int64),
+            s=self.s.copy(), lap=(np.maximum(self.progress, 0.0) // self.length).astype(np.int64),
             progress=self.progress.copy(), e_y=self.e_y.copy(), e_psi=self.e_psi.copy(),
-            rho=full(rho), alpha=full(alpha), beta=full(beta), v=full(v), omega=full(om),
-            v_cmd=full(cmd[:, 0]), omega_cmd=full(cmd[:, 1]), v_limit=full(v_lim, bool),
-            omega_limit=full(w_lim, bool), accel_limit=full(hits.accel, bool),
-            wheel_limit=full(hits.wheel, bool), off_road=full(off_road, bool),
-            in_lane=np.abs(self.e_y) <= self.half_lane, lines_seen=full(lines, np.int64), t=self.t.copy(),
+            rho=full(f[:, _RHO]), alpha=full(f[:, _ALPHA]), beta=full(f[:, _BETA]), v=full(f[:, _V]),
+            omega=full(f[:, _OMEGA]), v_cmd=full(cmd[:, 0]), omega_cmd=full(cmd[:, 1]),
+            v_limit=full(lim[:, 0], bool), omega_limit=full(lim[:, 1], bool),
+            accel_limit=full(hits.accel, bool), wheel_limit=full(hits.wheel, bool),
+            off_road=full(b[:, _OFF], bool), in_lane=np.abs(self.e_y) <= self.half_lane,
+            lines_seen=full(lines, np.int64), t=self.t.copy(),
             reward_terms={k_: full(v_) for k_, v_ in terms.items()})
-        return self.obs, reward, term_f, trunc_f, info
+        return self.obs, full(f[:, _REWARD]), full(terminated, bool), full(truncated, bool), info
 
     # ------------------------------------------------------------------ observe
     def _observe(self, idx: NDArray | None = None) -> None:
@@ -315,3 +319,62 @@ class BatchSim:
     def lap_time_estimate(self) -> float:
         """Lap time at the target speed [s] (for time limits and progress bars)."""
         return self.length / self.cfg.target_speed if self.cfg.target_speed > 0 else math.inf
+
+
+# columns of the float / bool outputs of _post_kernel
+(_REWARD, _R_PROG, _R_LAT, _R_HEAD, _R_SMOOTH, _R_DEP, _E_PSI, _RHO, _ALPHA, _BETA, _V, _OMEGA) = range(12)
+_NF = 12
+_TERM, _TRUNC, _OFF, _IN_LANE = range(4)
+_NB = 4
+
+
+@njit(cache=True, nogil=True)
+def _clip_kernel(a, low, high, tol, cmd, lim):  # pragma: no cover - compiled
+    """Clip (v, omega) commands to the action box; flag commands at or beyond a bound."""
+    for i in range(a.shape[0]):
+        v, w = a[i, 0], a[i, 1]
+        lim[i, 0] = v <= low[0] + tol[0] or v >= high[0] - tol[0]
+        lim[i, 1] = abs(w) >= high[1] - tol[1]
+        cmd[i, 0] = min(max(v, low[0]), high[0])
+        cmd[i, 1] = min(max(w, low[1]), high[1])
+
+
+@njit(cache=True, nogil=True)
+def _post_kernel(pose, wheels, s_old, s_new, e_y, href, cmd, prev_cmd, targets, progress, t, road_left,
+                 road_right, inv_ds, length, half_lane, dt, v_t, omega_max, tread, goal, max_time,
+                 w_prog, w_lat, w_head, w_smooth, w_dep, f, b):  # pragma: no cover - compiled
+    """Progress, reward terms, termination and diagnostics per row (formulas in the envs docs).
+
+    ``progress`` and ``t`` are updated in place; outputs go to ``f`` (floats) and ``b`` (bools).
+    """
+    m = road_left.shape[0]
+    two_pi = 2.0 * math.pi
+    for i in range(pose.shape[0]):
+        ds = (s_new[i] - s_old[i] + 0.5 * length) % length - 0.5 * length
+        progress[i] += ds
+        t[i] += dt
+        e_psi = (pose[i, 2] - href[i] + math.pi) % two_pi - math.pi
+        k = int(s_new[i] * inv_ds) % m
+        ey = e_y[i]
+        off = ey > road_left[k] or -ey > road_right[k]
+        r_prog = w_prog * ds / (v_t * dt)
+        r_lat = w_lat * (ey / half_lane) ** 2
+        r_head = w_head * (e_psi / 0.5) ** 2
+        r_smooth = w_smooth * abs(cmd[i, 1] - prev_cmd[i, 1]) / omega_max
+        r_dep = w_dep if off else 0.0
+        f[i, 0] = r_prog - r_lat - r_head - r_smooth - r_dep
+        f[i, 1], f[i, 2], f[i, 3], f[i, 4], f[i, 5] = r_prog, -r_lat, -r_head, -r_smooth, -r_dep
+        f[i, 6] = e_psi
+        ax, ay = targets[i, 0, 0], targets[i, 0, 1]
+        bx, by = targets[i, 1, 0], targets[i, 1, 1]
+        alpha = math.atan2(ay, ax)
+        phi_t = math.atan2(by - ay, bx - ax)
+        f[i, 7] = math.hypot(ax, ay)
+        f[i, 8] = alpha
+        f[i, 9] = (alpha - phi_t + math.pi) % two_pi - math.pi
+        f[i, 10] = 0.5 * (wheels[i, 0] + wheels[i, 1])
+        f[i, 11] = (wheels[i, 1] - wheels[i, 0]) / tread
+        b[i, 0] = off
+        b[i, 1] = (not off) and (progress[i] >= goal or t[i] >= max_time - 1e-9)
+        b[i, 2] = off
+        b[i, 3] = abs(ey) <= half_lane

@@ -1,0 +1,225 @@
+"""Trained stable-baselines3 models (PPO, SAC, TD3) as ``agents`` policies.
+
+>>> import agents
+>>> pol = agents.make("ppo")                                  # the shipped model (agents/models/ppo_lanenav.zip)
+>>> pol = agents.make("ppo:runs/ppo1/best_model.zip")         # a model of `lanenav train`
+>>> actions = pol.act(obs)                                    # (N, 11) -> (N, 2): (v [m/s], omega [rad/s])
+
+A saved model ``X.zip`` comes with ``X.json`` (metadata: algorithm, observation layout, action scaling,
+the training config and hyperparameters) and, for PPO, ``X_vecnormalize.pkl`` (the observation
+normalisation statistics). Checkpoints ``checkpoints/<algo>_<N>_steps.zip`` of a run use
+``<algo>_vecnormalize_<N>_steps.pkl`` and the run's ``model_meta.json``. The policy is deterministic
+(the mean action), batched, and maps the network's ``[-1, 1]^2`` output to the physical bounds the model
+was trained with (see :func:`agents.sb3_vec_env.unit_to_physical`), using each row's target speed v_t
+from the observation.
+
+Errors: a missing model or statistics file raises ``FileNotFoundError``; an unknown algorithm, a model of
+another algorithm than requested, or a model trained for another observation layout raise
+``ConfigError`` naming the file and what was expected. torch and stable-baselines3 are imported when a
+model is loaded, not when this module is imported.
+"""
+
+from __future__ import annotations
+
+import json
+import pickle
+import re
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+from numpy.typing import ArrayLike, NDArray
+
+import agents
+from agents.base import ACT_SIZE, OBS_NAMES, OBS_SIZE, OBS_VT, as_obs_batch, unknown_parameter
+from agents.sb3_vec_env import unit_to_physical
+from lanenav_gym.errors import ConfigError
+
+ALGOS = ("ppo", "sac", "td3")
+#: metadata format written by agents.train and checked here
+META_FORMAT = "lanenav-sb3/1"
+MODELS_DIR = Path(__file__).resolve().parent / "models"
+#: the shipped model per algorithm (``agents.make("ppo")`` without a path)
+SHIPPED = {"ppo": MODELS_DIR / "ppo_lanenav.zip"}
+_CKPT = re.compile(r"^(?P<prefix>.+)_(?P<steps>\d+)_steps$")
+
+
+def algo_class(algo: str):
+    """The stable-baselines3 class of ``algo`` (``"ppo"``, ``"sac"``, ``"td3"``)."""
+    key = str(algo).strip().lower()
+    if key not in ALGOS:
+        raise ConfigError(f"unknown RL algorithm {algo!r}; allowed: {', '.join(ALGOS)}")
+    import stable_baselines3 as sb3
+
+    return {"ppo": sb3.PPO, "sac": sb3.SAC, "td3": sb3.TD3}[key]
+
+
+def companion_paths(model_path: str | Path) -> tuple[Path, Path, list[Path]]:
+    """``(zip, vecnormalize pkl, metadata candidates)`` for a model path (with or without ``.zip``)."""
+    p = Path(model_path)
+    if p.suffix != ".zip":
+        p = p.with_name(p.name + ".zip")
+    stem = p.stem
+    m = _CKPT.match(stem)
+    if m:  # CheckpointCallback naming: <prefix>_<N>_steps.zip + <prefix>_vecnormalize_<N>_steps.pkl
+        pkl = p.with_name(f"{m['prefix']}_vecnormalize_{m['steps']}_steps.pkl")
+    else:
+        pkl = p.with_name(f"{stem}_vecnormalize.pkl")
+    metas = [p.with_suffix(".json"), p.parent / "model_meta.json", p.parent.parent / "model_meta.json"]
+    return p, pkl, metas
+
+
+def read_metadata(model_path: str | Path) -> tuple[dict[str, Any], Path]:
+    """The metadata dict of a model and the file it came from (FileNotFoundError if none)."""
+    zip_path, _, metas = companion_paths(model_path)
+    for m in metas:
+        if m.is_file():
+            try:
+                data = json.loads(m.read_text())
+            except json.JSONDecodeError as exc:
+                raise ConfigError(f"model metadata {m} is not valid JSON: {exc}") from None
+            if not isinstance(data, dict) or data.get("format") != META_FORMAT:
+                raise ConfigError(f"{m} is not lanenav model metadata (expected format {META_FORMAT!r}, "
+                                  f"got {data.get('format') if isinstance(data, dict) else type(data).__name__!r})")
+            return data, m
+    raise FileNotFoundError(f"no metadata for model {zip_path}: expected {metas[0]} (or model_meta.json in "
+                            f"its folder), written by `lanenav train` beside each model")
+
+
+def check_layout(meta: dict[str, Any], where: str | Path) -> None:
+    """Raise ConfigError unless the metadata's observation layout is this lanenav's (11-vector)."""
+    obs = meta.get("observation", {})
+    kind, names, size = obs.get("kind"), obs.get("names"), obs.get("size")
+    if kind != "vector" or size != OBS_SIZE or list(names or []) != list(OBS_NAMES):
+        raise ConfigError(
+            f"model {where} was trained for observation layout kind={kind!r}, size={size!r}, names={names!r}; "
+            f"this lanenav policy interface takes kind='vector', size={OBS_SIZE}, names={list(OBS_NAMES)} "
+            f"(retrain with `lanenav train`)")
+
+
+class SB3Policy:
+    """A trained SB3 model as a deterministic batched policy (same interface as the controllers).
+
+    Attributes: ``name`` (the algorithm), ``path`` (the model zip), ``metadata`` (dict), ``model`` (the SB3
+    model), ``obs_normalizer`` (VecNormalize statistics or None).
+    """
+
+    def __init__(self, model: Any, metadata: dict[str, Any], path: Path, obs_normalizer: Any = None,
+                 dt: float | None = None) -> None:
+        self.model = model
+        self.metadata = metadata
+        self.path = Path(path)
+        self.name = str(metadata["algo"])
+        self.obs_normalizer = obs_normalizer
+        act = metadata["action"]
+        self.v_min = float(act["v_min"])
+        self.v_max_offset = float(act["v_max_offset"])
+        self.omega_max = float(act["omega_max"])
+        self.dt = float(dt) if dt is not None else float(metadata.get("dt", 0.02))
+
+    def __repr__(self) -> str:
+        return f"SB3Policy(algo={self.name!r}, path={str(self.path)!r})"
+
+    def normalize(self, obs: NDArray) -> NDArray[np.float32]:
+        """Observations as the network sees them (VecNormalize statistics applied, float32)."""
+        o = np.asarray(obs, dtype=np.float32)
+        if self.obs_normalizer is not None:
+            o = np.asarray(self.obs_normalizer.normalize_obs(o), dtype=np.float32)
+        return o
+
+    def unit_actions(self, obs: ArrayLike, deterministic: bool = True) -> NDArray[np.float32]:
+        """The network's actions in [-1, 1]^2 for an (N, 11) batch."""
+        o, _ = as_obs_batch(obs)
+        a, _ = self.model.predict(self.normalize(o), deterministic=deterministic)
+        return np.asarray(a, dtype=np.float32).reshape(-1, ACT_SIZE)
+
+    def act(self, obs: ArrayLike, deterministic: bool = True) -> NDArray[np.float64]:
+        """Actions ``(v [m/s], omega [rad/s])`` for ``obs`` (11,) -> (2,) or (N, 11) -> (N, 2)."""
+        o, single = as_obs_batch(obs)
+        bad = ~np.isfinite(o).all(axis=1)
+        o_safe = np.where(bad[:, None], 0.0, o)
+        a, _ = self.model.predict(self.normalize(o_safe), deterministic=deterministic)
+        u = unit_to_physical(np.asarray(a).reshape(-1, ACT_SIZE), o[:, OBS_VT], self.v_min,
+                             self.v_max_offset, self.omega_max)
+        u[bad] = np.nan  # NaN in, NaN out (as the controllers)
+        return u[0] if single else u
+
+    __call__ = act
+
+    def reset(self, mask: ArrayLike | None = None) -> None:
+        """No internal state (MLP policies): a no-op."""
+        return None
+
+    def predict(self, observation: ArrayLike, state: Any = None, episode_start: ArrayLike | None = None,
+                deterministic: bool = True) -> tuple[NDArray[np.float64], Any]:
+        """SB3 ``predict``: ``(physical actions, state)``; ``deterministic=False`` samples the policy."""
+        if isinstance(observation, tuple) and len(observation) == 2:
+            raise TypeError("predict() got a 2-tuple: pass the observation only, not (obs, info) from env.reset()")
+        return self.act(observation, deterministic=deterministic), state
+
+
+def load_policy(path: str | Path | None = None, *, algo: str = "ppo", dt: float | None = None,
+                threads: int | None = None, **kwargs: Any) -> SB3Policy:
+    """Load a model saved by ``lanenav train`` as a policy.
+
+    Args:
+        path: the model zip (``.zip`` optional); None = the shipped model of ``algo``.
+        algo: ``"ppo"``, ``"sac"`` or ``"td3"``; must match the model.
+        dt: control period [s] of the simulation it will drive (accepted for the CLI; a value that differs
+            from the training period is allowed but noted in ``policy.metadata["dt_mismatch"]``).
+        threads: if given, ``torch.set_num_threads(threads)``.
+    """
+    if kwargs:
+        bad = next(iter(kwargs))
+        raise unknown_parameter(f"option for RL agent {algo!r}:", bad, ["path", "dt", "threads"])
+    algo = str(algo).strip().lower()
+    cls = algo_class(algo)  # validates algo
+    if path is None:
+        if algo not in SHIPPED:
+            raise ConfigError(f"no shipped {algo} model; pass a path: agents.make('{algo}:runs/x/best_model.zip')")
+        path = SHIPPED[algo]
+    zip_path, pkl_path, _ = companion_paths(path)
+    if zip_path.is_dir():
+        raise IsADirectoryError(f"{zip_path} is a folder; pass the model zip, e.g. {zip_path / 'best_model.zip'}")
+    if not zip_path.is_file():
+        hint = " (the shipped model: train it with the command in docs/rl.md)" if path in SHIPPED.values() else ""
+        raise FileNotFoundError(f"model file {zip_path} does not exist{hint}")
+    meta, meta_path = read_metadata(zip_path)
+    if meta.get("algo") != algo:
+        raise ConfigError(f"model {zip_path} is a {meta.get('algo')!r} model, not {algo!r}; "
+                          f"use '{meta.get('algo')}:{zip_path}'")
+    check_layout(meta, zip_path)
+    if threads is not None:
+        import torch
+
+        torch.set_num_threads(int(threads))
+    model = cls.load(str(zip_path), device="cpu")
+    shape = getattr(model.observation_space, "shape", None)
+    if shape != (OBS_SIZE,):
+        raise ConfigError(f"model {zip_path} expects observations of shape {shape}, this lanenav's layout "
+                          f"has shape ({OBS_SIZE},)")
+    normalizer = None
+    if meta.get("vecnormalize", False):
+        if not pkl_path.is_file():
+            raise FileNotFoundError(f"model {zip_path} was trained with VecNormalize but its statistics file "
+                                    f"{pkl_path} does not exist")
+        with pkl_path.open("rb") as fh:
+            normalizer = pickle.load(fh)
+        normalizer.training = False
+    meta = dict(meta, metadata_file=str(meta_path))
+    if dt is not None and abs(float(dt) - float(meta.get("dt", dt))) > 1e-12:
+        meta["dt_mismatch"] = {"trained": meta.get("dt"), "used": float(dt)}
+    return SB3Policy(model, meta, zip_path, normalizer, dt)
+
+
+def _factory(algo: str):
+    def make(path: str | Path | None = None, **kwargs: Any) -> SB3Policy:
+        return load_policy(path, algo=algo, **kwargs)
+
+    make.__name__ = f"make_{algo}"
+    make.__doc__ = f"Load a {algo.upper()} model (path=None: the shipped one) as a policy."
+    return make
+
+
+for _algo in ALGOS:
+    agents.register(_algo, _factory(_algo), overwrite=True)

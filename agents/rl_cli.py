@@ -1,0 +1,361 @@
+"""``lanenav train`` and ``lanenav compare`` (loaded by ``lanenav_gym.cli``; heavy imports inside functions).
+
+::
+
+    lanenav train --algo ppo --mode preset --speed 2.0 --timesteps 300000 --out runs/ppo1
+    lanenav train --resume runs/ppo1 [--timesteps 500000]
+    lanenav train --benchmark --timesteps 16384                 # SB3 PPO env steps/s on LaneNav
+    lanenav compare --controllers thesis huang2009 pure-pursuit ppo:runs/ppo1/best_model.zip \\
+        --speeds 1.5 2.0 --tracks ai-formula Suzuka --seeds 1 --out runs/cmp
+
+``compare`` runs every controller x speed x track x seed lap in a process pool (``--workers``, default 2),
+writes ``results.csv`` (one row per lap, every lap metric), ``results.md`` (thesis-style tables per track
+and speed: mean over seeds), ``traj_<track>_<speed>.png`` (trajectories overlaid) and
+``bar_<metric>_<track>.png`` (metric bars per controller and speed).
+"""
+
+from __future__ import annotations
+
+import argparse
+import csv
+import json
+import math
+import os
+from pathlib import Path
+from typing import Any, Sequence
+
+#: the thesis's comparison-table columns (tables 5.2-5.5) plus completion and departures
+TABLE_COLUMNS = (
+    ("laps done", "lap_completed"), ("time s", "completion_time_s"), ("mean v", "mean_speed_mps"),
+    ("mean |omega|", "mean_abs_yaw_rate_radps"), ("MAE lat m", "mae_lateral_m"), ("max lat m", "max_abs_lateral_m"),
+    ("MAE head rad", "mae_heading_rad"), ("RMSE v", "speed_std_mps"), ("v dev %", "speed_deviation_pct"),
+    ("accum. heading rad", "accumulated_heading_rad"), ("lane dep.", "lane_departures"),
+)
+BAR_METRICS = ("mae_lateral_m", "mae_heading_rad", "completion_time_s", "speed_std_mps")
+
+
+# ---------------------------------------------------------------------------------------------- register
+def register(sub) -> None:
+    """Add the ``train`` and ``compare`` subcommands."""
+    from lanenav_gym.cli import positive_float
+
+    p = sub.add_parser("train", help="train a stable-baselines3 agent (PPO/SAC/TD3) on LaneNav",
+                       description="Train PPO/SAC/TD3 on randomised procedural tracks (TUM circuits held out); "
+                                   "checkpoints, best model by evaluation laps, resume.")
+    p.add_argument("--algo", default="ppo", help="ppo, sac or td3 (default ppo)")
+    p.add_argument("--mode", choices=("preset", "vision"), default="preset")
+    p.add_argument("--speed", type=positive_float, default=2.0, help="target speed v_t [m/s] (default 2.0)")
+    p.add_argument("--speed-range", type=positive_float, nargs=2, metavar=("LOW", "HIGH"), default=None,
+                   help="train on v_t drawn in [LOW, HIGH] m/s (one policy for all speeds)")
+    p.add_argument("--timesteps", type=int, default=None, help="total env steps (default 300000)")
+    p.add_argument("--out", default=None, help="run folder (checkpoints, best/final model, logs)")
+    p.add_argument("--resume", default=None, metavar="DIR", help="continue the run in DIR from its last checkpoint")
+    p.add_argument("--seed", type=int, default=0)
+    p.add_argument("--n-envs", type=int, default=None, help="robots stepped together (default 8 PPO, 2 SAC/TD3)")
+    p.add_argument("--n-groups", type=int, default=None, help="batched simulators (tracks at a time; default 4)")
+    p.add_argument("--threads", type=int, default=1, help="torch threads (default 1: the cores are shared)")
+    p.add_argument("--tracks", nargs="+", default=None,
+                   help="training track pool (default random:1 ... random:16)")
+    p.add_argument("--eval-track", default="ai-formula", help="evaluation laps for the best model (default ai-formula)")
+    p.add_argument("--eval-speeds", type=positive_float, nargs="+", default=None,
+                   help="v_t of the evaluation laps (default --speed, or the ends of --speed-range)")
+    p.add_argument("--eval-freq", type=int, default=None, help="env steps between evaluations (default 50000)")
+    p.add_argument("--checkpoint-freq", type=int, default=None, help="env steps between checkpoints (default 50000)")
+    p.add_argument("--episode-time", type=positive_float, default=None, help="training episode limit [s] (default 30)")
+    p.add_argument("--hp", action="append", default=[], metavar="KEY=VALUE",
+                   help="SB3 hyperparameter override, e.g. --hp learning_rate=1e-4 --hp n_steps=512")
+    p.add_argument("--export", default=None, metavar="ZIP",
+                   help="copy the best model (+ statistics, metadata) here at the end, e.g. agents/models/ppo_lanenav.zip")
+    p.add_argument("--no-progress", action="store_true", help="no progress bar")
+    p.add_argument("--benchmark", action="store_true",
+                   help="only measure training throughput (env steps/s) for --timesteps steps (default 16384)")
+    p.set_defaults(func=run_train)
+
+    c = sub.add_parser("compare", help="controllers x speeds x tracks x seeds laps: tables and figures",
+                       description="Run every controller on every track and speed (laps in parallel) and write "
+                                   "thesis-style Markdown/CSV tables of the lap metrics and figures.")
+    c.add_argument("--controllers", nargs="+", default=["thesis", "huang2009", "pure-pursuit", "ppo"],
+                   help="controller names (agents.names()) or ppo:PATH (default thesis huang2009 pure-pursuit ppo)")
+    c.add_argument("--speeds", type=positive_float, nargs="+", default=[1.5, 2.0], help="target speeds [m/s]")
+    c.add_argument("--tracks", nargs="+", default=["ai-formula"], help="track names or CSV paths")
+    c.add_argument("--seeds", type=int, default=1, help="seeds 0..N-1 per lap (they differ only with randomised "
+                                                        "starts or noise, see --set)")
+    c.add_argument("--mode", choices=("preset", "vision"), default="preset")
+    c.add_argument("--perception", choices=("net", "classical", "oracle"), default="net")
+    c.add_argument("--laps", type=int, default=1)
+    c.add_argument("--set", action="append", default=[], metavar="KEY=VALUE",
+                   help="extra SimConfig option, e.g. --set start_offset_m=0.5")
+    c.add_argument("--workers", type=int, default=2, help="parallel processes (default 2)")
+    c.add_argument("--out", required=True, help="output folder")
+    c.set_defaults(func=run_compare)
+
+
+# ---------------------------------------------------------------------------------------------- train
+def _parse_hp(items: Sequence[str]) -> dict[str, Any]:
+    from lanenav_gym.cli import UsageError
+
+    out: dict[str, Any] = {}
+    for item in items:
+        if "=" not in item:
+            raise UsageError(f"--hp expects KEY=VALUE, got {item!r}")
+        k, v = item.split("=", 1)
+        try:
+            out[k.strip()] = json.loads(v)
+        except json.JSONDecodeError:
+            out[k.strip()] = v
+    return out
+
+
+def run_train(args: argparse.Namespace) -> int:
+    from lanenav_gym.cli import UsageError
+
+    from agents.train import train
+
+    if args.benchmark:
+        from agents.train import benchmark
+
+        benchmark(timesteps=args.timesteps or 16_384, algo=args.algo, n_envs=args.n_envs, threads=args.threads,
+                  speed=args.speed, tracks=tuple(args.tracks) if args.tracks else None, seed=args.seed)
+        return 0
+    if args.resume:
+        if args.out and Path(args.out) != Path(args.resume):
+            raise UsageError("--resume DIR continues DIR; do not pass a different --out")
+        opts: dict[str, Any] = {"progress_bar": not args.no_progress}
+        if args.timesteps is not None:
+            opts["total_timesteps"] = args.timesteps
+        summary = train(out=args.resume, resume=True, export=args.export, **opts)
+    else:
+        if not args.out:
+            raise UsageError("lanenav train needs --out DIR (or --resume DIR)")
+        opts = {"progress_bar": not args.no_progress, "hyperparams": _parse_hp(args.hp)}
+        for name, key in (("speed_range", "speed_range"), ("eval_track", "eval_track"), ("n_groups", "n_groups"),
+                          ("eval_freq", "eval_freq"), ("checkpoint_freq", "checkpoint_freq"),
+                          ("episode_time", "episode_time_s")):
+            val = getattr(args, name)
+            if val is not None:
+                opts[key] = tuple(val) if isinstance(val, list) else val
+        if args.tracks:
+            opts["train_tracks"] = tuple(args.tracks)
+        if args.eval_speeds:
+            opts["eval_speeds"] = tuple(args.eval_speeds)
+        summary = train(algo=args.algo, mode=args.mode, speed=args.speed,
+                        timesteps=args.timesteps if args.timesteps is not None else 300_000, out=args.out,
+                        seed=args.seed, n_envs=args.n_envs, threads=args.threads, export=args.export, **opts)
+    best = summary["best_mean_reward"]
+    print(f"trained {summary['algo']} {summary['start_steps']} -> {summary['num_timesteps']} steps in "
+          f"{summary['wall_time_s']:.0f} s ({summary['steps_per_s']:,.0f} steps/s); best eval return "
+          f"{'-' if best is None else f'{best:.1f}'}; best model {summary['best_model']}"
+          + (f"; exported {summary['exported']}" if "exported" in summary else ""))
+    return 0
+
+
+# ---------------------------------------------------------------------------------------------- compare
+def _init_worker() -> None:
+    os.environ.setdefault("OMP_NUM_THREADS", "1")
+    try:
+        import torch
+
+        torch.set_num_threads(1)
+    except ImportError:  # pragma: no cover
+        pass
+
+
+_TRACKS: dict[str, Any] = {}
+
+
+def _track(name: str):
+    if name not in _TRACKS:
+        from lanenav_gym import tracks
+
+        _TRACKS[name] = tracks.load(name)
+    return _TRACKS[name]
+
+
+_POLICIES: dict[tuple[str, float], Any] = {}
+
+
+def _policy(name: str, dt: float):
+    key = (name, dt)
+    if key not in _POLICIES:
+        import agents
+
+        _POLICIES[key] = agents.make(name, dt=dt)
+    return _POLICIES[key]
+
+
+def run_lap(task: dict[str, Any]) -> dict[str, Any]:
+    """One compare task: ``{controller, speed, track, seed, cfg (SimConfig dict without track), trace}``.
+
+    Returns the lap metrics plus the task keys, and a downsampled (x, y) trace if asked.
+    """
+    from lanenav_gym.sim import SimConfig
+    from lanenav_gym.sim.rollout import run_episodes
+
+    _init_worker()
+    data = dict(task["cfg"], track=_track(task["track"]), target_speed=task["speed"])
+    cfg = SimConfig.from_dict(data)
+    policy = _policy(task["controller"], cfg.dt)
+    roll = run_episodes(policy, cfg, num=1, seed=task["seed"], record=bool(task.get("trace")))
+    row = {"controller": task["controller"], "speed": task["speed"], "track": task["track"], "seed": task["seed"]}
+    row.update(roll.metrics[0])
+    if roll.traces:
+        tr = roll.traces[0]
+        k = max(1, len(tr["x"]) // 4000)
+        row["_trace"] = {"x": tr["x"][::k].tolist(), "y": tr["y"][::k].tolist()}
+    row["wall_time_s"] = roll.wall_time_s
+    return row
+
+
+def compare(controllers: Sequence[str], speeds: Sequence[float], tracks: Sequence[str], seeds: int = 1,
+            out: str | Path = "runs/cmp", mode: str = "preset", perception: str = "net", laps: int = 1,
+            sets: dict[str, Any] | None = None, workers: int = 2, verbose: bool = True) -> list[dict[str, Any]]:
+    """Run every controller x speed x track x seed lap (``workers`` processes) and write tables and figures.
+
+    Returns one row per lap (the lap metrics with controller, speed, track, seed).
+    """
+    from concurrent.futures import ProcessPoolExecutor, as_completed
+
+    import agents
+    from lanenav_gym.errors import ConfigError
+    from lanenav_gym.sim import SimConfig
+
+    if not controllers or not speeds or not tracks:
+        raise ConfigError("compare needs at least one controller, speed and track")
+    if not isinstance(seeds, int) or seeds < 1:
+        raise ConfigError(f"--seeds must be an integer >= 1 (the number of seeds), got {seeds!r}")
+    if not isinstance(workers, int) or workers < 1:
+        raise ConfigError(f"--workers must be an integer >= 1, got {workers!r}")
+    base = {"mode": mode, "perception": perception, "laps": laps, **(sets or {})}
+    for t in tracks:  # fail fast: bad track / controller / option names before any process starts
+        _track(t)
+    for v in speeds:
+        SimConfig.from_dict(dict(base, track=_track(tracks[0]), target_speed=v))
+    for c in controllers:
+        agents.make(c, dt=SimConfig.from_dict(dict(base, track=_track(tracks[0]))).dt)
+    tasks = [{"controller": c, "speed": float(v), "track": t, "seed": s, "cfg": base, "trace": s == 0}
+             for t in tracks for v in speeds for c in controllers for s in range(seeds)]
+    tasks.sort(key=lambda x: -_track(x["track"]).length / x["speed"])  # longest laps first
+    rows: list[dict[str, Any]] = []
+    progress = None
+    if verbose:
+        from tqdm import tqdm
+
+        progress = tqdm(total=len(tasks), desc="laps", unit="lap")
+    if workers == 1:
+        for task in tasks:
+            rows.append(run_lap(task))
+            if progress is not None:
+                progress.update()
+    else:
+        with ProcessPoolExecutor(max_workers=workers, initializer=_init_worker) as pool:
+            futs = [pool.submit(run_lap, task) for task in tasks]
+            for f in as_completed(futs):
+                rows.append(f.result())
+                if progress is not None:
+                    progress.update()
+    if progress is not None:
+        progress.close()
+    order = {(c, float(v), t, s): i for i, (t, v, c, s) in enumerate(
+        (t, v, c, s) for t in tracks for v in speeds for c in controllers for s in range(seeds))}
+    rows.sort(key=lambda r: order[(r["controller"], r["speed"], r["track"], r["seed"])])
+    write_outputs(rows, Path(out), controllers, speeds, tracks)
+    return rows
+
+
+def _flat(row: dict[str, Any]) -> dict[str, Any]:
+    out: dict[str, Any] = {}
+    for k, v in row.items():
+        if k.startswith("_"):
+            continue
+        if isinstance(v, dict):
+            for kk, vv in v.items():
+                out[f"{k}.{kk}"] = vv
+        else:
+            out[k] = v
+    return out
+
+
+def _fmt(v: Any) -> str:
+    if v is None or (isinstance(v, float) and not math.isfinite(v)):
+        return "-"
+    if isinstance(v, bool):
+        return "yes" if v else "no"
+    if isinstance(v, int):
+        return str(v)
+    return f"{v:.3g}" if abs(v) < 100 else f"{v:.1f}"
+
+
+def _mean(vals: list[Any]) -> float | None:
+    vs = [float(v) for v in vals if v is not None and not (isinstance(v, float) and math.isnan(v))]
+    return sum(vs) / len(vs) if vs else None
+
+
+def markdown_tables(rows: list[dict[str, Any]], controllers: Sequence[str], speeds: Sequence[float],
+                    tracks: Sequence[str]) -> str:
+    """Thesis-style tables: one per track and speed, a row per controller, means over seeds."""
+    lines = ["# Controller comparison", "",
+             "Means over seeds; `laps done` = completed/total; time, MAE etc. over the driven part "
+             "(a lap that was not completed has no time).", ""]
+    for t in tracks:
+        for v in speeds:
+            lines += [f"## {t}, v_t = {v:g} m/s", "",
+                      "| controller | " + " | ".join(h for h, _ in TABLE_COLUMNS) + " |",
+                      "|---|" + "---:|" * len(TABLE_COLUMNS)]
+            for c in controllers:
+                sel = [r for r in rows if r["controller"] == c and r["track"] == t and r["speed"] == float(v)]
+                if not sel:
+                    continue
+                cells = []
+                for _, key in TABLE_COLUMNS:
+                    if key == "lap_completed":
+                        cells.append(f"{sum(bool(r[key]) for r in sel)}/{len(sel)}")
+                    else:
+                        cells.append(_fmt(_mean([r.get(key) for r in sel])))
+                lines.append(f"| {c} | " + " | ".join(cells) + " |")
+            lines.append("")
+    return "\n".join(lines)
+
+
+def write_outputs(rows: list[dict[str, Any]], out: Path, controllers: Sequence[str], speeds: Sequence[float],
+                  tracks: Sequence[str]) -> None:
+    """results.csv, results.md, trajectory and bar figures."""
+    from lanenav_gym.plots import bar_figure, trajectory_figure
+
+    out.mkdir(parents=True, exist_ok=True)
+    flat = [_flat(r) for r in rows]
+    keys: list[str] = []
+    for r in flat:
+        keys += [k for k in r if k not in keys]
+    with (out / "results.csv").open("w", newline="") as fh:
+        w = csv.DictWriter(fh, fieldnames=keys)
+        w.writeheader()
+        for r in flat:
+            w.writerow({k: ("" if r.get(k) is None else r.get(k)) for k in keys})
+    md = markdown_tables(rows, controllers, speeds, tracks)
+    (out / "results.md").write_text(md + "\n")
+    for t in tracks:
+        track = _track(t)
+        safe = "".join(ch if ch.isalnum() or ch in "-_." else "_" for ch in t)
+        for v in speeds:
+            traces = {r["controller"]: r["_trace"] for r in rows
+                      if r["track"] == t and r["speed"] == float(v) and "_trace" in r}
+            if traces:
+                trajectory_figure(track, traces, out / f"traj_{safe}_{v:g}.png", title=f"{t}, v_t = {v:g} m/s")
+        sel = [r for r in rows if r["track"] == t]
+        for m in BAR_METRICS:
+            if any(r.get(m) is not None for r in sel):
+                bar_figure([{k: r.get(k) for k in ("controller", "speed", m)} for r in sel], m,
+                           out / f"bar_{m}_{safe}.png", group="controller", by="speed")
+    print(md)
+    print(f"wrote {out}/results.md, results.csv and figures")
+
+
+def run_compare(args: argparse.Namespace) -> int:
+    from lanenav_gym.cli import UsageError
+    from lanenav_gym.commands.common import parse_sets
+
+    if args.laps < 1:
+        raise UsageError(f"--laps must be >= 1, got {args.laps}")
+    compare(args.controllers, args.speeds, args.tracks, seeds=args.seeds, out=args.out, mode=args.mode,
+            perception=args.perception, laps=args.laps, sets=parse_sets(args.set), workers=args.workers)
+    return 0

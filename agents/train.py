@@ -1,0 +1,487 @@
+"""Train PPO / SAC / TD3 (stable-baselines3) on LaneNav, with checkpoints, evaluation and resume.
+
+``train(algo="ppo", mode="preset", speed=2.0, timesteps=300_000, out="runs/ppo1")`` writes into ``out``::
+
+    train_config.json                 the TrainConfig and the algorithm's hyperparameters
+    model_meta.json                   metadata of every model of the run (observation layout, action map)
+    checkpoints/<algo>_<N>_steps.zip  every ``checkpoint_freq`` steps (+ <algo>_vecnormalize_<N>_steps.pkl,
+                                      + replay buffer for SAC/TD3)
+    best_model.zip (+ _vecnormalize.pkl, .json)    best deterministic evaluation (EvalCallback)
+    final_model.zip (+ _vecnormalize.pkl, .json)   at the end
+    eval/evaluations.npz, progress.csv, log.txt, tb/ (TensorBoard, only if tensorboard is installed)
+
+Training env: :class:`agents.sb3_vec_env.LaneNavSB3VecEnv` (``n_envs`` robots in ``n_groups`` batched
+simulators) with domain randomisation: a pool of procedural tracks (``random:<seed>``), target speeds in
+``speed_range``, random start stations, start offsets / heading errors and wheel-speed noise; episodes of
+``episode_time_s``. Evaluation env: full laps of ``eval_track`` at ``eval_speeds``, no noise, fixed seed
+(the same laps the controllers are evaluated on). The TUM circuits are never used in training.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import difflib
+import importlib.util
+import json
+import math
+import re
+import shutil
+import time
+from dataclasses import dataclass, field
+from pathlib import Path
+from typing import Any, Mapping
+
+from lanenav_gym.errors import ConfigError, check_positive
+
+ALGOS = ("ppo", "sac", "td3")
+
+#: defaults per algorithm (SB3 keyword arguments); TrainConfig.hyperparams overrides them
+DEFAULT_HYPERPARAMS: dict[str, dict[str, Any]] = {
+    "ppo": {"learning_rate": 3e-4, "n_steps": 256, "batch_size": 256, "n_epochs": 10, "gamma": 0.99,
+            "gae_lambda": 0.95, "clip_range": 0.2, "ent_coef": 0.0, "vf_coef": 0.5, "max_grad_norm": 0.5,
+            "policy_kwargs": {"net_arch": [64, 64], "log_std_init": -0.5}},
+    "sac": {"learning_rate": 3e-4, "buffer_size": 200_000, "learning_starts": 2_000, "batch_size": 256,
+            "gamma": 0.99, "tau": 0.005, "train_freq": 1, "gradient_steps": 1,
+            "policy_kwargs": {"net_arch": [256, 256]}},
+    "td3": {"learning_rate": 1e-3, "buffer_size": 200_000, "learning_starts": 2_000, "batch_size": 256,
+            "gamma": 0.99, "tau": 0.005, "train_freq": 1, "gradient_steps": 1, "action_noise_sigma": 0.1,
+            "policy_kwargs": {"net_arch": [400, 300]}},
+}
+
+DEFAULT_TRAIN_TRACKS = tuple(f"random:{i}" for i in range(1, 17))
+
+
+@dataclass(frozen=True, kw_only=True)
+class TrainConfig:
+    """Everything that defines a training run (SI units; steps are env steps summed over envs).
+
+    Attributes:
+        algo: ``"ppo"``, ``"sac"`` or ``"td3"``.
+        mode: ``"preset"`` or ``"vision"`` (vector observations from the camera pipeline).
+        speed: target speed v_t [m/s] (when ``speed_range`` is None).
+        speed_range: ``(low, high)`` v_t drawn per group and episode block [m/s], or None.
+        timesteps: total env steps.
+        n_envs: robots stepped together; n_groups: batched simulators they are split into.
+        seed: seed of the model, the envs and the randomisation.
+        threads: torch intra-op threads (1: the cores are shared).
+        train_tracks: track pool (names, ``random:<seed>``); eval_track: full laps for evaluation.
+        eval_speeds: v_t of the evaluation laps [m/s]; default ``(speed,)`` or the ends of speed_range.
+        episode_time_s: training episode time limit [s]; switch_every_s: a group's track/speed block [s].
+        start_offset_m, start_heading_rad, wheel_noise_std_mps: start and actuator randomisation.
+        eval_freq, checkpoint_freq: in env steps. n_eval_episodes: default one lap per eval speed.
+        hyperparams: SB3 keyword overrides (e.g. ``{"learning_rate": 1e-4}``).
+        progress_bar: SB3's tqdm/rich bar.
+    """
+
+    algo: str = "ppo"
+    mode: str = "preset"
+    speed: float = 2.0
+    speed_range: tuple[float, float] | None = None
+    timesteps: int = 300_000
+    n_envs: int | None = None
+    n_groups: int | None = None
+    seed: int = 0
+    threads: int = 1
+    train_tracks: tuple[str, ...] = DEFAULT_TRAIN_TRACKS
+    eval_track: str = "ai-formula"
+    eval_speeds: tuple[float, ...] | None = None
+    episode_time_s: float = 30.0
+    switch_every_s: float | None = 60.0
+    start_offset_m: float = 0.5
+    start_heading_rad: float = 0.2
+    wheel_noise_std_mps: float = 0.02
+    eval_freq: int = 50_000
+    checkpoint_freq: int = 50_000
+    n_eval_episodes: int | None = None
+    hyperparams: Mapping[str, Any] = field(default_factory=dict)
+    progress_bar: bool = True
+
+    def __post_init__(self) -> None:
+        algo = str(self.algo).strip().lower()
+        if algo not in ALGOS:
+            close = difflib.get_close_matches(algo, ALGOS, n=1)
+            hint = f" (did you mean {close[0]!r}?)" if close else ""
+            raise ConfigError(f"unknown algo {self.algo!r}{hint}; allowed: {', '.join(ALGOS)}")
+        object.__setattr__(self, "algo", algo)
+        if self.mode not in ("preset", "vision"):
+            raise ConfigError(f"mode must be 'preset' or 'vision', got {self.mode!r}")
+        check_positive("speed", self.speed)
+        if self.speed_range is not None:
+            try:
+                lo, hi = (float(x) for x in self.speed_range)
+            except (TypeError, ValueError):
+                raise ConfigError(f"speed_range must be (low, high) [m/s], got {self.speed_range!r}") from None
+            if not (math.isfinite(lo) and math.isfinite(hi) and 0 < lo <= hi):
+                raise ConfigError(f"speed_range must satisfy 0 < low <= high [m/s], got {self.speed_range!r}")
+            object.__setattr__(self, "speed_range", (lo, hi))
+        for name in ("timesteps", "eval_freq", "checkpoint_freq", "threads"):
+            v = getattr(self, name)
+            if not isinstance(v, int) or isinstance(v, bool) or v < 1:
+                raise ConfigError(f"{name} must be an integer >= 1, got {v!r}")
+        if self.n_envs is None:
+            object.__setattr__(self, "n_envs", 8 if algo == "ppo" else 2)
+        if not isinstance(self.n_envs, int) or isinstance(self.n_envs, bool) or self.n_envs < 1:
+            raise ConfigError(f"n_envs must be an integer >= 1, got {self.n_envs!r}")
+        if self.n_groups is not None and (not isinstance(self.n_groups, int) or not 1 <= self.n_groups <= self.n_envs):
+            raise ConfigError(f"n_groups must be an integer in [1, n_envs={self.n_envs}], got {self.n_groups!r}")
+        if not isinstance(self.seed, int) or isinstance(self.seed, bool):
+            raise ConfigError(f"seed must be an integer, got {self.seed!r}")
+        if isinstance(self.train_tracks, str):
+            object.__setattr__(self, "train_tracks", (self.train_tracks,))
+        object.__setattr__(self, "train_tracks", tuple(str(t) for t in self.train_tracks))
+        if not self.train_tracks:
+            raise ConfigError("train_tracks must name at least one track")
+        if self.eval_speeds is None:
+            sp = (self.speed,) if self.speed_range is None else (self.speed_range[0], self.speed_range[1])
+            object.__setattr__(self, "eval_speeds", tuple(sorted(set(sp))))
+        object.__setattr__(self, "eval_speeds", tuple(float(v) for v in self.eval_speeds))
+        for v in self.eval_speeds:
+            check_positive("eval_speeds", v)
+        check_positive("episode_time_s", self.episode_time_s)
+        if self.switch_every_s is not None:
+            check_positive("switch_every_s", self.switch_every_s)
+        for name in ("start_offset_m", "start_heading_rad", "wheel_noise_std_mps"):
+            check_positive(name, getattr(self, name), allow_zero=True)
+        if self.n_eval_episodes is None:
+            object.__setattr__(self, "n_eval_episodes", len(self.eval_speeds))
+        if not isinstance(self.n_eval_episodes, int) or self.n_eval_episodes < 1:
+            raise ConfigError(f"n_eval_episodes must be an integer >= 1, got {self.n_eval_episodes!r}")
+        if not isinstance(self.hyperparams, Mapping):
+            raise ConfigError(f"hyperparams must be a mapping, got {type(self.hyperparams).__name__}")
+        allowed = _allowed_hyperparams(algo)
+        for k in self.hyperparams:
+            if k not in allowed:
+                close = difflib.get_close_matches(k, sorted(allowed), n=3)
+                hint = f" (did you mean {', '.join(close)}?)" if close else ""
+                raise ConfigError(f"unknown {algo} hyperparameter {k!r}{hint}; allowed: {', '.join(sorted(allowed))}")
+        object.__setattr__(self, "hyperparams", dict(self.hyperparams))
+
+    def resolved_hyperparams(self) -> dict[str, Any]:
+        """The algorithm defaults with the overrides applied."""
+        hp = json.loads(json.dumps(DEFAULT_HYPERPARAMS[self.algo]))
+        hp.update(self.hyperparams)
+        return hp
+
+    def to_dict(self) -> dict[str, Any]:
+        d = dataclasses.asdict(self)
+        d["hyperparams"] = dict(self.hyperparams)
+        return d
+
+    @classmethod
+    def from_dict(cls, data: Mapping[str, Any]) -> TrainConfig:
+        names = {f.name for f in dataclasses.fields(cls)}
+        for k in data:
+            if k not in names:
+                close = difflib.get_close_matches(k, sorted(names), n=3)
+                hint = f" (did you mean {', '.join(close)}?)" if close else ""
+                raise ConfigError(f"unknown training option {k!r}{hint}; allowed: {', '.join(sorted(names))}")
+        kw = dict(data)
+        for k in ("speed_range", "train_tracks", "eval_speeds"):
+            if kw.get(k) is not None:
+                kw[k] = tuple(kw[k])
+        return cls(**kw)
+
+
+def _allowed_hyperparams(algo: str) -> set[str]:
+    base = set(DEFAULT_HYPERPARAMS[algo])
+    extra = {"ppo": {"clip_range_vf", "normalize_advantage", "use_sde", "sde_sample_freq", "target_kl",
+                     "norm_reward", "clip_obs"},
+             "sac": {"ent_coef", "target_update_interval", "target_entropy", "use_sde", "optimize_memory_usage"},
+             "td3": {"policy_delay", "target_policy_noise", "target_noise_clip", "optimize_memory_usage"}}[algo]
+    return base | extra | {"policy_kwargs"}
+
+
+# ---------------------------------------------------------------------------------------------- envs
+def sim_config(tc: TrainConfig, *, train: bool, speed: float | None = None, track: Any = None):
+    """The SimConfig of the training (``train=True``) or evaluation envs."""
+    from lanenav_gym.robot import DiffDriveParams
+    from lanenav_gym.sim import SimConfig
+
+    if train:
+        return SimConfig(track=track if track is not None else tc.train_tracks[0], mode=tc.mode,
+                         target_speed=speed if speed is not None else tc.speed,
+                         max_time_s=tc.episode_time_s, random_start=True,
+                         start_offset_m=tc.start_offset_m, start_heading_rad=tc.start_heading_rad,
+                         robot=DiffDriveParams(wheel_noise_std_mps=tc.wheel_noise_std_mps))
+    return SimConfig(track=track if track is not None else tc.eval_track, mode=tc.mode,
+                     target_speed=speed if speed is not None else tc.eval_speeds[0], laps=1)
+
+
+def make_train_env(tc: TrainConfig):
+    """The randomised training VecEnv (not yet normalised)."""
+    from agents.sb3_vec_env import DomainRandomization, LaneNavSB3VecEnv
+
+    speed = tc.speed if tc.speed_range is None else max(tc.speed_range[1], tc.speed)
+    dr = DomainRandomization(tracks=tc.train_tracks, speed_range=tc.speed_range or (tc.speed, tc.speed),
+                             switch_every_s=tc.switch_every_s)
+    return LaneNavSB3VecEnv(sim_config(tc, train=True, speed=speed), tc.n_envs, n_groups=tc.n_groups,
+                            randomization=dr, seed=tc.seed)
+
+
+def make_eval_env(tc: TrainConfig):
+    """Full laps of the evaluation track, one env per eval speed, no randomisation, fixed seed."""
+    from agents.sb3_vec_env import LaneNavSB3VecEnv
+
+    cfgs = [sim_config(tc, train=False, speed=v) for v in tc.eval_speeds]
+    return LaneNavSB3VecEnv(cfgs[0], len(cfgs), group_configs=cfgs, seed=10_000 + tc.seed)
+
+
+# ---------------------------------------------------------------------------------------------- metadata
+def model_metadata(tc: TrainConfig, num_timesteps: int | None = None) -> dict[str, Any]:
+    """The metadata written beside every model (checked by agents.rl when loading)."""
+    import stable_baselines3
+    import torch
+
+    from agents.rl import META_FORMAT
+    from lanenav_gym.sim.obs import OBS_NAMES, OBS_SIZE
+
+    base = sim_config(tc, train=False)
+    return {
+        "format": META_FORMAT, "algo": tc.algo,
+        "observation": {"kind": "vector", "size": OBS_SIZE, "names": list(OBS_NAMES), "mode": tc.mode,
+                        "lookahead_m": list(base.lookahead_m)},
+        "action": {"v_min": base.v_min, "v_max_offset": base.v_max_offset, "omega_max": base.omega_max,
+                   "map": "v = v_min + (a0+1)/2*(v_t + v_max_offset - v_min); omega = a1*omega_max"},
+        "dt": base.dt, "vecnormalize": tc.algo == "ppo",
+        "train_config": tc.to_dict(), "hyperparams": tc.resolved_hyperparams(),
+        "num_timesteps": num_timesteps,
+        "versions": {"stable_baselines3": stable_baselines3.__version__, "torch": torch.__version__},
+    }
+
+
+def _write_json(path: Path, data: Any) -> None:
+    path.parent.mkdir(parents=True, exist_ok=True)
+    path.write_text(json.dumps(data, indent=2, default=str) + "\n")
+
+
+def save_model(model, path: Path, tc: TrainConfig, extra: dict[str, Any] | None = None) -> Path:
+    """Save ``model`` to ``path`` (.zip) with its VecNormalize statistics and metadata JSON beside it."""
+    path = Path(path).with_suffix(".zip")
+    path.parent.mkdir(parents=True, exist_ok=True)
+    model.save(str(path))
+    vn = model.get_vec_normalize_env()
+    if vn is not None:
+        vn.save(str(path.with_name(path.stem + "_vecnormalize.pkl")))
+    meta = model_metadata(tc, int(model.num_timesteps))
+    meta.update(extra or {})
+    _write_json(path.with_suffix(".json"), meta)
+    return path
+
+
+def export_model(src_zip: str | Path, dest: str | Path) -> Path:
+    """Copy a model zip, its VecNormalize statistics and metadata to ``dest`` (a .zip path)."""
+    from agents.rl import companion_paths, read_metadata
+
+    src, pkl, _ = companion_paths(src_zip)
+    meta, _ = read_metadata(src)
+    dest = Path(dest).with_suffix(".zip")
+    dest.parent.mkdir(parents=True, exist_ok=True)
+    shutil.copyfile(src, dest)
+    if pkl.is_file():
+        shutil.copyfile(pkl, dest.with_name(dest.stem + "_vecnormalize.pkl"))
+    meta["exported_from"] = str(src)
+    _write_json(dest.with_suffix(".json"), meta)
+    return dest
+
+
+# ---------------------------------------------------------------------------------------------- model
+def _build_model(tc: TrainConfig, env, tb_log: str | None):
+    from agents.rl import algo_class
+
+    hp = tc.resolved_hyperparams()
+    hp.pop("norm_reward", None)
+    hp.pop("clip_obs", None)
+    kwargs: dict[str, Any] = {}
+    if tc.algo == "td3":
+        import numpy as np
+        from stable_baselines3.common.noise import NormalActionNoise
+
+        sigma = float(hp.pop("action_noise_sigma", 0.1))
+        kwargs["action_noise"] = NormalActionNoise(np.zeros(2), sigma * np.ones(2))
+    if tc.algo == "ppo":
+        if hp["n_steps"] * tc.n_envs % hp["batch_size"]:
+            raise ConfigError(f"PPO batch_size {hp['batch_size']} must divide n_steps*n_envs = "
+                              f"{hp['n_steps'] * tc.n_envs}")
+    cls = algo_class(tc.algo)
+    return cls("MlpPolicy", env, seed=tc.seed, device="cpu", verbose=0, tensorboard_log=tb_log, **hp, **kwargs)
+
+
+def _wrap_env(tc: TrainConfig, env, training: bool):
+    from stable_baselines3.common.vec_env import VecMonitor, VecNormalize
+
+    env = VecMonitor(env)
+    if tc.algo == "ppo":
+        hp = tc.resolved_hyperparams()
+        env = VecNormalize(env, training=training, norm_obs=True, norm_reward=training and hp.get("norm_reward", True),
+                           clip_obs=float(hp.get("clip_obs", 10.0)), gamma=hp["gamma"])
+    return env
+
+
+def find_last_checkpoint(out: str | Path, algo: str) -> tuple[Path, int] | None:
+    """The newest ``checkpoints/<algo>_<N>_steps.zip`` of a run and N, or None."""
+    best: tuple[Path, int] | None = None
+    for p in (Path(out) / "checkpoints").glob(f"{algo}_*_steps.zip"):
+        m = re.fullmatch(rf"{algo}_(\d+)_steps\.zip", p.name)
+        if m and (best is None or int(m[1]) > best[1]):
+            best = (p, int(m[1]))
+    return best
+
+
+def _tensorboard_dir(out: Path) -> str | None:
+    return str(out / "tb") if importlib.util.find_spec("tensorboard") is not None else None
+
+
+# ---------------------------------------------------------------------------------------------- train
+def train(algo: str = "ppo", mode: str = "preset", speed: float = 2.0, timesteps: int = 300_000,
+          out: str | Path = "runs/ppo1", seed: int = 0, resume: bool = False, n_envs: int | None = None,
+          threads: int = 1, export: str | Path | None = None, config: TrainConfig | None = None,
+          **options: Any) -> dict[str, Any]:
+    """Train (or, with ``resume=True``, continue the run in ``out`` from its last checkpoint).
+
+    ``options``: further TrainConfig fields (``speed_range``, ``train_tracks``, ``eval_track``,
+    ``hyperparams``, ``progress_bar``, ...). ``export``: copy the best model (+ statistics, metadata) to
+    this .zip path at the end. Returns a summary (paths, steps, wall time, steps/s, best eval reward).
+    With ``resume``, ``timesteps`` (if given explicitly in ``options`` as ``total_timesteps``) extends the run.
+    """
+    import torch
+    from stable_baselines3.common.callbacks import (BaseCallback, CallbackList, CheckpointCallback,
+                                                    EvalCallback)
+    from stable_baselines3.common.logger import configure
+    from stable_baselines3.common.vec_env import VecNormalize
+
+    out = Path(out)
+    start_steps = 0
+    best_before = -math.inf
+    total_override = options.pop("total_timesteps", None)
+    if resume:
+        cfg_path = out / "train_config.json"
+        if not cfg_path.is_file():
+            raise FileNotFoundError(f"cannot resume: {cfg_path} does not exist (is {out} a `lanenav train` run?)")
+        tc = TrainConfig.from_dict(json.loads(cfg_path.read_text())["train_config"])
+        if total_override is not None:
+            tc = dataclasses.replace(tc, timesteps=int(total_override))
+        if "progress_bar" in options:
+            tc = dataclasses.replace(tc, progress_bar=bool(options.pop("progress_bar")))
+        if options:
+            raise ConfigError(f"options {sorted(options)} cannot be changed when resuming {out}")
+        last = find_last_checkpoint(out, tc.algo)
+        if last is None:
+            raise FileNotFoundError(f"cannot resume: no checkpoint {tc.algo}_<N>_steps.zip in {out / 'checkpoints'}")
+        best_json = out / "best_model.json"
+        if best_json.is_file():
+            best_before = float(json.loads(best_json.read_text()).get("best_mean_reward", -math.inf))
+    else:
+        if config is not None:
+            tc = dataclasses.replace(config, **options) if options else config
+        else:
+            tc = TrainConfig(algo=algo, mode=mode, speed=speed, timesteps=timesteps, seed=seed, n_envs=n_envs,
+                             threads=threads, **options)
+        if (out / "train_config.json").exists():
+            raise ConfigError(f"{out} already holds a training run; use --resume {out} or another --out")
+    torch.set_num_threads(tc.threads)
+    out.mkdir(parents=True, exist_ok=True)
+    env = make_train_env(tc)
+    eval_env = make_eval_env(tc)
+    tb = _tensorboard_dir(out)
+    if resume:
+        ckpt, start_steps = last
+        from agents.rl import algo_class
+
+        if tc.algo == "ppo":
+            pkl = ckpt.with_name(f"{tc.algo}_vecnormalize_{start_steps}_steps.pkl")
+            if not pkl.is_file():
+                raise FileNotFoundError(f"cannot resume: VecNormalize statistics {pkl} are missing")
+            from stable_baselines3.common.vec_env import VecMonitor
+
+            venv = VecNormalize.load(str(pkl), VecMonitor(env))
+            venv.training, venv.norm_reward = True, tc.resolved_hyperparams().get("norm_reward", True)
+        else:
+            venv = _wrap_env(tc, env, training=True)
+        model = algo_class(tc.algo).load(str(ckpt), env=venv, device="cpu", tensorboard_log=tb)
+        if tc.algo != "ppo":
+            rb = ckpt.with_name(f"{tc.algo}_replay_buffer_{start_steps}_steps.pkl")
+            if rb.is_file():
+                model.load_replay_buffer(str(rb))
+        if start_steps >= tc.timesteps:
+            raise ConfigError(f"run {out} already reached {start_steps} >= timesteps {tc.timesteps}; pass a larger "
+                              f"--timesteps to continue")
+    else:
+        venv = _wrap_env(tc, env, training=True)
+        model = _build_model(tc, venv, tb)
+        _write_json(out / "train_config.json", {"train_config": tc.to_dict(),
+                                                "hyperparams": tc.resolved_hyperparams()})
+    _write_json(out / "model_meta.json", model_metadata(tc))
+    formats = ["csv", "log"] + (["tensorboard"] if tb else [])
+    model.set_logger(configure(str(out), formats))
+    eval_venv = _wrap_env(tc, eval_env, training=False)
+
+    class _SaveBest(BaseCallback):
+        """On a new best evaluation: statistics and metadata beside best_model.zip."""
+
+        def _on_step(self) -> bool:
+            parent = self.parent
+            vn = self.model.get_vec_normalize_env()
+            if vn is not None:
+                vn.save(str(out / "best_model_vecnormalize.pkl"))
+            meta = model_metadata(tc, int(self.model.num_timesteps))
+            meta["best_mean_reward"] = float(parent.best_mean_reward)
+            _write_json(out / "best_model.json", meta)
+            return True
+
+    per_call = tc.n_envs
+    ckpt_cb = CheckpointCallback(save_freq=max(tc.checkpoint_freq // per_call, 1), save_path=str(out / "checkpoints"),
+                                 name_prefix=tc.algo, save_replay_buffer=tc.algo != "ppo",
+                                 save_vecnormalize=tc.algo == "ppo")
+    eval_cb = EvalCallback(eval_venv, callback_on_new_best=_SaveBest(), n_eval_episodes=tc.n_eval_episodes,
+                           eval_freq=max(tc.eval_freq // per_call, 1), log_path=str(out / "eval"),
+                           best_model_save_path=str(out), deterministic=True, verbose=0)
+    eval_cb.best_mean_reward = best_before
+    remaining = tc.timesteps - start_steps
+    t0 = time.perf_counter()
+    model.learn(total_timesteps=remaining, callback=CallbackList([ckpt_cb, eval_cb]),
+                progress_bar=tc.progress_bar, reset_num_timesteps=not resume, tb_log_name="run")
+    wall = time.perf_counter() - t0
+    final = save_model(model, out / "final_model.zip", tc)
+    if not (out / "best_model.zip").is_file():  # no evaluation happened: the final model is the best one
+        export_model(final, out / "best_model.zip")
+    # a checkpoint at the very end, so that resume continues from here
+    steps = int(model.num_timesteps)
+    ck = out / "checkpoints" / f"{tc.algo}_{steps}_steps.zip"
+    if not ck.is_file():
+        model.save(str(ck))
+        vn = model.get_vec_normalize_env()
+        if vn is not None:
+            vn.save(str(ck.with_name(f"{tc.algo}_vecnormalize_{steps}_steps.pkl")))
+        if tc.algo != "ppo":
+            model.save_replay_buffer(str(ck.with_name(f"{tc.algo}_replay_buffer_{steps}_steps.pkl")))
+    summary = {"out": str(out), "algo": tc.algo, "start_steps": start_steps, "num_timesteps": steps,
+               "wall_time_s": wall, "steps_per_s": (steps - start_steps) / max(wall, 1e-9),
+               "best_mean_reward": None if not math.isfinite(eval_cb.best_mean_reward) else eval_cb.best_mean_reward,
+               "best_model": str(out / "best_model.zip"), "final_model": str(final)}
+    if export:
+        summary["exported"] = str(export_model(out / "best_model.zip", export))
+    _write_json(out / "summary.json", summary)
+    env.close()
+    eval_env.close()
+    return summary
+
+
+def benchmark(timesteps: int = 16_384, algo: str = "ppo", n_envs: int | None = None, threads: int = 1,
+              speed: float = 2.0, tracks: tuple[str, ...] | None = None, seed: int = 0, verbose: bool = True,
+              ) -> float:
+    """Measure SB3 training throughput on LaneNav (env steps/s including the gradient updates); prints it."""
+    import torch
+
+    tc = TrainConfig(algo=algo, speed=speed, timesteps=timesteps, n_envs=n_envs, threads=threads, seed=seed,
+                     progress_bar=False, **({"train_tracks": tuple(tracks)} if tracks else {}))
+    torch.set_num_threads(tc.threads)
+    env = _wrap_env(tc, make_train_env(tc), training=True)
+    model = _build_model(tc, env, None)
+    t0 = time.perf_counter()
+    model.learn(total_timesteps=timesteps)
+    wall = time.perf_counter() - t0
+    rate = model.num_timesteps / wall
+    if verbose:
+        print(f"{algo.upper()} on LaneNav {tc.mode}: {model.num_timesteps} env steps in {wall:.1f} s = "
+              f"{rate:,.0f} steps/s (n_envs={tc.n_envs}, threads={tc.threads})")
+    return rate

@@ -1,0 +1,82 @@
+"""Letterbox and normalise camera frames for the lane network (thesis step 1), and undo it on the output.
+
+``(u', v') = (r u + p_x, r v + p_y)`` keeps the aspect ratio; padding is grey 114 (YOLOP). Normalisation
+is ``(x / 255 - mean) / std`` with the ImageNet statistics.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import numpy as np
+from numpy.typing import NDArray
+
+IMAGENET_MEAN = np.array([0.485, 0.456, 0.406], dtype=np.float32)
+IMAGENET_STD = np.array([0.229, 0.224, 0.225], dtype=np.float32)
+PAD_VALUE = 114
+
+
+@dataclass(frozen=True)
+class Letterbox:
+    """Geometry of a letterbox: source size, target size, scale r and padding (p_x, p_y) [px]."""
+
+    src_w: int
+    src_h: int
+    dst_w: int
+    dst_h: int
+    scale: float
+    pad_x: int
+    pad_y: int
+
+    @classmethod
+    def fit(cls, src_w: int, src_h: int, dst_w: int, dst_h: int) -> Letterbox:
+        r = min(dst_w / src_w, dst_h / src_h)
+        nw, nh = int(round(src_w * r)), int(round(src_h * r))
+        return cls(src_w, src_h, dst_w, dst_h, r, (dst_w - nw) // 2, (dst_h - nh) // 2)
+
+    @property
+    def inner(self) -> tuple[int, int]:
+        """Resized image size (w, h) inside the padding."""
+        return int(round(self.src_w * self.scale)), int(round(self.src_h * self.scale))
+
+
+def letterbox(img: NDArray[np.uint8], box: Letterbox) -> NDArray[np.uint8]:
+    """Resize an (H, W, C) image into ``box`` (bilinear / area) with grey padding."""
+    import cv2
+
+    w, h = box.inner
+    out = np.full((box.dst_h, box.dst_w) + img.shape[2:], PAD_VALUE, dtype=img.dtype)
+    interp = cv2.INTER_AREA if box.scale < 1 else cv2.INTER_LINEAR
+    out[box.pad_y:box.pad_y + h, box.pad_x:box.pad_x + w] = cv2.resize(img, (w, h), interpolation=interp)
+    return out
+
+
+def normalise(img: NDArray[np.uint8]) -> NDArray[np.float32]:
+    """(H, W, 3) or (N, H, W, 3) uint8 RGB -> float32 channels-first, ImageNet-normalised."""
+    x = img.astype(np.float32) * (1.0 / 255.0)
+    x = (x - IMAGENET_MEAN) / IMAGENET_STD
+    return np.ascontiguousarray(np.moveaxis(x, -1, -3))
+
+
+def unletterbox(prob: NDArray[np.float32], box: Letterbox) -> NDArray[np.float32]:
+    """A (dst_h, dst_w) network map -> (src_h, src_w) camera map: crop the padding, bilinear upsample."""
+    import cv2
+
+    w, h = box.inner
+    crop = prob[box.pad_y:box.pad_y + h, box.pad_x:box.pad_x + w]
+    return cv2.resize(np.ascontiguousarray(crop), (box.src_w, box.src_h), interpolation=cv2.INTER_LINEAR)
+
+
+def soft_target(label: NDArray[np.uint8], box: Letterbox, line_value: int = 1, ignore_value: int = 255
+                ) -> tuple[NDArray[np.float32], NDArray[np.float32]]:
+    """Label map -> (lane-line area fraction, valid weight) at the network resolution (area resampling)."""
+    import cv2
+
+    lines = (label == line_value).astype(np.float32)
+    valid = (label != ignore_value).astype(np.float32)
+    w, h = box.inner
+    t = np.zeros((box.dst_h, box.dst_w), np.float32)
+    v = np.zeros((box.dst_h, box.dst_w), np.float32)
+    t[box.pad_y:box.pad_y + h, box.pad_x:box.pad_x + w] = cv2.resize(lines, (w, h), interpolation=cv2.INTER_AREA)
+    v[box.pad_y:box.pad_y + h, box.pad_x:box.pad_x + w] = cv2.resize(valid, (w, h), interpolation=cv2.INTER_AREA)
+    return t, (v > 0.5).astype(np.float32)

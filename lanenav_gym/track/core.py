@@ -1,0 +1,461 @@
+"""The immutable ``Track``: a closed reference line sampled uniformly in arc length, with Frenet tools.
+
+Frames: world x east, y north, heading CCW from +x [rad]; lateral offsets ``d`` / ``e_y`` [m] positive to
+the left of the driving direction; stations ``s`` [m] in ``[0, length)``; robot frame x forward, y left.
+
+Between samples the reference is modelled by the osculating circle of the nearest sample ``j``
+(position ``z_j + T_j (u + i kappa_j u^2 / 2)``, heading ``psi_j + kappa_j u``, ``|u| <= ds/2``); ``pose_at``
+and ``project`` use the same model, so a round trip is exact to well below a millimetre, and on a
+circle of radius 17 m sampled every 0.1 m the model is within 1e-7 m of the true arc.
+"""
+
+from __future__ import annotations
+
+import math
+import threading
+from collections.abc import Sequence
+from typing import Any
+
+import numpy as np
+from numpy.typing import ArrayLike, NDArray
+
+from lanenav_gym.errors import TrackError
+from lanenav_gym.track.markings import LineMarking, Markings, span_length
+
+__all__ = ["Track"]
+
+_PAD_M = 25.0          # periodic padding of the lookup tables [m] (local windows and lookahead spans)
+_SINGLE_STAGE_MAX = 8192  # N * window samples up to which project() searches every sample in one pass
+_LA_STEP_M = 0.3       # sample stride of the lookahead crossing search [m]
+_BUFFER_MIN = 8192     # N * candidates from which lookahead_points uses per-thread scratch buffers
+
+
+def _readonly(a: NDArray[Any]) -> NDArray[Any]:
+    a = np.ascontiguousarray(a)
+    a.setflags(write=False)
+    return a
+
+
+def _per_sample(name: str, value: ArrayLike, m: int, *, positive: bool) -> NDArray[np.float64]:
+    arr = np.asarray(value, dtype=np.float64)
+    if arr.ndim == 0:
+        arr = np.full(m, float(arr))
+    if arr.shape != (m,):
+        raise TrackError(f"Track.{name} must be a scalar or shape ({m},), got shape {arr.shape}")
+    if not np.all(np.isfinite(arr)):
+        raise TrackError(f"Track.{name} must be finite")
+    if positive and not np.all(arr > 0):
+        raise TrackError(f"Track.{name} must be > 0 everywhere, min is {arr.min()}")
+    return arr.copy()
+
+
+class Track:
+    """An immutable closed track (see module docstring for frames and the interpolation model).
+
+    Attributes:
+        name: canonical name ("ai-formula", "suzuka", "random:3", a file stem, ...).
+        length: closed reference length [m]; ds: sample spacing [m] (= length / M).
+        s (M,) [m], xy (M,2) [m], heading (M,) [rad, unwrapped], curvature (M,) [1/m, left positive].
+        lane_width: driving-lane width [m], line centre to line centre.
+        road_left, road_right (M,) [m] > 0: distance from the reference to the left / right road edge.
+        markings: painted lines, zebras and stop lines.
+        boundaries: (left, right) world xy polylines of the real track edges (TUM) or None.
+        start_s: start station [m]. source: where the geometry came from.
+    """
+
+    name: str
+    length: float
+    ds: float
+    s: NDArray[np.float64]
+    xy: NDArray[np.float64]
+    heading: NDArray[np.float64]
+    curvature: NDArray[np.float64]
+    lane_width: float
+    road_left: NDArray[np.float64]
+    road_right: NDArray[np.float64]
+    markings: Markings
+    boundaries: tuple[NDArray[np.float64], NDArray[np.float64]] | None
+    start_s: float
+    source: str
+
+    def __init__(self, name: str, xy: ArrayLike, heading: ArrayLike, curvature: ArrayLike, *,
+                 length: float | None = None, lane_width: float = 3.5,
+                 road_left: ArrayLike = 3.0, road_right: ArrayLike = 3.0,
+                 markings: Markings | None = None,
+                 boundaries: tuple[ArrayLike, ArrayLike] | None = None,
+                 start_s: float = 0.0, source: str = "") -> None:
+        """Build from uniform samples of a closed reference line (sample M-1 is followed by sample 0).
+
+        Args:
+            xy: (M,2) [m] samples, equally spaced in arc length, first point not repeated, M >= 4.
+            heading: (M,) [rad] tangent heading; curvature: (M,) [1/m].
+            length: closed length [m]; default the closed polyline length.
+            road_left, road_right: scalar or (M,) distances [m] to the road edges, > 0.
+        Raises:
+            TrackError for malformed arrays (shape, non-finite, non-uniform spacing, ...).
+        """
+        xy_a = np.array(xy, dtype=np.float64)
+        if xy_a.ndim != 2 or xy_a.shape[1] != 2 or xy_a.shape[0] < 4:
+            raise TrackError(f"Track {name!r}: xy must have shape (M, 2) with M >= 4, got {xy_a.shape}")
+        m = xy_a.shape[0]
+        if not np.all(np.isfinite(xy_a)):
+            raise TrackError(f"Track {name!r}: xy contains NaN or inf")
+        hd = np.unwrap(_per_sample("heading", heading, m, positive=False))
+        kp = _per_sample("curvature", curvature, m, positive=False)
+        seg = np.hypot(*(np.roll(xy_a, -1, axis=0) - xy_a).T)
+        if length is None:
+            length = float(seg.sum())
+        length = float(length)
+        if not (math.isfinite(length) and length > 0):
+            raise TrackError(f"Track {name!r}: length must be finite and > 0, got {length}")
+        ds = length / m
+        if seg.min() < 0.5 * ds or seg.max() > 1.5 * ds:
+            raise TrackError(f"Track {name!r}: samples are not uniformly spaced (segment lengths "
+                             f"{seg.min():.4g}..{seg.max():.4g} m for ds = {ds:.4g} m)")
+        if not (isinstance(lane_width, (int, float)) and math.isfinite(lane_width) and lane_width > 0):
+            raise TrackError(f"Track {name!r}: lane_width must be finite and > 0, got {lane_width!r}")
+        rl = _per_sample("road_left", road_left, m, positive=True)
+        rr = _per_sample("road_right", road_right, m, positive=True)
+        if markings is None:
+            markings = Markings()
+        if not isinstance(markings, Markings):
+            raise TrackError(f"Track {name!r}: markings must be a Markings, got {type(markings).__name__}")
+        markings.validate_for(length)
+        bnd: tuple[NDArray[np.float64], NDArray[np.float64]] | None = None
+        if boundaries is not None:
+            left, right = (np.array(b, dtype=np.float64) for b in boundaries)
+            for side, b in (("left", left), ("right", right)):
+                if b.ndim != 2 or b.shape[1] != 2 or not np.all(np.isfinite(b)):
+                    raise TrackError(f"Track {name!r}: {side} boundary must be a finite (K, 2) array")
+            bnd = (_readonly(left), _readonly(right))
+        start_s = float(start_s)
+        if not 0.0 <= start_s < length:
+            raise TrackError(f"Track {name!r}: start_s must be in [0, {length}), got {start_s}")
+
+        d = self.__dict__
+        d["name"] = str(name)
+        d["length"] = length
+        d["ds"] = ds
+        d["s"] = _readonly(np.arange(m) * ds)
+        d["xy"] = _readonly(xy_a)
+        d["heading"] = _readonly(hd)
+        d["curvature"] = _readonly(kp)
+        d["lane_width"] = float(lane_width)
+        d["road_left"] = _readonly(rl)
+        d["road_right"] = _readonly(rr)
+        d["markings"] = markings
+        d["boundaries"] = bnd
+        d["start_s"] = start_s
+        d["source"] = str(source)
+        self._precompute()
+
+    # ------------------------------------------------------------------ internals
+    def _precompute(self) -> None:
+        d = self.__dict__
+        m = len(self.s)
+        pad = int(math.ceil(_PAD_M / self.ds)) + 2
+        idx = np.arange(-pad, m + pad)
+        z = self.xy[:, 0] + 1j * self.xy[:, 1]
+        tc = np.exp(-1j * self.heading)           # conj of the unit tangent: multiplying rotates into it
+        ztab = np.empty((m + 2 * pad, 2), dtype=np.complex128)
+        ztab[:, 0] = np.take(z, idx, mode="wrap")
+        ztab[:, 1] = np.take(tc, idx, mode="wrap")
+        rtab = np.empty((m + 2 * pad, 3), dtype=np.float64)
+        rtab[:, 0] = np.take(self.curvature, idx, mode="wrap")
+        rtab[:, 1] = np.take(self.heading, idx, mode="wrap")
+        rtab[:, 2] = idx * self.ds                # unwrapped station of each padded sample
+        d["_m"] = m
+        d["_pad"] = pad
+        d["_inv_ds"] = 1.0 / self.ds
+        d["_z"] = _readonly(z)
+        d["_zp"] = _readonly(ztab[:, 0].copy())
+        d["_ztab"] = _readonly(ztab)
+        d["_rtab"] = _readonly(rtab)
+        d["_win_cache"] = {}
+        d["_la_cache"] = {}
+        d["_tls"] = threading.local()
+        d["_kdtree"] = None
+
+    def __setattr__(self, key: str, value: object) -> None:
+        raise AttributeError(f"Track is immutable (cannot set {key!r})")
+
+    def __delattr__(self, key: str) -> None:
+        raise AttributeError(f"Track is immutable (cannot delete {key!r})")
+
+    def __getstate__(self) -> dict[str, object]:
+        keep = ("name", "length", "ds", "s", "xy", "heading", "curvature", "lane_width", "road_left",
+                "road_right", "markings", "boundaries", "start_s", "source")
+        return {k: self.__dict__[k] for k in keep}
+
+    def __setstate__(self, state: dict[str, object]) -> None:
+        for k, v in state.items():
+            if isinstance(v, np.ndarray):
+                v = _readonly(v.copy())
+            elif k == "boundaries" and v is not None:
+                v = tuple(_readonly(np.array(b)) for b in v)  # type: ignore[union-attr]
+            self.__dict__[k] = v
+        self._precompute()
+
+    def __repr__(self) -> str:
+        return (f"Track(name={self.name!r}, length={self.length:.3f} m, ds={self.ds:.4f} m, "
+                f"M={self._m}, lane_width={self.lane_width} m)")
+
+    def _strided(self, step: int, width: int) -> NDArray[np.complex128]:
+        """Read-only view V of the padded samples with V[b, m] = zp[b + step*m], m < width."""
+        zp = self._zp
+        rows = len(zp) - step * (width - 1)
+        return np.lib.stride_tricks.as_strided(zp, shape=(rows, width),
+                                               strides=(zp.strides[0], zp.strides[0] * step), writeable=False)
+
+    def _window(self, w: int) -> tuple[Any, ...]:
+        got = self._win_cache.get(w)
+        if got is None:
+            stride = max(1, int(round(math.sqrt(w))))
+            n_coarse = int(math.ceil(2 * w / stride)) + 1
+            if w + stride * 2 > self._pad:
+                got = (None, None, None, stride, np.arange(-w, w + 1))
+            else:
+                got = (self._strided(1, 2 * w + 1), self._strided(stride, n_coarse),
+                       self._strided(1, 2 * stride - 1), stride, None)
+            self._win_cache[w] = got
+        return got
+
+    def _nearest_local(self, q: NDArray[np.complex128], s_guess: ArrayLike, window_m: float
+                       ) -> NDArray[np.intp]:
+        """Padded index of the sample nearest to q within +-window_m of s_guess (vectorised)."""
+        w = max(1, int(window_m * self._inv_ds + 0.5))
+        i0 = (np.asarray(s_guess, dtype=np.float64) * self._inv_ds).astype(np.intp)
+        i0 %= self._m
+        full, coarse, fine, stride, offs = self._window(w)
+        qc = q[:, None]
+        if full is None:                                      # window wider than the padding
+            cand = i0[:, None] + offs
+            k = np.abs(np.take(self._z, cand, mode="wrap") - qc).argmin(axis=1)
+            return (i0 + offs[k]) % self._m + self._pad
+        b = i0 + (self._pad - w)                              # padded index of the window start
+        if len(q) * (2 * w + 1) <= _SINGLE_STAGE_MAX:
+            return b + np.abs(full[b] - qc).argmin(axis=1)
+        b += stride * np.abs(coarse[b] - qc).argmin(axis=1)   # best coarse sample
+        b -= stride - 1
+        return b + np.abs(fine[b] - qc).argmin(axis=1)
+
+    def _nearest_global(self, q: NDArray[np.complex128]) -> NDArray[np.intp]:
+        tree = self._kdtree
+        if tree is None:
+            from scipy.spatial import cKDTree
+
+            tree = cKDTree(self.xy)
+            self.__dict__["_kdtree"] = tree
+        _, j = tree.query(np.column_stack([q.real, q.imag]))
+        return np.asarray(j, dtype=np.intp) + self._pad
+
+    def _refine(self, q: NDArray[np.complex128], g: NDArray[np.intp]
+                ) -> tuple[NDArray[np.float64], NDArray[np.float64], NDArray[np.float64]]:
+        """Exact foot point on the osculating circle of padded sample g."""
+        zt = self._ztab[g]
+        rt = self._rtab[g]
+        w = (q - zt[:, 0]) * zt[:, 1]        # local frame of the sample: a along, b left
+        a = w.real
+        b = w.imag
+        k = rt[:, 0]
+        u = a / (1.0 - k * b)
+        np.clip(u, -self.ds, self.ds, out=u)
+        ku = k * u
+        e = b - ku * (a - 0.5 * u)
+        s = rt[:, 2] + u
+        np.remainder(s, self.length, out=s)
+        return s, e, rt[:, 1] + ku
+
+    # ------------------------------------------------------------------ public API
+    def pose_at(self, s: ArrayLike, offset: ArrayLike = 0.0
+                ) -> tuple[NDArray[np.float64], NDArray[np.float64], NDArray[np.float64]]:
+        """World pose of the point at station ``s`` [m] (wrapped modulo length), ``offset`` [m] to the left.
+
+        Returns (x, y, heading) arrays broadcast over s and offset; heading [rad] is the reference's
+        (unwrapped within one lap) tangent heading at s.
+        """
+        s_a = np.asarray(s, dtype=np.float64)
+        off = np.asarray(offset, dtype=np.float64)
+        if off.shape != s_a.shape and off.ndim:
+            s_a, off = np.broadcast_arrays(s_a, off)
+        u = np.remainder(s_a, self.length) * self._inv_ds
+        jr = np.rint(u)
+        du = (u - jr) * self.ds
+        g = jr.astype(np.intp) + self._pad
+        zt = self._ztab[g]
+        rt = self._rtab[g]
+        k = rt[..., 0]
+        c = zt[..., 0] + np.conj(zt[..., 1]) * (du + 0.5j * k * du * du)
+        psi = rt[..., 1] + k * du
+        if off.ndim or float(off) != 0.0:
+            c = c + off * 1j * np.exp(1j * psi)
+        return c.real.copy(), c.imag.copy(), psi
+
+    def curvature_at(self, s: ArrayLike) -> NDArray[np.float64]:
+        """Curvature [1/m] at station(s) ``s`` (linear between samples, s wrapped)."""
+        u = np.remainder(np.asarray(s, dtype=np.float64), self.length) * self._inv_ds
+        i = np.floor(u)
+        t = u - i
+        g = i.astype(np.intp) + self._pad
+        kp = self._rtab[:, 0]
+        return kp[g] * (1.0 - t) + kp[g + 1] * t
+
+    def sample(self, ds: float, offset: float = 0.0
+               ) -> tuple[NDArray[np.float64], NDArray[np.float64], NDArray[np.float64], NDArray[np.float64]]:
+        """Resample every ~``ds`` m (exactly ``length / round(length/ds)``): (s, x, y, heading).
+
+        With an offset the points lie on the offset line but ``s`` stays the reference station.
+        """
+        if not (math.isfinite(ds) and ds > 0):
+            raise TrackError(f"sample: ds must be finite and > 0, got {ds!r}")
+        n = max(4, int(round(self.length / ds)))
+        s = np.arange(n) * (self.length / n)
+        x, y, h = self.pose_at(s, offset)
+        return s, x, y, h
+
+    def polyline(self, offset: ArrayLike = 0.0, closed: bool = False) -> NDArray[np.float64]:
+        """(M,2) world xy [m] of the line ``offset`` [m] (scalar or (M,)) left of the reference at every sample.
+
+        The polyline is implicitly closed; ``closed=True`` repeats the first point at the end (M+1 rows).
+        """
+        off = np.asarray(offset, dtype=np.float64)
+        z = self._z + off * 1j * np.conj(self._ztab[self._pad:self._pad + self._m, 1])
+        out = np.column_stack([z.real, z.imag])
+        return np.vstack([out, out[:1]]) if closed else out
+
+    def line_arclength(self, offset: float) -> NDArray[np.float64]:
+        """Cumulative arc length [m] of the line ``offset`` at every sample (M+1 values, closed lap)."""
+        p = self.polyline(offset, closed=True)
+        return np.concatenate([[0.0], np.cumsum(np.hypot(*np.diff(p, axis=0).T))])
+
+    def line_pieces(self, line: LineMarking) -> NDArray[np.float64]:
+        """Painted pieces of a LineMarking as reference-station intervals ``(P,2)`` [m].
+
+        Each row is ``(s_a, s_b)`` with ``0 <= s_a < length`` and ``s_b > s_a`` (``s_b`` may exceed length:
+        the piece wraps through s = 0). Dash lengths are measured along the line's own arc length.
+        """
+        span = span_length(line.s_start, line.s_end, self.length)
+        if line.pattern == "solid":
+            return np.array([[line.s_start % self.length, line.s_start % self.length + span]])
+        sig1 = self.line_arclength(line.offset_m)
+        lap = sig1[-1]
+        s_tab = np.concatenate([np.arange(self._m) * self.ds, self.length + np.arange(self._m + 1) * self.ds])
+        sig_tab = np.concatenate([sig1[:-1], lap + sig1])
+        s0 = line.s_start % self.length
+        sig0 = float(np.interp(s0, s_tab, sig_tab))
+        lam = float(np.interp(s0 + span, s_tab, sig_tab)) - sig0
+        p = line.period_m
+        k0 = math.floor((0.0 - line.phase_m) / p) - 1
+        k1 = math.ceil((lam - line.phase_m) / p) + 1
+        starts = line.phase_m + p * np.arange(k0, k1 + 1)
+        a = np.clip(starts, 0.0, lam)
+        b = np.clip(starts + line.on_m, 0.0, lam)
+        keep = b - a > 1e-9
+        a, b = a[keep], b[keep]
+        sa = np.interp(sig0 + a, sig_tab, s_tab)
+        sb = np.interp(sig0 + b, sig_tab, s_tab)
+        shift = np.floor(sa / self.length) * self.length
+        return np.column_stack([sa - shift, sb - shift])
+
+    def project(self, xy: ArrayLike, s_guess: ArrayLike | None = None, window_m: float = 5.0
+                ) -> tuple[NDArray[np.float64], NDArray[np.float64], NDArray[np.float64]]:
+        """Frenet projection of world points onto the reference line.
+
+        Args:
+            xy: (N,2) [m] world points ((2,) is treated as N = 1).
+            s_guess: (N,) [m] stations to search around (+-window_m, wrapping); None = global nearest sample
+                (a 2-D nearest point: wrong branch possible where the track crosses itself, e.g. Suzuka).
+        Returns:
+            (s, e_y, heading_ref), each (N,): station [m] in [0, length), signed lateral offset [m] (left +),
+            reference heading [rad] at s.
+        """
+        p = np.asarray(xy, dtype=np.float64)
+        if p.ndim == 1:
+            p = p[None, :]
+        if not p.flags.c_contiguous:
+            p = np.ascontiguousarray(p)
+        q = p.view(np.complex128)[:, 0]
+        if s_guess is None:
+            g = self._nearest_global(q)
+        else:
+            g = self._nearest_local(q, s_guess, window_m)
+        return self._refine(q, g)
+
+    def _la_config(self, distances: Sequence[float]) -> tuple[Any, ...]:
+        key = distances if type(distances) is tuple else tuple(np.asarray(distances, dtype=float).ravel())
+        got = self._la_cache.get(key)
+        if got is None:
+            dq = np.asarray(key, dtype=np.float64)
+            if dq.ndim != 1 or len(dq) == 0 or not np.all(np.isfinite(dq)) or np.any(dq <= 0):
+                raise TrackError(f"lookahead distances must be finite and > 0, got {distances!r}")
+            span = 2.0 * float(dq.max()) + 2.0
+            stride = max(1, int(math.floor(_LA_STEP_M * self._inv_ds + 0.5)))
+            n = int(math.ceil(span * self._inv_ds / stride)) + 1
+            offs = np.arange(n) * stride
+            view = None if offs[-1] + 1 > self._pad else self._strided(stride, n)
+            got = (view, offs, dq, n)
+            self._la_cache[key] = got
+        return got
+
+    def _scratch(self, n: int, c: int, k: int) -> tuple[NDArray[np.complex128], NDArray[np.bool_],
+                                                         NDArray[np.intp]]:
+        """Per-thread work buffers for large batches (avoids page-faulting fresh temporaries)."""
+        tls = self._tls
+        key = (n, c, k)
+        buf = getattr(tls, "la", None)
+        if buf is None or buf[0] != key:
+            buf = (key, np.empty((n, c), dtype=np.complex128), np.empty((n, k, c), dtype=np.bool_),
+                   np.arange(n, dtype=np.intp)[:, None] * c)
+            tls.la = buf
+        return buf[1], buf[2], buf[3]
+
+    def lookahead_points(self, pose: ArrayLike, s: ArrayLike, distances: Sequence[float] = (2.0, 2.5, 3.0)
+                         ) -> NDArray[np.float64]:
+        """Robot-frame points [m] where the reference line crosses ``x_robot = d`` for each distance d.
+
+        Args:
+            pose: (N,3) world poses (x [m], y [m], phi [rad]); s: (N,) their stations [m].
+            distances: K > 0 lookahead distances [m].
+        Returns:
+            (N,K,2) robot-frame (x forward, y left) points: the first crossing of the reference line searched
+            forward from s over ``2*max(d) + 2`` m (samples every ~0.3 m, linear interpolation between the
+            bracketing samples: error below ~1 mm for curve radii >= 10 m); where there is none, the
+            reference point at arc length ``s + d``.
+        """
+        pz = np.asarray(pose, dtype=np.float64)
+        if pz.ndim == 1:
+            pz = pz[None, :]
+        view, offs, dq, c = self._la_config(distances)
+        n = pz.shape[0]
+        k = len(dq)
+        i0 = (np.asarray(s, dtype=np.float64) * self._inv_ds).astype(np.intp)
+        i0 %= self._m
+        rot = np.exp(-1j * pz[:, 2])
+        pr = (pz[:, 0] + 1j * pz[:, 1]) * rot                  # robot position, rotated
+        thr = dq + pr.real[:, None]                            # crossing thresholds on Re(z*rot) (N,K)
+        if n * c >= _BUFFER_MIN and view is not None:
+            r, ge, rowc = self._scratch(n, c, k)
+            np.take(view, i0 + self._pad, axis=0, out=r)
+            np.multiply(r, rot[:, None], out=r)
+            np.greater_equal(r.real[:, None, :], thr[:, :, None], out=ge)   # (N,K,C)
+        else:
+            if view is None:
+                r = np.take(self._z, i0[:, None] + offs, mode="wrap") * rot[:, None]
+            else:
+                r = view[i0 + self._pad] * rot[:, None]
+            ge = r.real[:, None, :] >= thr[:, :, None]
+            rowc = np.arange(0, n * c, c)[:, None]
+        j = ge.argmax(axis=2)                  # first candidate at or beyond x = d (0 if none)
+        fi = j + rowc
+        rf = r.reshape(-1)
+        r0 = rf[fi - 1]
+        dr = rf[fi] - r0
+        pt = r0 + ((thr - r0.real) / np.maximum(dr.real, 1e-12)) * dr
+        pt -= pr[:, None]
+        found = j > 0                          # j == 0: already past d at s, or no crossing in the span
+        if not found.all():
+            bad_r, bad_k = np.nonzero(~found)
+            s_arr = np.broadcast_to(np.asarray(s, dtype=np.float64), (n,))
+            fx, fy, _ = self.pose_at(s_arr[bad_r] + dq[bad_k])
+            pt[bad_r, bad_k] = (fx + 1j * fy) * rot[bad_r] - pr[bad_r]
+        return pt.view(np.float64).reshape(n, k, 2)

@@ -1,0 +1,269 @@
+"""Batched evaluation: one BatchSim rollout evaluates a whole population on a group of scenarios.
+
+A population of P gain sets (rows of ``u`` in the unit box) and K seeds becomes one batch of P*K robots
+per (track, perturbation) group: member p drives rows ``p*K ... p*K+K-1``, row ``p*K+k`` is seeded with
+``seeds[k]`` (common random numbers: every member sees the same start offsets and actuator noise). The
+policy gets per-row gain arrays. Rows stop when they have covered the episode distance, left the road,
+or timed out; the lap metrics come from ``LapAccumulator``. No physics lives here (BatchSim does it).
+
+:func:`run_task` is a top-level function of picklable arguments, so process pools and dask workers can
+run chunks of a population; results do not depend on the chunking (rows are independent; a test checks
+bit-equality).
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import functools
+import math
+import time
+from dataclasses import dataclass, field
+from typing import Any, Sequence
+
+import numpy as np
+from numpy.typing import ArrayLike, NDArray
+
+from tuning.objective import Perturbation, Scenarios, Weights, cost_terms
+from tuning.space import GainSpace
+
+#: metrics kept per evaluation in the journal (the full set is in ``lanenav_gym.metrics.METRIC_KEYS``)
+JOURNAL_METRICS = ("lap_completed", "completion_time_s", "mean_speed_mps", "mean_abs_yaw_rate_radps",
+                   "mae_lateral_m", "max_abs_lateral_m", "mae_heading_rad", "speed_std_mps",
+                   "speed_deviation_pct", "accumulated_heading_rad", "lane_departures", "omega_limit_hits",
+                   "off_road", "time_s")
+
+
+@functools.lru_cache(maxsize=32)
+def get_track(name: str):
+    """A Track by name or path, cached per process (workers load each track once)."""
+    try:
+        from lanenav_gym import tracks
+    except ImportError:  # pragma: no cover - only before lanenav_gym.tracks existed
+        if name == "ai-formula":
+            from lanenav_gym.track import ai_formula
+
+            return ai_formula.build()
+        raise
+    return tracks.load(name)
+
+
+def sim_config(scenarios: Scenarios, track, pert: Perturbation, speed: float):
+    """The SimConfig of one (track, perturbation) group at target speed ``speed`` [m/s]."""
+    from lanenav_gym.robot import DiffDriveParams
+    from lanenav_gym.sim import SimConfig
+
+    data: dict[str, Any] = dict(scenarios.sim)
+    robot = data.pop("robot", {})
+    robot = dataclasses.replace(DiffDriveParams(**robot) if isinstance(robot, dict) else robot,
+                                wheel_noise_std_mps=pert.wheel_noise_std_mps, latency_steps=pert.latency_steps)
+    distance = episode_distance(scenarios, float(track.length))
+    return SimConfig.from_dict({
+        **data,
+        "track": track, "mode": scenarios.mode, "target_speed": float(speed), "dt": scenarios.dt,
+        "laps": scenarios.laps if scenarios.lap_fraction >= 1.0 else 1,
+        "max_time_s": distance / (0.3 * float(speed)) + 30.0,
+        "robot": robot, "start_offset_m": pert.start_offset_m, "start_heading_rad": pert.start_heading_rad,
+        "random_start": scenarios.random_start,
+        "initial_speed": float(speed) if scenarios.flying_start else 0.0,
+    })
+
+
+def episode_distance(scenarios: Scenarios, length: float) -> float:
+    """Episode distance D [m] on a track of lap length ``length``."""
+    return scenarios.laps * length if scenarios.lap_fraction >= 1.0 else scenarios.lap_fraction * length
+
+
+@dataclass(frozen=True)
+class EvalTask:
+    """A picklable unit of work: population ``u`` (P, d) at ``speed`` on all scenario groups."""
+
+    space: GainSpace
+    u: NDArray[np.float64]
+    speed: float
+    scenarios: Scenarios
+    seeds: tuple[int, ...]
+    weights: Weights = field(default_factory=Weights)
+
+
+@dataclass
+class EvalResult:
+    """Costs and per-evaluation records of a population.
+
+    Attributes:
+        costs: (P,) mean objective per member over its scenarios.
+        records: per member, one dict per evaluation: track, perturbation, seed, cost, terms, metrics.
+        robot_steps: simulated robot control steps.
+        wall_s: wall time of the simulation [s] (sum over chunks).
+    """
+
+    costs: NDArray[np.float64]
+    records: list[list[dict[str, Any]]]
+    robot_steps: int = 0
+    wall_s: float = 0.0
+
+    @property
+    def evaluations(self) -> int:
+        """Number of evaluations (episodes) in this result."""
+        return sum(len(r) for r in self.records)
+
+    @staticmethod
+    def concat(parts: Sequence[EvalResult]) -> EvalResult:
+        """Join chunk results in order."""
+        return EvalResult(costs=np.concatenate([p.costs for p in parts]),
+                          records=[r for p in parts for r in p.records],
+                          robot_steps=sum(p.robot_steps for p in parts), wall_s=sum(p.wall_s for p in parts))
+
+    def mean_metrics(self, member: int) -> dict[str, Any]:
+        """Metrics of one member averaged over its evaluations (booleans -> fractions)."""
+        return average_metrics([r["metrics"] for r in self.records[member]])
+
+
+def average_metrics(rows: Sequence[dict[str, Any]]) -> dict[str, Any]:
+    """Mean of metric dicts (None = missing; booleans become fractions)."""
+    out: dict[str, Any] = {}
+    for k in rows[0]:
+        vals = [r[k] for r in rows if r.get(k) is not None]
+        out[k] = float(np.mean([float(v) for v in vals])) if vals else None
+    return out
+
+
+def rollout_group(space: GainSpace, u: NDArray[np.float64], speed: float, scenarios: Scenarios, track,
+                  pert: Perturbation, seeds: Sequence[int]) -> tuple[list[dict[str, Any]], NDArray, int]:
+    """Run P*K rows on one track/perturbation; returns (metrics per row, covered distance per row [m],
+    robot steps)."""
+    from lanenav_gym.metrics import LapAccumulator
+    from lanenav_gym.sim import BatchSim
+
+    p_count, k = u.shape[0], len(seeds)
+    n = p_count * k
+    cfg = sim_config(scenarios, track, pert, speed)
+    sim = BatchSim(cfg, n, track=track)
+    policy = space.make_policy(u, repeat=k, dt=cfg.dt, v_min=cfg.v_min, v_max_offset=cfg.v_max_offset,
+                               omega_max=cfg.omega_max)
+    sim.seed([int(seeds[j % k]) for j in range(n)])
+    obs = sim.reset()
+    policy.reset()
+    distance = episode_distance(scenarios, sim.length)
+    acc = LapAccumulator(sim.pose, cfg.target_speed, cfg.dt)
+    active = np.ones(n, dtype=bool)
+    covered = np.zeros(n)
+    steps = 0
+    while active.any():
+        action = policy.act(obs)
+        obs, _, term, trunc, info = sim.step(action, active=None if active.all() else active)
+        acc.update(info, sim.pose, active, distance)
+        covered = np.where(active, info.progress, covered)
+        steps += int(active.sum())
+        active &= ~(term | trunc | (info.progress >= distance))
+    return acc.results(), covered, steps
+
+
+def run_task(task: EvalTask) -> EvalResult:
+    """Evaluate ``task.u`` on every scenario group (the function process pools and dask workers run)."""
+    t0 = time.perf_counter()
+    u = np.atleast_2d(np.asarray(task.u, dtype=np.float64))
+    p_count, k = u.shape[0], len(task.seeds)
+    if k < 1:
+        raise ValueError("run_task needs at least one seed")
+    records: list[list[dict[str, Any]]] = [[] for _ in range(p_count)]
+    steps = 0
+    for track_name, pert in task.scenarios.groups:
+        track = get_track(track_name)
+        metrics, covered, n_steps = rollout_group(task.space, u, task.speed, task.scenarios, track, pert,
+                                                  task.seeds)
+        steps += n_steps
+        distance = episode_distance(task.scenarios, float(track.length))
+        for j, m in enumerate(metrics):
+            terms = cost_terms(m, distance, float(covered[j]), task.speed, task.weights)
+            records[j // k].append({
+                "track": track_name, "perturbation": pert.name, "seed": int(task.seeds[j % k]),
+                "cost": terms.pop("total"), "terms": terms, "covered_m": float(covered[j]),
+                "metrics": {key: m.get(key) for key in JOURNAL_METRICS},
+            })
+    costs = np.array([float(np.mean([r["cost"] for r in recs])) for recs in records])
+    return EvalResult(costs=costs, records=records, robot_steps=steps, wall_s=time.perf_counter() - t0)
+
+
+def generation_seeds(run_seed: int, stage: int, generation: int, count: int) -> tuple[int, ...]:
+    """Common random numbers of one generation: ``count`` seeds derived from (run seed, stage, generation).
+
+    ``generation = -1`` gives the fresh seeds of the final re-evaluation (never used during the search).
+    """
+    gen = generation if generation >= 0 else 2**31 - 1
+    ss = np.random.SeedSequence([int(run_seed) & 0xFFFFFFFF, int(stage), int(gen)])
+    return tuple(int(x) for x in ss.generate_state(count, dtype=np.uint32))
+
+
+def evaluate_gains(controller: str, speed: float, scenarios: Scenarios, seeds: Sequence[int],
+                   weights: Weights | None = None, schedule: Any = None,
+                   gains: dict[str, float] | None = None, record: int = 0) -> tuple[EvalResult, list]:
+    """Evaluate one controller (fixed ``gains`` keywords or a ``schedule``) on all scenarios at ``speed``.
+
+    Used for baselines and validation (full laps, unseen tracks). ``record`` > 0 also returns the x, y
+    traces of the first ``record`` rows of each group. Returns (EvalResult with P = 1, traces).
+    """
+    import agents
+    from lanenav_gym.metrics import LapAccumulator
+    from lanenav_gym.sim import BatchSim
+
+    weights = weights or Weights()
+    recs: list[dict[str, Any]] = []
+    traces: list[dict[str, Any]] = []
+    steps = 0
+    t0 = time.perf_counter()
+    for track_name, pert in scenarios.groups:
+        track = get_track(track_name)
+        cfg = sim_config(scenarios, track, pert, speed)
+        k = len(seeds)
+        sim = BatchSim(cfg, k, track=track)
+        kw: dict[str, Any] = dict(gains or {})
+        if schedule is not None:
+            kw["schedule"] = schedule
+        policy = agents.make(controller, dt=cfg.dt, v_min=cfg.v_min, v_max_offset=cfg.v_max_offset,
+                             omega_max=cfg.omega_max, **kw)
+        sim.seed([int(s) for s in seeds])
+        obs = sim.reset()
+        policy.reset()
+        distance = episode_distance(scenarios, sim.length)
+        acc = LapAccumulator(sim.pose, cfg.target_speed, cfg.dt)
+        active = np.ones(k, dtype=bool)
+        covered = np.zeros(k)
+        xy: list[NDArray] = []
+        while active.any():
+            obs, _, term, trunc, info = sim.step(policy.act(obs), active=None if active.all() else active)
+            acc.update(info, sim.pose, active, distance)
+            covered = np.where(active, info.progress, covered)
+            steps += int(active.sum())
+            if record:
+                xy.append(np.where(active[:record, None], sim.pose[:record, :2], np.nan))
+            active &= ~(term | trunc | (info.progress >= distance))
+        for j, m in enumerate(acc.results()):
+            terms = cost_terms(m, distance, float(covered[j]), speed, weights)
+            recs.append({"track": track_name, "perturbation": pert.name, "seed": int(seeds[j]),
+                         "cost": terms.pop("total"), "terms": terms, "covered_m": float(covered[j]),
+                         "metrics": {key: m.get(key) for key in JOURNAL_METRICS}})
+        if record:
+            arr = np.asarray(xy)
+            for j in range(min(record, k)):
+                ok = np.isfinite(arr[:, j, 0])
+                traces.append({"track": track_name, "perturbation": pert.name, "x": arr[ok, j, 0],
+                               "y": arr[ok, j, 1]})
+    cost = float(np.mean([r["cost"] for r in recs]))
+    return EvalResult(np.array([cost]), [recs], steps, time.perf_counter() - t0), traces
+
+
+def finite_or_none(x: Any) -> Any:
+    """float(x) if finite, else None (for JSON)."""
+    try:
+        f = float(x)
+    except (TypeError, ValueError):
+        return None
+    return f if math.isfinite(f) else None
+
+
+def as_unit_array(u: ArrayLike, dim: int) -> NDArray[np.float64]:
+    """``u`` as a (P, dim) float array (ValueError otherwise)."""
+    a = np.atleast_2d(np.asarray(u, dtype=np.float64))
+    if a.shape[1] != dim:
+        raise ValueError(f"population must have {dim} columns, got shape {a.shape}")
+    return a

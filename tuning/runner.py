@@ -1,0 +1,436 @@
+"""The tuning loop: per-speed searches in turn, warm-started from the neighbour, into a gain schedule.
+
+For every speed (ascending) a stage runs ask -> batched evaluation -> tell until its share of the
+budget is spent, journaling every evaluation and pickling the state after every generation. The stage
+ends with a re-evaluation of the top candidates (the optimiser's recommendation and the best points
+seen) on fresh seeds and the ``final`` scenarios (full laps by default), which picks the gains, plus the
+controller's default gains (the thesis's) on the same seeds as the baseline. The chosen gains of all
+speeds are written to ``schedule.json`` in the format ``agents.schedule.Schedule`` reads.
+
+Budget accounting: one *evaluation* is one episode of one gain set (a row of the batch); the budget
+covers the search and the re-evaluation; the baseline runs (``len(final groups) x reeval_seeds`` per
+speed) are reported separately.
+
+Resume: ``tune(..., resume=True)`` loads ``state.pkl`` (state after the last complete generation) and
+continues; a generation that was journaled completely but not yet in the state is taken from the
+journal instead of being simulated again. The result equals the uninterrupted run's bit for bit.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import json
+import math
+import time
+from dataclasses import dataclass, field
+from pathlib import Path
+from typing import Any, Callable, Mapping
+
+import numpy as np
+
+from lanenav_gym.errors import ConfigError
+from tuning.evaluate import EvalResult, average_metrics, evaluate_gains, generation_seeds
+from tuning.journal import JOURNAL_NAME, STATE_NAME, Journal, load_state, read_journal, save_state
+from tuning.objective import Perturbation, Scenarios, Weights, weights_from_dict
+from tuning.optimizers import METHODS, AskTell, is_population_method, make_optimizer
+from tuning.parallel import Evaluator
+from tuning.space import GainSpace
+
+CONFIG_NAME = "config.json"
+SCHEDULE_NAME = "schedule.json"
+RESULTS_NAME = "results.json"
+
+
+def default_search_scenarios() -> Scenarios:
+    """Quarter-lap episodes from random stations at speed, 2 seeds, random start offsets (see docs)."""
+    return Scenarios(lap_fraction=0.25, seeds=2, random_start=True, flying_start=True,
+                     perturbations=(Perturbation("offset", start_offset_m=0.25, start_heading_rad=0.05),))
+
+
+@dataclass(frozen=True)
+class TuneConfig:
+    """Everything that determines a tuning run's result (``config.json`` of the run directory).
+
+    Attributes:
+        controller: built-in controller (``agents.names()``).
+        speeds: target speeds [m/s] to tune (sorted ascending; each warm-starts the next).
+        method: ``cma`` | ``de`` | ``nelder-mead`` | ``powell``.
+        budget: evaluations in total over all speeds (search + final re-evaluation).
+        seed: run seed (optimiser seeds and scenario seeds derive from it).
+        popsize: population per generation (CMA-ES, DE); None = the optimiser's default.
+        sigma0: initial CMA step / simplex size in unit-box units (first speed); ``warm_sigma0`` later ones.
+        scenarios: where candidates are evaluated during the search.
+        final: where the top candidates and the baseline are re-evaluated (fresh seeds).
+        weights: objective weights.
+        top_k: candidates re-evaluated per speed.
+        bounds, only, fixed: search-space overrides (see ``GainSpace.from_controller``).
+    """
+
+    controller: str = "thesis"
+    speeds: tuple[float, ...] = (1.5, 2.0, 2.5)
+    method: str = "cma"
+    budget: int = 2000
+    seed: int = 1
+    popsize: int | None = 16
+    sigma0: float = 0.25
+    warm_sigma0: float = 0.12
+    scenarios: Scenarios = field(default_factory=default_search_scenarios)
+    final: Scenarios | None = None
+    weights: Weights = field(default_factory=Weights)
+    top_k: int = 4
+    bounds: Mapping[str, Any] = field(default_factory=dict)
+    only: tuple[str, ...] = ()
+    fixed: Mapping[str, Any] = field(default_factory=dict)
+
+    def __post_init__(self) -> None:
+        try:
+            speeds = tuple(float(s) for s in self.speeds)
+        except (TypeError, ValueError):
+            raise ConfigError(f"speeds must be numbers [m/s], got {self.speeds!r}") from None
+        if not speeds:
+            raise ConfigError("the speed list is empty: give at least one target speed, e.g. --speeds 1.5 2.0")
+        if any(not math.isfinite(s) or s <= 0 for s in speeds):
+            raise ConfigError(f"speeds must be finite and > 0 [m/s], got {list(speeds)}")
+        if len(set(speeds)) != len(speeds):
+            raise ConfigError(f"speeds repeat: {list(speeds)}")
+        object.__setattr__(self, "speeds", tuple(sorted(speeds)))
+        if self.method not in METHODS:
+            raise ConfigError(f"unknown method {self.method!r}; allowed: {', '.join(METHODS)}")
+        if isinstance(self.budget, bool) or not isinstance(self.budget, int) or self.budget < 1:
+            raise ConfigError(f"budget must be an integer >= 1 (evaluations), got {self.budget!r}")
+        if self.popsize is not None and (not isinstance(self.popsize, int) or self.popsize < 2):
+            raise ConfigError(f"popsize must be an integer >= 2 or None, got {self.popsize!r}")
+        for k in ("sigma0", "warm_sigma0"):
+            v = getattr(self, k)
+            if not (isinstance(v, (int, float)) and 0 < v <= 1):
+                raise ConfigError(f"{k} must be in (0, 1] (unit-box units), got {v!r}")
+        if not isinstance(self.top_k, int) or self.top_k < 1:
+            raise ConfigError(f"top_k must be an integer >= 1, got {self.top_k!r}")
+        if self.final is None:
+            object.__setattr__(self, "final", dataclasses.replace(
+                self.scenarios, lap_fraction=1.0, laps=1, random_start=False, flying_start=False))
+        object.__setattr__(self, "only", tuple(self.only))
+        self.space()  # validates controller, bounds, only
+        search = self.stage_search_budget()
+        per_gen = self.scenarios.per_candidate * max(self.popsize or 2, 2 if is_population_method(self.method) else 1)
+        if search < per_gen:
+            raise ConfigError(
+                f"budget {self.budget} is too small: {len(self.speeds)} speeds leave {search} search "
+                f"evaluations per speed, less than one generation ({per_gen} = popsize x "
+                f"{self.scenarios.per_candidate} scenarios); raise --budget or lower --popsize/--seeds")
+
+    # ------------------------------------------------------------------ derived
+    def space(self) -> GainSpace:
+        """The search space."""
+        return GainSpace.from_controller(self.controller, only=self.only or None, bounds=self.bounds,
+                                         fixed=self.fixed)
+
+    @property
+    def final_scenarios(self) -> Scenarios:
+        """Scenarios of the final re-evaluation (never None after validation)."""
+        assert self.final is not None
+        return self.final
+
+    def stage_budget(self) -> int:
+        """Evaluations per speed."""
+        return self.budget // len(self.speeds)
+
+    def reeval_evaluations(self) -> int:
+        """Evaluations of the final re-evaluation per speed."""
+        return self.top_k * self.final_scenarios.per_candidate
+
+    def stage_search_budget(self) -> int:
+        """Evaluations per speed available to the search."""
+        return self.stage_budget() - self.reeval_evaluations()
+
+    def to_dict(self) -> dict[str, Any]:
+        """JSON-friendly dict (``from_dict`` inverts it)."""
+        return {"controller": self.controller, "speeds": list(self.speeds), "method": self.method,
+                "budget": self.budget, "seed": self.seed, "popsize": self.popsize, "sigma0": self.sigma0,
+                "warm_sigma0": self.warm_sigma0, "scenarios": self.scenarios.to_dict(),
+                "final": self.final_scenarios.to_dict(), "weights": dataclasses.asdict(self.weights),
+                "top_k": self.top_k, "bounds": {k: list(v) for k, v in self.bounds.items()},
+                "only": list(self.only), "fixed": dict(self.fixed)}
+
+    @classmethod
+    def from_dict(cls, d: Mapping[str, Any]) -> TuneConfig:
+        """Build from a mapping (the ``[tune]`` table of a TOML file plus nested tables)."""
+        d = dict(d)
+        names = {f.name for f in dataclasses.fields(cls)}
+        for k in d:
+            if k not in names:
+                import difflib
+
+                close = difflib.get_close_matches(k, sorted(names), n=3)
+                hint = f" (did you mean {', '.join(close)}?)" if close else ""
+                raise ConfigError(f"unknown tune option {k!r}{hint}; allowed: {', '.join(sorted(names))}")
+        if isinstance(d.get("scenarios"), Mapping):
+            d["scenarios"] = Scenarios.from_dict(d["scenarios"])
+        if isinstance(d.get("final"), Mapping):
+            d["final"] = Scenarios.from_dict(d["final"])
+        if isinstance(d.get("weights"), Mapping):
+            d["weights"] = weights_from_dict(d["weights"])
+        if "speeds" in d:
+            d["speeds"] = tuple(d["speeds"])
+        if "only" in d:
+            d["only"] = tuple(d["only"])
+        return cls(**d)
+
+
+@dataclass
+class RunState:
+    """Mutable state of a run, pickled after every generation."""
+
+    config: dict[str, Any]
+    stage: int = 0
+    generation: int = 0
+    stage_evals: int = 0
+    total_evals: int = 0
+    optimizer: AskTell | None = None
+    top: list[tuple[float, list[float]]] = field(default_factory=list)
+    history: list[list[dict[str, Any]]] = field(default_factory=list)
+    stages: list[dict[str, Any]] = field(default_factory=list)
+    finished: bool = False
+
+
+@dataclass
+class TuneResult:
+    """What ``tune`` returns: the schedule path, per-speed results, and counters."""
+
+    out: Path
+    schedule_path: Path
+    stages: list[dict[str, Any]]
+    history: list[list[dict[str, Any]]]
+    evaluations: int
+    wall_s: float
+
+
+def _update_top(top: list[tuple[float, list[float]]], x: np.ndarray, f: np.ndarray, k: int) -> None:
+    for xi, fi in zip(x, f):
+        if not math.isfinite(float(fi)):
+            continue
+        top.append((float(fi), [float(v) for v in xi]))
+    top.sort(key=lambda t: t[0])
+    seen: list[tuple[float, list[float]]] = []
+    for item in top:
+        if all(np.max(np.abs(np.array(item[1]) - np.array(s[1]))) > 1e-9 for s in seen):
+            seen.append(item)
+        if len(seen) == k:
+            break
+    top[:] = seen
+
+
+def _cached_generation(cache: dict[tuple[int, int], list[dict[str, Any]]], stage: int, gen: int,
+                       x: np.ndarray, per_cand: int) -> EvalResult | None:
+    """The costs of a generation fully present in the journal with the same x (resume), else None."""
+    recs = cache.get((stage, gen))
+    if not recs:
+        return None
+    by_member: dict[int, dict[int, dict[str, Any]]] = {}
+    for r in recs:
+        by_member.setdefault(int(r["member"]), {})[int(r["index"])] = r
+    if sorted(by_member) != list(range(x.shape[0])):
+        return None
+    records = []
+    for m in range(x.shape[0]):
+        rows = by_member[m]
+        if sorted(rows) != list(range(per_cand)):
+            return None
+        if not np.array_equal(np.asarray(rows[0]["x"], dtype=np.float64), x[m]):
+            return None
+        records.append([rows[i] for i in range(per_cand)])
+    costs = np.array([float(np.mean([r["cost"] for r in recs_m])) for recs_m in records])
+    return EvalResult(costs=costs, records=records)
+
+
+def tune(cfg: TuneConfig, out: str | Path, *, evaluator: Evaluator | None = None, resume: bool = False,
+         progress: bool = True, on_generation: Callable[[RunState], None] | None = None) -> TuneResult:
+    """Run (or resume) a tuning run into the directory ``out``; see the module docstring.
+
+    Args:
+        cfg: the run configuration (on resume it must equal the stored ``config.json``).
+        out: run directory (created).
+        evaluator: where populations are evaluated (default: serial, in-process).
+        resume: continue from ``out/state.pkl``.
+        progress: show a tqdm progress bar (generation, best objective, evaluations/s).
+        on_generation: called with the state after each generation is saved (tests, custom logging).
+    """
+    out = Path(out)
+    out.mkdir(parents=True, exist_ok=True)
+    space = cfg.space()
+    conf = cfg.to_dict()
+    state_path, journal_path = out / STATE_NAME, out / JOURNAL_NAME
+    cache: dict[tuple[int, int], list[dict[str, Any]]] = {}
+    if resume:
+        if not state_path.exists():
+            if not (out / CONFIG_NAME).exists():
+                raise ConfigError(f"nothing to resume in {out}: no {STATE_NAME} or {CONFIG_NAME}")
+            state = RunState(config=conf)
+        else:
+            state = load_state(state_path)
+        if json.loads(json.dumps(state.config)) != json.loads(json.dumps(conf)):
+            raise ConfigError(f"{out} was started with a different configuration; resume it without changing "
+                              f"tuning options (see {out / CONFIG_NAME})")
+        for r in read_journal(journal_path):
+            if r.get("type") == "eval":
+                cache.setdefault((int(r["stage"]), int(r["generation"])), []).append(r)
+    else:
+        if state_path.exists() or journal_path.exists():
+            raise ConfigError(f"{out} already holds a run; use --resume to continue it or choose a new --out")
+        state = RunState(config=conf)
+    (out / CONFIG_NAME).write_text(json.dumps(conf, indent=2) + "\n")
+    own_eval = evaluator is None
+    ev = evaluator if evaluator is not None else Evaluator()
+    journal = Journal(journal_path)
+    if resume:
+        journal.write({"type": "resume", "time": time.time(), "stage": state.stage,
+                       "generation": state.generation})
+    per_cand = cfg.scenarios.per_candidate
+    t_start = time.perf_counter()
+    from tqdm import tqdm
+
+    bar = tqdm(total=cfg.stage_budget() * len(cfg.speeds), initial=state.total_evals, disable=not progress,
+               unit="eval", dynamic_ncols=True, desc="tune")
+    evals_this_session = 0
+    try:
+        while state.stage < len(cfg.speeds) and not state.finished:
+            stage, speed = state.stage, cfg.speeds[state.stage]
+            while len(state.history) <= stage:
+                state.history.append([])
+            if state.optimizer is None:
+                if stage == 0:
+                    x0, sigma = space.default_unit(), cfg.sigma0
+                else:
+                    x0, sigma = np.asarray(state.stages[stage - 1]["x"]), cfg.warm_sigma0
+                state.optimizer = make_optimizer(cfg.method, space.dim, x0, sigma0=sigma, popsize=cfg.popsize,
+                                                 seed=cfg.seed * 1000 + stage + 1,
+                                                 budget=cfg.stage_search_budget() // per_cand)
+            opt = state.optimizer
+            x = opt.ask()
+            if x is None or state.stage_evals + x.shape[0] * per_cand > cfg.stage_search_budget():
+                _finish_stage(cfg, space, state, ev, journal, speed)
+                opt.close()
+                bar.update(cfg.stage_budget() * (stage + 1) - bar.n)
+                save_state(state_path, state)
+                continue
+            gen = state.generation
+            seed_gen = gen if is_population_method(cfg.method) else 0
+            seeds = generation_seeds(cfg.seed, stage, seed_gen, cfg.scenarios.seeds)
+            t0 = time.perf_counter()
+            res = _cached_generation(cache, stage, gen, x, per_cand) if cache else None
+            if res is None:
+                res = ev.evaluate(space, x, speed, cfg.scenarios, seeds, cfg.weights)
+                gains = space.as_dicts(x)
+                for m, recs in enumerate(res.records):
+                    for i, r in enumerate(recs):
+                        journal.write({"type": "eval", "stage": stage, "speed": speed, "generation": gen,
+                                       "member": m, "index": i, "x": x[m].tolist(), "gains": gains[m], **r})
+                evals_this_session += res.evaluations
+            opt.tell(x, res.costs)
+            n_ev = x.shape[0] * per_cand
+            state.stage_evals += n_ev
+            state.total_evals += n_ev
+            _update_top(state.top, x, res.costs, cfg.top_k)
+            summary = {"stage": stage, "speed": speed, "generation": gen, "evaluations": state.stage_evals,
+                       "total_evaluations": state.total_evals, "best": float(np.min(res.costs)),
+                       "mean": float(np.mean(res.costs)), "best_so_far": float(opt.best_f),
+                       "seconds": time.perf_counter() - t0}
+            state.history[stage].append(summary)
+            journal.write({"type": "generation", **summary})
+            state.generation += 1
+            save_state(state_path, state)
+            elapsed = max(time.perf_counter() - t_start, 1e-9)
+            bar.update(n_ev)
+            bar.set_postfix_str(f"v={speed:g} gen={gen} best={opt.best_f:.4g} "
+                                f"{evals_this_session / elapsed:.0f} ev/s")
+            if on_generation is not None:
+                on_generation(state)
+        state.finished = True
+        save_state(state_path, state)
+    finally:
+        bar.close()
+        journal.close()
+        if state.optimizer is not None:
+            state.optimizer.close()
+        if own_eval:
+            ev.close()
+    sched_path = write_schedule(cfg, state.stages, out / SCHEDULE_NAME)
+    results = {"config": conf, "stages": state.stages, "history": state.history,
+               "evaluations": state.total_evals}
+    (out / RESULTS_NAME).write_text(json.dumps(results, indent=2, default=float) + "\n")
+    return TuneResult(out, sched_path, state.stages, state.history, state.total_evals,
+                      time.perf_counter() - t_start)
+
+
+def _finish_stage(cfg: TuneConfig, space: GainSpace, state: RunState, ev: Evaluator, journal: Journal,
+                  speed: float) -> None:
+    """Re-evaluate the top candidates and the baseline on fresh seeds; store the stage result."""
+    stage = state.stage
+    opt = state.optimizer
+    assert opt is not None
+    cands: list[np.ndarray] = []
+    if opt.best_x is not None:
+        cands.append(opt.recommendation())
+    for _, xs in state.top:
+        xa = np.asarray(xs)
+        if all(np.max(np.abs(xa - c)) > 1e-9 for c in cands):
+            cands.append(xa)
+    cands = cands[: cfg.top_k]
+    if not cands:
+        cands = [space.default_unit()]
+    final = cfg.final_scenarios
+    seeds = generation_seeds(cfg.seed, stage, -1, final.seeds)
+    xc = np.asarray(cands)
+    res = ev.evaluate(space, xc, speed, final, seeds, cfg.weights)
+    gains = space.as_dicts(xc)
+    for m, recs in enumerate(res.records):
+        for i, r in enumerate(recs):
+            journal.write({"type": "reeval", "stage": stage, "speed": speed, "member": m, "index": i,
+                           "x": xc[m].tolist(), "gains": gains[m], **r})
+    best = int(np.argmin(res.costs))
+    base, _ = evaluate_gains(cfg.controller, speed, final, seeds, cfg.weights, gains=dict(cfg.fixed))
+    for i, r in enumerate(base.records[0]):
+        journal.write({"type": "baseline", "stage": stage, "speed": speed, "index": i, **r})
+    n_re = res.evaluations
+    state.total_evals += n_re
+    result = {
+        "speed": speed, "x": xc[best].tolist(), "gains": gains[best], "cost": float(res.costs[best]),
+        "metrics": res.mean_metrics(best),
+        "candidates": [{"x": xc[m].tolist(), "gains": gains[m], "cost": float(res.costs[m])}
+                       for m in range(len(xc))],
+        "baseline": {"gains": _default_gains(space), "cost": float(base.costs[0]),
+                     "metrics": base.mean_metrics(0)},
+        "search_evaluations": state.stage_evals, "reeval_evaluations": n_re,
+        "baseline_evaluations": base.evaluations, "generations": state.generation,
+        "optimizer_best_search_cost": float(opt.best_f),
+    }
+    state.stages.append(result)
+    journal.write({"type": "stage", "stage": stage, **{k: v for k, v in result.items() if k != "candidates"}})
+    state.stage += 1
+    state.generation = 0
+    state.stage_evals = 0
+    state.top = []
+    state.optimizer = None
+
+
+def _default_gains(space: GainSpace) -> dict[str, float]:
+    return {n: float(v) for n, v in zip(space.names, space.defaults())}
+
+
+def write_schedule(cfg: TuneConfig, stages: list[dict[str, Any]], path: Path) -> Path:
+    """``schedule.json`` (``agents.schedule.Schedule`` format, plus a ``meta`` block) of the stages."""
+    from agents.schedule import Schedule
+
+    if not stages:
+        return path
+    sched = Schedule.from_points({s["speed"]: s["gains"] for s in stages}, controller=cfg.space().controller)
+    d = sched.to_dict()
+    d["meta"] = {"method": cfg.method, "budget": cfg.budget, "seed": cfg.seed,
+                 "costs": [s["cost"] for s in stages],
+                 "baseline_costs": [s["baseline"]["cost"] for s in stages],
+                 "mae_lateral_m": [s["metrics"].get("mae_lateral_m") for s in stages],
+                 "baseline_mae_lateral_m": [s["baseline"]["metrics"].get("mae_lateral_m") for s in stages],
+                 "note": "written by lanenav tune; speeds [m/s], gains interpolated linearly, clamped outside"}
+    path.write_text(json.dumps(d, indent=2) + "\n")
+    Schedule.load(path)  # round-trip check
+    return path
