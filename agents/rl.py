@@ -97,6 +97,85 @@ def check_layout(meta: dict[str, Any], where: str | Path) -> None:
             f"(retrain with `lanenav train`)")
 
 
+def _sequential_ops(module) -> list[tuple] | None:
+    """A torch ``Sequential`` of Linear / Tanh / ReLU / Identity as numpy ops, or None if unsupported."""
+    import torch.nn as nn
+
+    mods = list(module) if isinstance(module, nn.Sequential) else [module]
+    ops: list[tuple] = []
+    for m in mods:
+        if isinstance(m, nn.Sequential):
+            sub = _sequential_ops(m)
+            if sub is None:
+                return None
+            ops += sub
+        elif isinstance(m, nn.Linear):
+            w = m.weight.detach().cpu().numpy().astype(np.float64).T.copy()
+            b = m.bias.detach().cpu().numpy().astype(np.float64).copy() if m.bias is not None else None
+            ops.append(("linear", w, b))
+        elif isinstance(m, nn.Tanh):
+            ops.append(("tanh",))
+        elif isinstance(m, nn.ReLU):
+            ops.append(("relu",))
+        elif isinstance(m, (nn.Identity, nn.Flatten)):
+            continue
+        else:
+            return None
+    return ops
+
+
+def numpy_actor(model: Any):
+    """The deterministic actor of an SB3 MLP model as a numpy function (obs (N, d) -> actions in [-1, 1]),
+    or None for architectures it does not cover (then ``model.predict`` is used). About 20x faster than
+    ``model.predict`` for one robot; equal to it up to float32 rounding (a test checks it)."""
+    from stable_baselines3.common.torch_layers import FlattenExtractor
+
+    pol = model.policy
+    try:
+        if model.__class__.__name__ == "PPO":
+            if not isinstance(pol.features_extractor, FlattenExtractor) or getattr(pol, "use_sde", False):
+                return None
+            ops = _sequential_ops(pol.mlp_extractor.policy_net)
+            head = _sequential_ops(pol.action_net)
+            post = "clip"
+        elif model.__class__.__name__ == "SAC":
+            actor = pol.actor
+            if not isinstance(actor.features_extractor, FlattenExtractor) or actor.use_sde:
+                return None
+            ops = _sequential_ops(actor.latent_pi)
+            head = _sequential_ops(actor.mu)
+            post = "tanh"
+        elif model.__class__.__name__ == "TD3":
+            actor = pol.actor
+            if not isinstance(actor.features_extractor, FlattenExtractor):
+                return None
+            ops = _sequential_ops(actor.mu)
+            head = []
+            post = "clip"
+        else:
+            return None
+    except AttributeError:
+        return None
+    if ops is None or head is None:
+        return None
+    layers = ops + head
+
+    def forward(x: NDArray) -> NDArray[np.float64]:
+        h = np.asarray(x, dtype=np.float64)
+        for op in layers:
+            if op[0] == "linear":
+                h = h @ op[1]
+                if op[2] is not None:
+                    h = h + op[2]
+            elif op[0] == "tanh":
+                h = np.tanh(h)
+            else:
+                h = np.maximum(h, 0.0)
+        return np.tanh(h) if post == "tanh" else np.clip(h, -1.0, 1.0)
+
+    return forward
+
+
 class SB3Policy:
     """A trained SB3 model as a deterministic batched policy (same interface as the controllers).
 
@@ -105,8 +184,9 @@ class SB3Policy:
     """
 
     def __init__(self, model: Any, metadata: dict[str, Any], path: Path, obs_normalizer: Any = None,
-                 dt: float | None = None) -> None:
+                 dt: float | None = None, fast: bool = True) -> None:
         self.model = model
+        self._forward = numpy_actor(model) if fast else None
         self.metadata = metadata
         self.path = Path(path)
         self.name = str(metadata["algo"])
@@ -121,7 +201,7 @@ class SB3Policy:
         return f"SB3Policy(algo={self.name!r}, path={str(self.path)!r})"
 
     def normalize(self, obs: NDArray) -> NDArray[np.float32]:
-        """Observations as the network sees them (VecNormalize statistics applied, float32)."""
+        """Observations as the network sees them (float32 as in training, VecNormalize statistics applied)."""
         o = np.asarray(obs, dtype=np.float32)
         if self.obs_normalizer is not None:
             o = np.asarray(self.obs_normalizer.normalize_obs(o), dtype=np.float32)
@@ -138,7 +218,10 @@ class SB3Policy:
         o, single = as_obs_batch(obs)
         bad = ~np.isfinite(o).all(axis=1)
         o_safe = np.where(bad[:, None], 0.0, o)
-        a, _ = self.model.predict(self.normalize(o_safe), deterministic=deterministic)
+        if deterministic and self._forward is not None:
+            a = self._forward(self.normalize(o_safe))
+        else:
+            a, _ = self.model.predict(self.normalize(o_safe), deterministic=deterministic)
         u = unit_to_physical(np.asarray(a).reshape(-1, ACT_SIZE), o[:, OBS_VT], self.v_min,
                              self.v_max_offset, self.omega_max)
         u[bad] = np.nan  # NaN in, NaN out (as the controllers)
@@ -159,7 +242,7 @@ class SB3Policy:
 
 
 def load_policy(path: str | Path | None = None, *, algo: str = "ppo", dt: float | None = None,
-                threads: int | None = None, **kwargs: Any) -> SB3Policy:
+                threads: int | None = None, fast: bool = True, **kwargs: Any) -> SB3Policy:
     """Load a model saved by ``lanenav train`` as a policy.
 
     Args:
@@ -168,10 +251,11 @@ def load_policy(path: str | Path | None = None, *, algo: str = "ppo", dt: float 
         dt: control period [s] of the simulation it will drive (accepted for the CLI; a value that differs
             from the training period is allowed but noted in ``policy.metadata["dt_mismatch"]``).
         threads: if given, ``torch.set_num_threads(threads)``.
+        fast: evaluate MLP actors with numpy (:func:`numpy_actor`) instead of ``model.predict``.
     """
     if kwargs:
         bad = next(iter(kwargs))
-        raise unknown_parameter(f"option for RL agent {algo!r}:", bad, ["path", "dt", "threads"])
+        raise unknown_parameter(f"option for RL agent {algo!r}:", bad, ["path", "dt", "threads", "fast"])
     algo = str(algo).strip().lower()
     cls = algo_class(algo)  # validates algo
     if path is None:
@@ -209,7 +293,7 @@ def load_policy(path: str | Path | None = None, *, algo: str = "ppo", dt: float 
     meta = dict(meta, metadata_file=str(meta_path))
     if dt is not None and abs(float(dt) - float(meta.get("dt", dt))) > 1e-12:
         meta["dt_mismatch"] = {"trained": meta.get("dt"), "used": float(dt)}
-    return SB3Policy(model, meta, zip_path, normalizer, dt)
+    return SB3Policy(model, meta, zip_path, normalizer, dt, fast=fast)
 
 
 def _factory(algo: str):

@@ -444,16 +444,16 @@ def train(algo: str = "ppo", mode: str = "preset", speed: float = 2.0, timesteps
     final = save_model(model, out / "final_model.zip", tc)
     if not (out / "best_model.zip").is_file():  # no evaluation happened: the final model is the best one
         export_model(final, out / "best_model.zip")
-    # a checkpoint at the very end, so that resume continues from here
+    # a checkpoint of the final state (overwriting CheckpointCallback's one at the same step, which is saved
+    # during the last rollout, before PPO's last update), so that resume continues from here
     steps = int(model.num_timesteps)
     ck = out / "checkpoints" / f"{tc.algo}_{steps}_steps.zip"
-    if not ck.is_file():
-        model.save(str(ck))
-        vn = model.get_vec_normalize_env()
-        if vn is not None:
-            vn.save(str(ck.with_name(f"{tc.algo}_vecnormalize_{steps}_steps.pkl")))
-        if tc.algo != "ppo":
-            model.save_replay_buffer(str(ck.with_name(f"{tc.algo}_replay_buffer_{steps}_steps.pkl")))
+    model.save(str(ck))
+    vn = model.get_vec_normalize_env()
+    if vn is not None:
+        vn.save(str(ck.with_name(f"{tc.algo}_vecnormalize_{steps}_steps.pkl")))
+    if tc.algo != "ppo":
+        model.save_replay_buffer(str(ck.with_name(f"{tc.algo}_replay_buffer_{steps}_steps.pkl")))
     summary = {"out": str(out), "algo": tc.algo, "start_steps": start_steps, "num_timesteps": steps,
                "wall_time_s": wall, "steps_per_s": (steps - start_steps) / max(wall, 1e-9),
                "best_mean_reward": None if not math.isfinite(eval_cb.best_mean_reward) else eval_cb.best_mean_reward,

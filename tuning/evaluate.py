@@ -83,6 +83,7 @@ class EvalTask:
     scenarios: Scenarios
     seeds: tuple[int, ...]
     weights: Weights = field(default_factory=Weights)
+    values: NDArray[np.float64] | None = None   # physical gains (P, d) used instead of u when given
 
 
 @dataclass
@@ -128,9 +129,10 @@ def average_metrics(rows: Sequence[dict[str, Any]]) -> dict[str, Any]:
 
 
 def rollout_group(space: GainSpace, u: NDArray[np.float64], speed: float, scenarios: Scenarios, track,
-                  pert: Perturbation, seeds: Sequence[int]) -> tuple[list[dict[str, Any]], NDArray, int]:
+                  pert: Perturbation, seeds: Sequence[int], values: NDArray[np.float64] | None = None,
+                  ) -> tuple[list[dict[str, Any]], NDArray, int]:
     """Run P*K rows on one track/perturbation; returns (metrics per row, covered distance per row [m],
-    robot steps)."""
+    robot steps). ``values`` (P, d) physical gains replace ``u`` when given."""
     from lanenav_gym.metrics import LapAccumulator
     from lanenav_gym.sim import BatchSim
 
@@ -138,7 +140,7 @@ def rollout_group(space: GainSpace, u: NDArray[np.float64], speed: float, scenar
     n = p_count * k
     cfg = sim_config(scenarios, track, pert, speed)
     sim = BatchSim(cfg, n, track=track)
-    policy = space.make_policy(u, repeat=k, dt=cfg.dt, v_min=cfg.v_min, v_max_offset=cfg.v_max_offset,
+    policy = space.make_policy(u, repeat=k, values=values, dt=cfg.dt, v_min=cfg.v_min, v_max_offset=cfg.v_max_offset,
                                omega_max=cfg.omega_max)
     sim.seed([int(seeds[j % k]) for j in range(n)])
     obs = sim.reset()
@@ -170,7 +172,7 @@ def run_task(task: EvalTask) -> EvalResult:
     for track_name, pert in task.scenarios.groups:
         track = get_track(track_name)
         metrics, covered, n_steps = rollout_group(task.space, u, task.speed, task.scenarios, track, pert,
-                                                  task.seeds)
+                                                  task.seeds, values=task.values)
         steps += n_steps
         distance = episode_distance(task.scenarios, float(track.length))
         for j, m in enumerate(metrics):
@@ -194,62 +196,76 @@ def generation_seeds(run_seed: int, stage: int, generation: int, count: int) -> 
     return tuple(int(x) for x in ss.generate_state(count, dtype=np.uint32))
 
 
-def evaluate_gains(controller: str, speed: float, scenarios: Scenarios, seeds: Sequence[int],
-                   weights: Weights | None = None, schedule: Any = None,
-                   gains: dict[str, float] | None = None, record: int = 0) -> tuple[EvalResult, list]:
-    """Evaluate one controller (fixed ``gains`` keywords or a ``schedule``) on all scenarios at ``speed``.
+def evaluate_members(controller: str, speed: float, scenarios: Scenarios, seeds: Sequence[int],
+                     members: Sequence[dict[str, float]], weights: Weights | None = None,
+                     fixed: dict[str, Any] | None = None, record: int = 0,
+                     ) -> tuple[EvalResult, list[list[dict[str, Any]]]]:
+    """Evaluate gain sets given as keyword dicts (e.g. the thesis's defaults ``{}`` and a schedule's gains
+    at ``speed``) in one batch per scenario group: member p drives rows ``p*K ... p*K+K-1``.
 
-    Used for baselines and validation (full laps, unseen tracks). ``record`` > 0 also returns the x, y
-    traces of the first ``record`` rows of each group. Returns (EvalResult with P = 1, traces).
+    Used for baselines and validation (full laps, unseen tracks). ``record`` > 0 also returns, per member,
+    the traces (x, y [m], progress [m], e_y [m]) of its first ``record`` rows of each group. Returns (EvalResult, traces per member).
     """
     import agents
     from lanenav_gym.metrics import LapAccumulator
     from lanenav_gym.sim import BatchSim
 
+    if not members:
+        raise ValueError("evaluate_members needs at least one member")
     weights = weights or Weights()
-    recs: list[dict[str, Any]] = []
-    traces: list[dict[str, Any]] = []
+    gcls = agents.get_class(controller).gains_cls
+    keys = sorted({k for m in members for k in m})
+    base = gcls()
+    k_n = len(seeds)
+    arrays: dict[str, np.ndarray] = {}
+    for key in keys:
+        col = [float(m[key]) if key in m else float(getattr(base, key)) for m in members]
+        arrays[key] = np.repeat(np.asarray(col), k_n)
+    records: list[list[dict[str, Any]]] = [[] for _ in members]
+    traces: list[list[dict[str, Any]]] = [[] for _ in members]
     steps = 0
     t0 = time.perf_counter()
+    n = len(members) * k_n
     for track_name, pert in scenarios.groups:
         track = get_track(track_name)
         cfg = sim_config(scenarios, track, pert, speed)
-        k = len(seeds)
-        sim = BatchSim(cfg, k, track=track)
-        kw: dict[str, Any] = dict(gains or {})
-        if schedule is not None:
-            kw["schedule"] = schedule
+        sim = BatchSim(cfg, n, track=track)
+        kw: dict[str, Any] = dict(fixed or {})
+        kw.update(arrays)
         policy = agents.make(controller, dt=cfg.dt, v_min=cfg.v_min, v_max_offset=cfg.v_max_offset,
                              omega_max=cfg.omega_max, **kw)
-        sim.seed([int(s) for s in seeds])
+        sim.seed([int(seeds[j % k_n]) for j in range(n)])
         obs = sim.reset()
         policy.reset()
         distance = episode_distance(scenarios, sim.length)
         acc = LapAccumulator(sim.pose, cfg.target_speed, cfg.dt)
-        active = np.ones(k, dtype=bool)
-        covered = np.zeros(k)
+        active = np.ones(n, dtype=bool)
+        covered = np.zeros(n)
+        rec_rows = [p * k_n + j for p in range(len(members)) for j in range(min(record, k_n))]
         xy: list[NDArray] = []
         while active.any():
             obs, _, term, trunc, info = sim.step(policy.act(obs), active=None if active.all() else active)
             acc.update(info, sim.pose, active, distance)
             covered = np.where(active, info.progress, covered)
             steps += int(active.sum())
-            if record:
-                xy.append(np.where(active[:record, None], sim.pose[:record, :2], np.nan))
+            if rec_rows:
+                row = np.column_stack([sim.pose[rec_rows, :2], info.progress[rec_rows], info.e_y[rec_rows]])
+                xy.append(np.where(active[rec_rows, None], row, np.nan))
             active &= ~(term | trunc | (info.progress >= distance))
         for j, m in enumerate(acc.results()):
             terms = cost_terms(m, distance, float(covered[j]), speed, weights)
-            recs.append({"track": track_name, "perturbation": pert.name, "seed": int(seeds[j]),
-                         "cost": terms.pop("total"), "terms": terms, "covered_m": float(covered[j]),
-                         "metrics": {key: m.get(key) for key in JOURNAL_METRICS}})
-        if record:
+            records[j // k_n].append({"track": track_name, "perturbation": pert.name, "seed": int(seeds[j % k_n]),
+                                      "cost": terms.pop("total"), "terms": terms, "covered_m": float(covered[j]),
+                                      "metrics": {key: m.get(key) for key in JOURNAL_METRICS}})
+        if rec_rows:
             arr = np.asarray(xy)
-            for j in range(min(record, k)):
-                ok = np.isfinite(arr[:, j, 0])
-                traces.append({"track": track_name, "perturbation": pert.name, "x": arr[ok, j, 0],
-                               "y": arr[ok, j, 1]})
-    cost = float(np.mean([r["cost"] for r in recs]))
-    return EvalResult(np.array([cost]), [recs], steps, time.perf_counter() - t0), traces
+            for c, row in enumerate(rec_rows):
+                ok = np.isfinite(arr[:, c, 0])
+                traces[row // k_n].append({"track": track_name, "perturbation": pert.name,
+                                           "x": arr[ok, c, 0], "y": arr[ok, c, 1], "progress": arr[ok, c, 2],
+                                           "e_y": arr[ok, c, 3]})
+    costs = np.array([float(np.mean([r["cost"] for r in recs])) for recs in records])
+    return EvalResult(costs, records, steps, time.perf_counter() - t0), traces
 
 
 def finite_or_none(x: Any) -> Any:

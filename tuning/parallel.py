@@ -90,12 +90,16 @@ class Evaluator:
         return "serial"
 
     def evaluate(self, space: GainSpace, u: NDArray[np.float64], speed: float, scenarios: Scenarios,
-                 seeds: tuple[int, ...], weights: Weights) -> EvalResult:
-        """Costs and records of population ``u`` (P, d) at ``speed`` on ``scenarios`` with ``seeds``."""
+                 seeds: tuple[int, ...], weights: Weights, values: NDArray[np.float64] | None = None,
+                 ) -> EvalResult:
+        """Costs and records of population ``u`` (P, d) at ``speed`` on ``scenarios`` with ``seeds``
+        (``values``: physical gains (P, d) used instead of ``u``)."""
         u = np.atleast_2d(np.asarray(u, dtype=np.float64))
+        vals = None if values is None else np.atleast_2d(np.asarray(values, dtype=np.float64))
         if self._executor is None or u.shape[0] == 1:
-            return run_task(EvalTask(space, u, speed, scenarios, tuple(seeds), weights))
-        tasks = [EvalTask(space, u[sl], speed, scenarios, tuple(seeds), weights)
+            return run_task(EvalTask(space, u, speed, scenarios, tuple(seeds), weights, vals))
+        tasks = [EvalTask(space, u[sl], speed, scenarios, tuple(seeds), weights,
+                          None if vals is None else vals[sl])
                  for sl in split_rows(u.shape[0], self.chunks)]
         return EvalResult.concat(list(self._executor.map(run_task, tasks)))
 

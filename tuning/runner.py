@@ -29,7 +29,7 @@ from typing import Any, Callable, Mapping
 import numpy as np
 
 from lanenav_gym.errors import ConfigError
-from tuning.evaluate import EvalResult, average_metrics, evaluate_gains, generation_seeds
+from tuning.evaluate import EvalResult, generation_seeds
 from tuning.journal import JOURNAL_NAME, STATE_NAME, Journal, load_state, read_journal, save_state
 from tuning.objective import Perturbation, Scenarios, Weights, weights_from_dict
 from tuning.optimizers import METHODS, AskTell, is_population_method, make_optimizer
@@ -381,21 +381,34 @@ def _finish_stage(cfg: TuneConfig, space: GainSpace, state: RunState, ev: Evalua
     final = cfg.final_scenarios
     seeds = generation_seeds(cfg.seed, stage, -1, final.seeds)
     xc = np.asarray(cands)
-    res = ev.evaluate(space, xc, speed, final, seeds, cfg.weights)
+    # the baseline (exact default gains) rides in the same batch as the candidates (last member)
+    values = np.vstack([space.from_unit(xc), space.defaults()[None, :]])
+    both = ev.evaluate(space, np.vstack([xc, space.default_unit()[None, :]]), speed, final, seeds, cfg.weights,
+                       values=values)
+    n_c = len(xc)
+    res = EvalResult(both.costs[:n_c], both.records[:n_c])
+    base = EvalResult(both.costs[n_c:], both.records[n_c:])
     gains = space.as_dicts(xc)
     for m, recs in enumerate(res.records):
         for i, r in enumerate(recs):
             journal.write({"type": "reeval", "stage": stage, "speed": speed, "member": m, "index": i,
                            "x": xc[m].tolist(), "gains": gains[m], **r})
     best = int(np.argmin(res.costs))
-    base, _ = evaluate_gains(cfg.controller, speed, final, seeds, cfg.weights, gains=dict(cfg.fixed))
+    # never return gains that lose to the defaults on the final scenarios: then keep the defaults
+    chosen = "search"
+    if float(base.costs[0]) < float(res.costs[best]):
+        chosen = "baseline"
     for i, r in enumerate(base.records[0]):
         journal.write({"type": "baseline", "stage": stage, "speed": speed, "index": i, **r})
     n_re = res.evaluations
     state.total_evals += n_re
+    if chosen == "baseline":
+        pick_x, pick_g, pick_c, pick_m = (space.default_unit().tolist(), _default_gains(space),
+                                          float(base.costs[0]), base.mean_metrics(0))
+    else:
+        pick_x, pick_g, pick_c, pick_m = xc[best].tolist(), gains[best], float(res.costs[best]), res.mean_metrics(best)
     result = {
-        "speed": speed, "x": xc[best].tolist(), "gains": gains[best], "cost": float(res.costs[best]),
-        "metrics": res.mean_metrics(best),
+        "speed": speed, "x": pick_x, "gains": pick_g, "cost": pick_c, "metrics": pick_m, "chosen": chosen,
         "candidates": [{"x": xc[m].tolist(), "gains": gains[m], "cost": float(res.costs[m])}
                        for m in range(len(xc))],
         "baseline": {"gains": _default_gains(space), "cost": float(base.costs[0]),

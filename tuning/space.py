@@ -191,7 +191,7 @@ class GainSpace:
             bad = ~np.isfinite(v[:, j]) | (v[:, j] < p.low) | (v[:, j] > p.high)
             if bad.any():
                 i = int(np.flatnonzero(bad)[0])
-                raise ConfigError(f"{p.name}={v[i, j]!r} (row {i}) is outside its bounds [{p.low}, {p.high}]")
+                raise ConfigError(f"{p.name}={float(v[i, j])!r} (row {i}) is outside its bounds [{p.low}, {p.high}]")
 
     def as_dicts(self, u: ArrayLike) -> list[dict[str, float]]:
         """Unit rows -> one ``{name: value}`` dict per row."""
@@ -201,18 +201,23 @@ class GainSpace:
     def gain_kwargs(self, u: ArrayLike, repeat: int = 1) -> dict[str, NDArray[np.float64]]:
         """``agents.make`` keywords with per-row arrays: population member p occupies rows
         ``p*repeat ... p*repeat + repeat - 1`` (so ``repeat`` scenarios per gain set), shape (P*repeat,)."""
+        return self.value_kwargs(self.from_unit(u), repeat)
+
+    def value_kwargs(self, values: ArrayLike, repeat: int = 1) -> dict[str, NDArray[np.float64]]:
+        """As ``gain_kwargs`` from physical values (P, d) (e.g. the controller's exact defaults)."""
         if repeat < 1:
             raise ValueError(f"repeat must be >= 1, got {repeat}")
-        vals = self.from_unit(u)
+        vals = self._as_2d(values, "values")
         return {n: np.repeat(vals[:, j], repeat) for j, n in enumerate(self.names)}
 
-    def make_policy(self, u: ArrayLike, repeat: int = 1, **kwargs: Any):
-        """A batched policy (``agents.make``) with gains from ``u`` repeated ``repeat`` times per member."""
+    def make_policy(self, u: ArrayLike | None, repeat: int = 1, values: ArrayLike | None = None, **kwargs: Any):
+        """A batched policy (``agents.make``) with gains from ``u`` (or physical ``values``), repeated
+        ``repeat`` times per member."""
         import agents
 
         kw = dict(self.fixed)
         kw.update(kwargs)
-        kw.update(self.gain_kwargs(u, repeat))
+        kw.update(self.value_kwargs(values, repeat) if values is not None else self.gain_kwargs(u, repeat))
         return agents.make(self.controller, **kw)
 
     def to_dict(self) -> dict[str, Any]:

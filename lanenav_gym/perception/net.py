@@ -34,12 +34,15 @@ class NetConfig:
         widths: channels (c0, c1, c2, c3) at strides 2, 4, 8, 16.
         csp_depth: bottlenecks per CSP block.
         input_width, input_height: network input [px], multiples of 16 (camera frames are letterboxed).
+        crop_top_frac: fraction of the camera image height cropped at the top before the letterbox (the
+            sky and horizon band, no lane pixels below 30 m range there).
     """
 
-    widths: tuple[int, int, int, int] = (16, 32, 64, 128)
+    widths: tuple[int, int, int, int] = (8, 16, 32, 64)
     csp_depth: int = 1
-    input_width: int = 320
-    input_height: int = 208
+    input_width: int = 224
+    input_height: int = 80
+    crop_top_frac: float = 0.44
 
     def __post_init__(self) -> None:
         w = tuple(self.widths)
@@ -48,6 +51,8 @@ class NetConfig:
         object.__setattr__(self, "widths", w)
         if not isinstance(self.csp_depth, int) or not 1 <= self.csp_depth <= 4:
             raise ConfigError(f"NetConfig.csp_depth must be an int in [1, 4], got {self.csp_depth!r}")
+        if not isinstance(self.crop_top_frac, (int, float)) or not 0.0 <= self.crop_top_frac < 0.9:
+            raise ConfigError(f"NetConfig.crop_top_frac must be in [0, 0.9), got {self.crop_top_frac!r}")
         for name in ("input_width", "input_height"):
             v = getattr(self, name)
             if not isinstance(v, int) or v < 64 or v % 16:
@@ -173,8 +178,11 @@ def count_params(model: nn.Module) -> int:
 
 def save(model: LaneNet, path: str | Path, meta: dict | None = None) -> None:
     """Save weights (fp16 to keep the file small) with the architecture and metadata."""
+    import json
+
     sd = {k: (v.half() if v.is_floating_point() else v) for k, v in model.state_dict().items()}
-    torch.save({"config": dataclasses.asdict(model.config), "state_dict": sd, "meta": meta or {}}, str(path))
+    meta = json.loads(json.dumps(meta or {}, default=str))  # plain types only (weights_only loading)
+    torch.save({"config": dataclasses.asdict(model.config), "state_dict": sd, "meta": meta}, str(path))
 
 
 def load(path: str | Path) -> tuple[LaneNet, dict]:
@@ -183,9 +191,13 @@ def load(path: str | Path) -> tuple[LaneNet, dict]:
     if not p.is_file():
         raise ConfigError(f"lane-net weights not found at {str(p)!r}; rebuild them with "
                           "`python -m lanenav_gym.perception.train --out <path>`")
-    blob = torch.load(str(p), map_location="cpu", weights_only=True)
-    cfg = blob["config"]
+    from torch.torch_version import TorchVersion
+
+    with torch.serialization.safe_globals([TorchVersion]):
+        blob = torch.load(str(p), map_location="cpu", weights_only=True)
+    cfg = dict(blob["config"])
     cfg["widths"] = tuple(cfg["widths"])
+    cfg.setdefault("crop_top_frac", 0.0)  # files written before the crop existed
     model = LaneNet(NetConfig(**cfg))
     model.load_state_dict({k: v.float() if v.is_floating_point() else v for k, v in blob["state_dict"].items()})
     model.eval()

@@ -1,7 +1,9 @@
 """Letterbox and normalise camera frames for the lane network (thesis step 1), and undo it on the output.
 
-``(u', v') = (r u + p_x, r v + p_y)`` keeps the aspect ratio; padding is grey 114 (YOLOP). Normalisation
-is ``(x / 255 - mean) / std`` with the ImageNet statistics.
+``(u', v') = (r u + p_x, r (v - crop_top) + p_y)`` keeps the aspect ratio; padding is grey 114 (YOLOP).
+The rows above ``crop_top`` (sky and the horizon band; with the nominal mount the label map has no lane
+pixel there, ground beyond 30 m being ignored) are cropped first so the network spends no time on the sky.
+Normalisation is ``(x / 255 - mean) / std`` with the ImageNet statistics.
 """
 
 from __future__ import annotations
@@ -18,7 +20,8 @@ PAD_VALUE = 114
 
 @dataclass(frozen=True)
 class Letterbox:
-    """Geometry of a letterbox: source size, target size, scale r and padding (p_x, p_y) [px]."""
+    """Geometry of a letterbox: source size, rows cropped at the top, target size, scale r and padding
+    (p_x, p_y) [px]."""
 
     src_w: int
     src_h: int
@@ -27,17 +30,21 @@ class Letterbox:
     scale: float
     pad_x: int
     pad_y: int
+    crop_top: int = 0
 
     @classmethod
-    def fit(cls, src_w: int, src_h: int, dst_w: int, dst_h: int) -> Letterbox:
-        r = min(dst_w / src_w, dst_h / src_h)
-        nw, nh = int(round(src_w * r)), int(round(src_h * r))
-        return cls(src_w, src_h, dst_w, dst_h, r, (dst_w - nw) // 2, (dst_h - nh) // 2)
+    def fit(cls, src_w: int, src_h: int, dst_w: int, dst_h: int, crop_top: int = 0) -> Letterbox:
+        ch = src_h - int(crop_top)
+        if not 0 <= crop_top < src_h:
+            raise ValueError(f"crop_top must be in [0, {src_h}), got {crop_top}")
+        r = min(dst_w / src_w, dst_h / ch)
+        nw, nh = int(round(src_w * r)), int(round(ch * r))
+        return cls(src_w, src_h, dst_w, dst_h, r, (dst_w - nw) // 2, (dst_h - nh) // 2, int(crop_top))
 
     @property
     def inner(self) -> tuple[int, int]:
         """Resized image size (w, h) inside the padding."""
-        return int(round(self.src_w * self.scale)), int(round(self.src_h * self.scale))
+        return int(round(self.src_w * self.scale)), int(round((self.src_h - self.crop_top) * self.scale))
 
 
 def letterbox(img: NDArray[np.uint8], box: Letterbox) -> NDArray[np.uint8]:
@@ -47,7 +54,8 @@ def letterbox(img: NDArray[np.uint8], box: Letterbox) -> NDArray[np.uint8]:
     w, h = box.inner
     out = np.full((box.dst_h, box.dst_w) + img.shape[2:], PAD_VALUE, dtype=img.dtype)
     interp = cv2.INTER_AREA if box.scale < 1 else cv2.INTER_LINEAR
-    out[box.pad_y:box.pad_y + h, box.pad_x:box.pad_x + w] = cv2.resize(img, (w, h), interpolation=interp)
+    src = np.ascontiguousarray(img[box.crop_top:])
+    out[box.pad_y:box.pad_y + h, box.pad_x:box.pad_x + w] = cv2.resize(src, (w, h), interpolation=interp)
     return out
 
 
@@ -59,12 +67,19 @@ def normalise(img: NDArray[np.uint8]) -> NDArray[np.float32]:
 
 
 def unletterbox(prob: NDArray[np.float32], box: Letterbox) -> NDArray[np.float32]:
-    """A (dst_h, dst_w) network map -> (src_h, src_w) camera map: crop the padding, bilinear upsample."""
+    """A (dst_h, dst_w) network map -> (src_h, src_w) camera map: crop the padding, bilinear upsample
+    (rows above ``crop_top`` are 0)."""
     import cv2
 
     w, h = box.inner
     crop = prob[box.pad_y:box.pad_y + h, box.pad_x:box.pad_x + w]
-    return cv2.resize(np.ascontiguousarray(crop), (box.src_w, box.src_h), interpolation=cv2.INTER_LINEAR)
+    up = cv2.resize(np.ascontiguousarray(crop), (box.src_w, box.src_h - box.crop_top),
+                    interpolation=cv2.INTER_LINEAR)
+    if box.crop_top == 0:
+        return up
+    out = np.zeros((box.src_h, box.src_w), dtype=up.dtype)
+    out[box.crop_top:] = up
+    return out
 
 
 def soft_target(label: NDArray[np.uint8], box: Letterbox, line_value: int = 1, ignore_value: int = 255
@@ -72,8 +87,9 @@ def soft_target(label: NDArray[np.uint8], box: Letterbox, line_value: int = 1, i
     """Label map -> (lane-line area fraction, valid weight) at the network resolution (area resampling)."""
     import cv2
 
-    lines = (label == line_value).astype(np.float32)
-    valid = (label != ignore_value).astype(np.float32)
+    lab = label[box.crop_top:]
+    lines = (lab == line_value).astype(np.float32)
+    valid = (lab != ignore_value).astype(np.float32)
     w, h = box.inner
     t = np.zeros((box.dst_h, box.dst_w), np.float32)
     v = np.zeros((box.dst_h, box.dst_w), np.float32)

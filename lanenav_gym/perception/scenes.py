@@ -190,3 +190,41 @@ class FrameSampler:
         cam = self.cameras[int(rng.integers(1, len(self.cameras)))] if use_pool else self.cameras[0]
         frame = rd.render(pose, rng, self._fx_no_cam, camera=cam)
         return frame, k, pose, s, tags
+
+
+def stadium_track(straight: float = 60.0, radius: float = 20.0, lane_width: float = 3.5, ds: float = 0.1,
+                  dashed: bool = True, zebra: bool = True):
+    """A small analytic test track: two straights joined by semicircles (CCW), start at the first straight.
+
+    Markings: solid left edge (+w/2), centre line (-w/2) dashed 5 m / 4 m over the first straight
+    (``dashed``) and solid elsewhere, solid outer edge (-3w/2), a zebra crossing 40-44 m (``zebra``)."""
+    from lanenav_gym.track.core import Track
+    from lanenav_gym.track.markings import LineMarking, Markings, ZebraCrossing
+
+    S, R = float(straight), float(radius)
+    L = 2 * S + 2 * np.pi * R
+    m = int(round(L / ds))
+    s = np.arange(m) * (L / m)
+    x, y, h, k = (np.empty(m) for _ in range(4))
+    a = s < S
+    x[a], y[a], h[a], k[a] = s[a], 0.0, 0.0, 0.0
+    b = (s >= S) & (s < S + np.pi * R)
+    t = (s[b] - S) / R
+    x[b], y[b], h[b], k[b] = S + R * np.sin(t), R - R * np.cos(t), t, 1.0 / R
+    c = (s >= S + np.pi * R) & (s < 2 * S + np.pi * R)
+    u = s[c] - S - np.pi * R
+    x[c], y[c], h[c], k[c] = S - u, 2 * R, np.pi, 0.0
+    d = s >= 2 * S + np.pi * R
+    t = (s[d] - 2 * S - np.pi * R) / R
+    x[d], y[d], h[d], k[d] = -R * np.sin(t), R + R * np.cos(t), np.pi + t, 1.0 / R
+    w = float(lane_width)
+    lines = [LineMarking(w / 2, 0.15), LineMarking(-1.5 * w, 0.15)]
+    if dashed:
+        lines += [LineMarking(-w / 2, 0.15, 0.0, S, "dashed", 5.0, 4.0), LineMarking(-w / 2, 0.15, S, 0.0)]
+    else:
+        lines.append(LineMarking(-w / 2, 0.15))
+    zebras = (ZebraCrossing(40.0, 44.0, -1.5 * w + 0.125, w / 2 - 0.125, int((2 * w - 0.25 + 0.45) // 0.9),
+                            0.45, 0.45),) if zebra and S > 45 else ()
+    return Track("stadium", np.column_stack((x, y)), h, k, length=L, lane_width=w, road_left=w / 2 + 1.25,
+                 road_right=1.5 * w + 1.25, markings=Markings(lines=tuple(lines), zebras=zebras),
+                 source="test")

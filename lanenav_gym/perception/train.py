@@ -57,10 +57,11 @@ def lane_loss(logits, target, valid, iou_weight: float = 1.0):
     return ce + iou_weight * (1.0 - iou), float(iou.detach())
 
 
-def train(out: str | Path = "lanenav_gym/models/lane_net.pt", seed: int = 0, minutes: float = 12.0,
-          threads: int = 2, batch: int = 16, lr: float = 4e-3, steps: int | None = None,
+def train(out: str | Path = "lanenav_gym/models/lane_net.pt", seed: int = 0, minutes: float = 15.0,
+          threads: int = 1, batch: int = 16, lr: float = 4e-3, steps: int | None = None,
           tracks: Sequence[str] | None = None, widths: Sequence[int] = (8, 16, 32, 64),
-          input_size: Sequence[int] = (192, 128), val_frames: int = 96, progress: bool = True,
+          input_size: Sequence[int] = (224, 80), crop_top_frac: float = 0.44, val_frames: int = 96,
+          progress: bool = True,
           log: str | Path | None = None) -> dict:
     """Train from scratch and save the weights; returns a summary dict (also stored in the file's meta).
 
@@ -68,7 +69,8 @@ def train(out: str | Path = "lanenav_gym/models/lane_net.pt", seed: int = 0, min
         out: output .pt path. seed: seeds data, layout and torch. minutes: wall-clock budget (the
             schedule spans it); ``steps`` fixes the number of optimiser steps instead (reproducible).
         threads: torch CPU threads. batch: frames per step. lr: peak AdamW learning rate.
-        tracks: training track names (default ``scenes.TRAIN_TRACKS``). widths, input_size: architecture.
+        tracks: training track names (default ``scenes.TRAIN_TRACKS``). widths, input_size, crop_top_frac:
+            architecture and input crop (see ``net.NetConfig``).
         val_frames: held-out frames (``scenes.HELDOUT_TRACKS``) scored at the end (pixel IoU at 320x200).
         progress: show a tqdm bar. log: optional JSON-lines log file of the training curve.
     """
@@ -90,9 +92,10 @@ def train(out: str | Path = "lanenav_gym/models/lane_net.pt", seed: int = 0, min
     track_names = tuple(tracks) if tracks is not None else scenes.TRAIN_TRACKS
     sampler = scenes.FrameSampler(track_names, effects="dr", seed=int(seed))
     cfg = NetConfig(widths=tuple(int(w) for w in widths), input_width=int(input_size[0]),
-                    input_height=int(input_size[1]))
+                    input_height=int(input_size[1]), crop_top_frac=float(crop_top_frac))
     cam = sampler.cameras[0]
-    box = Letterbox.fit(cam.width, cam.height, cfg.input_width, cfg.input_height)
+    box = Letterbox.fit(cam.width, cam.height, cfg.input_width, cfg.input_height,
+                        crop_top=int(round(cfg.crop_top_frac * cam.height)))
     model = LaneNet(cfg)
     opt = torch.optim.AdamW(model.parameters(), lr=lr, weight_decay=1e-4)
     budget = 60.0 * float(minutes)
@@ -148,7 +151,7 @@ def train(out: str | Path = "lanenav_gym/models/lane_net.pt", seed: int = 0, min
     summary = {"seed": int(seed), "steps": step, "images": images, "batch": batch, "train_seconds": round(train_s, 1),
                "threads": int(threads), "lr": lr, "params": count_params(model), "input": list(input_size),
                "widths": list(cfg.widths), "tracks": list(track_names), "effects": "domain_randomisation",
-               "loss": "CE + (1 - soft IoU)", "val_heldout": val, "torch": torch.__version__}
+               "loss": "CE + (1 - soft IoU)", "val_heldout": val, "torch": str(torch.__version__)}
     outp = Path(out)
     outp.parent.mkdir(parents=True, exist_ok=True)
     save(model, outp, meta=summary)
@@ -189,9 +192,10 @@ def build_parser() -> argparse.ArgumentParser:
     p = argparse.ArgumentParser(prog="lanenav perception train", description=__doc__.splitlines()[0])
     p.add_argument("--out", default="lanenav_gym/models/lane_net.pt", help="output weights (.pt)")
     p.add_argument("--seed", type=int, default=0)
-    p.add_argument("--minutes", type=float, default=12.0, help="wall-clock training budget")
+    p.add_argument("--minutes", type=float, default=15.0, help="wall-clock training budget")
     p.add_argument("--steps", type=int, default=None, help="fixed number of steps instead of --minutes")
-    p.add_argument("--threads", type=int, default=2, help="torch CPU threads")
+    p.add_argument("--threads", type=int, default=1, help="torch CPU threads (1: fastest on a loaded machine)")
+    p.add_argument("--input", default="224x80", help="network input WxH (multiples of 16)")
     p.add_argument("--batch", type=int, default=16)
     p.add_argument("--lr", type=float, default=4e-3)
     p.add_argument("--val-frames", type=int, default=96)
@@ -204,7 +208,7 @@ def main(argv: Sequence[str] | None = None) -> int:
     args = build_parser().parse_args(argv)
     summary = train(out=args.out, seed=args.seed, minutes=args.minutes, steps=args.steps, threads=args.threads,
                     batch=args.batch, lr=args.lr, val_frames=args.val_frames, progress=not args.no_progress,
-                    log=args.log)
+                    log=args.log, input_size=tuple(int(v) for v in args.input.lower().split("x")))
     print(json.dumps(summary, indent=2))
     return 0
 

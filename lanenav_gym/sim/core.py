@@ -210,7 +210,7 @@ class BatchSim:
         rows = range(self.num) if idx is None else idx
         noise = None
         if self._noise_std > 0:
-            noise = np.stack([self.rngs[i].normal(0.0, self._noise_std, 2) for i in rows])
+            noise = np.array([self.rngs[i].normal(0.0, self._noise_std, 2) for i in rows]).reshape(-1, 2)
         if idx is None:
             drive = self.drive
         else:

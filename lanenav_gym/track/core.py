@@ -12,22 +12,27 @@ circle of radius 17 m sampled every 0.1 m the model is within 1e-7 m of the true
 from __future__ import annotations
 
 import math
-import threading
 from collections.abc import Sequence
+from dataclasses import dataclass
 from typing import Any
 
 import numpy as np
 from numpy.typing import ArrayLike, NDArray
 
 from lanenav_gym.errors import TrackError
+from lanenav_gym.track.kernels import (
+    LOOKAHEAD_STRIDE,
+    kernel_arrays,
+    lookahead_batch,
+    lookahead_steps,
+    pose_batch,
+    project_batch,
+)
 from lanenav_gym.track.markings import LineMarking, Markings, span_length
 
 __all__ = ["Track"]
 
 _PAD_M = 25.0          # periodic padding of the lookup tables [m] (local windows and lookahead spans)
-_SINGLE_STAGE_MAX = 8192  # N * window samples up to which project() searches every sample in one pass
-_LA_STEP_M = 0.3       # sample stride of the lookahead crossing search [m]
-_BUFFER_MIN = 8192     # N * candidates from which lookahead_points uses per-thread scratch buffers
 
 
 def _readonly(a: NDArray[Any]) -> NDArray[Any]:
@@ -168,12 +173,9 @@ class Track:
         d["_pad"] = pad
         d["_inv_ds"] = 1.0 / self.ds
         d["_z"] = _readonly(z)
-        d["_zp"] = _readonly(ztab[:, 0].copy())
         d["_ztab"] = _readonly(ztab)
         d["_rtab"] = _readonly(rtab)
-        d["_win_cache"] = {}
         d["_la_cache"] = {}
-        d["_tls"] = threading.local()
         d["_kdtree"] = None
 
     def __setattr__(self, key: str, value: object) -> None:
@@ -200,45 +202,6 @@ class Track:
         return (f"Track(name={self.name!r}, length={self.length:.3f} m, ds={self.ds:.4f} m, "
                 f"M={self._m}, lane_width={self.lane_width} m)")
 
-    def _strided(self, step: int, width: int) -> NDArray[np.complex128]:
-        """Read-only view V of the padded samples with V[b, m] = zp[b + step*m], m < width."""
-        zp = self._zp
-        rows = len(zp) - step * (width - 1)
-        return np.lib.stride_tricks.as_strided(zp, shape=(rows, width),
-                                               strides=(zp.strides[0], zp.strides[0] * step), writeable=False)
-
-    def _window(self, w: int) -> tuple[Any, ...]:
-        got = self._win_cache.get(w)
-        if got is None:
-            stride = max(1, int(round(math.sqrt(w))))
-            n_coarse = int(math.ceil(2 * w / stride)) + 1
-            if w + stride * 2 > self._pad:
-                got = (None, None, None, stride, np.arange(-w, w + 1))
-            else:
-                got = (self._strided(1, 2 * w + 1), self._strided(stride, n_coarse),
-                       self._strided(1, 2 * stride - 1), stride, None)
-            self._win_cache[w] = got
-        return got
-
-    def _nearest_local(self, q: NDArray[np.complex128], s_guess: ArrayLike, window_m: float
-                       ) -> NDArray[np.intp]:
-        """Padded index of the sample nearest to q within +-window_m of s_guess (vectorised)."""
-        w = max(1, int(window_m * self._inv_ds + 0.5))
-        i0 = (np.asarray(s_guess, dtype=np.float64) * self._inv_ds).astype(np.intp)
-        i0 %= self._m
-        full, coarse, fine, stride, offs = self._window(w)
-        qc = q[:, None]
-        if full is None:                                      # window wider than the padding
-            cand = i0[:, None] + offs
-            k = np.abs(np.take(self._z, cand, mode="wrap") - qc).argmin(axis=1)
-            return (i0 + offs[k]) % self._m + self._pad
-        b = i0 + (self._pad - w)                              # padded index of the window start
-        if len(q) * (2 * w + 1) <= _SINGLE_STAGE_MAX:
-            return b + np.abs(full[b] - qc).argmin(axis=1)
-        b += stride * np.abs(coarse[b] - qc).argmin(axis=1)   # best coarse sample
-        b -= stride - 1
-        return b + np.abs(fine[b] - qc).argmin(axis=1)
-
     def _nearest_global(self, q: NDArray[np.complex128]) -> NDArray[np.intp]:
         tree = self._kdtree
         if tree is None:
@@ -249,47 +212,21 @@ class Track:
         _, j = tree.query(np.column_stack([q.real, q.imag]))
         return np.asarray(j, dtype=np.intp) + self._pad
 
-    def _refine(self, q: NDArray[np.complex128], g: NDArray[np.intp]
-                ) -> tuple[NDArray[np.float64], NDArray[np.float64], NDArray[np.float64]]:
-        """Exact foot point on the osculating circle of padded sample g."""
-        zt = self._ztab[g]
-        rt = self._rtab[g]
-        w = (q - zt[:, 0]) * zt[:, 1]        # local frame of the sample: a along, b left
-        a = w.real
-        b = w.imag
-        k = rt[:, 0]
-        u = a / (1.0 - k * b)
-        np.clip(u, -self.ds, self.ds, out=u)
-        ku = k * u
-        e = b - ku * (a - 0.5 * u)
-        s = rt[:, 2] + u
-        np.remainder(s, self.length, out=s)
-        return s, e, rt[:, 1] + ku
-
     # ------------------------------------------------------------------ public API
     def pose_at(self, s: ArrayLike, offset: ArrayLike = 0.0
                 ) -> tuple[NDArray[np.float64], NDArray[np.float64], NDArray[np.float64]]:
         """World pose of the point at station ``s`` [m] (wrapped modulo length), ``offset`` [m] to the left.
 
         Returns (x, y, heading) arrays broadcast over s and offset; heading [rad] is the reference's
-        (unwrapped within one lap) tangent heading at s.
+        (unwrapped within one lap) tangent heading at s. Compiled: ``lanenav_gym.track.kernels.point_at``.
         """
-        s_a = np.asarray(s, dtype=np.float64)
-        off = np.asarray(offset, dtype=np.float64)
-        if off.shape != s_a.shape and off.ndim:
-            s_a, off = np.broadcast_arrays(s_a, off)
-        u = np.remainder(s_a, self.length) * self._inv_ds
-        jr = np.rint(u)
-        du = (u - jr) * self.ds
-        g = jr.astype(np.intp) + self._pad
-        zt = self._ztab[g]
-        rt = self._rtab[g]
-        k = rt[..., 0]
-        c = zt[..., 0] + np.conj(zt[..., 1]) * (du + 0.5j * k * du * du)
-        psi = rt[..., 1] + k * du
-        if off.ndim or float(off) != 0.0:
-            c = c + off * 1j * np.exp(1j * psi)
-        return c.real.copy(), c.imag.copy(), psi
+        s_a, off = np.broadcast_arrays(np.asarray(s, dtype=np.float64), np.asarray(offset, dtype=np.float64))
+        shape = s_a.shape
+        x, y, h = np.empty(s_a.size), np.empty(s_a.size), np.empty(s_a.size)
+        xs, ys, hd, kp = kernel_arrays(self)
+        pose_batch(np.ascontiguousarray(s_a).ravel(), np.ascontiguousarray(off).ravel(), xs, ys, hd, kp,
+                   self.ds, self.length, x, y, h)
+        return x.reshape(shape), y.reshape(shape), h.reshape(shape)
 
     def curvature_at(self, s: ArrayLike) -> NDArray[np.float64]:
         """Curvature [1/m] at station(s) ``s`` (linear between samples, s wrapped)."""
@@ -363,51 +300,39 @@ class Track:
 
         Args:
             xy: (N,2) [m] world points ((2,) is treated as N = 1).
-            s_guess: (N,) [m] stations to search around (+-window_m, wrapping); None = global nearest sample
-                (a 2-D nearest point: wrong branch possible where the track crosses itself, e.g. Suzuka).
+            s_guess: (N,) [m] stations to search from: the nearest sample is found by a local descent over
+                at most +-window_m, so the local branch is kept where the track crosses itself (Suzuka);
+                None = global nearest sample (KD-tree; the wrong branch is possible at a crossing).
         Returns:
             (s, e_y, heading_ref), each (N,): station [m] in [0, length), signed lateral offset [m] (left +),
-            reference heading [rad] at s.
+            reference heading [rad] at s (the unwrapped sample heading, within one lap of ``heading[0]``).
+
+        The nearest sample is refined onto its osculating circle (sub-millimetre); the computation is the
+        compiled ``lanenav_gym.track.kernels.project_row``, row by row.
         """
         p = np.asarray(xy, dtype=np.float64)
         if p.ndim == 1:
             p = p[None, :]
-        if not p.flags.c_contiguous:
-            p = np.ascontiguousarray(p)
-        q = p.view(np.complex128)[:, 0]
+        if p.ndim != 2 or p.shape[1] != 2:
+            raise TrackError(f"project: xy must have shape (N, 2), got {np.shape(xy)}")
+        n = p.shape[0]
         if s_guess is None:
-            g = self._nearest_global(q)
+            sg = self._nearest_global(p[:, 0] + 1j * p[:, 1]).astype(np.float64)
+            sg = (sg - self._pad) * self.ds
+            window = 2
         else:
-            g = self._nearest_local(q, s_guess, window_m)
-        return self._refine(q, g)
-
-    def _la_config(self, distances: Sequence[float]) -> tuple[Any, ...]:
-        key = distances if type(distances) is tuple else tuple(np.asarray(distances, dtype=float).ravel())
-        got = self._la_cache.get(key)
-        if got is None:
-            dq = np.asarray(key, dtype=np.float64)
-            if dq.ndim != 1 or len(dq) == 0 or not np.all(np.isfinite(dq)) or np.any(dq <= 0):
-                raise TrackError(f"lookahead distances must be finite and > 0, got {distances!r}")
-            span = 2.0 * float(dq.max()) + 2.0
-            stride = max(1, int(math.floor(_LA_STEP_M * self._inv_ds + 0.5)))
-            n = int(math.ceil(span * self._inv_ds / stride)) + 1
-            offs = np.arange(n) * stride
-            view = None if offs[-1] + 1 > self._pad else self._strided(stride, n)
-            got = (view, offs, dq, n)
-            self._la_cache[key] = got
-        return got
-
-    def _scratch(self, n: int, c: int, k: int) -> tuple[NDArray[np.complex128], NDArray[np.bool_],
-                                                         NDArray[np.intp]]:
-        """Per-thread work buffers for large batches (avoids page-faulting fresh temporaries)."""
-        tls = self._tls
-        key = (n, c, k)
-        buf = getattr(tls, "la", None)
-        if buf is None or buf[0] != key:
-            buf = (key, np.empty((n, c), dtype=np.complex128), np.empty((n, k, c), dtype=np.bool_),
-                   np.arange(n, dtype=np.intp)[:, None] * c)
-            tls.la = buf
-        return buf[1], buf[2], buf[3]
+            sg = np.asarray(s_guess, dtype=np.float64)
+            if sg.shape != (n,):
+                try:
+                    sg = np.broadcast_to(sg, (n,))
+                except ValueError:
+                    raise TrackError(f"project: s_guess of shape {np.shape(s_guess)} does not match {n} "
+                                     "points") from None
+            window = max(1, int(window_m * self._inv_ds + 0.5))
+        out_s, out_e, out_h = np.empty(n), np.empty(n), np.empty(n)
+        xs, ys, hd, kp = kernel_arrays(self)
+        project_batch(p, sg, xs, ys, hd, kp, self.ds, self.length, window, out_s, out_e, out_h)
+        return out_s, out_e, out_h
 
     def lookahead_points(self, pose: ArrayLike, s: ArrayLike, distances: Sequence[float] = (2.0, 2.5, 3.0)
                          ) -> NDArray[np.float64]:
@@ -415,47 +340,35 @@ class Track:
 
         Args:
             pose: (N,3) world poses (x [m], y [m], phi [rad]); s: (N,) their stations [m].
-            distances: K > 0 lookahead distances [m].
+            distances: K > 0 increasing lookahead distances [m].
         Returns:
             (N,K,2) robot-frame (x forward, y left) points: the first crossing of the reference line searched
-            forward from s over ``2*max(d) + 2`` m (samples every ~0.3 m, linear interpolation between the
-            bracketing samples: error below ~1 mm for curve radii >= 10 m); where there is none, the
-            reference point at arc length ``s + d``.
+            forward from s over ``2*max(d) + 2`` m (samples every 0.1 m, linear interpolation between the
+            bracketing samples: error below ~0.1 mm for curve radii >= 10 m); where there is none, the
+            reference point at arc length ``s + d``. Compiled: ``lanenav_gym.track.kernels.lookahead_row``.
         """
         pz = np.asarray(pose, dtype=np.float64)
         if pz.ndim == 1:
             pz = pz[None, :]
-        view, offs, dq, c = self._la_config(distances)
+        dq = self._la_distances(distances)
         n = pz.shape[0]
-        k = len(dq)
-        i0 = (np.asarray(s, dtype=np.float64) * self._inv_ds).astype(np.intp)
-        i0 %= self._m
-        rot = np.exp(-1j * pz[:, 2])
-        pr = (pz[:, 0] + 1j * pz[:, 1]) * rot                  # robot position, rotated
-        thr = dq + pr.real[:, None]                            # crossing thresholds on Re(z*rot) (N,K)
-        if n * c >= _BUFFER_MIN and view is not None:
-            r, ge, rowc = self._scratch(n, c, k)
-            np.take(view, i0 + self._pad, axis=0, out=r)
-            np.multiply(r, rot[:, None], out=r)
-            np.greater_equal(r.real[:, None, :], thr[:, :, None], out=ge)   # (N,K,C)
-        else:
-            if view is None:
-                r = np.take(self._z, i0[:, None] + offs, mode="wrap") * rot[:, None]
-            else:
-                r = view[i0 + self._pad] * rot[:, None]
-            ge = r.real[:, None, :] >= thr[:, :, None]
-            rowc = np.arange(0, n * c, c)[:, None]
-        j = ge.argmax(axis=2)                  # first candidate at or beyond x = d (0 if none)
-        fi = j + rowc
-        rf = r.reshape(-1)
-        r0 = rf[fi - 1]
-        dr = rf[fi] - r0
-        pt = r0 + ((thr - r0.real) / np.maximum(dr.real, 1e-12)) * dr
-        pt -= pr[:, None]
-        found = j > 0                          # j == 0: already past d at s, or no crossing in the span
-        if not found.all():
-            bad_r, bad_k = np.nonzero(~found)
-            s_arr = np.broadcast_to(np.asarray(s, dtype=np.float64), (n,))
-            fx, fy, _ = self.pose_at(s_arr[bad_r] + dq[bad_k])
-            pt[bad_r, bad_k] = (fx + 1j * fy) * rot[bad_r] - pr[bad_r]
-        return pt.view(np.float64).reshape(n, k, 2)
+        s_a = np.asarray(s, dtype=np.float64)
+        if s_a.shape != (n,):
+            s_a = np.broadcast_to(s_a, (n,))
+        out = np.empty((n, len(dq), 2))
+        xs, ys, hd, kp = kernel_arrays(self)
+        lookahead_batch(pz, s_a, dq, xs, ys, hd, kp, self.ds, self.length, LOOKAHEAD_STRIDE,
+                        lookahead_steps(self.ds, float(dq[-1])), out)
+        return out
+
+    def _la_distances(self, distances: Sequence[float]) -> NDArray[np.float64]:
+        key = distances if type(distances) is tuple else tuple(np.asarray(distances, dtype=float).ravel())
+        got = self._la_cache.get(key)
+        if got is None:
+            got = np.asarray(key, dtype=np.float64)
+            if (got.ndim != 1 or len(got) == 0 or not np.all(np.isfinite(got)) or np.any(got <= 0)
+                    or np.any(np.diff(got) < 0)):
+                raise TrackError(f"lookahead distances must be finite, > 0 and increasing, got {distances!r}")
+            self._la_cache[key] = got
+        return got
+

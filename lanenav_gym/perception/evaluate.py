@@ -1,0 +1,258 @@
+"""Perception evaluation on held-out scenes (``python -m lanenav_gym.perception.evaluate``).
+
+Scenes: frames rendered on tracks not used in training (``scenes.HELDOUT_TRACKS``, procedural seeds
+100-105) plus ``ai-formula`` (the course the net was trained on, with unseen seeds: reported separately),
+random poses (+-0.7 m, +-0.15 rad), the domain-randomisation effects with a higher glare rate.
+
+Metrics per method (net, classical, oracle), overall and by condition (straight/curve x solid/dashed,
+zebra crossing ahead, glare):
+* pixel IoU, precision, recall of the lane-line class (label map, ignoring sky and ground > 30 m), and the
+  tolerant F1 at 2 px (a predicted pixel counts if a true one is within 2 px, and vice versa);
+* lateral error of the fitted left/right lines and of the centre target at x = 2.0 / 2.5 / 3.0 m
+  (median, p95, mean) [m] against the true lane lines / reference line;
+* fraction of frames with 2 / 1 / 0 lines found.
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import time
+from pathlib import Path
+from typing import Sequence
+
+import numpy as np
+from numpy.typing import NDArray
+
+CONDITIONS = ("straight_solid", "straight_dashed", "curve_solid", "curve_dashed", "zebra", "glare")
+
+
+def gt_line_y(track, pose: NDArray, s: float, offset: float, xs: Sequence[float]) -> NDArray[np.float64]:
+    """Lateral position [m] in the robot frame where the line ``offset`` crosses x = xs (NaN if it does not)."""
+    st = s + np.arange(-4.0, 25.0, 0.05)
+    x, y, _ = track.pose_at(np.mod(st, track.length), np.full(st.shape, float(offset)))
+    c, sn = np.cos(pose[2]), np.sin(pose[2])
+    dx, dy = x - pose[0], y - pose[1]
+    xr, yr = c * dx + sn * dy, -sn * dx + c * dy
+    out = np.full(len(xs), np.nan)
+    for k, d in enumerate(xs):
+        idx = np.flatnonzero((xr[:-1] <= d) & (xr[1:] > d))
+        if idx.size:
+            i = idx[0]
+            t = (d - xr[i]) / (xr[i + 1] - xr[i])
+            out[k] = yr[i] + t * (yr[i + 1] - yr[i])
+    return out
+
+
+def _line_pattern_near(track, s: float, offset: float, span: tuple[float, float] = (0.0, 8.0)) -> str:
+    """'dashed' if any line marking at ``offset`` within stations s+span is dashed/dotted or absent."""
+    L = track.length
+    pats = set()
+    for a in np.arange(span[0], span[1], 0.5):
+        q = (s + a) % L
+        found = None
+        for ln in track.markings.lines:
+            if abs(ln.offset_m - offset) > 0.3:
+                continue
+            s0, s1 = ln.s_start % L, ln.s_end % L
+            inside = (s0 <= q < s1) if s0 < s1 else (q >= s0 or q < s1) if s0 != s1 else True
+            if inside:
+                found = ln.pattern
+                break
+        pats.add(found or "none")
+    return "solid" if pats == {"solid"} else "dashed"
+
+
+def scene_conditions(track, s: float, info: dict) -> list[str]:
+    """Condition tags of a frame at station s."""
+    tags = []
+    kappa = np.abs(track.curvature_at(np.mod(s + np.arange(0.0, 6.0, 0.5), track.length))).max()
+    curve = "curve" if kappa > 1.0 / 60.0 else "straight"
+    w = track.lane_width
+    pat = "solid"
+    if "dashed" in (_line_pattern_near(track, s, 0.5 * w), _line_pattern_near(track, s, -0.5 * w)):
+        pat = "dashed"
+    tags.append(f"{curve}_{pat}")
+    for z in track.markings.zebras:
+        ahead = (z.s_start - s) % track.length
+        if ahead < 12.0 or (s - z.s_start) % track.length < (z.s_end - z.s_start) % track.length:
+            tags.append("zebra")
+            break
+    if "glare" in info:
+        tags.append("glare")
+    return tags
+
+
+class _Acc:
+    def __init__(self) -> None:
+        self.tp = self.fp = self.fn = 0
+        self.ttp_p = self.tp_pred = self.ttp_r = self.tp_gt = 0
+        self.centre: list[NDArray] = []
+        self.left: list[NDArray] = []
+        self.right: list[NDArray] = []
+        self.lines = [0, 0, 0]
+        self.frames = 0
+
+    def summary(self) -> dict:
+        def stats(v: list[NDArray]) -> dict:
+            if not v:
+                return {}
+            a = np.abs(np.array(v, dtype=float))
+            out = {}
+            for k, d in enumerate(("2.0", "2.5", "3.0")):
+                col = a[:, k]
+                col = col[np.isfinite(col)]
+                if col.size:
+                    out[d] = {"median": float(np.median(col)), "p95": float(np.percentile(col, 95)),
+                              "mean": float(col.mean()), "n": int(col.size)}
+            return out
+
+        p = self.ttp_p / max(self.tp_pred, 1)
+        r = self.ttp_r / max(self.tp_gt, 1)
+        n = max(self.frames, 1)
+        return {"frames": self.frames,
+                "iou": self.tp / max(self.tp + self.fp + self.fn, 1),
+                "precision": self.tp / max(self.tp + self.fp, 1), "recall": self.tp / max(self.tp + self.fn, 1),
+                "f1_2px": 2 * p * r / max(p + r, 1e-12), "precision_2px": p, "recall_2px": r,
+                "centre_error_m": stats(self.centre), "left_error_m": stats(self.left),
+                "right_error_m": stats(self.right),
+                "lines_fraction": {"2": self.lines[2] / n, "1": self.lines[1] / n, "0": self.lines[0] / n}}
+
+
+def evaluate(json_path: str | Path | None = None, methods: Sequence[str] = ("net", "classical", "oracle"),
+             tracks: Sequence[str] | None = None, frames: int = 240, seed: int = 12345,
+             weights: str | Path | None = None, effects: str = "eval", threads: int | None = 1,
+             progress: bool = True) -> dict:
+    """Score the perception methods on held-out frames; returns (and optionally writes) a results dict.
+
+    Args:
+        json_path: where to write the JSON results (None: do not write).
+        methods: any of "net", "classical", "oracle".
+        tracks: held-out track names (default ``scenes.HELDOUT_TRACKS`` + "ai-formula").
+        frames: frames per track set (split evenly over the tracks).
+        seed: scene seed (poses, effects). weights: lane-net weights (default the shipped file).
+        effects: "eval" (domain randomisation with glare on 30 % of frames) or an Effects preset name.
+        threads: torch threads (None: leave as is).
+    """
+    import dataclasses
+
+    import cv2
+
+    from lanenav_gym.camera.render import Effects
+    from lanenav_gym.perception import scenes
+    from lanenav_gym.perception.pipeline import PipelineConfig, run_pipeline
+    from lanenav_gym.perception.vision import VisionPerception
+
+    track_names = list(tracks) if tracks is not None else list(scenes.HELDOUT_TRACKS) + ["ai-formula"]
+    fx = (dataclasses.replace(Effects.domain_randomisation(), p_glare=0.3) if effects == "eval"
+          else Effects.preset(effects))
+    sampler = scenes.FrameSampler(track_names, effects=fx, seed=seed, camera_pool=0, zebra_fraction=0.15)
+    stages = {m: VisionPerception(m, weights=weights, threads=threads, effects=fx, keep_extras=False)
+              for m in methods}
+    rng = np.random.default_rng(seed)
+    accs: dict[str, dict[str, _Acc]] = {m: {} for m in methods}
+    kernel = np.ones((5, 5), np.uint8)
+    timing = {m: 0.0 for m in methods}
+    timing_fit = {m: 0.0 for m in methods}
+    it = range(int(frames))
+    if progress:
+        from tqdm import tqdm
+
+        it = tqdm(it, desc="perception eval", dynamic_ncols=True)
+    xs = (2.0, 2.5, 3.0)
+    for i in it:
+        k = i % len(track_names)
+        fr, _, pose, s, _tags = sampler.sample(rng, track_index=k)
+        tr = sampler.tracks[k]
+        tags = ["all", "heldout" if track_names[k] != "ai-formula" else "ai-formula"]
+        tags += scene_conditions(tr, s, fr.info)
+        gt_c = tr.lookahead_points(pose[None], np.array([s]), xs)[0][:, 1]
+        gt_l = gt_line_y(tr, pose, s, 0.5 * tr.lane_width, xs)
+        gt_r = gt_line_y(tr, pose, s, -0.5 * tr.lane_width, xs)
+        valid = fr.label != 255
+        gt = (fr.label == 1) & valid
+        gt_dil = cv2.dilate(gt.astype(np.uint8), kernel) > 0
+        cfg = dataclasses.replace(PipelineConfig(), lane_width=float(tr.lane_width))
+        for m, st in stages.items():
+            t0 = time.perf_counter()
+            mask = st.segment(fr.image[None], [fr.label])[0]
+            t1 = time.perf_counter()
+            est = run_pipeline(mask, st.camera, cfg)
+            timing[m] += t1 - t0
+            timing_fit[m] += time.perf_counter() - t1
+            pred = mask & valid
+            pred_dil = cv2.dilate(pred.astype(np.uint8), kernel) > 0
+            row_c = np.abs(est.targets[:, 1] - gt_c)
+            row_l = np.abs(est.left(np.array(xs)) - gt_l) if est.left is not None else None
+            row_r = np.abs(est.right(np.array(xs)) - gt_r) if est.right is not None else None
+            tp = int((pred & gt).sum())
+            fp = int((pred & ~gt).sum())
+            fn = int((~pred & gt).sum())
+            for tag in tags:
+                a = accs[m].setdefault(tag, _Acc())
+                a.frames += 1
+                a.tp += tp
+                a.fp += fp
+                a.fn += fn
+                a.ttp_p += int((pred & gt_dil).sum())
+                a.tp_pred += int(pred.sum())
+                a.ttp_r += int((gt & pred_dil).sum())
+                a.tp_gt += int(gt.sum())
+                a.lines[est.lines_seen] += 1
+                if est.lines_seen:
+                    a.centre.append(row_c)
+                if row_l is not None:
+                    a.left.append(row_l)
+                if row_r is not None:
+                    a.right.append(row_r)
+    results = {"frames": int(frames), "seed": int(seed), "tracks": track_names, "effects": effects,
+               "methods": {}}
+    for m in methods:
+        results["methods"][m] = {tag: acc.summary() for tag, acc in accs[m].items()}
+        results["methods"][m]["timing_ms"] = {"segment": 1e3 * timing[m] / max(frames, 1),
+                                              "pipeline": 1e3 * timing_fit[m] / max(frames, 1)}
+    if "net" in stages:
+        results["net_meta"] = {k: v for k, v in stages["net"]._net.meta.items() if k != "tracks"}
+    if json_path is not None:
+        Path(json_path).parent.mkdir(parents=True, exist_ok=True)
+        Path(json_path).write_text(json.dumps(results, indent=2))
+    return results
+
+
+def format_table(results: dict) -> str:
+    """A compact text table of the headline numbers (overall and per condition)."""
+    lines = ["method     cond            frames  IoU    P      R      F1@2px  c2.0med c2.0p95  2/1/0 lines"]
+    for m, per in results["methods"].items():
+        for tag, r in per.items():
+            if tag == "timing_ms":
+                continue
+            c = r["centre_error_m"].get("2.0", {})
+            lf = r["lines_fraction"]
+            lines.append(f"{m:10s} {tag:15s} {r['frames']:6d}  {r['iou']:.3f}  {r['precision']:.3f}  "
+                         f"{r['recall']:.3f}  {r['f1_2px']:.3f}   {c.get('median', float('nan')):.3f}   "
+                         f"{c.get('p95', float('nan')):.3f}    {lf['2']:.2f}/{lf['1']:.2f}/{lf['0']:.2f}")
+    return "\n".join(lines)
+
+
+def build_parser() -> argparse.ArgumentParser:
+    p = argparse.ArgumentParser(prog="lanenav perception eval", description=__doc__.splitlines()[0])
+    p.add_argument("--json", default=None, help="write the results to this JSON file")
+    p.add_argument("--methods", default="net,classical,oracle", help="comma-separated methods")
+    p.add_argument("--frames", type=int, default=240)
+    p.add_argument("--seed", type=int, default=12345)
+    p.add_argument("--weights", default=None)
+    p.add_argument("--effects", default="eval")
+    p.add_argument("--no-progress", action="store_true")
+    return p
+
+
+def main(argv: Sequence[str] | None = None) -> int:
+    a = build_parser().parse_args(argv)
+    res = evaluate(a.json, methods=[m.strip() for m in a.methods.split(",") if m.strip()], frames=a.frames,
+                   seed=a.seed, weights=a.weights, effects=a.effects, progress=not a.no_progress)
+    print(format_table(res))
+    return 0
+
+
+if __name__ == "__main__":
+    raise SystemExit(main())

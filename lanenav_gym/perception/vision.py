@@ -1,0 +1,219 @@
+"""Vision-mode perception stage: render the camera, segment lane lines, run the lane pipeline.
+
+``VisionPerception(perception="net" | "classical" | "oracle")`` implements the PerceptionStage protocol
+(``lanenav_gym.perception.base``). Per robot and step: the renderer draws the camera frame (and its label
+map) at the true pose; the segmenter turns it into a lane-line mask (the network, the OpenCV top-hat
+baseline, or the rendered label map itself for ``oracle``); :func:`pipeline.run_pipeline` back-projects it
+with the nominal (calibrated) camera and returns the targets and the lines-seen flags.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import time
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+from numpy.typing import NDArray
+
+from lanenav_gym.camera.model import Camera, CameraConfig
+from lanenav_gym.errors import ConfigError
+from lanenav_gym.perception.base import PerceptionResult
+from lanenav_gym.perception.pipeline import LaneEstimate, PipelineConfig, run_pipeline
+
+PERCEPTIONS = ("net", "classical", "oracle")
+
+
+class NetSegmenter:
+    """The lane network as a segmenter: batched ``segment(images (N,H,W,3)) -> masks (N,H,W) bool``."""
+
+    def __init__(self, weights: str | Path | None = None, camera: Camera | None = None,
+                 threshold: float = 0.5, threads: int | None = None) -> None:
+        import torch
+
+        from lanenav_gym.perception import net
+        from lanenav_gym.perception.preprocess import Letterbox
+
+        if threads is not None:
+            torch.set_num_threads(int(threads))
+        self.model, self.meta = net.load(weights if weights is not None else net.default_weights())
+        cam = camera if camera is not None else Camera()
+        cfg = self.model.config
+        self.box = Letterbox.fit(cam.width, cam.height, cfg.input_width, cfg.input_height,
+                                 crop_top=int(round(cfg.crop_top_frac * cam.height)))
+        self.threshold = float(threshold)
+
+    def probabilities(self, images: NDArray[np.uint8]) -> NDArray[np.float32]:
+        """(N, H, W, 3) uint8 -> (N, H, W) lane probability at the camera resolution."""
+        import torch
+
+        from lanenav_gym.perception.preprocess import letterbox, normalise, unletterbox
+
+        x = normalise(np.stack([letterbox(im, self.box) for im in images]))
+        with torch.inference_mode():
+            p = torch.softmax(self.model(torch.from_numpy(x)), 1)[:, 1].numpy()
+        return np.stack([unletterbox(pi, self.box) for pi in p])
+
+    def segment(self, images: NDArray[np.uint8]) -> NDArray[np.bool_]:
+        return self.probabilities(images) > self.threshold
+
+
+class VisionPerception:
+    """Camera + lane segmentation + lane pipeline as a PerceptionStage.
+
+    Args:
+        perception: "net" (default, the shipped lane network), "classical" (top-hat + threshold) or
+            "oracle" (the rendered label map: separates network error from fitting error).
+        distances: target distances A, B, C ahead [m].
+        render_images: return the camera frames in ``PerceptionResult.image`` (obs="image"/"dict", video).
+        camera: CameraConfig of the robot's camera (default ZED X SVGA scaled to 320 x 200, 0.54 m high).
+        effects: image effects, an ``Effects`` or a preset name ("none", "default", "dr", "glare",
+            "shadows"); ``default`` = grain, haze, world-fixed shadows, mild noise.
+        render_config: RenderConfig (appearance).
+        pipeline: PipelineConfig (its lane_width is replaced by each track's lane width).
+        weights: lane-net weights (default ``lanenav_gym/models/lane_net.pt``).
+        threads: torch threads to set for the net (default 1: multi-threaded torch is ~10x slower on a
+            loaded 2-core machine; None leaves the process setting alone).
+        keep_extras: put masks and lane fits into ``PerceptionResult.extras`` (for overlays).
+        seed: scene seed of the renderer (world-fixed shadow layout and grain).
+    """
+
+    def __init__(self, perception: str = "net", distances: tuple[float, ...] = (2.0, 2.5, 3.0),
+                 render_images: bool = True, camera: CameraConfig | None = None, effects: Any = "default",
+                 render_config: Any = None, pipeline: PipelineConfig | None = None,
+                 weights: str | Path | None = None, threads: int | None = 1, keep_extras: bool = True,
+                 seed: int = 0) -> None:
+        from lanenav_gym.camera.render import Effects, RenderConfig
+
+        if perception not in PERCEPTIONS:
+            raise ConfigError(f"perception must be one of {PERCEPTIONS}, got {perception!r}")
+        self.perception = perception
+        self.camera = Camera(camera if camera is not None else CameraConfig())
+        if isinstance(effects, str):
+            effects = Effects.preset(effects)
+        if not isinstance(effects, Effects):
+            raise ConfigError(f"effects must be an Effects or a preset name, got {effects!r}")
+        self.effects = effects
+        self.render_config = render_config if render_config is not None else RenderConfig()
+        base = pipeline if pipeline is not None else PipelineConfig()
+        self.pipeline = dataclasses.replace(base, distances=tuple(float(d) for d in distances))
+        self.distances = self.pipeline.distances
+        self.render_images = bool(render_images)
+        self.keep_extras = bool(keep_extras)
+        self.seed = int(seed)
+        self._renderers: dict[int, Any] = {}
+        self._pipe_cfg: dict[int, PipelineConfig] = {}
+        self._net: NetSegmenter | None = None
+        self._classical = None
+        if perception == "net":
+            self._net = NetSegmenter(weights, self.camera, threads=threads)
+        elif perception == "classical":
+            from lanenav_gym.perception.classical import ClassicalSegmenter
+
+            dist = self.camera.ground_distance_map()
+            rows = np.flatnonzero((dist < 60.0).any(axis=1))
+            self._classical = ClassicalSegmenter(ground_row=int(rows.min()) if rows.size else 0)
+        self._times = {"render": 0.0, "segment": 0.0, "pipeline": 0.0, "frames": 0}
+
+    def stage_times(self, reset: bool = False) -> dict[str, float]:
+        """Mean wall time per frame [ms] of each stage (render, segment, pipeline) since the last reset."""
+        n = max(self._times["frames"], 1)
+        out = {k: 1e3 * v / n for k, v in self._times.items() if k != "frames"}
+        out["frames"] = self._times["frames"]
+        if reset:
+            self._times = {"render": 0.0, "segment": 0.0, "pipeline": 0.0, "frames": 0}
+        return out
+
+    # ------------------------------------------------------------------------------------ protocol
+    def reset(self, mask: NDArray[np.bool_]) -> None:
+        """Stateless per robot (every frame is processed on its own)."""
+        return None
+
+    def _renderer(self, track):
+        from lanenav_gym.camera.render import Renderer
+
+        key = id(track)
+        r = self._renderers.get(key)
+        if r is None or r.track is not track:
+            r = Renderer(track, self.camera, self.render_config, self.effects, seed=self.seed)
+            self._renderers = {key: r}  # one track at a time: bounded memory
+            self._pipe_cfg = {key: dataclasses.replace(self.pipeline, lane_width=float(track.lane_width))}
+        return r
+
+    def observe(self, track, pose: NDArray[np.float64], s: NDArray[np.float64],
+                rngs: list[np.random.Generator]) -> PerceptionResult:
+        """Render, segment and fit for every robot of the batch (poses (N, 3) world, stations (N,))."""
+        pose = np.asarray(pose, dtype=float).reshape(-1, 3)
+        n = pose.shape[0]
+        rd = self._renderer(track)
+        cfg = self._pipe_cfg[id(track)]
+        t0 = time.perf_counter()
+        frames = [rd.render(pose[i], rngs[i] if rngs is not None else None) for i in range(n)]
+        images = np.stack([f.image for f in frames])
+        t1 = time.perf_counter()
+        masks = self.segment(images, [f.label for f in frames])
+        t2 = time.perf_counter()
+        targets = np.empty((n, len(self.distances), 2))
+        left = np.zeros(n, bool)
+        right = np.zeros(n, bool)
+        ests: list[LaneEstimate] = []
+        for i in range(n):
+            est = run_pipeline(masks[i], self.camera, cfg)
+            targets[i] = est.targets
+            left[i], right[i] = est.left_seen, est.right_seen
+            ests.append(est)
+        t3 = time.perf_counter()
+        tm = self._times
+        tm["render"] += t1 - t0
+        tm["segment"] += t2 - t1
+        tm["pipeline"] += t3 - t2
+        tm["frames"] += n
+        extras = {"masks": masks, "lanes": ests, "labels": np.stack([f.label for f in frames]),
+                  "camera": self.camera} if self.keep_extras else None
+        return PerceptionResult(targets=targets, left_seen=left, right_seen=right,
+                                image=images if self.render_images else None, extras=extras)
+
+    def segment(self, images: NDArray[np.uint8], labels: list[NDArray[np.uint8]] | None = None
+                ) -> NDArray[np.bool_]:
+        """Lane masks (N, H, W) of camera frames with the configured segmenter (labels needed for oracle)."""
+        if self.perception == "oracle":
+            if labels is None:
+                raise ConfigError("oracle perception needs the rendered label maps")
+            return np.stack([lb == 1 for lb in labels])
+        if self.perception == "classical":
+            return np.stack([self._classical.segment(im) for im in images])
+        return self._net.segment(images)
+
+
+def draw_overlay(image: NDArray[np.uint8], mask: NDArray[np.bool_] | None, lane: LaneEstimate | None,
+                 camera: Camera, x_max: float = 12.0) -> NDArray[np.uint8]:
+    """Camera frame with the lane mask tinted (magenta), fitted left/right lines (green/blue), the centre
+    line (yellow) and the targets (red dots) projected back into the image."""
+    import cv2
+
+    out = image.copy()
+    if mask is not None:
+        tint = out[mask].astype(np.int16)
+        tint = (0.5 * tint + 0.5 * np.array([255, 0, 255])).astype(np.uint8)
+        out[mask] = tint
+    if lane is None:
+        return out
+
+    def poly(xs: NDArray, ys: NDArray, colour: tuple[int, int, int]) -> None:
+        uv, ok = camera.ground_to_image(np.column_stack((xs, ys)))
+        uv = uv[ok & np.isfinite(uv).all(axis=1)]
+        if len(uv) >= 2:
+            cv2.polylines(out, [np.round(uv * 16).astype(np.int32)], False, colour, 1, cv2.LINE_AA, 4)
+
+    for fit, colour in ((lane.left, (0, 255, 0)), (lane.right, (0, 128, 255))):
+        if fit is not None:
+            xs = np.linspace(max(fit.x_min, 0.7), min(max(fit.x_max, 3.0), x_max), 40)
+            poly(xs, fit(xs), colour)
+    xs = lane.targets[:, 0]
+    poly(xs, lane.targets[:, 1], (255, 255, 0))
+    uv, ok = camera.ground_to_image(lane.targets)
+    for (u, v), k in zip(uv, ok):
+        if k and np.isfinite(u) and np.isfinite(v):
+            cv2.circle(out, (int(round(u)), int(round(v))), 2, (255, 0, 0), -1, cv2.LINE_AA)
+    return out

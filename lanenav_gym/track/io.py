@@ -1,0 +1,148 @@
+"""User track files: TUM CSV (x, y, w_tr_right, w_tr_left) or plain ``x,y`` CSV, header optional.
+
+Rows are points in driving order, closed implicitly (a repeated first point at the end is accepted and
+dropped). Separators: comma, semicolon or whitespace; lines starting with ``#`` and blank lines are
+skipped; one non-numeric header line before the first data row is allowed. Every error is a TrackError
+naming the file, the line and the reason.
+"""
+
+from __future__ import annotations
+
+import os
+import re
+from pathlib import Path
+from typing import Literal
+
+import numpy as np
+from numpy.typing import NDArray
+
+from lanenav_gym.errors import ConfigError, TrackError
+from lanenav_gym.track.core import Track
+from lanenav_gym.track.geometry import find_self_intersection
+from lanenav_gym.track.lanes import check_lane_options, lane_track, resample
+from lanenav_gym.track.tum import from_array
+
+__all__ = ["read_points", "load_file"]
+
+_SPLIT = re.compile(r"[,;\s]+")
+MIN_POINTS = 4
+DUPLICATE_TOL_M = 1e-6
+
+
+def read_points(path: str | os.PathLike[str]) -> tuple[NDArray[np.float64], list[int]]:
+    """Parse a track CSV into (n, 2 or 4) floats and the 1-based line number of each row.
+
+    Raises:
+        TrackError naming the file (and line) for unreadable files, bad numbers, NaN/inf, a wrong
+        number of columns, too few points, duplicate consecutive points.
+    """
+    p = Path(path)
+    try:
+        text = p.read_text(encoding="utf-8")
+    except FileNotFoundError:
+        raise TrackError(f"{p}: track file not found") from None
+    except IsADirectoryError:
+        raise TrackError(f"{p}: is a directory, not a track file") from None
+    except UnicodeDecodeError as exc:
+        raise TrackError(f"{p}: not a UTF-8 text file ({exc.reason} at byte {exc.start})") from None
+    except OSError as exc:
+        raise TrackError(f"{p}: cannot read track file: {exc.strerror or exc}") from None
+
+    rows: list[list[float]] = []
+    lines: list[int] = []
+    ncol = 0
+    first_line = 0
+    header_allowed = True
+    for lineno, raw in enumerate(text.splitlines(), start=1):
+        line = raw.strip()
+        if not line or line.startswith("#"):
+            continue
+        fields = [f for f in _SPLIT.split(line) if f]
+        try:
+            vals = [float(f) for f in fields]
+        except ValueError:
+            if header_allowed:
+                header_allowed = False
+                continue
+            bad = next(f for f in fields if not _is_float(f))
+            raise TrackError(f"{p}:{lineno}: cannot parse {bad!r} as a number") from None
+        header_allowed = False
+        if ncol == 0:
+            if len(vals) not in (2, 4):
+                raise TrackError(f"{p}:{lineno}: expected 2 columns (x, y) or 4 columns "
+                                 f"(x, y, w_tr_right, w_tr_left), got {len(vals)}")
+            ncol, first_line = len(vals), lineno
+        elif len(vals) != ncol:
+            raise TrackError(f"{p}:{lineno}: expected {ncol} columns as on line {first_line}, got {len(vals)}")
+        if not all(np.isfinite(vals)):
+            bad = next(f for f, v in zip(fields, vals) if not np.isfinite(v))
+            raise TrackError(f"{p}:{lineno}: non-finite value {bad!r}")
+        if ncol == 4 and not (vals[2] > 0 and vals[3] > 0):
+            raise TrackError(f"{p}:{lineno}: track widths must be > 0, got {vals[2]}, {vals[3]}")
+        rows.append(vals)
+        lines.append(lineno)
+
+    data = np.asarray(rows, dtype=np.float64).reshape(len(rows), ncol or 2)
+    if len(data) >= 2 and np.hypot(*(data[-1, :2] - data[0, :2])) <= DUPLICATE_TOL_M:
+        data, lines = data[:-1], lines[:-1]            # explicitly closed: drop the repeated first point
+    if len(data) < MIN_POINTS:
+        raise TrackError(f"{p}: a closed track needs at least {MIN_POINTS} distinct points, "
+                         f"found {len(data)} data rows")
+    gaps = np.hypot(*np.diff(data[:, :2], axis=0).T)
+    dup = np.flatnonzero(gaps <= DUPLICATE_TOL_M)
+    if len(dup):
+        i = int(dup[0])
+        raise TrackError(f"{p}:{lines[i + 1]}: point duplicates the previous point (line {lines[i]})")
+    return data, lines
+
+
+def _is_float(s: str) -> bool:
+    try:
+        float(s)
+    except ValueError:
+        return False
+    return True
+
+
+def load_file(path: str | os.PathLike[str], *, lane_width: float = 3.5, line_width: float = 0.15,
+              centre_line: Literal["solid", "dashed"] = "solid", smoothing_m: float | None = None,
+              road_half_width_m: float = 3.0, allow_self_intersection: bool = False,
+              ds: float = 0.1) -> Track:
+    """Load a user track file (TUM 4-column or plain x,y) as a lane track.
+
+    Args:
+        smoothing_m: Gaussian smoothing sigma [m] before the periodic spline; default 2.5 for TUM files,
+            0 for plain x,y files.
+        road_half_width_m: road edge distance [m] each side for plain x,y files (TUM files use their widths).
+        allow_self_intersection: accept a centre line that crosses itself (bridges, e.g. a copy of Suzuka).
+    """
+    p = Path(path)
+    check_lane_options(f"{p}:", lane_width, line_width, centre_line, ds)
+    if not (isinstance(road_half_width_m, (int, float)) and 0.5 * lane_width < road_half_width_m <= 50.0):
+        raise ConfigError(f"{p}: road_half_width_m must be in ({0.5 * lane_width}, 50] m, "
+                          f"got {road_half_width_m!r}")
+    data, lines = read_points(p)
+    if not allow_self_intersection:
+        hit = find_self_intersection(data[:, :2])
+        if hit is not None:
+            i, j = hit
+            n = len(lines)
+            raise TrackError(f"{p}:{lines[j]}: centre line intersects itself: segment line {lines[i]} -> "
+                             f"line {lines[(i + 1) % n]} crosses segment line {lines[j]} -> "
+                             f"line {lines[(j + 1) % n]} (pass allow_self_intersection=True for bridges)")
+    name = p.stem
+    source = f"user file {p}"
+    if data.shape[1] == 4:
+        return from_array(data, name, source=source, lane_width=lane_width, line_width=line_width,
+                          centre_line=centre_line, smoothing_m=2.5 if smoothing_m is None else smoothing_m,
+                          ds=ds)
+    sm = 0.0 if smoothing_m is None else smoothing_m
+    if not (isinstance(sm, (int, float)) and 0.0 <= sm <= 20.0):
+        raise ConfigError(f"{p}: smoothing_m must be a number in [0, 20] m, got {smoothing_m!r}")
+    try:
+        res = resample(data, ds, float(sm))
+    except Exception as exc:
+        raise TrackError(f"{p}: cannot fit a smooth closed curve through the points: {exc}") from exc
+    return lane_track(name, res, lane_width=float(lane_width), line_width=float(line_width),
+                      centre_line=centre_line, road_left=float(road_half_width_m),
+                      road_right=float(road_half_width_m), source=source)

@@ -1,0 +1,161 @@
+"""Compiled (numba) Frenet projection and look-ahead crossings of a Track: the simulator's hot path.
+
+This is the one implementation of both operations: ``Track.project`` / ``Track.lookahead_points`` call the
+batch kernels below, and the simulation core calls the row functions inside its fused step kernel.
+
+The reference line is modelled between samples by the osculating circle of the nearest sample j:
+position ``z_j + T_j (u + i kappa_j u^2 / 2)``, heading ``psi_j + kappa_j u`` for ``|u| <= ds/2``
+(``T_j = exp(i psi_j)``). Rows are processed one by one, so a row's result never depends on the batch it
+is in (a batch of N is bit-identical to N batches of one).
+"""
+
+from __future__ import annotations
+
+import math
+
+import numpy as np
+from numba import njit
+
+#: samples between look-ahead crossing tests (0.1 m at the default ds = 0.1 m)
+LOOKAHEAD_STRIDE = 1
+
+
+@njit(cache=True, nogil=True)
+def point_at(xs, ys, hd, kp, ds, length, s):  # pragma: no cover - compiled
+    """World (x, y, heading) of the reference at station s (osculating-circle model, s wrapped)."""
+    m = xs.shape[0]
+    u = (s % length) / ds
+    jr = math.floor(u + 0.5)
+    du = (u - jr) * ds
+    j = int(jr) % m
+    c, sn = math.cos(hd[j]), math.sin(hd[j])
+    k = kp[j]
+    b = 0.5 * k * du * du
+    return xs[j] + c * du - sn * b, ys[j] + sn * du + c * b, hd[j] + k * du
+
+
+@njit(cache=True, nogil=True)
+def project_row(x, y, s_guess, xs, ys, hd, kp, ds, length, window):  # pragma: no cover - compiled
+    """Frenet coordinates of world point (x, y) near station ``s_guess``.
+
+    The nearest sample is found by a descent from s_guess over at most ``window`` samples either way (so
+    the local branch is kept where a track crosses itself), then the foot point on that sample's
+    osculating circle gives (s [m] in [0, length), e_y [m] left positive, reference heading [rad]).
+    """
+    m = xs.shape[0]
+    jb = int((s_guess % length) / ds) % m
+    dx, dy = xs[jb] - x, ys[jb] - y
+    best = dx * dx + dy * dy
+    for direction in (1, -1):
+        moved = False
+        for _ in range(window):
+            j = (jb + direction) % m
+            dx, dy = xs[j] - x, ys[j] - y
+            d2 = dx * dx + dy * dy
+            if d2 < best:
+                best, jb, moved = d2, j, True
+            else:
+                break
+        if moved:
+            break
+    c, sn = math.cos(hd[jb]), math.sin(hd[jb])
+    dx, dy = x - xs[jb], y - ys[jb]
+    a = c * dx + sn * dy
+    b = -sn * dx + c * dy
+    k = kp[jb]
+    u = a / max(1.0 - k * b, 0.5)
+    if u > ds:
+        u = ds
+    elif u < -ds:
+        u = -ds
+    ku = k * u
+    return (jb * ds + u) % length, b - ku * (a - 0.5 * u), hd[jb] + ku
+
+
+@njit(cache=True, nogil=True)
+def lookahead_row(px, py, phi, s, dist, xs, ys, hd, kp, ds, length, stride, n_steps, out):  # pragma: no cover
+    """Robot-frame points (``out`` (K, 2)) where the reference crosses x_robot = dist[k].
+
+    Searches forward from station s, every ``stride`` samples over ``n_steps`` steps, for the first
+    sample pair with x_prev < d <= x_next and interpolates linearly; without a crossing, the reference
+    point at arc length s + d. Since |x_robot| of the point at arc length sigma is at most
+    sigma + |p(s) - robot|, no crossing can lie before sigma = dist[0] - |p(s) - robot|: the search
+    starts there.
+    """
+    m = xs.shape[0]
+    nk = dist.shape[0]
+    c, sn = math.cos(phi), math.sin(phi)
+    j0 = int((s % length) / ds) % m
+    gap = math.hypot(xs[j0] - px, ys[j0] - py)
+    first = max(0, int((dist[0] - gap) / (ds * stride)) - 1)
+    left = nk
+    found = 0  # bit mask of the distances already found (K <= 62)
+    xp = 0.0
+    yp = 0.0
+    j = (j0 + first * stride) % m
+    for step in range(first, n_steps):
+        dx, dy = xs[j] - px, ys[j] - py
+        xr = c * dx + sn * dy
+        yr = -sn * dx + c * dy
+        if step > first:
+            for k in range(nk):
+                if not (found >> k) & 1 and xp < dist[k] <= xr:
+                    t = (dist[k] - xp) / (xr - xp)
+                    out[k, 0] = dist[k]
+                    out[k, 1] = yp + t * (yr - yp)
+                    found |= 1 << k
+                    left -= 1
+            if left == 0:
+                return
+        xp, yp = xr, yr
+        j += stride
+        if j >= m:
+            j -= m
+    for k in range(nk):
+        if not (found >> k) & 1:
+            fx, fy, _ = point_at(xs, ys, hd, kp, ds, length, s + dist[k])
+            dx, dy = fx - px, fy - py
+            out[k, 0] = c * dx + sn * dy
+            out[k, 1] = -sn * dx + c * dy
+
+
+@njit(cache=True, nogil=True)
+def project_batch(xy, s_guess, xs, ys, hd, kp, ds, length, window, out_s, out_e, out_h):  # pragma: no cover
+    """``project_row`` for every row of xy (N, 2)."""
+    for i in range(xy.shape[0]):
+        out_s[i], out_e[i], out_h[i] = project_row(xy[i, 0], xy[i, 1], s_guess[i], xs, ys, hd, kp, ds,
+                                                   length, window)
+
+
+@njit(cache=True, nogil=True)
+def lookahead_batch(pose, s, dist, xs, ys, hd, kp, ds, length, stride, n_steps, out):  # pragma: no cover
+    """``lookahead_row`` for every row of pose (N, 3)."""
+    for i in range(pose.shape[0]):
+        lookahead_row(pose[i, 0], pose[i, 1], pose[i, 2], s[i], dist, xs, ys, hd, kp, ds, length, stride,
+                      n_steps, out[i])
+
+
+@njit(cache=True, nogil=True)
+def pose_batch(s, offset, xs, ys, hd, kp, ds, length, out_x, out_y, out_h):  # pragma: no cover - compiled
+    """``point_at`` for every station, shifted ``offset`` [m] along the left normal."""
+    for i in range(s.shape[0]):
+        x, y, h = point_at(xs, ys, hd, kp, ds, length, s[i])
+        out_x[i] = x - offset[i] * math.sin(h)
+        out_y[i] = y + offset[i] * math.cos(h)
+        out_h[i] = h
+
+
+def lookahead_steps(ds: float, max_distance: float, stride: int = LOOKAHEAD_STRIDE) -> int:
+    """Search steps covering 2 * max_distance + 2 m of arc length."""
+    return int(math.ceil((2.0 * max_distance + 2.0) / (ds * stride))) + 1
+
+
+def kernel_arrays(track) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
+    """(xs, ys, heading, curvature) of a Track as contiguous float64 arrays (cached on the Track)."""
+    got = track.__dict__.get("_kernel_arrays")
+    if got is None:
+        got = (np.ascontiguousarray(track.xy[:, 0]), np.ascontiguousarray(track.xy[:, 1]),
+               np.ascontiguousarray(track.heading, dtype=np.float64),
+               np.ascontiguousarray(track.curvature, dtype=np.float64))
+        track.__dict__["_kernel_arrays"] = got
+    return got

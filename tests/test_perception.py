@@ -1,0 +1,244 @@
+"""Lane pipeline stages, segmenters, the lane net and the VisionPerception stage."""
+
+from __future__ import annotations
+
+import numpy as np
+import pytest
+
+pytest.importorskip("cv2")
+
+from lanenav_gym.camera import Camera  # noqa: E402
+from lanenav_gym.errors import ConfigError  # noqa: E402
+from lanenav_gym.perception import pipeline as pl  # noqa: E402
+from lanenav_gym.perception.base import PerceptionStage  # noqa: E402
+from lanenav_gym.perception.scenes import stadium_track  # noqa: E402
+
+CFG = pl.PipelineConfig()
+
+
+@pytest.fixture(scope="module")
+def track():
+    return stadium_track()
+
+
+def _pose(track, s: float, e: float = 0.0, dpsi: float = 0.0) -> np.ndarray:
+    x, y, h = track.pose_at(np.array([s]), np.array([e]))
+    return np.array([x[0], y[0], h[0] + dpsi])
+
+
+def _ground_line_mask(cam: Camera, y0: float, slope: float = 0.0, width: float = 0.15,
+                      x_range=(0.8, 20.0)) -> np.ndarray:
+    """Mask of a painted ground line y = y0 + slope x (drawn through the homography)."""
+    import cv2
+
+    xs = np.linspace(*x_range, 80)
+    left = np.column_stack((xs, y0 + slope * xs + width / 2))
+    right = np.column_stack((xs, y0 + slope * xs - width / 2))
+    uv, _ = cam.ground_to_image(np.concatenate((left, right[::-1])))
+    m = np.zeros((cam.height, cam.width), np.uint8)
+    cv2.fillPoly(m, [np.round(uv * 16).astype(np.int32)], 1, cv2.LINE_8, 4)
+    return m.astype(bool)
+
+
+def test_clean_mask_drops_small_components() -> None:
+    m = np.zeros((50, 50), bool)
+    m[10:30, 10:13] = True   # 60 px
+    m[40:42, 40:42] = True   # 4 px
+    lab, n = pl.clean_mask(m, 12)
+    assert n == 1 and lab[20, 11] == 1 and lab[41, 41] == 0
+
+
+def test_row_runs() -> None:
+    lab = np.zeros((3, 10), np.int32)
+    lab[1, 2:5] = 1
+    lab[1, 5:7] = 2
+    lab[2, 0:10] = 1
+    rows, u0, u1, comp = pl.row_runs(lab)
+    assert rows.tolist() == [1, 1, 2]
+    assert u0.tolist() == [2, 5, 0] and u1.tolist() == [5, 7, 10] and comp.tolist() == [1, 2, 1]
+
+
+def test_backprojection_recovers_ground_line() -> None:
+    cam = Camera()
+    mask = _ground_line_mask(cam, 1.75)
+    lab, _ = pl.clean_mask(mask, 1)
+    rows, u0, u1, _ = pl.row_runs(lab)
+    pts, width, valid = pl.backproject_runs(rows, u0, u1, cam)
+    interior = (u0 > 0) & (u1 < cam.width)
+    near = valid & interior & (pts[:, 0] < 10.0)
+    assert near.sum() > 30
+    assert np.abs(pts[near, 1] - 1.75).max() < 0.05
+    assert np.median(width[near]) == pytest.approx(0.15, abs=0.05)
+    keep = pl.roi_filter(pts, width, valid, CFG, interior)
+    assert keep[near].all() and not keep[~interior].any()
+    wide = pl.roi_filter(pts, width + 1.0, valid, CFG)
+    assert not wide.any()
+
+
+def test_link_chains_bridges_dash_gaps() -> None:
+    pts, rows = [], []
+    r = 1000
+    for x in np.arange(1.0, 20.0, 0.1):   # rows count up with distance: use descending row ids
+        r -= 1
+        if (x % 9.0) < 5.0:               # dashed line: 5 m on, 4 m off
+            pts.append((x, -1.75 + 0.02 * x))
+            rows.append(r)
+        pts.append((x, 1.75))             # solid line
+        rows.append(r)
+    chains = pl.link_chains(np.array(pts), np.array(rows), CFG)
+    assert len(chains) == 2
+    ys = sorted(pl.lateral_at(c, 2.5) for c in chains)
+    assert ys[0] == pytest.approx(-1.7, abs=0.05) and ys[1] == pytest.approx(1.75, abs=0.01)
+    assert max(np.ptp(c[:, 0]) for c in chains) > 17.0
+
+
+def test_select_ego_lines_with_offset_and_heading() -> None:
+    xs = np.linspace(1.0, 12.0, 40)
+
+    def line(y0: float, slope: float) -> np.ndarray:
+        return np.column_stack((xs, y0 + slope * xs))
+
+    # robot 1 m left of the lane centre, heading 0.1 rad to the left: lines drift right with x
+    chains = [line(0.75, -0.1), line(-2.75, -0.1), line(-6.25, -0.1), line(4.25, -0.1)]
+    left, right = pl.select_ego_lines(chains, CFG)
+    assert left is chains[0] and right is chains[1]
+    left, right = pl.select_ego_lines([chains[1]], CFG)
+    assert left is None and right is chains[1]
+    assert pl.select_ego_lines([], CFG) == (None, None)
+
+
+def test_resample_arclength_is_uniform() -> None:
+    p = np.array([[0.0, 0.0], [1.0, 0.0], [1.0, 2.0]])
+    q = pl.resample_arclength(p, 0.25)
+    d = np.hypot(*np.diff(q, axis=0).T)
+    assert len(q) == 13
+    np.testing.assert_allclose(d[:3], 0.25)
+    np.testing.assert_allclose(q[-1], [1.0, 2.0], atol=1e-12)
+
+
+def test_fit_polynomial_qr_pivoting_recovers_cubic() -> None:
+    x = np.linspace(1.0, 15.0, 60)
+    coef = np.array([0.3, -0.05, 0.004, -0.0002])
+    y = np.polynomial.polynomial.polyval(x, coef)
+    fit = pl.fit_polynomial(np.column_stack((x, y)), 3)
+    np.testing.assert_allclose(fit.coef, coef, atol=1e-9)
+    assert fit.rms < 1e-10
+    assert pl.fit_degree(2.0, CFG, 50) == 1
+    assert pl.fit_degree(5.0, CFG, 50) == 2
+    assert pl.fit_degree(12.0, CFG, 50) == 3
+    assert pl.fit_degree(12.0, CFG, 2) == 1
+    # rank-deficient (all x equal): no crash, constant fit
+    flat = pl.fit_polynomial(np.column_stack((np.full(5, 2.0), np.full(5, 1.0))), 3)
+    assert flat(2.0) == pytest.approx(1.0)
+
+
+def test_centre_targets_and_synthesis() -> None:
+    x = np.linspace(1, 10, 20)
+    left = pl.fit_polynomial(np.column_stack((x, np.full_like(x, 1.9))), 1)
+    right = pl.fit_polynomial(np.column_stack((x, np.full_like(x, -1.6))), 1)
+    t, yc = pl.centre_targets(left, right, CFG)
+    np.testing.assert_allclose(t[:, 0], [2.0, 2.5, 3.0])
+    np.testing.assert_allclose(yc, 0.15, atol=1e-9)
+    _, yl = pl.centre_targets(left, None, CFG)
+    np.testing.assert_allclose(yl, 1.9 - 1.75, atol=1e-9)
+    _, yr = pl.centre_targets(None, right, CFG)
+    np.testing.assert_allclose(yr, -1.6 + 1.75, atol=1e-9)
+    _, y0 = pl.centre_targets(None, None, CFG)
+    np.testing.assert_allclose(y0, 0.0)
+
+
+def test_pipeline_on_oracle_mask_hits_the_reference(track) -> None:
+    from lanenav_gym.camera.render import Effects, Renderer
+
+    rd = Renderer(track, effects=Effects.none())
+    for s, e, dpsi in ((5.0, 0.3, 0.05), (70.0, -0.4, -0.05), (150.0, 0.0, 0.1)):
+        pose = _pose(track, s, e, dpsi)
+        fr = rd.render(pose)
+        est = pl.run_pipeline(fr.label == 1, rd.camera)
+        gt = track.lookahead_points(pose[None], np.array([s]))[0]
+        assert est.lines_seen >= 1
+        assert np.abs(est.targets[:, 1] - gt[:, 1]).max() < 0.1, (s, est.targets, gt)
+    # nothing visible: straight ahead, no line seen
+    empty = pl.run_pipeline(np.zeros((200, 320), bool), rd.camera)
+    assert empty.lines_seen == 0 and np.allclose(empty.targets[:, 1], 0.0)
+    with pytest.raises(ConfigError):
+        pl.run_pipeline(np.zeros((10, 10), bool), rd.camera)
+
+
+def test_classical_segmenter_finds_painted_lines(track) -> None:
+    from lanenav_gym.camera.render import Effects, Renderer
+    from lanenav_gym.perception.classical import ClassicalSegmenter
+
+    rd = Renderer(track, effects=Effects.default())
+    fr = rd.render(_pose(track, 150.0), np.random.default_rng(0))
+    m = ClassicalSegmenter(ground_row=100).segment(fr.image)
+    gt = fr.label == 1
+    valid = fr.label != 255
+    iou = (m & gt & valid).sum() / max(((m | gt) & valid).sum(), 1)
+    assert iou > 0.3
+
+
+def test_pipeline_config_validation() -> None:
+    with pytest.raises(ConfigError):
+        pl.PipelineConfig(lane_width=0.0)
+    with pytest.raises(ConfigError):
+        pl.PipelineConfig(roi_x=(5.0, 1.0))
+    with pytest.raises(ConfigError):
+        pl.PipelineConfig(distances=())
+
+
+def test_vision_perception_protocol(track) -> None:
+    from lanenav_gym.perception.vision import VisionPerception, draw_overlay
+
+    st = VisionPerception("oracle", effects="none")
+    assert isinstance(st, PerceptionStage)
+    poses = np.stack([_pose(track, 10.0, 0.2), _pose(track, 120.0, -0.3)])
+    s = np.array([10.0, 120.0])
+    res = st.observe(track, poses, s, [np.random.default_rng(i) for i in range(2)])
+    assert res.targets.shape == (2, 3, 2) and res.left_seen.shape == (2,) and res.right_seen.dtype == bool
+    assert res.image.shape == (2, 200, 320, 3)
+    gt = track.lookahead_points(poses, s)
+    assert np.abs(res.targets - gt).max() < 0.15
+    ov = draw_overlay(res.image[0], res.extras["masks"][0], res.extras["lanes"][0], st.camera)
+    assert ov.shape == res.image[0].shape and not np.array_equal(ov, res.image[0])
+    with pytest.raises(ConfigError):
+        VisionPerception("magic")
+
+
+torch = pytest.importorskip("torch")
+
+
+def test_net_forward_shape() -> None:
+    from lanenav_gym.perception.net import LaneNet, NetConfig
+
+    net = LaneNet(NetConfig(input_width=96, input_height=64)).eval()
+    with torch.inference_mode():
+        out = net(torch.zeros(2, 3, 64, 96))
+    assert out.shape == (2, 2, 64, 96)
+    with pytest.raises(ConfigError):
+        NetConfig(input_width=100)
+
+
+def test_shipped_weights_load_and_beat_trivial_baseline(track) -> None:
+    from lanenav_gym.camera.render import Effects, Renderer
+    from lanenav_gym.perception import net
+    from lanenav_gym.perception.vision import NetSegmenter
+
+    path = net.default_weights()
+    assert path.is_file(), "shipped weights missing: run python -m lanenav_gym.perception.train"
+    assert path.stat().st_size <= 5 * 1024 * 1024
+    seg = NetSegmenter(path)
+    rd = Renderer(track, effects=Effects.default())
+    frames = [rd.render(_pose(track, s, 0.2), np.random.default_rng(int(s))) for s in (5.0, 75.0, 140.0, 200.0)]
+    masks = seg.segment(np.stack([f.image for f in frames]))
+    tp = fp = fn = 0
+    for f, m in zip(frames, masks):
+        valid = f.label != 255
+        gt = f.label == 1
+        tp += (m & gt & valid).sum()
+        fp += (m & ~gt & valid).sum()
+        fn += (~m & gt & valid).sum()
+    iou = tp / (tp + fp + fn)
+    # trivial baselines: nothing (IoU 0) or everything below the horizon (IoU = lane pixel fraction)
+    all_iou = sum((f.label == 1).sum() for f in frames) / sum((f.label != 255).sum() for f in frames)
+    assert iou > max(0.5, 5 * all_iou)

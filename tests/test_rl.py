@@ -1,0 +1,402 @@
+"""RL baseline: the SB3 VecEnv adapter's semantics, training, save/load/resume, errors, compare, shipped model."""
+
+from __future__ import annotations
+
+import json
+import shutil
+import subprocess
+import sys
+from pathlib import Path
+
+import gymnasium as gym
+import numpy as np
+import pytest
+
+pytest.importorskip("stable_baselines3")
+
+import agents  # noqa: E402
+from agents.sb3_vec_env import (  # noqa: E402
+    DomainRandomization,
+    LaneNavSB3VecEnv,
+    physical_to_unit,
+    unit_to_physical,
+)
+from lanenav_gym.envs.lanenav import LaneNavEnv  # noqa: E402
+from lanenav_gym.errors import ConfigError  # noqa: E402
+from lanenav_gym.sim import SimConfig  # noqa: E402
+from lanenav_gym.track.ai_formula import build as build_ai_formula  # noqa: E402
+
+ROOT = Path(__file__).resolve().parents[1]
+
+
+@pytest.fixture(scope="module")
+def track():
+    return build_ai_formula()
+
+
+class _UnitActions(gym.ActionWrapper):
+    """[-1, 1] actions for a single LaneNavEnv (the reference for the adapter)."""
+
+    def __init__(self, env):
+        super().__init__(env)
+        self.action_space = gym.spaces.Box(-1.0, 1.0, (2,), np.float32)
+
+    def action(self, a):
+        c = self.env.unwrapped.cfg
+        return unit_to_physical(a, c.target_speed, c.v_min, c.v_max_offset, c.omega_max)[0]
+
+
+# ---------------------------------------------------------------------------------------------- adapter
+def test_action_rescaling_roundtrip():
+    a = np.array([[-1.0, -1.0], [1.0, 1.0], [0.0, 0.5]])
+    u = unit_to_physical(a, np.array([1.5, 2.0, 1.0]), 0.6, 0.25, 0.4)
+    np.testing.assert_allclose(u, [[0.6, -0.4], [2.25, 0.4], [0.6 + 0.5 * 0.65, 0.2]])
+    np.testing.assert_allclose(physical_to_unit(u, np.array([1.5, 2.0, 1.0]), 0.6, 0.25, 0.4), a, atol=1e-12)
+    # out-of-range SB3 actions are clipped to the bounds
+    np.testing.assert_allclose(unit_to_physical([[5.0, -5.0]], 1.5, 0.6, 0.25, 0.4), [[1.75, -0.4]])
+
+
+def test_adapter_reproduces_dummy_vec_env(track):
+    """Same obs, rewards, dones, terminal_observation and TimeLimit.truncated as DummyVecEnv(LaneNavEnv)."""
+    from stable_baselines3.common.vec_env import DummyVecEnv
+
+    cfg = SimConfig(track=track, target_speed=2.0, max_time_s=5.0, start_offset_m=1.5, start_heading_rad=0.3)
+    ref = DummyVecEnv([lambda: _UnitActions(LaneNavEnv(config=cfg)) for _ in range(3)])
+    mine = LaneNavSB3VecEnv(cfg, 3)
+    assert ref.seed(7) == mine.seed(7) == [7, 8, 9]
+    np.testing.assert_array_equal(ref.reset(), mine.reset())
+    rng = np.random.default_rng(0)
+    seen_term = seen_trunc = 0
+    for k in range(400):
+        a = rng.uniform(-1, 1, (3, 2)).astype(np.float32)
+        a[:, 1] = [1.0, -1.0, 0.1]  # hard turns: robots 0 and 1 leave the road before the time limit
+        o1, r1, d1, i1 = ref.step(a)
+        o2, r2, d2, i2 = mine.step(a)
+        np.testing.assert_allclose(o1, o2, atol=1e-5, err_msg=f"step {k}")
+        np.testing.assert_allclose(r1, r2, atol=1e-5)
+        np.testing.assert_array_equal(d1, d2)
+        for i in np.flatnonzero(d1):
+            np.testing.assert_allclose(i1[i]["terminal_observation"], i2[i]["terminal_observation"], atol=1e-5)
+            assert i1[i]["TimeLimit.truncated"] == i2[i]["TimeLimit.truncated"]
+            seen_trunc += i2[i]["TimeLimit.truncated"]
+            seen_term += not i2[i]["TimeLimit.truncated"]
+        for i in np.flatnonzero(~d2):
+            assert "terminal_observation" not in i2[i]
+    assert seen_term > 0 and seen_trunc > 0
+
+
+def test_adapter_vec_env_api(track):
+    from stable_baselines3.common.monitor import Monitor
+
+    env = LaneNavSB3VecEnv(SimConfig(track=track, target_speed=1.5), 4, n_groups=2, seed=0)
+    obs = env.reset()
+    assert isinstance(obs, np.ndarray) and obs.shape == (4, 11) and obs.dtype == np.float32
+    assert env.action_space.shape == (2,) and env.action_space.low.min() == -1.0
+    assert env.get_attr("target_speed") == [1.5] * 4
+    assert env.get_attr("row") == [0, 1, 0, 1]
+    assert env.get_attr("track_name", indices=[2]) == ["ai-formula"]
+    env.set_attr("my_flag", 3, indices=1)
+    assert env.get_attr("my_flag", indices=1) == [3]
+    with pytest.raises(AttributeError):
+        env.get_attr("my_flag", indices=0)
+    with pytest.raises(AttributeError, match="read-only"):
+        env.set_attr("target_speed", 2.0)
+    assert env.env_method("describe", indices=[0])[0]["track"] == "ai-formula"
+    assert env.env_is_wrapped(Monitor) == [False] * 4
+    assert env.has_attr("pose") and not env.has_attr("nope")
+    assert env.reset_infos[0]["target_speed"] == 1.5
+    with pytest.raises(ValueError, match="shape"):
+        env.step(np.zeros((3, 2)))
+    with pytest.raises(ValueError, match="NaN"):
+        env.step(np.full((4, 2), np.nan))
+    # full throttle straight ahead: physical command v = v_t + 0.25
+    env.step(np.array([[1.0, 0.0]] * 4))
+    np.testing.assert_allclose(env.to_physical(np.ones((4, 2)))[:, 0], 1.75)
+
+
+def test_adapter_seeding_is_reproducible(track):
+    cfg = SimConfig(track=track, random_start=True, start_offset_m=0.5)
+    dr = DomainRandomization(tracks=(track,), speed_range=(1.2, 2.2))
+    runs = []
+    for _ in range(2):
+        env = LaneNavSB3VecEnv(cfg, 4, randomization=dr)
+        env.seed(3)
+        o = [env.reset()]
+        for _ in range(20):
+            o.append(env.step(np.full((4, 2), 0.3))[0])
+        runs.append(np.stack(o))
+    np.testing.assert_array_equal(runs[0], runs[1])
+    env.seed(4)
+    assert not np.array_equal(env.reset(), runs[0][0])
+
+
+def test_domain_randomization_speeds_and_switch(track):
+    cfg = SimConfig(track=track, random_start=True, max_time_s=100.0)
+    dr = DomainRandomization(tracks=(track,), speed_range=(1.0, 2.0), switch_every_s=0.5)
+    env = LaneNavSB3VecEnv(cfg, 4, n_groups=4, randomization=dr, seed=1)
+    obs = env.reset()
+    v_t = obs[:, 8]
+    assert np.all((v_t >= 1.0) & (v_t <= 2.0)) and len(set(np.round(v_t, 6))) == 4
+    for _ in range(24):
+        _, _, dones, _ = env.step(np.zeros((4, 2)))
+        assert not dones.any()
+    obs, _, dones, infos = env.step(np.zeros((4, 2)))  # 25 steps * 0.02 s = the 0.5 s block
+    assert dones.all() and all(i["TimeLimit.truncated"] for i in infos)
+    assert not np.allclose(obs[:, 8], v_t)  # new speeds drawn
+    np.testing.assert_allclose(env.target_speeds, obs[:, 8])
+
+
+def test_adapter_bad_arguments(track):
+    with pytest.raises(ConfigError, match="n_envs"):
+        LaneNavSB3VecEnv(SimConfig(track=track), 0)
+    with pytest.raises(ConfigError, match="n_groups"):
+        LaneNavSB3VecEnv(SimConfig(track=track), 2, n_groups=3)
+    with pytest.raises(ConfigError, match="speed_range"):
+        DomainRandomization(speed_range=(2.0, 1.0))
+    with pytest.raises(ConfigError, match="string"):
+        DomainRandomization(tracks="ai-formula")
+    with pytest.raises(ConfigError, match="wheel-speed"):
+        LaneNavSB3VecEnv(SimConfig(track=track), 2, randomization=DomainRandomization(speed_range=(1.0, 50.0)))
+
+
+# ---------------------------------------------------------------------------------------------- training
+def _episode_returns(policy_fn, track, seeds=(0, 1, 2)) -> float:
+    """Mean return over 15 s episodes from offset starts (physical-action policy_fn(obs) -> (N, 2))."""
+    from lanenav_gym.sim.rollout import run_episodes
+
+    class P:
+        def act(self, obs):
+            return policy_fn(obs)
+
+        def reset(self, mask=None):
+            return None
+
+    cfg = SimConfig(track=track, target_speed=1.5, max_time_s=15.0, random_start=True, start_offset_m=0.3)
+    roll = run_episodes(P(), cfg, num=len(seeds), seed=seeds[0], record=True)
+    return float(np.mean([tr["reward"].sum() for tr in roll.traces]))
+
+
+@pytest.fixture(scope="module")
+def short_run(tmp_path_factory):
+    """A real (short) PPO run on ai-formula: 16384 steps (~8 s), evaluation and checkpoints every 8192."""
+    from agents.train import train
+
+    out = tmp_path_factory.mktemp("rl") / "ppo"
+    summary = train(algo="ppo", speed=1.5, timesteps=16384, out=out, seed=0, n_envs=8, threads=1,
+                    train_tracks=("ai-formula",), eval_track="ai-formula", episode_time_s=15.0,
+                    eval_freq=8192, checkpoint_freq=8192, progress_bar=False,
+                    hyperparams={"n_steps": 128, "batch_size": 256, "learning_rate": 1e-3})
+    return out, summary
+
+
+def test_short_training_beats_random_policy(short_run, track):
+    out, summary = short_run
+    assert summary["num_timesteps"] >= 16384
+    for name in ("best_model", "final_model"):
+        assert (out / f"{name}.zip").is_file() and (out / f"{name}_vecnormalize.pkl").is_file()
+        meta = json.loads((out / f"{name}.json").read_text())
+        assert meta["algo"] == "ppo" and meta["hyperparams"]["n_steps"] == 128
+    assert json.loads((out / "train_config.json").read_text())["train_config"]["timesteps"] == 16384
+    pol = agents.make(f"ppo:{out / 'final_model.zip'}")
+    rng = np.random.default_rng(0)
+
+    def random_policy(obs):
+        n = len(obs)
+        return unit_to_physical(rng.uniform(-1, 1, (n, 2)), obs[:, 8], 0.6, 0.25, 0.4)
+
+    trained = _episode_returns(pol.act, track)
+    rand = _episode_returns(random_policy, track)
+    assert trained > rand + 50.0, (trained, rand)
+
+
+def test_save_load_same_policy(short_run, track):
+    out, _ = short_run
+    p1 = agents.make(f"ppo:{out / 'best_model.zip'}")
+    p2 = agents.make("ppo", path=str(out / "best_model"))  # '.zip' optional
+    from lanenav_gym.sim.core import BatchSim
+
+    sim = BatchSim(SimConfig(track=track, random_start=True, start_offset_m=0.5), 16)
+    sim.seed(0)
+    obs = sim.reset()
+    a1, a2 = p1.act(obs), p2.act(obs)
+    np.testing.assert_array_equal(a1, a2)
+    assert a1.shape == (16, 2) and np.all(a1[:, 0] >= 0.6 - 1e-9) and np.all(np.abs(a1[:, 1]) <= 0.4 + 1e-9)
+    np.testing.assert_allclose(p1.act(obs[3]), a1[3], atol=1e-12)  # single observation (BLAS rounding)
+    act, state = p1.predict(obs, episode_start=np.ones(16, bool))
+    np.testing.assert_array_equal(act, a1)
+    assert state is None
+    # the physical action is the SB3 model's deterministic action, rescaled with the VecNormalize statistics
+    raw, _ = p1.model.predict(p1.obs_normalizer.normalize_obs(obs.astype(np.float32)), deterministic=True)
+    np.testing.assert_allclose(a1, unit_to_physical(raw, obs[:, 8], 0.6, 0.25, 0.4), atol=1e-5)
+
+
+def test_numpy_actor_equals_sb3_predict(short_run):
+    out, _ = short_run
+    fast = agents.make(f"ppo:{out / 'best_model.zip'}")
+    slow = agents.make(f"ppo:{out / 'best_model.zip'}", fast=False)
+    assert fast._forward is not None and slow._forward is None
+    obs = np.random.default_rng(2).normal(size=(64, 11)) + [2, 0, 2.5, 0, 3, 0, 1.5, 0, 1.5, 1, 1]
+    np.testing.assert_allclose(fast.act(obs), slow.act(obs), atol=1e-5)
+    obs[5, 0] = np.nan  # NaN in, NaN out for that row only
+    a = fast.act(obs)
+    assert np.isnan(a[5]).all() and np.isfinite(np.delete(a, 5, axis=0)).all()
+
+
+@pytest.mark.parametrize("algo", ["sac", "td3"])
+def test_sac_td3_train_save_load(algo, tmp_path, track):
+    from agents.train import train
+
+    out = tmp_path / algo
+    s = train(algo=algo, speed=1.5, timesteps=400, out=out, seed=0, n_envs=2, train_tracks=("ai-formula",),
+              eval_track="ai-formula", episode_time_s=5.0, eval_freq=10**6, checkpoint_freq=200,
+              progress_bar=False, hyperparams={"learning_starts": 100, "batch_size": 64, "buffer_size": 5000})
+    assert s["num_timesteps"] >= 400
+    assert (out / "checkpoints" / f"{algo}_replay_buffer_400_steps.pkl").is_file()
+    fast = agents.make(f"{algo}:{out / 'final_model.zip'}")
+    slow = agents.make(f"{algo}:{out / 'final_model.zip'}", fast=False)
+    assert fast.obs_normalizer is None and fast._forward is not None
+    obs = np.random.default_rng(3).normal(size=(16, 11)) + [2, 0, 2.5, 0, 3, 0, 1.5, 0, 1.5, 1, 1]
+    np.testing.assert_allclose(fast.act(obs), slow.act(obs), atol=1e-5)
+    s2 = train(out=out, resume=True, total_timesteps=600, progress_bar=False)
+    assert s2["start_steps"] == 400 and s2["num_timesteps"] >= 600
+
+
+def test_resume_continues_from_last_checkpoint(short_run, tmp_path):
+    from agents.train import find_last_checkpoint, train
+
+    src, _ = short_run
+    out = tmp_path / "resumed"
+    shutil.copytree(src, out)
+    ckpt, steps = find_last_checkpoint(out, "ppo")
+    assert steps >= 16384
+    # the checkpoint loads as the same policy as the final model saved at the same step
+    obs = np.random.default_rng(1).normal(size=(8, 11)).astype(np.float32) + [2, 0, 2.5, 0, 3, 0, 1, 0, 1.5, 1, 1]
+    np.testing.assert_array_equal(agents.make(f"ppo:{ckpt}").act(obs), agents.make(f"ppo:{out / 'final_model.zip'}").act(obs))
+    summary = train(out=out, resume=True, total_timesteps=steps + 2048, progress_bar=False)
+    assert summary["start_steps"] == steps and summary["num_timesteps"] >= steps + 2048
+    assert find_last_checkpoint(out, "ppo")[1] == summary["num_timesteps"]
+    with pytest.raises(ConfigError, match="already reached"):
+        train(out=out, resume=True, progress_bar=False)
+
+
+def test_bad_arguments_give_clear_errors(short_run, tmp_path):
+    from agents.train import TrainConfig, train
+
+    out, _ = short_run
+    with pytest.raises(ConfigError, match="unknown algo 'dqn'"):
+        TrainConfig(algo="dqn")
+    with pytest.raises(ConfigError, match="did you mean 'ppo'"):
+        TrainConfig(algo="ppp")
+    with pytest.raises(ConfigError, match="hyperparameter 'learning_rat'"):
+        TrainConfig(hyperparams={"learning_rat": 1e-3})
+    with pytest.raises(ConfigError, match="already holds"):
+        train(out=out, timesteps=10)
+    with pytest.raises(FileNotFoundError, match="cannot resume"):
+        train(out=tmp_path / "nothing", resume=True)
+    with pytest.raises(FileNotFoundError, match="does not exist"):
+        agents.make(f"ppo:{tmp_path / 'missing.zip'}")
+    with pytest.raises(ConfigError, match="is a 'ppo' model, not 'sac'"):
+        agents.make(f"sac:{out / 'best_model.zip'}")
+    with pytest.raises(ConfigError, match="unknown RL algorithm"):
+        from agents.rl import load_policy
+
+        load_policy(out / "best_model.zip", algo="a2c")
+    with pytest.raises(ConfigError, match="no shipped td3"):
+        agents.make("td3")
+    with pytest.raises(TypeError, match="schedule"):
+        agents.make(f"ppo:{out / 'best_model.zip'}", schedule="x.json")
+    # missing statistics
+    bad = tmp_path / "nostats"
+    bad.mkdir()
+    for suffix in (".zip", ".json"):
+        shutil.copyfile(out / f"best_model{suffix}", bad / f"m{suffix}")
+    with pytest.raises(FileNotFoundError, match="VecNormalize"):
+        agents.make(f"ppo:{bad / 'm.zip'}")
+
+
+def test_model_for_another_observation_layout_is_rejected(short_run, tmp_path):
+    from stable_baselines3 import PPO
+
+    out, _ = short_run
+    # metadata says another layout
+    d = tmp_path / "layout"
+    d.mkdir()
+    for suffix in (".zip", "_vecnormalize.pkl"):
+        shutil.copyfile(out / f"best_model{suffix}", d / f"m{suffix}")
+    meta = json.loads((out / "best_model.json").read_text())
+    meta["observation"]["names"] = meta["observation"]["names"][:9]
+    meta["observation"]["size"] = 9
+    (d / "m.json").write_text(json.dumps(meta))
+    with pytest.raises(ConfigError, match="observation layout"):
+        agents.make(f"ppo:{d / 'm.zip'}")
+
+    # a network with a 12-dim input, even with matching metadata
+    class Env12(gym.Env):
+        observation_space = gym.spaces.Box(-1, 1, (12,), np.float32)
+        action_space = gym.spaces.Box(-1, 1, (2,), np.float32)
+
+        def reset(self, seed=None, options=None):
+            return np.zeros(12, np.float32), {}
+
+        def step(self, a):
+            return np.zeros(12, np.float32), 0.0, True, False, {}
+
+    PPO("MlpPolicy", Env12(), n_steps=64, batch_size=64, device="cpu").save(str(d / "w.zip"))
+    meta = json.loads((out / "best_model.json").read_text())
+    meta["vecnormalize"] = False
+    (d / "w.json").write_text(json.dumps(meta))
+    with pytest.raises(ConfigError, match=r"shape \(12,\)"):
+        agents.make(f"ppo:{d / 'w.zip'}")
+
+
+def test_cli_train_and_compare(short_run, tmp_path):
+    """`lanenav compare` with a trained model (ai-formula laps in 2 processes) writes tables and figures."""
+    from lanenav_gym.cli import build_parser, main
+
+    out, _ = short_run
+    parser = build_parser()
+    args = parser.parse_args(["train", "--algo", "ppo", "--speed", "2.0", "--timesteps", "100", "--out", "x"])
+    assert args.func.__name__ == "run_train"
+    assert main(["train", "--algo", "dqn", "--timesteps", "10", "--out", str(tmp_path / "d")]) == 2
+    assert main(["compare", "--controllers", "nope", "--out", str(tmp_path / "c0")]) == 2
+    cmp_dir = tmp_path / "cmp"
+    rc = main(["compare", "--controllers", "thesis", f"ppo:{out / 'best_model.zip'}", "--speeds", "2.0",
+               "--tracks", "ai-formula", "--seeds", "1", "--out", str(cmp_dir),
+               "--set", "max_time_s=20"])
+    assert rc == 0
+    md = (cmp_dir / "results.md").read_text()
+    assert "| thesis |" in md and f"| ppo:{out / 'best_model.zip'} |" in md
+    lines = (cmp_dir / "results.csv").read_text().splitlines()
+    assert len(lines) == 3 and "mae_lateral_m" in lines[0]
+    assert (cmp_dir / "traj_ai-formula_2.png").is_file() and (cmp_dir / "bar_mae_lateral_m_ai-formula.png").is_file()
+
+
+def test_benchmark_prints_steps_per_second(capsys):
+    from agents.train import benchmark
+
+    rate = benchmark(timesteps=2048, n_envs=8, tracks=("ai-formula",))
+    assert rate > 100 and "steps/s" in capsys.readouterr().out
+
+
+def test_import_agents_rl_is_light_until_a_model_loads():
+    code = ("import sys, agents, agents.rl_cli; "
+            "print(','.join(m for m in ('torch', 'stable_baselines3') if m in sys.modules))")
+    r = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, check=True, cwd=ROOT)
+    assert r.stdout.strip() == ""
+
+
+# ---------------------------------------------------------------------------------------------- shipped
+SHIPPED = ROOT / "agents" / "models" / "ppo_lanenav.zip"
+
+
+@pytest.mark.slow
+@pytest.mark.skipif(not SHIPPED.is_file(), reason="shipped model not trained yet")
+@pytest.mark.parametrize("speed", [1.5, 2.0])
+def test_shipped_ppo_completes_ai_formula_laps(speed, track):
+    from lanenav_gym.sim.rollout import run_episodes
+
+    size = sum(p.stat().st_size for p in SHIPPED.parent.glob("ppo_lanenav*"))
+    assert size <= 5 * 2**20
+    pol = agents.make("ppo")
+    m = run_episodes(pol, SimConfig(track=track, target_speed=speed), num=1, seed=0).metrics[0]
+    assert m["lap_completed"] and m["lane_departures"] == 0

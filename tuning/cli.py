@@ -1,0 +1,242 @@
+"""``lanenav tune`` (per-speed gain schedules), ``lanenav tune-report`` and ``lanenav tune-bench``.
+
+Option precedence: built-in defaults < ``--config FILE.toml`` < command-line flags. ``--resume DIR``
+continues the run in DIR with its stored configuration (only ``--workers`` / ``--scheduler`` /
+``--no-progress`` / report options may be given with it). Heavy imports happen inside the handlers.
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+from pathlib import Path
+from typing import Any
+
+
+def _speed(text: str) -> float:
+    from lanenav_gym.cli import positive_float
+
+    return positive_float(text)
+
+
+def _bound(text: str) -> tuple[str, list[Any]]:
+    """NAME=LOW,HIGH[,SCALE]"""
+    if "=" not in text:
+        raise argparse.ArgumentTypeError(f"expected NAME=LOW,HIGH[,log|linear], got {text!r}")
+    name, rest = text.split("=", 1)
+    parts = [p.strip() for p in rest.split(",")]
+    if len(parts) not in (2, 3):
+        raise argparse.ArgumentTypeError(f"expected NAME=LOW,HIGH[,log|linear], got {text!r}")
+    try:
+        vals: list[Any] = [float(parts[0]), float(parts[1])]
+    except ValueError:
+        raise argparse.ArgumentTypeError(f"bounds must be numbers in {text!r}") from None
+    if len(parts) == 3:
+        vals.append(parts[2])
+    return name.strip(), vals
+
+
+#: flags that define the run (refused together with --resume)
+RUN_FLAGS = ("controller", "speeds", "method", "budget", "seed", "popsize", "sigma0", "tracks", "seeds",
+             "lap_fraction", "mode", "offset", "noise", "bound", "config", "top_k")
+
+
+def register(sub) -> None:
+    """Add ``tune``, ``tune-report`` and ``tune-bench`` to the ``lanenav`` subcommands."""
+    p = sub.add_parser("tune", help="tune controller gains per speed into a gain schedule (CMA-ES, DE, ...)",
+                       description=__doc__.splitlines()[0])
+    p.add_argument("--controller", default=None, help="controller to tune (default thesis)")
+    p.add_argument("--speeds", type=_speed, nargs="*", default=None, help="target speeds [m/s] (default 1.5 2.0 2.5)")
+    p.add_argument("--method", default=None, help="cma (default) | de | nelder-mead | powell")
+    p.add_argument("--budget", type=int, default=None, help="evaluations over all speeds (default 2000)")
+    p.add_argument("--seed", type=int, default=None, help="run seed (default 1)")
+    p.add_argument("--popsize", type=int, default=None, help="population per generation (default 16)")
+    p.add_argument("--sigma0", type=float, default=None, help="initial step in unit-box units (default 0.25)")
+    p.add_argument("--tracks", nargs="+", default=None, help="tracks to tune on (default ai-formula)")
+    p.add_argument("--seeds", type=int, default=None, help="seeds per candidate and generation (default 2)")
+    p.add_argument("--lap-fraction", type=float, default=None,
+                   help="search episode length as a fraction of a lap (default 0.25; 1 = full laps)")
+    p.add_argument("--offset", type=float, default=None, help="start lateral offset range +- [m] (default 0.25)")
+    p.add_argument("--mode", choices=("preset", "vision"), default=None,
+                   help="simulation mode (default preset; vision is far slower: use --workers/--scheduler)")
+    p.add_argument("--noise", type=float, default=None, help="actuator noise std of the wheel speeds [m/s] (default 0)")
+    p.add_argument("--bound", type=_bound, action="append", default=None, metavar="NAME=LOW,HIGH[,SCALE]",
+                   help="override the search bounds of a parameter")
+    p.add_argument("--top-k", type=int, default=None, help="candidates re-evaluated per speed (default 4)")
+    p.add_argument("--config", default=None, help="TOML file with [tune] [objective] [scenarios] [bounds] [fixed]")
+    p.add_argument("--out", default=None, help="run directory (required unless --resume)")
+    p.add_argument("--resume", default=None, metavar="DIR", help="continue the run in DIR")
+    p.add_argument("--workers", type=int, default=1, help="local worker processes (default 1)")
+    p.add_argument("--scheduler", default=None, help="dask.distributed scheduler address, e.g. tcp://host:8786")
+    p.add_argument("--scheduler-timeout", type=float, default=10.0, help="seconds to reach the scheduler")
+    p.add_argument("--no-progress", action="store_true", help="no progress bar")
+    p.add_argument("--no-report", action="store_true", help="skip the validation report")
+    p.add_argument("--unseen", nargs="*", default=None,
+                   help="circuits not tuned on for the report (default: three TUM tracks if available)")
+    p.set_defaults(func=run_tune)
+
+    r = sub.add_parser("tune-report", help="validate a tuning run and write report.md and figures")
+    r.add_argument("run_dir")
+    r.add_argument("--out", default=None, help="where to write the report (default: the run directory)")
+    r.add_argument("--unseen", nargs="*", default=None, help="circuits not tuned on (default: three TUM tracks)")
+    r.add_argument("--unseen-speeds", type=_speed, nargs="+", default=[2.0])
+    r.add_argument("--unseen-max-m", type=float, default=1500.0, help="distance cap on long circuits [m]")
+    r.add_argument("--extra-speeds", type=_speed, nargs="*", default=[3.0])
+    r.add_argument("--tuned-max-m", type=float, default=None, help="distance cap on the tuned tracks [m]")
+    r.add_argument("--no-progress", action="store_true")
+    r.set_defaults(func=run_report)
+
+    b = sub.add_parser("tune-bench", help="time a tuning run (default: 2000-evaluation CMA-ES over 3 speeds)")
+    b.add_argument("--budget", type=int, default=2000)
+    b.add_argument("--speeds", type=_speed, nargs="+", default=[1.5, 2.0, 2.5])
+    b.add_argument("--workers", type=int, default=2)
+    b.add_argument("--lap-fraction", type=float, default=0.25)
+    b.add_argument("--seeds", type=int, default=2)
+    b.add_argument("--popsize", type=int, default=16)
+    b.add_argument("--out", default=None, help="keep the run here (default: a temporary directory)")
+    b.set_defaults(func=run_bench)
+
+
+def build_config(args: argparse.Namespace):
+    """TuneConfig from defaults, the TOML file and the flags."""
+    from lanenav_gym.errors import ConfigError
+    from tuning.objective import load_toml
+    from tuning.runner import TuneConfig, default_search_scenarios
+
+    data: dict[str, Any] = {}
+    scen = default_search_scenarios().to_dict()
+    if args.config:
+        toml = load_toml(args.config)
+        data.update(toml.get("tune", {}))
+        if "scenarios" in toml:
+            scen.update(toml["scenarios"])
+        if "objective" in toml:
+            data["weights"] = dict(toml["objective"])
+        if "bounds" in toml:
+            data["bounds"] = dict(toml["bounds"])
+        if "fixed" in toml:
+            data["fixed"] = dict(toml["fixed"])
+        for k in ("scenarios", "weights", "bounds", "fixed"):
+            if k in toml.get("tune", {}):
+                raise ConfigError(f"{args.config}: put {k} in its own table, not in [tune]")
+    for flag, key in (("controller", "controller"), ("method", "method"), ("budget", "budget"),
+                      ("seed", "seed"), ("popsize", "popsize"), ("sigma0", "sigma0"), ("top_k", "top_k")):
+        v = getattr(args, flag)
+        if v is not None:
+            data[key] = v
+    if args.speeds is not None:
+        data["speeds"] = args.speeds
+    if args.tracks is not None:
+        scen["tracks"] = args.tracks
+    if args.seeds is not None:
+        scen["seeds"] = args.seeds
+    if args.lap_fraction is not None:
+        scen["lap_fraction"] = args.lap_fraction
+    if args.mode is not None:
+        scen["mode"] = args.mode
+    if args.offset is not None or args.noise is not None:
+        perts = [dict(p) for p in scen.get("perturbations", [])] or [{"name": "offset"}]
+        for p in perts:
+            if args.offset is not None:
+                p["start_offset_m"] = args.offset
+            if args.noise is not None:
+                p["wheel_noise_std_mps"] = args.noise
+        scen["perturbations"] = perts
+    if args.bound:
+        b = dict(data.get("bounds", {}))
+        b.update(dict(args.bound))
+        data["bounds"] = b
+    data["scenarios"] = scen
+    if "speeds" in data and not data["speeds"]:
+        raise ConfigError("the speed list is empty: give at least one target speed, e.g. --speeds 1.5 2.0")
+    return TuneConfig.from_dict(data)
+
+
+def default_unseen() -> list[str]:
+    """Three TUM circuits for the report, if the track registry has them."""
+    try:
+        from lanenav_gym import tracks
+    except ImportError:
+        return []
+    names = tracks.names()
+    prefer = [n for n in names if any(k in n.lower() for k in ("spielberg", "monza", "zandvoort",
+                                                                "oschersleben", "norisring", "budapest"))]
+    return prefer[:3]
+
+
+def run_tune(args: argparse.Namespace) -> int:
+    from lanenav_gym.cli import UsageError
+    from tuning.parallel import Evaluator
+    from tuning.runner import CONFIG_NAME, TuneConfig, tune
+
+    if args.resume:
+        given = [f for f in RUN_FLAGS if getattr(args, f, None) is not None]
+        if given:
+            raise UsageError(f"--resume continues with the stored configuration; drop "
+                             f"{', '.join('--' + g.replace('_', '-') for g in given)}")
+        out = Path(args.resume)
+        if args.out and Path(args.out) != out:
+            raise UsageError(f"--resume {out} and --out {args.out} differ; give only --resume")
+        conf = out / CONFIG_NAME
+        if not conf.exists():
+            raise UsageError(f"nothing to resume: {conf} does not exist")
+        cfg = TuneConfig.from_dict(json.loads(conf.read_text()))
+    else:
+        if not args.out:
+            raise UsageError("--out DIR is required (or --resume DIR)")
+        out = Path(args.out)
+        cfg = build_config(args)
+    with Evaluator(workers=args.workers, scheduler=args.scheduler, connect_timeout_s=args.scheduler_timeout) as ev:
+        if not args.no_progress:
+            print(f"tuning {cfg.controller} ({', '.join(cfg.space().names)}) at v_t = "
+                  f"{', '.join(f'{v:g}' for v in cfg.speeds)} m/s with {cfg.method}, budget {cfg.budget}, "
+                  f"{ev.description} -> {out}")
+        res = tune(cfg, out, evaluator=ev, resume=bool(args.resume), progress=not args.no_progress)
+    _print_stages(res.stages)
+    print(f"{res.evaluations} evaluations in {res.wall_s:.1f} s; wrote {res.schedule_path}")
+    if not args.no_report:
+        from tuning.report import write_report
+
+        unseen = default_unseen() if args.unseen is None else args.unseen
+        path = write_report(out, unseen=unseen, progress=not args.no_progress)
+        print(f"wrote {path}")
+    return 0
+
+
+def _print_stages(stages: list[dict[str, Any]]) -> None:
+    from rich.console import Console
+    from rich.table import Table
+
+    if not stages:
+        return
+    t = Table(title="tuned gains (final re-evaluation on fresh seeds)")
+    names = list(stages[0]["gains"])
+    for c in ["v_t", *names, "cost", "thesis cost", "MAE lat", "thesis MAE lat"]:
+        t.add_column(c, justify="right")
+    for s in stages:
+        t.add_row(f"{s['speed']:g}", *[f"{s['gains'][n]:.4g}" for n in names], f"{s['cost']:.4g}",
+                  f"{s['baseline']['cost']:.4g}", f"{s['metrics']['mae_lateral_m']:.4f}",
+                  f"{s['baseline']['metrics']['mae_lateral_m']:.4f}")
+    Console().print(t)
+
+
+def run_report(args: argparse.Namespace) -> int:
+    from tuning.report import write_report
+
+    unseen = default_unseen() if args.unseen is None else args.unseen
+    path = write_report(args.run_dir, out_dir=args.out, unseen=unseen, unseen_speeds=args.unseen_speeds,
+                        extra_speeds=args.extra_speeds, unseen_max_m=args.unseen_max_m,
+                        tuned_max_m=args.tuned_max_m,
+                        progress=not args.no_progress)
+    print(f"wrote {path}")
+    return 0
+
+
+def run_bench(args: argparse.Namespace) -> int:
+    from tuning.bench import bench
+
+    r = bench(budget=args.budget, speeds=tuple(args.speeds), workers=args.workers, lap_fraction=args.lap_fraction,
+              seeds=args.seeds, popsize=args.popsize, out=args.out)
+    for k, v in r.items():
+        print(f"{k}: {v}")
+    return 0
