@@ -533,9 +533,19 @@ def _project_runs(scene: TrackScene, runs: tuple[NDArray, NDArray, NDArray], pos
     anyok = (dl >= near) | (dr >= near)
     ends = np.cumsum(counts)
     starts = ends - counts
+    # runs entirely inside the drawing frustum need no clipping (vectorised test over all runs)
+    inside = np.ones(len(idx), bool)
+    for pl_ in planes:
+        inside &= (lv[:, 0] * pl_[0] + lv[:, 1] * pl_[1] + pl_[2] >= 0)
+        inside &= (rv[:, 0] * pl_[0] + rv[:, 1] * pl_[1] + pl_[2] >= 0)
+    run_inside = np.minimum.reduceat(inside.astype(np.int8), starts) > 0
     pieces, out_rib = [], []
     for k in range(rib.size):
         s0, s1 = starts[k], ends[k]
+        if run_inside[k]:
+            pieces.append(np.concatenate((lv[s0:s1], rv[s0:s1][::-1])))
+            out_rib.append(int(rib[k]))
+            continue
         nz = np.flatnonzero(anyok[s0:s1])
         if nz.size == 0:
             continue

@@ -260,8 +260,9 @@ def lateral_at(chain: NDArray, x_ref: float) -> float:
     xs, ys = x[sel], y[sel]
     if np.ptp(xs) < 0.2:
         return float(np.mean(ys))
-    a1, a0 = np.polyfit(xs, ys, 1)
-    return float(a0 + a1 * x_ref)
+    xm, ym = xs.mean(), ys.mean()
+    a1 = float(np.dot(xs - xm, ys - ym) / np.dot(xs - xm, xs - xm))
+    return float(ym + a1 * (x_ref - xm))
 
 
 def select_ego_lines(chains: list[NDArray], cfg: PipelineConfig) -> tuple[NDArray | None, NDArray | None]:

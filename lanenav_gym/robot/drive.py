@@ -154,58 +154,62 @@ _NO_NOISE = np.zeros((1, 2))
 
 
 @njit(cache=True, nogil=True)
+def drive_row(x, y, phi, v_ref, w_ref, v_l, v_r, vc, wc, noise_l, noise_r, n_sub, h, acc_v, acc_w,
+              half_tread, vmax, lag):  # pragma: no cover - compiled
+    """One control period of one robot (the model of the module docstring).
+
+    Returns the new (x, y, phi, v_ref, w_ref, v_l, v_r, accel_hit, wheel_hit).
+    """
+    inv_tread = 0.5 / half_tread
+    ah = False
+    wh = False
+    for _ in range(n_sub):
+        d = vc - v_ref
+        if d > acc_v:
+            d = acc_v
+            ah = True
+        elif d < -acc_v:
+            d = -acc_v
+            ah = True
+        v_ref += d
+        d = wc - w_ref
+        if d > acc_w:
+            d = acc_w
+            ah = True
+        elif d < -acc_w:
+            d = -acc_w
+            ah = True
+        w_ref += d
+        t_l = v_ref - w_ref * half_tread + noise_l
+        t_r = v_ref + w_ref * half_tread + noise_r
+        peak = max(abs(t_l), abs(t_r))
+        if peak > vmax:
+            sc = vmax / peak
+            t_l *= sc
+            t_r *= sc
+            wh = True
+        v_l += lag * (t_l - v_l)
+        v_r += lag * (t_r - v_r)
+        v = 0.5 * (v_l + v_r)
+        dphi = (v_r - v_l) * inv_tread * h
+        half = 0.5 * dphi
+        sinc = 1.0 - half * half / 6.0 if abs(half) < 1e-4 else math.sin(half) / half
+        chord = v * h * sinc  # exact arc: the chord along the mid heading
+        mid = phi + half
+        x += chord * math.cos(mid)
+        y += chord * math.sin(mid)
+        phi += dphi
+    return x, y, phi, v_ref, w_ref, v_l, v_r, ah, wh
+
+
+@njit(cache=True, nogil=True)
 def _drive_kernel(pose, ref, wheels, cmd, noise, has_noise, n_sub, h, acc_v, acc_w, half_tread, vmax, lag,
                   accel_hit, wheel_hit):  # pragma: no cover - compiled
-    """Per-robot substep loop (see the module docstring for the model)."""
-    inv_tread = 0.5 / half_tread
+    """``drive_row`` for every robot of a DriveState."""
     for i in range(pose.shape[0]):
-        x, y, phi = pose[i, 0], pose[i, 1], pose[i, 2]
-        v_ref, w_ref = ref[i, 0], ref[i, 1]
-        v_l, v_r = wheels[i, 0], wheels[i, 1]
-        vc, wc = cmd[i, 0], cmd[i, 1]
-        ah = False
-        wh = False
-        for _ in range(n_sub):
-            d = vc - v_ref
-            if d > acc_v:
-                d = acc_v
-                ah = True
-            elif d < -acc_v:
-                d = -acc_v
-                ah = True
-            v_ref += d
-            d = wc - w_ref
-            if d > acc_w:
-                d = acc_w
-                ah = True
-            elif d < -acc_w:
-                d = -acc_w
-                ah = True
-            w_ref += d
-            t_l = v_ref - w_ref * half_tread
-            t_r = v_ref + w_ref * half_tread
-            if has_noise:
-                t_l += noise[i, 0]
-                t_r += noise[i, 1]
-            peak = max(abs(t_l), abs(t_r))
-            if peak > vmax:
-                sc = vmax / peak
-                t_l *= sc
-                t_r *= sc
-                wh = True
-            v_l += lag * (t_l - v_l)
-            v_r += lag * (t_r - v_r)
-            v = 0.5 * (v_l + v_r)
-            dphi = (v_r - v_l) * inv_tread * h
-            half = 0.5 * dphi
-            sinc = 1.0 - half * half / 6.0 if abs(half) < 1e-4 else math.sin(half) / half
-            chord = v * h * sinc  # exact arc: chord along the mid heading
-            mid = phi + half
-            x += chord * math.cos(mid)
-            y += chord * math.sin(mid)
-            phi += dphi
-        pose[i, 0], pose[i, 1], pose[i, 2] = x, y, phi
-        ref[i, 0], ref[i, 1] = v_ref, w_ref
-        wheels[i, 0], wheels[i, 1] = v_l, v_r
-        accel_hit[i] = ah
-        wheel_hit[i] = wh
+        nl = noise[i, 0] if has_noise else 0.0
+        nr = noise[i, 1] if has_noise else 0.0
+        (pose[i, 0], pose[i, 1], pose[i, 2], ref[i, 0], ref[i, 1], wheels[i, 0], wheels[i, 1],
+         accel_hit[i], wheel_hit[i]) = drive_row(pose[i, 0], pose[i, 1], pose[i, 2], ref[i, 0], ref[i, 1],
+                                                 wheels[i, 0], wheels[i, 1], cmd[i, 0], cmd[i, 1], nl, nr,
+                                                 n_sub, h, acc_v, acc_w, half_tread, vmax, lag)

@@ -21,17 +21,20 @@ behaves exactly like a batch of one seeded ``seed + i``). There is no autoreset 
 from __future__ import annotations
 
 import math
+import os
 from dataclasses import dataclass
 from typing import Any
 
 import numpy as np
 from numpy.typing import NDArray
 
-from numba import njit
+from numba import njit, prange
 
 from lanenav_gym.geometry import wrap_angle
 from lanenav_gym.perception.base import GroundTruthPerception, PerceptionResult, PerceptionStage
-from lanenav_gym.robot import DriveState, drive_step
+from lanenav_gym.robot import DriveState
+from lanenav_gym.robot.drive import drive_row
+from lanenav_gym.track.kernels import lookahead_row, project_row
 from lanenav_gym.sim.config import SimConfig
 from lanenav_gym.sim.obs import OBS_SIZE
 
@@ -103,14 +106,48 @@ class BatchSim:
         self.act_low = np.array([cfg.v_min, -cfg.omega_max])
         self.act_high = np.array([cfg.v_max, cfg.omega_max])
         self._tol = 1e-9 + 1e-9 * np.abs(self.act_high)
-        self.drive = DriveState.zeros(n, cfg.robot.latency_steps)
-        self.s = np.zeros(n)
-        self.progress = np.zeros(n)
-        self.t = np.zeros(n)
+        # one state matrix; the attributes below are views of its columns
+        self.state = np.zeros((n, _NS))
+        st = self.state
+        lat = cfg.robot.latency_steps
+        self.queue = np.zeros((lat + 1, n, 2))          # actuation delay line (ring buffer per row)
+        self.qpos = np.zeros(n, dtype=np.int64)
+        self.drive = DriveState(st[:, _X:_X + 3], st[:, _VREF:_VREF + 2], st[:, _VL:_VL + 2],
+                                np.zeros((0, n, 2)))
+        self.s = st[:, _S]
+        self.progress = st[:, _PROG]
+        self.t = st[:, _T]
+        self.e_y = st[:, _EY]
+        self.e_psi = st[:, _EPSI]
+        self.prev_cmd = st[:, _PV:_PV + 2]
         self.steps = np.zeros(n, dtype=np.int64)
-        self.e_y = np.zeros(n)
-        self.e_psi = np.zeros(n)
-        self.prev_cmd = np.zeros((n, 2))
+        self._rows = np.arange(n)
+        self._f = np.zeros((n, _NF))
+        self._b = np.zeros((n, _NB), dtype=np.bool_)
+        self._cmd = np.zeros((n, 2))
+        self._lim = np.zeros((n, 3), dtype=np.bool_)
+        self._noise = np.zeros((n, 2))
+        rb = cfg.robot
+        n_sub = rb.substeps(cfg.dt)
+        h = cfg.dt / n_sub
+        lag = 1.0 - math.exp(-h / rb.motor_time_constant_s) if rb.motor_time_constant_s > 0 else 1.0
+        rw = cfg.reward
+        self._params = np.array([
+            n_sub, h, rb.max_linear_accel_mps2 * h, rb.max_angular_accel_radps2 * h, rb.half_tread_m,
+            rb.max_wheel_speed_mps, lag, cfg.dt, cfg.target_speed, cfg.omega_max, cfg.laps * self.length,
+            self.max_time, rw.progress, rw.lateral, rw.heading, rw.smoothness, rw.departure,
+            0.5 * float(self.track.lane_width), cfg.v_min, cfg.v_max, max(1, int(round(2.0 / self.track.ds))),
+        ])
+        from lanenav_gym.track.kernels import LOOKAHEAD_STRIDE, kernel_arrays, lookahead_steps
+
+        self._geo = kernel_arrays(self.track)
+        self._road = (np.ascontiguousarray(self.track.road_left), np.ascontiguousarray(self.track.road_right))
+        self._dist = np.asarray(cfg.lookahead_m, dtype=np.float64)
+        self._la = (LOOKAHEAD_STRIDE, lookahead_steps(float(self.track.ds), float(self._dist[-1])))
+        # preset mode: the ground-truth look-ahead runs inside the compiled step (same kernel as the
+        # Track method the perception stage calls)
+        self._fused = (type(self.perception) is GroundTruthPerception
+                       and tuple(self.perception.distances) == tuple(self._dist))
         self.done = np.zeros(n, dtype=bool)
         self.rngs: list[np.random.Generator] = [np.random.default_rng() for _ in range(n)]
         self.last: PerceptionResult | None = None
@@ -156,8 +193,8 @@ class BatchSim:
         v0 = cfg.initial_speed
         self.drive.ref[idx] = (v0, 0.0)
         self.drive.wheels[idx] = v0
-        if self.drive.queue.shape[0]:
-            self.drive.queue[:, idx] = (v0, 0.0)
+        self.queue[:, idx] = (v0, 0.0)
+        self.qpos[idx] = 0
         self.prev_cmd[idx] = (v0, 0.0)
         self.progress[idx] = 0.0
         self.t[idx] = 0.0
@@ -202,87 +239,48 @@ class BatchSim:
         return self._step_rows(a[idx], idx)
 
     def _step_rows(self, a: NDArray, idx: NDArray | None):
-        cfg, tr, dt = self.cfg, self.track, self.dt
-        n = a.shape[0]
-        cmd = np.empty((n, 2))
-        lim = np.empty((n, 2), dtype=np.bool_)
-        _clip_kernel(a, self.act_low, self.act_high, self._tol, cmd, lim)
-        rows = range(self.num) if idx is None else idx
-        noise = None
-        if self._noise_std > 0:
-            noise = np.array([self.rngs[i].normal(0.0, self._noise_std, 2) for i in rows]).reshape(-1, 2)
-        if idx is None:
-            drive = self.drive
-        else:
-            d = self.drive
-            drive = DriveState(d.pose[idx], d.ref[idx], d.wheels[idx], d.queue[:, idx])
-        hits = drive_step(drive, cmd, cfg.robot, dt, noise)
+        cfg = self.cfg
+        rows = self._rows if idx is None else idx
+        noise = self._noise
+        has_noise = self._noise_std > 0
+        if has_noise:
+            for i in rows:
+                noise[i] = self.rngs[i].normal(0.0, self._noise_std, 2)
+        fused = self._fused
+        f, b = self._f, self._b
+        xs, ys, hd, kp = self._geo
+        kernel = (_step_kernel_parallel if 0 < PARALLEL_MIN_ROWS <= len(rows) else _step_kernel)
+        kernel(rows, self.state, a, self.act_low, self.act_high, self._tol, self.queue, self.qpos, noise,
+                     has_noise, self._params, xs, ys, hd, kp, self.track.ds, self.length, self._road[0],
+                     self._road[1], self._dist, self._la[0], self._la[1], fused, self.targets, self._cmd,
+                     self._lim, self.hit_counts, self.obs, f, b)
+        if not fused:
+            self._observe(idx)
+            _post_kernel(rows, self.state, self._params, self.length, self.track.ds, self._road[0],
+                         self._road[1], self.targets, self._cmd, self.left_seen, self.right_seen, self.obs, f, b)
+        self.steps[rows] += 1
         if idx is not None:
-            d.pose[idx], d.ref[idx], d.wheels[idx] = drive.pose, drive.ref, drive.wheels
-            d.queue[:, idx] = drive.queue
-        sel = slice(None) if idx is None else idx
-        pose = drive.pose
-        s_old = self.s[sel].copy()
-        s_new, e_y, href = tr.project(pose[:, :2], s_old)
-        self.s[sel], self.e_y[sel] = s_new, e_y
-        self._observe(idx)
-        rw = cfg.reward
-        prev = self.prev_cmd[sel]
-        progress = self.progress[sel]
-        t = self.t[sel]
-        f = np.empty((n, _NF))
-        b = np.empty((n, _NB), dtype=np.bool_)
-        _post_kernel(pose, self.drive.wheels if idx is None else drive.wheels, s_old, s_new, e_y, href, cmd,
-                     prev, self.targets[sel], progress, t, tr.road_left, tr.road_right,
-                     self._inv_ds, self.length, self.half_lane, dt, cfg.target_speed, cfg.omega_max,
-                     cfg.robot.tread_m, cfg.laps * self.length, self.max_time,
-                     rw.progress, rw.lateral, rw.heading, rw.smoothness, rw.departure, f, b)
-        if idx is None:
-            self.e_psi[:] = f[:, _E_PSI]
-            self.progress[:] = progress
-            self.t[:] = t
-            self.steps += 1
-            self.prev_cmd[:] = cmd
-        else:
-            self.e_psi[idx] = f[:, _E_PSI]
-            self.progress[idx] = progress
-            self.t[idx] = t
-            self.steps[idx] += 1
-            self.prev_cmd[idx] = cmd
-        self.hit_counts[sel] += np.stack((lim[:, 0], lim[:, 1], hits.accel), axis=1)
-        lines = self.left_seen[sel].astype(np.int64) + self.right_seen[sel]
-        terms = {"progress": f[:, _R_PROG], "lateral": f[:, _R_LAT], "heading": f[:, _R_HEAD],
-                 "smoothness": f[:, _R_SMOOTH], "departure": f[:, _R_DEP]}
+            inactive = np.ones(self.num, dtype=bool)
+            inactive[idx] = False
+            f[inactive] = 0.0
+            b[inactive] = False
+            self._lim[inactive] = False
+            self._cmd[inactive] = 0.0
         terminated, truncated = b[:, _TERM], b[:, _TRUNC]
         if idx is None:
             self.done = terminated | truncated
-            info = StepInfo(
-                s=s_new, lap=(np.maximum(progress, 0.0) // self.length).astype(np.int64),
-                progress=progress.copy(), e_y=e_y, e_psi=f[:, _E_PSI], rho=f[:, _RHO], alpha=f[:, _ALPHA],
-                beta=f[:, _BETA], v=f[:, _V], omega=f[:, _OMEGA], v_cmd=cmd[:, 0], omega_cmd=cmd[:, 1],
-                v_limit=lim[:, 0], omega_limit=lim[:, 1], accel_limit=hits.accel, wheel_limit=hits.wheel,
-                off_road=b[:, _OFF], in_lane=b[:, _IN_LANE], lines_seen=lines, t=t.copy(), reward_terms=terms)
-            return self.obs, f[:, _REWARD], terminated, truncated, info
-        # scatter the stepped rows into full-size arrays (inactive rows: zeros / False)
-        nn = self.num
-
-        def full(x, dtype=float):
-            out = np.zeros(nn, dtype=dtype)
-            out[idx] = x
-            return out
-
-        self.done[idx] = terminated | truncated
+        else:
+            self.done[idx] = terminated[idx] | truncated[idx]
+        lines = self.left_seen.astype(np.int64) + self.right_seen
         info = StepInfo(
-            s=self.s.copy(), lap=(np.maximum(self.progress, 0.0) // self.length).astype(np.int64),
-            progress=self.progress.copy(), e_y=self.e_y.copy(), e_psi=self.e_psi.copy(),
-            rho=full(f[:, _RHO]), alpha=full(f[:, _ALPHA]), beta=full(f[:, _BETA]), v=full(f[:, _V]),
-            omega=full(f[:, _OMEGA]), v_cmd=full(cmd[:, 0]), omega_cmd=full(cmd[:, 1]),
-            v_limit=full(lim[:, 0], bool), omega_limit=full(lim[:, 1], bool),
-            accel_limit=full(hits.accel, bool), wheel_limit=full(hits.wheel, bool),
-            off_road=full(b[:, _OFF], bool), in_lane=np.abs(self.e_y) <= self.half_lane,
-            lines_seen=full(lines, np.int64), t=self.t.copy(),
-            reward_terms={k_: full(v_) for k_, v_ in terms.items()})
-        return self.obs, full(f[:, _REWARD]), full(terminated, bool), full(truncated, bool), info
+            s=self.s, lap=(np.maximum(self.progress, 0.0) // self.length).astype(np.int64),
+            progress=self.progress, e_y=self.e_y, e_psi=self.e_psi, rho=f[:, _RHO], alpha=f[:, _ALPHA],
+            beta=f[:, _BETA], v=f[:, _V], omega=f[:, _OMEGA], v_cmd=self._cmd[:, 0], omega_cmd=self._cmd[:, 1],
+            v_limit=self._lim[:, 0], omega_limit=self._lim[:, 1], accel_limit=self._lim[:, 2],
+            wheel_limit=b[:, _WHEEL], off_road=b[:, _TERM], in_lane=b[:, _IN_LANE], lines_seen=lines,
+            t=self.t, reward_terms={"progress": f[:, _R_PROG], "lateral": f[:, _R_LAT], "heading": f[:, _R_HEAD],
+                                    "smoothness": f[:, _R_SMOOTH], "departure": f[:, _R_DEP]})
+        return self.obs, f[:, _REWARD], terminated, truncated, info
 
     # ------------------------------------------------------------------ observe
     def _observe(self, idx: NDArray | None = None) -> None:
@@ -302,14 +300,8 @@ class BatchSim:
             if self.images is None:
                 self.images = np.zeros((self.num,) + res.image.shape[1:], dtype=np.uint8)
             self.images[sel] = res.image
-        o = self.obs
-        o[sel, 0:6] = res.targets.reshape(-1, 6)
-        w = self.drive.wheels[sel]
-        o[sel, 6] = 0.5 * (w[:, 0] + w[:, 1])
-        o[sel, 7] = (w[:, 1] - w[:, 0]) / self.cfg.robot.tread_m
-        o[sel, 8] = self.cfg.target_speed
-        o[sel, 9] = res.left_seen
-        o[sel, 10] = res.right_seen
+        _obs_kernel(self._rows if idx is None else np.asarray(idx), self.state, self._params, self.targets,
+                    self.left_seen, self.right_seen, self.obs)
 
     @property
     def pose(self) -> NDArray[np.float64]:
@@ -321,60 +313,151 @@ class BatchSim:
         return self.length / self.cfg.target_speed if self.cfg.target_speed > 0 else math.inf
 
 
-# columns of the float / bool outputs of _post_kernel
-(_REWARD, _R_PROG, _R_LAT, _R_HEAD, _R_SMOOTH, _R_DEP, _E_PSI, _RHO, _ALPHA, _BETA, _V, _OMEGA) = range(12)
-_NF = 12
-_TERM, _TRUNC, _OFF, _IN_LANE = range(4)
+#: batches at least this large are stepped on all cores (numba prange); 0 = always serial (default:
+#: on a loaded 2-core machine the serial kernel is faster). Set with LANENAV_PARALLEL_MIN_ROWS.
+PARALLEL_MIN_ROWS = int(os.environ.get("LANENAV_PARALLEL_MIN_ROWS", "0"))
+
+# columns of the state matrix
+(_X, _Y, _PHI, _VREF, _WREF, _VL, _VR, _S, _PROG, _T, _EY, _EPSI, _PV, _PW) = range(14)
+_NS = 14
+# columns of the float / bool step outputs
+(_REWARD, _R_PROG, _R_LAT, _R_HEAD, _R_SMOOTH, _R_DEP, _RHO, _ALPHA, _BETA, _V, _OMEGA) = range(11)
+_NF = 11
+_TERM, _TRUNC, _IN_LANE, _WHEEL = range(4)
 _NB = 4
+# entries of the parameter vector
+(_P_NSUB, _P_H, _P_ACCV, _P_ACCW, _P_HALFTREAD, _P_VMAX, _P_LAG, _P_DT, _P_VT, _P_WMAX, _P_GOAL, _P_TMAX,
+ _P_WPROG, _P_WLAT, _P_WHEAD, _P_WSMOOTH, _P_WDEP, _P_HALFLANE, _P_VMIN, _P_VMAXCMD, _P_WINDOW) = range(21)
 
 
 @njit(cache=True, nogil=True)
-def _clip_kernel(a, low, high, tol, cmd, lim):  # pragma: no cover - compiled
-    """Clip (v, omega) commands to the action box; flag commands at or beyond a bound."""
-    for i in range(a.shape[0]):
+def _step_kernel(rows, st, a, low, high, tol, queue, qpos, noise, has_noise, p, xs, ys, hd, kp, ds, length,
+                 road_l, road_r, dist, la_stride, la_steps, fused, targets, cmd, lim, hit_counts, obs, f,
+                 b):  # pragma: no cover - compiled
+    """``_step_row`` for the given rows, serially."""
+    for r in range(rows.shape[0]):
+        _step_row(rows[r], st, a, low, high, tol, queue, qpos, noise, has_noise, p, xs, ys, hd, kp, ds, length,
+                  road_l, road_r, dist, la_stride, la_steps, fused, targets, cmd, lim, hit_counts, obs, f, b)
+
+
+@njit(cache=True, nogil=True, parallel=True)
+def _step_kernel_parallel(rows, st, a, low, high, tol, queue, qpos, noise, has_noise, p, xs, ys, hd, kp, ds,
+                          length, road_l, road_r, dist, la_stride, la_steps, fused, targets, cmd, lim,
+                          hit_counts, obs, f, b):  # pragma: no cover - compiled
+    """``_step_row`` for the given rows on all cores (rows are independent: same result as serial)."""
+    for r in prange(rows.shape[0]):
+        _step_row(rows[r], st, a, low, high, tol, queue, qpos, noise, has_noise, p, xs, ys, hd, kp, ds, length,
+                  road_l, road_r, dist, la_stride, la_steps, fused, targets, cmd, lim, hit_counts, obs, f, b)
+
+
+@njit(cache=True, nogil=True)
+def _step_row(i, st, a, low, high, tol, queue, qpos, noise, has_noise, p, xs, ys, hd, kp, ds, length,
+              road_l, road_r, dist, la_stride, la_steps, fused, targets, cmd, lim, hit_counts, obs, f,
+              b):  # pragma: no cover - compiled
+    """One control period of row i: clip, delay line, drive, project (and, when ``fused``, the
+    ground-truth look-ahead points, rewards and observation)."""
+    n_sub = int(p[_P_NSUB])
+    lat1 = queue.shape[0]
+    window = int(p[_P_WINDOW])
+    if True:
         v, w = a[i, 0], a[i, 1]
         lim[i, 0] = v <= low[0] + tol[0] or v >= high[0] - tol[0]
         lim[i, 1] = abs(w) >= high[1] - tol[1]
-        cmd[i, 0] = min(max(v, low[0]), high[0])
-        cmd[i, 1] = min(max(w, low[1]), high[1])
+        v = min(max(v, low[0]), high[0])
+        w = min(max(w, low[1]), high[1])
+        cmd[i, 0], cmd[i, 1] = v, w
+        q = qpos[i]
+        queue[q, i, 0], queue[q, i, 1] = v, w
+        q = (q + 1) % lat1            # the oldest entry: the command of latency_steps periods ago
+        qpos[i] = q
+        vd, wd = queue[q, i, 0], queue[q, i, 1]
+        nl = noise[i, 0] if has_noise else 0.0
+        nr = noise[i, 1] if has_noise else 0.0
+        (st[i, _X], st[i, _Y], st[i, _PHI], st[i, _VREF], st[i, _WREF], st[i, _VL], st[i, _VR], ah,
+         wh) = drive_row(st[i, _X], st[i, _Y], st[i, _PHI], st[i, _VREF], st[i, _WREF], st[i, _VL], st[i, _VR],
+                         vd, wd, nl, nr, n_sub, p[_P_H], p[_P_ACCV], p[_P_ACCW], p[_P_HALFTREAD], p[_P_VMAX],
+                         p[_P_LAG])
+        lim[i, 2] = ah
+        b[i, _WHEEL] = wh
+        s_old = st[i, _S]
+        s_new, e_y, href = project_row(st[i, _X], st[i, _Y], s_old, xs, ys, hd, kp, ds, length, window)
+        ds_ = (s_new - s_old + 0.5 * length) % length - 0.5 * length
+        st[i, _S] = s_new
+        st[i, _EY] = e_y
+        st[i, _EPSI] = (st[i, _PHI] - href + math.pi) % (2.0 * math.pi) - math.pi
+        st[i, _PROG] += ds_
+        st[i, _T] += p[_P_DT]
+        f[i, _R_PROG] = ds_  # progress [m] this period; turned into the reward term by _post_row
+        hit_counts[i, 0] += lim[i, 0]
+        hit_counts[i, 1] += lim[i, 1]
+        hit_counts[i, 2] += ah
+        if fused:
+            lookahead_row(st[i, _X], st[i, _Y], st[i, _PHI], s_new, dist, xs, ys, hd, kp, ds, length, la_stride,
+                          la_steps, targets[i])
+            _post_row(i, st, p, length, ds, road_l, road_r, targets, cmd, True, True, obs, f, b)
 
 
 @njit(cache=True, nogil=True)
-def _post_kernel(pose, wheels, s_old, s_new, e_y, href, cmd, prev_cmd, targets, progress, t, road_left,
-                 road_right, inv_ds, length, half_lane, dt, v_t, omega_max, tread, goal, max_time,
-                 w_prog, w_lat, w_head, w_smooth, w_dep, f, b):  # pragma: no cover - compiled
-    """Progress, reward terms, termination and diagnostics per row (formulas in the envs docs).
+def _post_kernel(rows, st, p, length, ds, road_l, road_r, targets, cmd, left_seen, right_seen, obs, f,
+                 b):  # pragma: no cover - compiled
+    """Rewards, termination and observations after a separate perception stage."""
+    for r in range(rows.shape[0]):
+        i = rows[r]
+        _post_row(i, st, p, length, ds, road_l, road_r, targets, cmd, left_seen[i], right_seen[i], obs, f, b)
 
-    ``progress`` and ``t`` are updated in place; outputs go to ``f`` (floats) and ``b`` (bools).
-    """
-    m = road_left.shape[0]
-    two_pi = 2.0 * math.pi
-    for i in range(pose.shape[0]):
-        ds = (s_new[i] - s_old[i] + 0.5 * length) % length - 0.5 * length
-        progress[i] += ds
-        t[i] += dt
-        e_psi = (pose[i, 2] - href[i] + math.pi) % two_pi - math.pi
-        k = int(s_new[i] * inv_ds) % m
-        ey = e_y[i]
-        off = ey > road_left[k] or -ey > road_right[k]
-        r_prog = w_prog * ds / (v_t * dt)
-        r_lat = w_lat * (ey / half_lane) ** 2
-        r_head = w_head * (e_psi / 0.5) ** 2
-        r_smooth = w_smooth * abs(cmd[i, 1] - prev_cmd[i, 1]) / omega_max
-        r_dep = w_dep if off else 0.0
-        f[i, 0] = r_prog - r_lat - r_head - r_smooth - r_dep
-        f[i, 1], f[i, 2], f[i, 3], f[i, 4], f[i, 5] = r_prog, -r_lat, -r_head, -r_smooth, -r_dep
-        f[i, 6] = e_psi
-        ax, ay = targets[i, 0, 0], targets[i, 0, 1]
-        bx, by = targets[i, 1, 0], targets[i, 1, 1]
-        alpha = math.atan2(ay, ax)
-        phi_t = math.atan2(by - ay, bx - ax)
-        f[i, 7] = math.hypot(ax, ay)
-        f[i, 8] = alpha
-        f[i, 9] = (alpha - phi_t + math.pi) % two_pi - math.pi
-        f[i, 10] = 0.5 * (wheels[i, 0] + wheels[i, 1])
-        f[i, 11] = (wheels[i, 1] - wheels[i, 0]) / tread
-        b[i, 0] = off
-        b[i, 1] = (not off) and (progress[i] >= goal or t[i] >= max_time - 1e-9)
-        b[i, 2] = off
-        b[i, 3] = abs(ey) <= half_lane
+
+@njit(cache=True, nogil=True)
+def _post_row(i, st, p, length, ds, road_l, road_r, targets, cmd, left, right, obs, f,
+              b):  # pragma: no cover - compiled
+    """Reward terms (formulas in lanenav_gym.envs.lanenav), termination, diagnostics, observation row."""
+    m = road_l.shape[0]
+    ey = st[i, _EY]
+    e_psi = st[i, _EPSI]
+    k = int(st[i, _S] / ds) % m
+    off = ey > road_l[k] or -ey > road_r[k]
+    half_lane = p[_P_HALFLANE]
+    r_prog = p[_P_WPROG] * f[i, _R_PROG] / (p[_P_VT] * p[_P_DT])
+    r_lat = p[_P_WLAT] * (ey / half_lane) ** 2
+    r_head = p[_P_WHEAD] * (e_psi / 0.5) ** 2
+    r_smooth = p[_P_WSMOOTH] * abs(cmd[i, 1] - st[i, _PW]) / p[_P_WMAX]
+    r_dep = p[_P_WDEP] if off else 0.0
+    st[i, _PV], st[i, _PW] = cmd[i, 0], cmd[i, 1]
+    f[i, _REWARD] = r_prog - r_lat - r_head - r_smooth - r_dep
+    f[i, _R_PROG], f[i, _R_LAT], f[i, _R_HEAD], f[i, _R_SMOOTH], f[i, _R_DEP] = (
+        r_prog, -r_lat, -r_head, -r_smooth, -r_dep)
+    ax, ay = targets[i, 0, 0], targets[i, 0, 1]
+    bx, by = targets[i, 1, 0], targets[i, 1, 1]
+    alpha = math.atan2(ay, ax)
+    phi_t = math.atan2(by - ay, bx - ax)
+    f[i, _RHO] = math.hypot(ax, ay)
+    f[i, _ALPHA] = alpha
+    f[i, _BETA] = (alpha - phi_t + math.pi) % (2.0 * math.pi) - math.pi
+    v = 0.5 * (st[i, _VL] + st[i, _VR])
+    om = (st[i, _VR] - st[i, _VL]) / (2.0 * p[_P_HALFTREAD])
+    f[i, _V] = v
+    f[i, _OMEGA] = om
+    b[i, _TERM] = off
+    b[i, _TRUNC] = (not off) and (st[i, _PROG] >= p[_P_GOAL] or st[i, _T] >= p[_P_TMAX] - 1e-9)
+    b[i, _IN_LANE] = abs(ey) <= half_lane
+    _obs_row(i, st, p, targets, left, right, obs)
+
+
+@njit(cache=True, nogil=True)
+def _obs_row(i, st, p, targets, left, right, obs):  # pragma: no cover - compiled
+    """Observation row i (layout in lanenav_gym.sim.obs)."""
+    nk = targets.shape[1]
+    for k in range(nk):
+        obs[i, 2 * k] = targets[i, k, 0]
+        obs[i, 2 * k + 1] = targets[i, k, 1]
+    obs[i, 2 * nk] = 0.5 * (st[i, _VL] + st[i, _VR])
+    obs[i, 2 * nk + 1] = (st[i, _VR] - st[i, _VL]) / (2.0 * p[_P_HALFTREAD])
+    obs[i, 2 * nk + 2] = p[_P_VT]
+    obs[i, 2 * nk + 3] = 1.0 if left else 0.0
+    obs[i, 2 * nk + 4] = 1.0 if right else 0.0
+
+
+@njit(cache=True, nogil=True)
+def _obs_kernel(rows, st, p, targets, left_seen, right_seen, obs):  # pragma: no cover - compiled
+    for r in range(rows.shape[0]):
+        i = rows[r]
+        _obs_row(i, st, p, targets, left_seen[i], right_seen[i], obs)
