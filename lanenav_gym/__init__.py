@@ -15,6 +15,7 @@ from __future__ import annotations
 
 from gymnasium.envs.registration import register, registry
 
+from lanenav_gym import tracks
 from lanenav_gym.errors import ConfigError, LanenavError, TrackError
 
 __version__ = "0.1.0"
@@ -27,4 +28,4 @@ if "LaneNav-v0" not in registry:
         disable_env_checker=False,
     )
 
-__all__ = ["ConfigError", "LanenavError", "TrackError", "__version__"]
+__all__ = ["ConfigError", "LanenavError", "TrackError", "__version__", "tracks"]

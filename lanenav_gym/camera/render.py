@@ -146,7 +146,8 @@ class Effects:
         p_colour: per-channel colour gains (white balance) of +-colour_jitter and scene colour jitter.
         p_blur: motion blur along image rows or columns of blur_px pixels.
         p_noise: additive Gaussian sensor noise of noise_sigma (grey levels).
-        p_camera: camera mount/intrinsics perturbed with ``camera_randomisation``.
+        p_camera: camera mount/intrinsics perturbed with ``camera_randomisation`` (one of a seeded pool of
+            32 perturbed cameras per renderer).
         p_wear: faded paint (paint brightness x wear range).
     """
 
@@ -571,7 +572,6 @@ class _CameraCache:
         gx = cam.t[0] + lam * rays[..., 0]
         gy = cam.t[1] + lam * rays[..., 1]
         rng_m = np.where(np.isfinite(dist), np.hypot(gx, gy), np.inf)
-        self.ground_range = rng_m
         self.ignore = np.where(rng_m > cfg.label_range, 255, 0).astype(np.uint8)
         fog_w = np.clip((rng_m - cfg.fog_start) / (cfg.fog_end - cfg.fog_start), 0.0, 1.0)
         fog_w = np.where(np.isfinite(rng_m), fog_w, 1.0)
@@ -584,13 +584,13 @@ class _CameraCache:
         sky_img = hor + np.clip(elev, 0, 1)[..., None] * (top - hor)
         fog_col = np.asarray(cfg.fog, float)
         # background colour B and weight of the rendered image a: out = a*img + (1-a)*B
-        self.blend_w1 = (1.0 - fog_w).astype(np.float32)
-        self.blend_bg = np.where(sky[..., None], sky_img, fog_col).astype(np.uint8)
+        blend_w1 = (1.0 - fog_w).astype(np.float32)
+        blend_bg = np.where(sky[..., None], sky_img, fog_col).astype(np.uint8)
         rows = np.flatnonzero((fog_w > 0).any(axis=1))
         self.band = int(rows.max()) + 1 if rows.size else 0
-        self.w1 = np.ascontiguousarray(self.blend_w1[: self.band])
+        self.w1 = np.ascontiguousarray(blend_w1[: self.band])
         self.w2 = np.ascontiguousarray(1.0 - self.w1)
-        self.bg = np.ascontiguousarray(self.blend_bg[: self.band])
+        self.bg = np.ascontiguousarray(blend_bg[: self.band])
         self.sky = sky
         near_rows = np.flatnonzero((rng_m <= cfg.fog_start * 1.5).any(axis=1))
         self.tex_row = int(near_rows.min()) if near_rows.size else h
@@ -633,6 +633,8 @@ class Renderer:
         self._tex = self._make_texture(rng)
         self._noise_tiles = self._make_noise(rng)
         self._glare = self._make_glare()
+        self.seed = int(seed)
+        self._pools: dict[Any, list[Camera]] = {}
 
     # ------------------------------------------------------------------------------------ resources
     def _make_texture(self, rng: np.random.Generator) -> NDArray[np.uint8]:
@@ -663,6 +665,19 @@ class Renderer:
         window = np.clip(1.0 - r2, 0.0, 1.0) ** 2  # zero at the sprite border: no visible box
         return ((np.exp(-r2 * 4.0) + 0.35 * np.exp(-r2 * 0.8)) * window).astype(np.float32)
 
+    CAMERA_POOL = 32
+
+    def _pool_camera(self, base: Camera, rnd: CameraRandomisation, k: int) -> Camera:
+        """Camera k of a pool of CAMERA_POOL perturbed copies of ``base`` (drawn once, seeded): per-camera
+        maps are then cached instead of recomputed for every frame."""
+        key = (base.config, rnd)
+        pool = self._pools.get(key)
+        if pool is None:
+            rng = np.random.default_rng(np.random.SeedSequence([self.seed, 13]))
+            pool = [Camera(rnd.sample(base.config, rng)) for _ in range(self.CAMERA_POOL)]
+            self._pools[key] = pool
+        return pool[k]
+
     def _cache(self, cam: Camera) -> _CameraCache:
         key = (cam.config, cam.K.tobytes(), self.config)
         c = _CAMERA_CACHES.get(key)
@@ -690,7 +705,7 @@ class Renderer:
         cam = camera if camera is not None else self.camera
         info: dict[str, Any] = {}
         if fx.p_camera > 0 and rng.random() < fx.p_camera:
-            cam = Camera(fx.camera_randomisation.sample(cam.config, rng))
+            cam = self._pool_camera(cam, fx.camera_randomisation, int(rng.integers(self.CAMERA_POOL)))
             info["camera_randomised"] = True
         cc = self._cache(cam)
         cfg = self.config

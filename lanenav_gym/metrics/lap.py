@@ -24,6 +24,7 @@ import math
 from typing import Any
 
 import numpy as np
+from numba import njit
 from numpy.typing import NDArray
 
 METRIC_KEYS = (
@@ -41,8 +42,13 @@ THESIS_COLUMNS = {
 }
 
 
+# columns of LapAccumulator.sums (floats) and .counts (ints)
+_SV, _SV2, _SDV2, _SW, _SE, _ME, _SPSI, _SDPHI, _PPHI, _T, _TDONE = range(11)
+_NSTEP, _DEP, _INLANE, _HV, _HW, _HA, _L0, _L1, _L2, _DONE, _OFF = range(11)
+
+
 class LapAccumulator:
-    """Running sums of the lap metrics of N robots, updated once per control step (numpy, no traces).
+    """Running sums of the lap metrics of N robots, updated once per control step (compiled, no traces).
 
     Args:
         pose: (N, 3) poses at reset (for the accumulated heading).
@@ -54,79 +60,93 @@ class LapAccumulator:
         n = pose.shape[0]
         self.n, self.dt = n, dt
         self.v_t = np.broadcast_to(np.asarray(target_speed, dtype=float), (n,)).copy()
-        self.prev_phi = pose[:, 2].copy()
-        z = lambda: np.zeros(n)  # noqa: E731
-        self.steps = np.zeros(n, dtype=np.int64)
-        self.sum_v, self.sum_v2, self.sum_dv2, self.sum_abs_w = z(), z(), z(), z()
-        self.sum_abs_e, self.max_abs_e, self.sum_abs_psi, self.sum_dphi = z(), z(), z(), z()
-        self.departures = np.zeros(n, dtype=np.int64)
-        self.was_in_lane = np.ones(n, dtype=bool)
-        self.hits = np.zeros((n, 3), dtype=np.int64)
-        self.lines = np.zeros((n, 3), dtype=np.int64)  # frames with 0, 1, 2 lines
-        self.completed = np.zeros(n, dtype=bool)
-        self.completion_time = np.full(n, np.nan)
-        self.off_road = np.zeros(n, dtype=bool)
-        self.t = z()
+        self.sums = np.zeros((n, 11))
+        self.sums[:, _PPHI] = pose[:, 2]
+        self.sums[:, _TDONE] = np.nan
+        self.counts = np.zeros((n, 11), dtype=np.int64)
+        self.counts[:, _INLANE] = 1
 
     def update(self, info, pose: NDArray, active: NDArray[np.bool_], laps_length: float) -> None:
         """Add one step of ``info`` (a StepInfo) for the rows in ``active``."""
-        m = active
-        v = info.v
-        self.steps += m
-        self.sum_v += np.where(m, np.abs(v), 0.0)
-        self.sum_v2 += np.where(m, v * v, 0.0)
-        self.sum_dv2 += np.where(m, (v - self.v_t) ** 2, 0.0)
-        self.sum_abs_w += np.where(m, np.abs(info.omega), 0.0)
-        ae = np.abs(info.e_y)
-        self.sum_abs_e += np.where(m, ae, 0.0)
-        self.max_abs_e = np.where(m, np.maximum(self.max_abs_e, ae), self.max_abs_e)
-        self.sum_abs_psi += np.where(m, np.abs(info.e_psi), 0.0)
-        phi = pose[:, 2]
-        self.sum_dphi += np.where(m, np.abs(phi - self.prev_phi), 0.0)
-        self.prev_phi = np.where(m, phi, self.prev_phi)
-        in_lane = info.in_lane
-        self.departures += m & self.was_in_lane & ~in_lane
-        self.was_in_lane = np.where(m, in_lane, self.was_in_lane)
-        self.hits += m[:, None] & np.stack((info.v_limit, info.omega_limit, info.accel_limit), axis=1)
-        self.lines[np.flatnonzero(m), np.clip(info.lines_seen[m], 0, 2)] += 1
-        done_now = m & ~self.completed & (info.progress >= laps_length)
-        self.completion_time = np.where(done_now, info.t, self.completion_time)
-        self.completed |= done_now
-        self.off_road |= m & info.off_road
-        self.t = np.where(m, info.t, self.t)
+        _update_kernel(self.sums, self.counts, self.v_t, active, info.v, info.omega, info.e_y, info.e_psi,
+                       pose[:, 2], info.in_lane, info.v_limit, info.omega_limit, info.accel_limit,
+                       info.lines_seen, info.progress, info.t, info.off_road, laps_length)
+
+    @property
+    def completed(self) -> NDArray[np.bool_]:
+        """(N,) bool: the laps were completed."""
+        return self.counts[:, _DONE].astype(bool)
 
     def results(self, step_time_ms: float = math.nan) -> list[dict[str, Any]]:
         """One metrics dict per robot with the keys of ``METRIC_KEYS``."""
         out = []
         for i in range(self.n):
-            k = max(int(self.steps[i]), 1)
-            t = max(float(self.t[i]), 1e-12)
-            mean_v_time = self.sum_v[i] / k  # time-averaged speed = distance / time
-            var = max(self.sum_v2[i] / k - mean_v_time ** 2, 0.0)
-            lines = self.lines[i] / k
+            sm, ct = self.sums[i], self.counts[i]
+            k = max(int(ct[_NSTEP]), 1)
+            t = max(float(sm[_T]), 1e-12)
+            mean_v_time = sm[_SV] / k  # time-averaged speed = distance / time
+            var = max(sm[_SV2] / k - mean_v_time ** 2, 0.0)
             vt = float(self.v_t[i])
+            mean_v = float(sm[_SV] * self.dt / t)
+            done_t = float(sm[_TDONE])
             out.append({
-                "lap_completed": bool(self.completed[i]),
-                "completion_time_s": None if math.isnan(self.completion_time[i]) else float(self.completion_time[i]),
-                "mean_speed_mps": float(self.sum_v[i] * self.dt / t),
-                "mean_abs_yaw_rate_radps": float(self.sum_abs_w[i] / k),
-                "mae_lateral_m": float(self.sum_abs_e[i] / k),
-                "max_abs_lateral_m": float(self.max_abs_e[i]),
-                "mae_heading_rad": float(self.sum_abs_psi[i] / k),
+                "lap_completed": bool(ct[_DONE]),
+                "completion_time_s": None if math.isnan(done_t) else done_t,
+                "mean_speed_mps": mean_v,
+                "mean_abs_yaw_rate_radps": float(sm[_SW] / k),
+                "mae_lateral_m": float(sm[_SE] / k),
+                "max_abs_lateral_m": float(sm[_ME]),
+                "mae_heading_rad": float(sm[_SPSI] / k),
                 "speed_std_mps": float(math.sqrt(var)),
-                "speed_rmse_to_target_mps": float(math.sqrt(self.sum_dv2[i] / k)),
-                "speed_deviation_pct": float((vt - self.sum_v[i] * self.dt / t) / vt * 100.0),
-                "accumulated_heading_rad": float(self.sum_dphi[i]),
-                "lane_departures": int(self.departures[i]),
-                "v_limit_hits": int(self.hits[i, 0]),
-                "omega_limit_hits": int(self.hits[i, 1]),
-                "accel_limit_hits": int(self.hits[i, 2]),
-                "lines_seen_fraction": {"2": float(lines[2]), "1": float(lines[1]), "0": float(lines[0])},
+                "speed_rmse_to_target_mps": float(math.sqrt(sm[_SDV2] / k)),
+                "speed_deviation_pct": float((vt - mean_v) / vt * 100.0),
+                "accumulated_heading_rad": float(sm[_SDPHI]),
+                "lane_departures": int(ct[_DEP]),
+                "v_limit_hits": int(ct[_HV]),
+                "omega_limit_hits": int(ct[_HW]),
+                "accel_limit_hits": int(ct[_HA]),
+                "lines_seen_fraction": {"2": ct[_L2] / k, "1": ct[_L1] / k, "0": ct[_L0] / k},
                 "step_time_ms": float(step_time_ms),
-                "off_road": bool(self.off_road[i]),
-                "time_s": float(self.t[i]),
+                "off_road": bool(ct[_OFF]),
+                "time_s": float(sm[_T]),
             })
         return out
+
+
+@njit(cache=True, nogil=True)
+def _update_kernel(sums, counts, v_t, active, v, omega, e_y, e_psi, phi, in_lane, v_lim, w_lim, a_lim, lines,
+                   progress, t, off_road, goal):  # pragma: no cover - compiled
+    for i in range(sums.shape[0]):
+        if not active[i]:
+            continue
+        sm = sums[i]
+        ct = counts[i]
+        ct[_NSTEP] += 1
+        sm[_SV] += abs(v[i])
+        sm[_SV2] += v[i] * v[i]
+        sm[_SDV2] += (v[i] - v_t[i]) ** 2
+        sm[_SW] += abs(omega[i])
+        ae = abs(e_y[i])
+        sm[_SE] += ae
+        if ae > sm[_ME]:
+            sm[_ME] = ae
+        sm[_SPSI] += abs(e_psi[i])
+        sm[_SDPHI] += abs(phi[i] - sm[_PPHI])
+        sm[_PPHI] = phi[i]
+        if ct[_INLANE] == 1 and not in_lane[i]:
+            ct[_DEP] += 1
+        ct[_INLANE] = 1 if in_lane[i] else 0
+        ct[_HV] += v_lim[i]
+        ct[_HW] += w_lim[i]
+        ct[_HA] += a_lim[i]
+        ln = min(max(lines[i], 0), 2)
+        ct[_L0 + ln] += 1
+        if ct[_DONE] == 0 and progress[i] >= goal:
+            ct[_DONE] = 1
+            sm[_TDONE] = t[i]
+        if off_road[i]:
+            ct[_OFF] = 1
+        sm[_T] = t[i]
 
 
 def mean_metrics(rows: list[dict[str, Any]]) -> dict[str, Any]:

@@ -123,7 +123,7 @@ class PoseSampling:
 
 TRAIN_TRACKS: tuple[str, ...] = ("ai-formula", "ai-formula-cw", "ai-formula-solid", "ai-formula-3.3") + tuple(
     f"marked:{i}" for i in range(12))
-HELDOUT_TRACKS: tuple[str, ...] = tuple(f"marked:{i}" for i in range(100, 106))
+HELDOUT_TRACKS: tuple[str, ...] = tuple(f"marked:{i}" for i in range(100, 106)) + ("random:7", "suzuka")
 
 
 class FrameSampler:
