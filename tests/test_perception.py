@@ -242,3 +242,22 @@ def test_shipped_weights_load_and_beat_trivial_baseline(track) -> None:
     # trivial baselines: nothing (IoU 0) or everything below the horizon (IoU = lane pixel fraction)
     all_iou = sum((f.label == 1).sum() for f in frames) / sum((f.label != 255).sum() for f in frames)
     assert iou > max(0.5, 5 * all_iou)
+
+
+def test_evaluate_reports_metrics_per_condition(tmp_path) -> None:
+    import json
+
+    from lanenav_gym.perception.evaluate import evaluate, format_table, gt_line_y
+
+    res = evaluate(tmp_path / "p.json", methods=("oracle", "classical"), tracks=["marked:100"], frames=4,
+                   seed=3, progress=False)
+    assert json.loads((tmp_path / "p.json").read_text())["frames"] == 4
+    o = res["methods"]["oracle"]["all"]
+    assert o["iou"] == pytest.approx(1.0) and o["f1_2px"] == pytest.approx(1.0)
+    assert o["centre_error_m"]["2.0"]["median"] < 0.1
+    assert sum(o["lines_fraction"].values()) == pytest.approx(1.0)
+    assert 0.0 < res["methods"]["classical"]["all"]["iou"] < 1.0
+    assert "oracle" in format_table(res)
+    tr = stadium_track()
+    y = gt_line_y(tr, _pose(tr, 10.0, 0.5), 10.0, 1.75, (2.0, 3.0))
+    np.testing.assert_allclose(y, 1.25, atol=1e-6)

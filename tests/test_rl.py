@@ -389,7 +389,6 @@ def test_import_agents_rl_is_light_until_a_model_loads():
 SHIPPED = ROOT / "agents" / "models" / "ppo_lanenav.zip"
 
 
-@pytest.mark.slow
 @pytest.mark.skipif(not SHIPPED.is_file(), reason="shipped model not trained yet")
 @pytest.mark.parametrize("speed", [1.5, 2.0])
 def test_shipped_ppo_completes_ai_formula_laps(speed, track):

@@ -86,3 +86,24 @@ def test_off_road_terminates():
             break
     assert te[0] and info.off_road[0]
     assert info.reward_terms["departure"][0] < 0
+
+
+def test_partial_steps_match_single_robots():
+    """Rows stepped under an active mask get their own action (regression test)."""
+    cfg = SimConfig()
+    batch = BatchSim(cfg, 3)
+    batch.seed(0)
+    batch.reset()
+    single = BatchSim(cfg, 1)
+    single.seed([2])
+    single.reset()
+    acts = np.array([[0.8, 0.3], [1.2, -0.3], [1.6, 0.05]])
+    active = np.array([False, False, True])
+    for _ in range(50):
+        batch.step(acts, active=active)
+        single.step(acts[2:3])
+    np.testing.assert_array_equal(batch.pose[2], single.pose[0])
+    start = BatchSim(cfg, 1)
+    start.seed([0])
+    start.reset()
+    np.testing.assert_array_equal(batch.pose[0], start.pose[0])  # inactive rows did not move

@@ -3,8 +3,9 @@
 A population of P gain sets (rows of ``u`` in the unit box) and K seeds becomes one batch of P*K robots
 per (track, perturbation) group: member p drives rows ``p*K ... p*K+K-1``, row ``p*K+k`` is seeded with
 ``seeds[k]`` (common random numbers: every member sees the same start offsets and actuator noise). The
-policy gets per-row gain arrays. Rows stop when they have covered the episode distance, left the road,
-or timed out; the lap metrics come from ``LapAccumulator``. No physics lives here (BatchSim does it).
+policy gets per-row gain arrays. A row's episode ends when it has covered the episode distance, left the
+road, or timed out; its metrics (``LapAccumulator``) freeze then, while the batch is still stepped as a
+whole (finished rows get a benign idle command) until every row has ended. No physics lives here.
 
 :func:`run_task` is a top-level function of picklable arguments, so process pools and dask workers can
 run chunks of a population; results do not depend on the chunking (rows are independent; a test checks
@@ -150,14 +151,25 @@ def rollout_group(space: GainSpace, u: NDArray[np.float64], speed: float, scenar
     active = np.ones(n, dtype=bool)
     covered = np.zeros(n)
     steps = 0
+    idle = np.array([cfg.v_min, 0.0])
     while active.any():
-        action = policy.act(obs)
-        obs, _, term, trunc, info = sim.step(action, active=None if active.all() else active)
+        action = _idle_finished(policy.act(obs), active, idle)
+        obs, _, term, trunc, info = sim.step(action)
         acc.update(info, sim.pose, active, distance)
         covered = np.where(active, info.progress, covered)
         steps += int(active.sum())
         active &= ~(term | trunc | (info.progress >= distance))
     return acc.results(), covered, steps
+
+
+def _idle_finished(action: NDArray, active: NDArray, idle: NDArray) -> NDArray:
+    """Finished rows keep being stepped (whole-batch steps; their metrics are frozen by ``active``) with a
+    benign command, so a finished row can never feed NaN into the batch."""
+    if active.all():
+        return action
+    out = np.array(action, dtype=np.float64, copy=True)
+    out[~active] = idle
+    return out
 
 
 def run_task(task: EvalTask) -> EvalResult:
@@ -243,8 +255,9 @@ def evaluate_members(controller: str, speed: float, scenarios: Scenarios, seeds:
         covered = np.zeros(n)
         rec_rows = [p * k_n + j for p in range(len(members)) for j in range(min(record, k_n))]
         xy: list[NDArray] = []
+        idle = np.array([cfg.v_min, 0.0])
         while active.any():
-            obs, _, term, trunc, info = sim.step(policy.act(obs), active=None if active.all() else active)
+            obs, _, term, trunc, info = sim.step(_idle_finished(policy.act(obs), active, idle))
             acc.update(info, sim.pose, active, distance)
             covered = np.where(active, info.progress, covered)
             steps += int(active.sum())

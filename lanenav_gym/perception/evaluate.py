@@ -1,8 +1,10 @@
 """Perception evaluation on held-out scenes (``python -m lanenav_gym.perception.evaluate``).
 
-Scenes: frames rendered on tracks not used in training (``scenes.HELDOUT_TRACKS``, procedural seeds
-100-105) plus ``ai-formula`` (the course the net was trained on, with unseen seeds: reported separately),
-random poses (+-0.7 m, +-0.15 rad), the domain-randomisation effects with a higher glare rate.
+Scenes: frames rendered on tracks not used in training (``scenes.HELDOUT_TRACKS``: procedural marked seeds
+100-105, the team's procedural ``random:7`` and the 5.8 km ``suzuka``) plus ``ai-formula`` (the course the
+net was trained on, with unseen seeds: reported separately); random poses (+-0.7 m, +-0.15 rad; 20 % at
+twice that, 15 % just before zebra crossings / stop lines), the domain-randomisation effects with glare on
+30 % of the frames.
 
 Metrics per method (net, classical, oracle), overall and by condition (straight/curve x solid/dashed,
 zebra crossing ahead, glare):

@@ -210,7 +210,8 @@ def default_weights() -> Path:
 
 
 def benchmark(model: LaneNet | None = None, n: int = 50, threads: int = 1) -> dict:
-    """Batch-1 inference throughput on ``threads`` CPU threads: {'ms': per frame, 'fps': frames/s}."""
+    """Batch-1 inference throughput on ``threads`` CPU threads: {'ms', 'fps'} from process CPU time (robust
+    to other load on a shared machine) and 'wall_fps' from wall-clock time."""
     import time
 
     model = model if model is not None else LaneNet().eval()
@@ -222,12 +223,13 @@ def benchmark(model: LaneNet | None = None, n: int = 50, threads: int = 1) -> di
         with torch.inference_mode():
             for _ in range(5):
                 model(x)
-            t0 = time.perf_counter()
+            t0, c0 = time.perf_counter(), time.process_time()
             for _ in range(n):
                 model(x)
-            dt = (time.perf_counter() - t0) / n
+            dt = (time.process_time() - c0) / n
+            wall = (time.perf_counter() - t0) / n
     finally:
         torch.set_num_threads(old)
-    return {"ms": 1e3 * dt, "fps": 1.0 / dt, "params": count_params(model),
+    return {"ms": 1e3 * dt, "fps": 1.0 / dt, "wall_fps": 1.0 / wall, "params": count_params(model),
             "input": (cfg.input_width, cfg.input_height)}
 

@@ -193,7 +193,9 @@ def drive_row(x, y, phi, v_ref, w_ref, v_l, v_r, vc, wc, noise_l, noise_r, n_sub
         v = 0.5 * (v_l + v_r)
         dphi = (v_r - v_l) * inv_tread * h
         half = 0.5 * dphi
-        sinc = 1.0 - half * half / 6.0 if abs(half) < 1e-4 else math.sin(half) / half
+        h2 = half * half
+        # sin(x)/x: the series is exact to double precision for |x| < 0.01 (|dphi| <= 0.02 rad/substep)
+        sinc = 1.0 - h2 / 6.0 * (1.0 - h2 / 20.0) if abs(half) < 1e-2 else math.sin(half) / half
         chord = v * h * sinc  # exact arc: the chord along the mid heading
         mid = phi + half
         x += chord * math.cos(mid)

@@ -236,7 +236,7 @@ class BatchSim:
         if active is None or active.all():
             return self._step_rows(a, None)
         idx = np.flatnonzero(active)
-        return self._step_rows(a[idx], idx)
+        return self._step_rows(a, idx)
 
     def _step_rows(self, a: NDArray, idx: NDArray | None):
         cfg = self.cfg
@@ -248,10 +248,10 @@ class BatchSim:
                 noise[i] = self.rngs[i].normal(0.0, self._noise_std, 2)
         fused = self._fused
         f, b = self._f, self._b
-        xs, ys, hd, kp = self._geo
+        xs, ys, hd, kp, ch, sh = self._geo
         kernel = (_step_kernel_parallel if 0 < PARALLEL_MIN_ROWS <= len(rows) else _step_kernel)
         kernel(rows, self.state, a, self.act_low, self.act_high, self._tol, self.queue, self.qpos, noise,
-                     has_noise, self._params, xs, ys, hd, kp, self.track.ds, self.length, self._road[0],
+                     has_noise, self._params, xs, ys, hd, kp, ch, sh, self.track.ds, self.length, self._road[0],
                      self._road[1], self._dist, self._la[0], self._la[1], fused, self.targets, self._cmd,
                      self._lim, self.hit_counts, self.obs, f, b)
         if not fused:
@@ -331,27 +331,27 @@ _NB = 4
 
 
 @njit(cache=True, nogil=True)
-def _step_kernel(rows, st, a, low, high, tol, queue, qpos, noise, has_noise, p, xs, ys, hd, kp, ds, length,
+def _step_kernel(rows, st, a, low, high, tol, queue, qpos, noise, has_noise, p, xs, ys, hd, kp, ch, sh, ds, length,
                  road_l, road_r, dist, la_stride, la_steps, fused, targets, cmd, lim, hit_counts, obs, f,
                  b):  # pragma: no cover - compiled
     """``_step_row`` for the given rows, serially."""
     for r in range(rows.shape[0]):
-        _step_row(rows[r], st, a, low, high, tol, queue, qpos, noise, has_noise, p, xs, ys, hd, kp, ds, length,
+        _step_row(rows[r], st, a, low, high, tol, queue, qpos, noise, has_noise, p, xs, ys, hd, kp, ch, sh, ds, length,
                   road_l, road_r, dist, la_stride, la_steps, fused, targets, cmd, lim, hit_counts, obs, f, b)
 
 
 @njit(cache=True, nogil=True, parallel=True)
-def _step_kernel_parallel(rows, st, a, low, high, tol, queue, qpos, noise, has_noise, p, xs, ys, hd, kp, ds,
+def _step_kernel_parallel(rows, st, a, low, high, tol, queue, qpos, noise, has_noise, p, xs, ys, hd, kp, ch, sh, ds,
                           length, road_l, road_r, dist, la_stride, la_steps, fused, targets, cmd, lim,
                           hit_counts, obs, f, b):  # pragma: no cover - compiled
     """``_step_row`` for the given rows on all cores (rows are independent: same result as serial)."""
     for r in prange(rows.shape[0]):
-        _step_row(rows[r], st, a, low, high, tol, queue, qpos, noise, has_noise, p, xs, ys, hd, kp, ds, length,
+        _step_row(rows[r], st, a, low, high, tol, queue, qpos, noise, has_noise, p, xs, ys, hd, kp, ch, sh, ds, length,
                   road_l, road_r, dist, la_stride, la_steps, fused, targets, cmd, lim, hit_counts, obs, f, b)
 
 
 @njit(cache=True, nogil=True)
-def _step_row(i, st, a, low, high, tol, queue, qpos, noise, has_noise, p, xs, ys, hd, kp, ds, length,
+def _step_row(i, st, a, low, high, tol, queue, qpos, noise, has_noise, p, xs, ys, hd, kp, ch, sh, ds, length,
               road_l, road_r, dist, la_stride, la_steps, fused, targets, cmd, lim, hit_counts, obs, f,
               b):  # pragma: no cover - compiled
     """One control period of row i: clip, delay line, drive, project (and, when ``fused``, the
@@ -380,7 +380,7 @@ def _step_row(i, st, a, low, high, tol, queue, qpos, noise, has_noise, p, xs, ys
         lim[i, 2] = ah
         b[i, _WHEEL] = wh
         s_old = st[i, _S]
-        s_new, e_y, href = project_row(st[i, _X], st[i, _Y], s_old, xs, ys, hd, kp, ds, length, window)
+        s_new, e_y, href = project_row(st[i, _X], st[i, _Y], s_old, xs, ys, hd, kp, ch, sh, ds, length, window)
         ds_ = (s_new - s_old + 0.5 * length) % length - 0.5 * length
         st[i, _S] = s_new
         st[i, _EY] = e_y
@@ -392,7 +392,7 @@ def _step_row(i, st, a, low, high, tol, queue, qpos, noise, has_noise, p, xs, ys
         hit_counts[i, 1] += lim[i, 1]
         hit_counts[i, 2] += ah
         if fused:
-            lookahead_row(st[i, _X], st[i, _Y], st[i, _PHI], s_new, dist, xs, ys, hd, kp, ds, length, la_stride,
+            lookahead_row(st[i, _X], st[i, _Y], st[i, _PHI], s_new, dist, xs, ys, hd, kp, ch, sh, ds, length, la_stride,
                           la_steps, targets[i])
             _post_row(i, st, p, length, ds, road_l, road_r, targets, cmd, True, True, obs, f, b)
 

@@ -21,21 +21,24 @@ LOOKAHEAD_STRIDE = 1
 
 
 @njit(cache=True, nogil=True)
-def point_at(xs, ys, hd, kp, ds, length, s):  # pragma: no cover - compiled
-    """World (x, y, heading) of the reference at station s (osculating-circle model, s wrapped)."""
+def point_at(xs, ys, hd, kp, ch, sh, ds, length, s):  # pragma: no cover - compiled
+    """World (x, y, heading) of the reference at station s (osculating-circle model, s wrapped).
+
+    ``ch``, ``sh`` are cos and sin of the sample headings ``hd`` (precomputed).
+    """
     m = xs.shape[0]
     u = (s % length) / ds
     jr = math.floor(u + 0.5)
     du = (u - jr) * ds
     j = int(jr) % m
-    c, sn = math.cos(hd[j]), math.sin(hd[j])
+    c, sn = ch[j], sh[j]
     k = kp[j]
     b = 0.5 * k * du * du
     return xs[j] + c * du - sn * b, ys[j] + sn * du + c * b, hd[j] + k * du
 
 
 @njit(cache=True, nogil=True)
-def project_row(x, y, s_guess, xs, ys, hd, kp, ds, length, window):  # pragma: no cover - compiled
+def project_row(x, y, s_guess, xs, ys, hd, kp, ch, sh, ds, length, window):  # pragma: no cover - compiled
     """Frenet coordinates of world point (x, y) near station ``s_guess``.
 
     The nearest sample is found by a descent from s_guess over at most ``window`` samples either way (so
@@ -58,7 +61,7 @@ def project_row(x, y, s_guess, xs, ys, hd, kp, ds, length, window):  # pragma: n
                 break
         if moved:
             break
-    c, sn = math.cos(hd[jb]), math.sin(hd[jb])
+    c, sn = ch[jb], sh[jb]
     dx, dy = x - xs[jb], y - ys[jb]
     a = c * dx + sn * dy
     b = -sn * dx + c * dy
@@ -73,7 +76,7 @@ def project_row(x, y, s_guess, xs, ys, hd, kp, ds, length, window):  # pragma: n
 
 
 @njit(cache=True, nogil=True)
-def lookahead_row(px, py, phi, s, dist, xs, ys, hd, kp, ds, length, stride, n_steps, out):  # pragma: no cover
+def lookahead_row(px, py, phi, s, dist, xs, ys, hd, kp, ch, sh, ds, length, stride, n_steps, out):  # pragma: no cover
     """Robot-frame points (``out`` (K, 2)) where the reference crosses x_robot = dist[k].
 
     Searches forward from station s, every ``stride`` samples over ``n_steps`` steps, for the first
@@ -113,33 +116,36 @@ def lookahead_row(px, py, phi, s, dist, xs, ys, hd, kp, ds, length, stride, n_st
             j -= m
     for k in range(nk):
         if not (found >> k) & 1:
-            fx, fy, _ = point_at(xs, ys, hd, kp, ds, length, s + dist[k])
+            fx, fy, _ = point_at(xs, ys, hd, kp, ch, sh, ds, length, s + dist[k])
             dx, dy = fx - px, fy - py
             out[k, 0] = c * dx + sn * dy
             out[k, 1] = -sn * dx + c * dy
 
 
 @njit(cache=True, nogil=True)
-def project_batch(xy, s_guess, xs, ys, hd, kp, ds, length, window, out_s, out_e, out_h):  # pragma: no cover
+def project_batch(xy, s_guess, xs, ys, hd, kp, ch, sh, ds, length, window, out_s, out_e,
+                  out_h):  # pragma: no cover - compiled
     """``project_row`` for every row of xy (N, 2)."""
     for i in range(xy.shape[0]):
-        out_s[i], out_e[i], out_h[i] = project_row(xy[i, 0], xy[i, 1], s_guess[i], xs, ys, hd, kp, ds,
+        out_s[i], out_e[i], out_h[i] = project_row(xy[i, 0], xy[i, 1], s_guess[i], xs, ys, hd, kp, ch, sh, ds,
                                                    length, window)
 
 
 @njit(cache=True, nogil=True)
-def lookahead_batch(pose, s, dist, xs, ys, hd, kp, ds, length, stride, n_steps, out):  # pragma: no cover
+def lookahead_batch(pose, s, dist, xs, ys, hd, kp, ch, sh, ds, length, stride, n_steps,
+                    out):  # pragma: no cover - compiled
     """``lookahead_row`` for every row of pose (N, 3)."""
     for i in range(pose.shape[0]):
-        lookahead_row(pose[i, 0], pose[i, 1], pose[i, 2], s[i], dist, xs, ys, hd, kp, ds, length, stride,
-                      n_steps, out[i])
+        lookahead_row(pose[i, 0], pose[i, 1], pose[i, 2], s[i], dist, xs, ys, hd, kp, ch, sh, ds, length,
+                      stride, n_steps, out[i])
 
 
 @njit(cache=True, nogil=True)
-def pose_batch(s, offset, xs, ys, hd, kp, ds, length, out_x, out_y, out_h):  # pragma: no cover - compiled
+def pose_batch(s, offset, xs, ys, hd, kp, ch, sh, ds, length, out_x, out_y,
+               out_h):  # pragma: no cover - compiled
     """``point_at`` for every station, shifted ``offset`` [m] along the left normal."""
     for i in range(s.shape[0]):
-        x, y, h = point_at(xs, ys, hd, kp, ds, length, s[i])
+        x, y, h = point_at(xs, ys, hd, kp, ch, sh, ds, length, s[i])
         out_x[i] = x - offset[i] * math.sin(h)
         out_y[i] = y + offset[i] * math.cos(h)
         out_h[i] = h
@@ -150,12 +156,13 @@ def lookahead_steps(ds: float, max_distance: float, stride: int = LOOKAHEAD_STRI
     return int(math.ceil((2.0 * max_distance + 2.0) / (ds * stride))) + 1
 
 
-def kernel_arrays(track) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
-    """(xs, ys, heading, curvature) of a Track as contiguous float64 arrays (cached on the Track)."""
+def kernel_arrays(track) -> tuple[np.ndarray, ...]:
+    """(xs, ys, heading, curvature, cos heading, sin heading) of a Track as contiguous float64 arrays
+    (cached on the Track)."""
     got = track.__dict__.get("_kernel_arrays")
     if got is None:
-        got = (np.ascontiguousarray(track.xy[:, 0]), np.ascontiguousarray(track.xy[:, 1]),
-               np.ascontiguousarray(track.heading, dtype=np.float64),
-               np.ascontiguousarray(track.curvature, dtype=np.float64))
+        hd = np.ascontiguousarray(track.heading, dtype=np.float64)
+        got = (np.ascontiguousarray(track.xy[:, 0]), np.ascontiguousarray(track.xy[:, 1]), hd,
+               np.ascontiguousarray(track.curvature, dtype=np.float64), np.cos(hd), np.sin(hd))
         track.__dict__["_kernel_arrays"] = got
     return got
