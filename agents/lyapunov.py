@@ -173,10 +173,11 @@ class ThesisPolicy(_PolarPolicy):
 
     name: ClassVar[str] = "thesis"
     gains_cls: ClassVar[type] = ThesisGains
+    # wide enough that tuned optima do not sit on the box (tuning report: lambda_a ~ 14-18, k_ratio -> 0)
     TUNABLE = {
-        "lambda_v": (0.005, 0.5, "log"),
-        "lambda_a": (0.02, 3.0, "log"),
-        "k_ratio": (1e-3, 1.0, "log"),
+        "lambda_v": (1e-4, 0.5, "log"),
+        "lambda_a": (0.02, 30.0, "log"),
+        "k_ratio": (1e-5, 1.0, "log"),
     }
     _law = staticmethod(thesis_omega)
 

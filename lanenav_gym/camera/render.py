@@ -503,9 +503,28 @@ def _clip_poly(poly: NDArray, planes: NDArray) -> NDArray | None:
     return poly
 
 
-def _project_polys(polys: list[NDArray], pose: NDArray, cam: Camera, near: float) -> list[NDArray]:
-    """World polygons -> fixed-point image polygons clipped to the view (dropped when outside)."""
+def _project_polys(polys: list[NDArray] | NDArray, pose: NDArray, cam: Camera, near: float) -> list[NDArray]:
+    """World polygons -> fixed-point image polygons clipped to the view (dropped when outside).
+
+    An (P, V, 2) array of equal-size polygons is tested in one vectorised pass; only polygons that leave
+    the drawing frustum are clipped one by one."""
     planes = _clip_planes(cam, near)
+    if isinstance(polys, np.ndarray) and polys.ndim == 3:
+        if len(polys) == 0:
+            return []
+        P, V, _ = polys.shape
+        pv = _to_vehicle(polys.reshape(-1, 2), pose)
+        ok = np.ones(len(pv), bool)
+        for pl_ in planes:
+            ok &= pv[:, 0] * pl_[0] + pv[:, 1] * pl_[1] + pl_[2] >= 0
+        ok = ok.reshape(P, V).all(axis=1)
+        pv = pv.reshape(P, V, 2)
+        pieces = [pv[i] for i in np.flatnonzero(ok)]
+        for i in np.flatnonzero(~ok):
+            q = _clip_poly(pv[i], planes)
+            if q is not None:
+                pieces.append(q)
+        return _finish(pieces, cam)
     pieces = []
     for p in polys:
         q = _clip_poly(_to_vehicle(p, pose), planes)
@@ -535,10 +554,12 @@ def _project_runs(scene: TrackScene, runs: tuple[NDArray, NDArray, NDArray], pos
     ends = np.cumsum(counts)
     starts = ends - counts
     # runs entirely inside the drawing frustum need no clipping (vectorised test over all runs)
-    inside = np.ones(len(idx), bool)
-    for pl_ in planes:
-        inside &= (lv[:, 0] * pl_[0] + lv[:, 1] * pl_[1] + pl_[2] >= 0)
-        inside &= (rv[:, 0] * pl_[0] + rv[:, 1] * pl_[1] + pl_[2] >= 0)
+    inside_nf = np.ones(len(idx), bool)  # inside the side / bottom planes
+    for pl_ in planes[1:]:
+        inside_nf &= (lv[:, 0] * pl_[0] + lv[:, 1] * pl_[1] + pl_[2] >= 0)
+        inside_nf &= (rv[:, 0] * pl_[0] + rv[:, 1] * pl_[1] + pl_[2] >= 0)
+    bothok = (dl >= near) & (dr >= near)
+    inside = inside_nf & bothok
     run_inside = np.minimum.reduceat(inside.astype(np.int8), starts) > 0
     pieces, out_rib = [], []
     for k in range(rib.size):
@@ -547,6 +568,30 @@ def _project_runs(scene: TrackScene, runs: tuple[NDArray, NDArray, NDArray], pos
             pieces.append(np.concatenate((lv[s0:s1], rv[s0:s1][::-1])))
             out_rib.append(int(rib[k]))
             continue
+        okk = bothok[s0:s1]
+        nz = np.flatnonzero(okk)
+        if nz.size:
+            i, j = int(nz[0]), int(nz[-1])
+            # fast path: one contiguous stretch in front, only its first (last) segment crosses the near
+            # plane, nothing outside the side planes -> cut the two edges exactly at the plane
+            if (j - i + 1 == nz.size and inside_nf[s0 + i:s0 + j + 1].all()
+                    and (i == 0 or not anyok[s0 + i - 1]) and (j == s1 - s0 - 1 or not anyok[s0 + j + 1])):
+                lp, rp = lv[s0 + i:s0 + j + 1], rv[s0 + i:s0 + j + 1]
+                if i > 0:
+                    a = s0 + i
+                    tl = (near - dl[a - 1]) / (dl[a] - dl[a - 1])
+                    tr_ = (near - dr[a - 1]) / (dr[a] - dr[a - 1])
+                    lp = np.concatenate((lv[a - 1:a] + tl * (lv[a:a + 1] - lv[a - 1:a]), lp))
+                    rp = np.concatenate((rv[a - 1:a] + tr_ * (rv[a:a + 1] - rv[a - 1:a]), rp))
+                if j < s1 - s0 - 1:
+                    b = s0 + j
+                    tl = (near - dl[b]) / (dl[b + 1] - dl[b])
+                    tr_ = (near - dr[b]) / (dr[b + 1] - dr[b])
+                    lp = np.concatenate((lp, lv[b:b + 1] + tl * (lv[b + 1:b + 2] - lv[b:b + 1])))
+                    rp = np.concatenate((rp, rv[b:b + 1] + tr_ * (rv[b + 1:b + 2] - rv[b:b + 1])))
+                pieces.append(np.concatenate((lp, rp[::-1])))
+                out_rib.append(int(rib[k]))
+                continue
         nz = np.flatnonzero(anyok[s0:s1])
         if nz.size == 0:
             continue
@@ -757,7 +802,7 @@ class Renderer:
         if fx.p_shadows > 0 and rng.random() < fx.p_shadows:
             light = np.full((h, w), 255, np.uint8)
             strength = rng.uniform(*fx.shadow_strength)
-            plist = _project_polys(list(self.scene.visible_shadows(pose, cfg.view_range)), pose, cam,
+            plist = _project_polys(self.scene.visible_shadows(pose, cfg.view_range), pose, cam,
                                    cfg.near_plane)
             if plist:
                 # one call (even-odd fill: rare overlaps of two shadows stay lit)

@@ -157,6 +157,21 @@ def row_selection(camera: Camera, min_step: float) -> NDArray[np.bool_]:
     return sel
 
 
+def first_ground_row(camera: Camera) -> int:
+    """First image row (top down) with any pixel seeing the ground (rows above see only sky)."""
+    key = ("g0", camera.K.tobytes(), camera.R.tobytes(), camera.t.tobytes(), camera.height, camera.width)
+    r = _ROW_CACHE.get(key)
+    if r is None:
+        hz = camera.horizon_line()  # l . (u, v, 1) = 0; ground where the ray points down
+        if abs(hz[1]) < 1e-12:
+            r = 0
+        else:
+            v_edges = [-(hz[0] * u + hz[2]) / hz[1] for u in (0.0, camera.width - 1.0)]
+            r = int(np.clip(math.floor(min(v_edges)), 0, camera.height - 1))
+        _ROW_CACHE[key] = r
+    return r
+
+
 # ------------------------------------------------------------------------------------ 3. back-project
 def backproject_runs(rows: NDArray, u0: NDArray, u1: NDArray, camera: Camera
                      ) -> tuple[NDArray, NDArray, NDArray]:
@@ -197,10 +212,11 @@ def link_chains(pts: NDArray, rows: NDArray, cfg: PipelineConfig) -> list[NDArra
         return []
     order = np.lexsort((pts[:, 1], -rows))
     P = pts[order]
-    R = rows[order]
+    R = rows[order].tolist()
+    PL = [tuple(p) for p in P.tolist()]
+    tol0, tol_slope, gap_max = cfg.link_tol, cfg.link_tol_slope, cfg.link_gap
     chains: list[list[tuple[float, float]]] = []
     slope: list[float] = []
-    last_row: list[int] = []
     i, n = 0, len(P)
     while i < n:
         j = i
@@ -208,23 +224,25 @@ def link_chains(pts: NDArray, rows: NDArray, cfg: PipelineConfig) -> list[NDArra
             j += 1
         taken: dict[int, tuple[float, int]] = {}
         assign: list[int] = []
+        tails = [ch[-1] for ch in chains]
         for k in range(i, j):
-            x, y = float(P[k, 0]), float(P[k, 1])
+            x, y = PL[k]
             best, best_c = math.inf, -1
-            for c, ch in enumerate(chains):
-                lx, ly = ch[-1]
+            base_tol = tol0 + 0.02 * x
+            for c, (lx, ly) in enumerate(tails):
                 gap = x - lx
-                if gap < -0.3 or gap > cfg.link_gap:
+                if gap < -0.3 or gap > gap_max:
                     continue
-                err = abs(y - (ly + slope[c] * max(gap, 0.0)))
-                tol = cfg.link_tol + cfg.link_tol_slope * max(gap, 0.0) + 0.02 * x
-                if err < tol and err < best:
+                if gap < 0.0:
+                    gap = 0.0
+                err = abs(y - ly - slope[c] * gap)
+                if err < base_tol + tol_slope * gap and err < best:
                     best, best_c = err, c
             assign.append(best_c)
             if best_c >= 0 and (best_c not in taken or best < taken[best_c][0]):
                 taken[best_c] = (best, k)
         for k, c in zip(range(i, j), assign):
-            x, y = float(P[k, 0]), float(P[k, 1])
+            x, y = PL[k]
             if c >= 0 and taken.get(c, (0, -1))[1] == k:
                 ch = chains[c]
                 ch.append((x, y))
@@ -235,11 +253,9 @@ def link_chains(pts: NDArray, rows: NDArray, cfg: PipelineConfig) -> list[NDArra
                 dx = x - ch[m][0]
                 if dx > 0.3:
                     slope[c] = (y - ch[m][1]) / dx
-                last_row[c] = int(R[k])
             elif c < 0:
                 chains.append([(x, y)])
                 slope.append(0.0)
-                last_row.append(int(R[k]))
         i = j
     out = []
     for ch in chains:
@@ -350,12 +366,12 @@ def fit_polynomial(pts: NDArray, degree: int) -> LineFit:
     x, y = pts[:, 0], pts[:, 1]
     deg = int(max(0, min(degree, len(x) - 1)))
     A = np.vander(x, deg + 1, increasing=True)
-    Q, R, piv = qr(A, mode="economic", pivoting=True)
+    Q, R, piv = qr(A, mode="economic", pivoting=True, check_finite=False)
     diag = np.abs(np.diag(R))
     rank = int(np.sum(diag > diag[0] * 1e-10)) if diag.size and diag[0] > 0 else 0
     z = np.zeros(deg + 1)
     if rank:
-        z[:rank] = solve_triangular(R[:rank, :rank], (Q.T @ y)[:rank])
+        z[:rank] = solve_triangular(R[:rank, :rank], (Q.T @ y)[:rank], check_finite=False)
     coef = np.zeros(max(4, deg + 1))
     coef[piv] = z
     res = y - np.polynomial.polynomial.polyval(x, coef)
@@ -425,7 +441,9 @@ def run_pipeline(mask: NDArray, camera: Camera, cfg: PipelineConfig | None = Non
     if not keep_comp.any():
         t, _ = centre_targets(None, None, cfg)
         return LaneEstimate(t, None, None)
-    rows, u0, u1, comp = row_runs(labels)
+    r0 = first_ground_row(camera)
+    rows, u0, u1, comp = row_runs(labels[r0:])
+    rows = rows + r0
     use = keep_comp[comp]
     if cfg.row_step > 0:
         use &= row_selection(camera, cfg.row_step)[rows]

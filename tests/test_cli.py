@@ -1,0 +1,56 @@
+"""The lanenav CLI: evaluate writes the documented JSON; bad arguments exit 2 with one clear line."""
+
+import json
+
+import pytest
+
+from lanenav_gym.cli import main
+from lanenav_gym.metrics import METRIC_KEYS
+
+
+def test_evaluate_writes_json_trace_and_figures(tmp_path):
+    out = tmp_path / "x"
+    js = tmp_path / "out.json"
+    rc = main(["evaluate", "--track", "ai-formula", "--mode", "preset", "--controller", "thesis",
+               "--speed", "2.0", "--json", str(js), "--out", str(out)])
+    assert rc == 0
+    data = json.loads(js.read_text())
+    assert set(METRIC_KEYS) <= set(data["metrics"])
+    assert set(data["metrics"]["lines_seen_fraction"]) == {"2", "1", "0"}
+    assert data["metrics"]["lap_completed"] is True
+    assert data["config"]["target_speed"] == 2.0 and data["config"]["controller"] == "thesis"
+    for f in ("trace.csv", "trajectory.png", "timeseries.png", "metrics.json"):
+        assert (out / f).stat().st_size > 0
+    header = (out / "trace.csv").read_text().splitlines()[0].split(",")
+    assert {"t", "x", "y", "phi", "v", "omega"} <= set(header)
+
+
+@pytest.mark.parametrize("argv,needle", [
+    (["evaluate", "--track", "atlantis"], "atlantis"),
+    (["evaluate", "--controller", "telepathy"], "telepathy"),
+    (["evaluate", "--track", "/nonexistent/track.csv"], "track.csv"),
+    (["evaluate", "--laps", "0"], "laps"),
+    (["evaluate", "--set", "start_offset_m=-1"], "start_offset_m"),
+    (["evaluate", "--schedule", "/nonexistent/schedule.json"], "schedule"),
+])
+def test_bad_arguments_exit_2(argv, needle, capsys):
+    assert main(argv) == 2
+    err = capsys.readouterr().err
+    assert err.startswith("lanenav: error:") and needle in err
+    assert "Traceback" not in err
+
+
+def test_negative_speed_is_rejected_by_argparse(capsys):
+    with pytest.raises(SystemExit) as exc:
+        main(["evaluate", "--speed", "-1"])
+    assert exc.value.code == 2
+    assert "-1" in capsys.readouterr().err
+
+
+def test_reproduce_small(tmp_path):
+    rc = main(["reproduce", "--mode", "preset", "--controllers", "thesis", "huang2009", "--speeds", "2.0",
+               "--out", str(tmp_path)])
+    assert rc == 0
+    table = (tmp_path / "table.md").read_text()
+    assert "| 2.0 | thesis | yes |" in table and "(136.60)" in table
+    assert (tmp_path / "trajectory_v2.0.png").exists() and (tmp_path / "results.csv").exists()
