@@ -113,7 +113,7 @@ class LapAccumulator:
         return out
 
 
-@njit(cache=True, nogil=True)
+@njit(cache=True, nogil=True, error_model="numpy")
 def _update_kernel(sums, counts, v_t, active, v, omega, e_y, e_psi, phi, in_lane, v_lim, w_lim, a_lim, lines,
                    progress, t, off_road, goal):  # pragma: no cover - compiled
     for i in range(sums.shape[0]):

@@ -330,7 +330,7 @@ _NB = 4
  _P_WPROG, _P_WLAT, _P_WHEAD, _P_WSMOOTH, _P_WDEP, _P_HALFLANE, _P_VMIN, _P_VMAXCMD, _P_WINDOW) = range(21)
 
 
-@njit(cache=True, nogil=True)
+@njit(cache=True, nogil=True, error_model="numpy")
 def _step_kernel(rows, st, a, low, high, tol, queue, qpos, noise, has_noise, p, xs, ys, hd, kp, ch, sh, ds, length,
                  road_l, road_r, dist, la_stride, la_steps, fused, targets, cmd, lim, hit_counts, obs, f,
                  b):  # pragma: no cover - compiled
@@ -340,7 +340,7 @@ def _step_kernel(rows, st, a, low, high, tol, queue, qpos, noise, has_noise, p, 
                   road_l, road_r, dist, la_stride, la_steps, fused, targets, cmd, lim, hit_counts, obs, f, b)
 
 
-@njit(cache=True, nogil=True, parallel=True)
+@njit(cache=True, nogil=True, parallel=True, error_model="numpy")
 def _step_kernel_parallel(rows, st, a, low, high, tol, queue, qpos, noise, has_noise, p, xs, ys, hd, kp, ch, sh, ds,
                           length, road_l, road_r, dist, la_stride, la_steps, fused, targets, cmd, lim,
                           hit_counts, obs, f, b):  # pragma: no cover - compiled
@@ -350,7 +350,7 @@ def _step_kernel_parallel(rows, st, a, low, high, tol, queue, qpos, noise, has_n
                   road_l, road_r, dist, la_stride, la_steps, fused, targets, cmd, lim, hit_counts, obs, f, b)
 
 
-@njit(cache=True, nogil=True)
+@njit(cache=True, nogil=True, error_model="numpy")
 def _step_row(i, st, a, low, high, tol, queue, qpos, noise, has_noise, p, xs, ys, hd, kp, ch, sh, ds, length,
               road_l, road_r, dist, la_stride, la_steps, fused, targets, cmd, lim, hit_counts, obs, f,
               b):  # pragma: no cover - compiled
@@ -397,7 +397,7 @@ def _step_row(i, st, a, low, high, tol, queue, qpos, noise, has_noise, p, xs, ys
             _post_row(i, st, p, length, ds, road_l, road_r, targets, cmd, True, True, obs, f, b)
 
 
-@njit(cache=True, nogil=True)
+@njit(cache=True, nogil=True, error_model="numpy")
 def _post_kernel(rows, st, p, length, ds, road_l, road_r, targets, cmd, left_seen, right_seen, obs, f,
                  b):  # pragma: no cover - compiled
     """Rewards, termination and observations after a separate perception stage."""
@@ -406,7 +406,7 @@ def _post_kernel(rows, st, p, length, ds, road_l, road_r, targets, cmd, left_see
         _post_row(i, st, p, length, ds, road_l, road_r, targets, cmd, left_seen[i], right_seen[i], obs, f, b)
 
 
-@njit(cache=True, nogil=True)
+@njit(cache=True, nogil=True, error_model="numpy")
 def _post_row(i, st, p, length, ds, road_l, road_r, targets, cmd, left, right, obs, f,
               b):  # pragma: no cover - compiled
     """Reward terms (formulas in lanenav_gym.envs.lanenav), termination, diagnostics, observation row."""
@@ -442,7 +442,7 @@ def _post_row(i, st, p, length, ds, road_l, road_r, targets, cmd, left, right, o
     _obs_row(i, st, p, targets, left, right, obs)
 
 
-@njit(cache=True, nogil=True)
+@njit(cache=True, nogil=True, error_model="numpy")
 def _obs_row(i, st, p, targets, left, right, obs):  # pragma: no cover - compiled
     """Observation row i (layout in lanenav_gym.sim.obs)."""
     nk = targets.shape[1]
@@ -456,7 +456,7 @@ def _obs_row(i, st, p, targets, left, right, obs):  # pragma: no cover - compile
     obs[i, 2 * nk + 4] = 1.0 if right else 0.0
 
 
-@njit(cache=True, nogil=True)
+@njit(cache=True, nogil=True, error_model="numpy")
 def _obs_kernel(rows, st, p, targets, left_seen, right_seen, obs):  # pragma: no cover - compiled
     for r in range(rows.shape[0]):
         i = rows[r]
