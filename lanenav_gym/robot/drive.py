@@ -153,7 +153,7 @@ def drive_step(
 _NO_NOISE = np.zeros((1, 2))
 
 
-@njit(cache=True, nogil=True, error_model="numpy")
+@njit(cache=True, nogil=True, error_model="numpy", inline="always")
 def drive_row(x, y, phi, v_ref, w_ref, v_l, v_r, vc, wc, noise_l, noise_r, n_sub, h, acc_v, acc_w,
               half_tread, vmax, lag):  # pragma: no cover - compiled
     """One control period of one robot (the model of the module docstring).

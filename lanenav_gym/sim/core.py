@@ -21,14 +21,13 @@ behaves exactly like a batch of one seeded ``seed + i``). There is no autoreset 
 from __future__ import annotations
 
 import math
-import os
 from dataclasses import dataclass
 from typing import Any
 
 import numpy as np
 from numpy.typing import NDArray
 
-from numba import njit, prange
+from numba import njit
 
 from lanenav_gym.geometry import wrap_angle
 from lanenav_gym.perception.base import GroundTruthPerception, PerceptionResult, PerceptionStage
@@ -249,8 +248,7 @@ class BatchSim:
         fused = self._fused
         f, b = self._f, self._b
         xs, ys, hd, kp, ch, sh = self._geo
-        kernel = (_step_kernel_parallel if 0 < PARALLEL_MIN_ROWS <= len(rows) else _step_kernel)
-        kernel(rows, self.state, a, self.act_low, self.act_high, self._tol, self.queue, self.qpos, noise,
+        _step_kernel(rows, self.state, a, self.act_low, self.act_high, self._tol, self.queue, self.qpos, noise,
                      has_noise, self._params, xs, ys, hd, kp, ch, sh, self.track.ds, self.length, self._road[0],
                      self._road[1], self._dist, self._la[0], self._la[1], fused, self.targets, self._cmd,
                      self._lim, self.hit_counts, self.obs, f, b)
@@ -313,10 +311,6 @@ class BatchSim:
         return self.length / self.cfg.target_speed if self.cfg.target_speed > 0 else math.inf
 
 
-#: batches at least this large are stepped on all cores (numba prange); 0 = always serial (default:
-#: on a loaded 2-core machine the serial kernel is faster). Set with LANENAV_PARALLEL_MIN_ROWS.
-PARALLEL_MIN_ROWS = int(os.environ.get("LANENAV_PARALLEL_MIN_ROWS", "0"))
-
 # columns of the state matrix
 (_X, _Y, _PHI, _VREF, _WREF, _VL, _VR, _S, _PROG, _T, _EY, _EPSI, _PV, _PW) = range(14)
 _NS = 14
@@ -334,32 +328,13 @@ _NB = 4
 def _step_kernel(rows, st, a, low, high, tol, queue, qpos, noise, has_noise, p, xs, ys, hd, kp, ch, sh, ds, length,
                  road_l, road_r, dist, la_stride, la_steps, fused, targets, cmd, lim, hit_counts, obs, f,
                  b):  # pragma: no cover - compiled
-    """``_step_row`` for the given rows, serially."""
-    for r in range(rows.shape[0]):
-        _step_row(rows[r], st, a, low, high, tol, queue, qpos, noise, has_noise, p, xs, ys, hd, kp, ch, sh, ds, length,
-                  road_l, road_r, dist, la_stride, la_steps, fused, targets, cmd, lim, hit_counts, obs, f, b)
-
-
-@njit(cache=True, nogil=True, parallel=True, error_model="numpy")
-def _step_kernel_parallel(rows, st, a, low, high, tol, queue, qpos, noise, has_noise, p, xs, ys, hd, kp, ch, sh, ds,
-                          length, road_l, road_r, dist, la_stride, la_steps, fused, targets, cmd, lim,
-                          hit_counts, obs, f, b):  # pragma: no cover - compiled
-    """``_step_row`` for the given rows on all cores (rows are independent: same result as serial)."""
-    for r in prange(rows.shape[0]):
-        _step_row(rows[r], st, a, low, high, tol, queue, qpos, noise, has_noise, p, xs, ys, hd, kp, ch, sh, ds, length,
-                  road_l, road_r, dist, la_stride, la_steps, fused, targets, cmd, lim, hit_counts, obs, f, b)
-
-
-@njit(cache=True, nogil=True, error_model="numpy")
-def _step_row(i, st, a, low, high, tol, queue, qpos, noise, has_noise, p, xs, ys, hd, kp, ch, sh, ds, length,
-              road_l, road_r, dist, la_stride, la_steps, fused, targets, cmd, lim, hit_counts, obs, f,
-              b):  # pragma: no cover - compiled
-    """One control period of row i: clip, delay line, drive, project (and, when ``fused``, the
-    ground-truth look-ahead points, rewards and observation)."""
+    """One control period for the given rows: clip, delay line, drive, project (and, when ``fused``, the
+    ground-truth look-ahead points, rewards and observations). Rows are independent."""
     n_sub = int(p[_P_NSUB])
     lat1 = queue.shape[0]
     window = int(p[_P_WINDOW])
-    if True:
+    for r in range(rows.shape[0]):
+        i = rows[r]
         v, w = a[i, 0], a[i, 1]
         lim[i, 0] = v <= low[0] + tol[0] or v >= high[0] - tol[0]
         lim[i, 1] = abs(w) >= high[1] - tol[1]
@@ -406,7 +381,7 @@ def _post_kernel(rows, st, p, length, ds, road_l, road_r, targets, cmd, left_see
         _post_row(i, st, p, length, ds, road_l, road_r, targets, cmd, left_seen[i], right_seen[i], obs, f, b)
 
 
-@njit(cache=True, nogil=True, error_model="numpy")
+@njit(cache=True, nogil=True, error_model="numpy", inline="always")
 def _post_row(i, st, p, length, ds, road_l, road_r, targets, cmd, left, right, obs, f,
               b):  # pragma: no cover - compiled
     """Reward terms (formulas in lanenav_gym.envs.lanenav), termination, diagnostics, observation row."""
@@ -442,7 +417,7 @@ def _post_row(i, st, p, length, ds, road_l, road_r, targets, cmd, left, right, o
     _obs_row(i, st, p, targets, left, right, obs)
 
 
-@njit(cache=True, nogil=True, error_model="numpy")
+@njit(cache=True, nogil=True, error_model="numpy", inline="always")
 def _obs_row(i, st, p, targets, left, right, obs):  # pragma: no cover - compiled
     """Observation row i (layout in lanenav_gym.sim.obs)."""
     nk = targets.shape[1]

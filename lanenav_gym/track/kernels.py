@@ -20,7 +20,7 @@ from numba import njit
 LOOKAHEAD_STRIDE = 1
 
 
-@njit(cache=True, nogil=True, error_model="numpy")
+@njit(cache=True, nogil=True, error_model="numpy", inline="always")
 def point_at(xs, ys, hd, kp, ch, sh, ds, length, s):  # pragma: no cover - compiled
     """World (x, y, heading) of the reference at station s (osculating-circle model, s wrapped).
 
@@ -37,7 +37,7 @@ def point_at(xs, ys, hd, kp, ch, sh, ds, length, s):  # pragma: no cover - compi
     return xs[j] + c * du - sn * b, ys[j] + sn * du + c * b, hd[j] + k * du
 
 
-@njit(cache=True, nogil=True, error_model="numpy")
+@njit(cache=True, nogil=True, error_model="numpy", inline="always")
 def project_row(x, y, s_guess, xs, ys, hd, kp, ch, sh, ds, length, window):  # pragma: no cover - compiled
     """Frenet coordinates of world point (x, y) near station ``s_guess``.
 
@@ -75,7 +75,7 @@ def project_row(x, y, s_guess, xs, ys, hd, kp, ch, sh, ds, length, window):  # p
     return (jb * ds + u) % length, b - ku * (a - 0.5 * u), hd[jb] + ku
 
 
-@njit(cache=True, nogil=True, error_model="numpy")
+@njit(cache=True, nogil=True, error_model="numpy", inline="always")
 def lookahead_row(px, py, phi, s, dist, xs, ys, hd, kp, ch, sh, ds, length, stride, n_steps, out):  # pragma: no cover
     """Robot-frame points (``out`` (K, 2)) where the reference crosses x_robot = dist[k].
 
