@@ -76,12 +76,23 @@ def _clean(x: Any) -> Any:
     return x
 
 
+def _perception(args: argparse.Namespace) -> int:
+    from lanenav_gym.perception.cli import run
+
+    return run(args)
+
+
 def main(argv: Sequence[str] | None = None) -> int:
     """Entry point of the ``lanenav`` console script."""
     from lanenav_gym.errors import LanenavError
 
+    argv = list(sys.argv[1:] if argv is None else argv)
     parser = build_parser()
-    args = parser.parse_args(argv)
+    if argv[:1] == ["perception"] and len(argv) > 1 and argv[1] in ("train", "eval"):
+        # the perception commands own their full option parsers: pass the rest through
+        args = argparse.Namespace(func=_perception, which=argv[1], args=argv[2:])
+    else:
+        args = parser.parse_args(argv)
     try:
         rc = args.func(args)
     except (UsageError, LanenavError, FileNotFoundError, IsADirectoryError, PermissionError) as exc:

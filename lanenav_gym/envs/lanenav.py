@@ -85,6 +85,12 @@ def observation_spaces(cfg: SimConfig, image_shape: tuple[int, int, int] | None)
     return img if cfg.obs == "image" else spaces.Dict({"vector": vec, "image": img})
 
 
+def image_shape(sim: BatchSim) -> tuple[int, int, int] | None:
+    """(H, W, 3) of the camera images of a vision-mode sim, else None."""
+    cam = getattr(sim.perception, "camera", None)
+    return None if cam is None else (int(cam.height), int(cam.width), 3)
+
+
 def action_space(cfg: SimConfig) -> spaces.Box:
     """The single-robot action space (v [m/s], omega [rad/s])."""
     return spaces.Box(np.array([cfg.v_min, -cfg.omega_max], dtype=np.float32),
@@ -124,8 +130,7 @@ class LaneNavEnv(gym.Env):
         self.sim = BatchSim(self.cfg, 1)
         self.render_mode = render_mode
         self.metadata = dict(self.metadata, render_fps=int(round(1.0 / self.cfg.dt)))
-        image_shape = getattr(self.sim.perception, "image_shape", None)
-        self.observation_space = observation_spaces(self.cfg, image_shape)
+        self.observation_space = observation_spaces(self.cfg, image_shape(self.sim))
         self.action_space = action_space(self.cfg)
         self._renderer = None
         self._trace: list[np.ndarray] = []
@@ -181,8 +186,7 @@ class LaneNavVectorEnv(gym.vector.VectorEnv):
         self.num_envs = int(num_envs)
         self.sim = BatchSim(self.cfg, self.num_envs)
         self.render_mode = render_mode
-        image_shape = getattr(self.sim.perception, "image_shape", None)
-        self.single_observation_space = observation_spaces(self.cfg, image_shape)
+        self.single_observation_space = observation_spaces(self.cfg, image_shape(self.sim))
         self.single_action_space = action_space(self.cfg)
         self.observation_space = batch_space(self.single_observation_space, self.num_envs)
         self.action_space = batch_space(self.single_action_space, self.num_envs)

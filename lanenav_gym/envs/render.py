@@ -69,13 +69,16 @@ def render_frame(renderer: TopDownRenderer, sim, i: int, trace: NDArray | None) 
     tg = sim.targets[i]
     world = np.stack([pose[0] + c * tg[:, 0] - s * tg[:, 1], pose[1] + s * tg[:, 0] + c * tg[:, 1]], axis=1)
     top = renderer.frame(pose, trace, world)
-    cam = getattr(sim.perception, "render_overlay", None)
-    if cam is not None and sim.images is not None:
-        view = cam(sim, i)
-        if view is not None:
-            import cv2
+    if sim.images is None:
+        return top
+    import cv2
 
-            h = top.shape[0]
-            view = cv2.resize(view, (int(view.shape[1] * h / view.shape[0]), h))
-            return np.concatenate([view, top], axis=1)
-    return top
+    from lanenav_gym.perception.vision import draw_overlay
+
+    view = sim.images[i]
+    ex = sim.last.extras if sim.last is not None else None
+    if ex and len(ex.get("masks", ())) == sim.num:
+        view = draw_overlay(view, ex["masks"][i], ex["lanes"][i], ex["camera"])
+    h = top.shape[0]
+    view = cv2.resize(view, (int(round(view.shape[1] * h / view.shape[0])), h), interpolation=cv2.INTER_LINEAR)
+    return np.concatenate([view, top], axis=1)

@@ -38,8 +38,9 @@ class NetSegmenter:
         if threads is not None:
             torch.set_num_threads(int(threads))
         self.model, self.meta = net.load(weights if weights is not None else net.default_weights())
-        cam = camera if camera is not None else Camera()
         cfg = self.model.config
+        self.infer = net.fuse_for_inference(self.model)
+        cam = camera if camera is not None else Camera()
         self.box = Letterbox.fit(cam.width, cam.height, cfg.input_width, cfg.input_height,
                                  crop_top=int(round(cfg.crop_top_frac * cam.height)))
         self.threshold = float(threshold)
@@ -52,7 +53,7 @@ class NetSegmenter:
 
         x = normalise(np.stack([letterbox(im, self.box) for im in images]))
         with torch.inference_mode():
-            p = torch.softmax(self.model(torch.from_numpy(x)), 1)[:, 1].numpy()
+            p = torch.softmax(self.infer(torch.from_numpy(x)), 1)[:, 1].numpy()
         return np.stack([unletterbox(pi, self.box) for pi in p])
 
     def segment(self, images: NDArray[np.uint8]) -> NDArray[np.bool_]:
@@ -76,6 +77,7 @@ class VisionPerception:
         threads: torch threads to set for the net (default 1: multi-threaded torch is ~10x slower on a
             loaded 2-core machine; None leaves the process setting alone).
         keep_extras: put masks and lane fits into ``PerceptionResult.extras`` (for overlays).
+        keep_labels: also render the label maps (always for oracle) into ``extras["labels"]``.
         seed: scene seed of the renderer (world-fixed shadow layout and grain).
     """
 
@@ -83,7 +85,7 @@ class VisionPerception:
                  render_images: bool = True, camera: CameraConfig | None = None, effects: Any = "default",
                  render_config: Any = None, pipeline: PipelineConfig | None = None,
                  weights: str | Path | None = None, threads: int | None = 1, keep_extras: bool = True,
-                 seed: int = 0) -> None:
+                 keep_labels: bool = False, seed: int = 0) -> None:
         from lanenav_gym.camera.render import Effects, RenderConfig
 
         if perception not in PERCEPTIONS:
@@ -101,6 +103,7 @@ class VisionPerception:
         self.distances = self.pipeline.distances
         self.render_images = bool(render_images)
         self.keep_extras = bool(keep_extras)
+        self.keep_labels = bool(keep_labels)
         self.seed = int(seed)
         self._renderers: dict[int, Any] = {}
         self._pipe_cfg: dict[int, PipelineConfig] = {}
@@ -117,7 +120,8 @@ class VisionPerception:
         self._times = {"render": 0.0, "segment": 0.0, "pipeline": 0.0, "frames": 0}
 
     def stage_times(self, reset: bool = False) -> dict[str, float]:
-        """Mean wall time per frame [ms] of each stage (render, segment, pipeline) since the last reset."""
+        """Mean CPU time (this thread) per frame [ms] of each stage (render, segment, pipeline) since the last
+        reset; CPU rather than wall time so that other load on a shared machine does not count."""
         n = max(self._times["frames"], 1)
         out = {k: 1e3 * v / n for k, v in self._times.items() if k != "frames"}
         out["frames"] = self._times["frames"]
@@ -148,12 +152,13 @@ class VisionPerception:
         n = pose.shape[0]
         rd = self._renderer(track)
         cfg = self._pipe_cfg[id(track)]
-        t0 = time.perf_counter()
-        frames = [rd.render(pose[i], rngs[i] if rngs is not None else None) for i in range(n)]
+        t0 = time.thread_time()
+        need_label = self.perception == "oracle" or self.keep_labels
+        frames = [rd.render(pose[i], rngs[i] if rngs is not None else None, label=need_label) for i in range(n)]
         images = np.stack([f.image for f in frames])
-        t1 = time.perf_counter()
+        t1 = time.thread_time()
         masks = self.segment(images, [f.label for f in frames])
-        t2 = time.perf_counter()
+        t2 = time.thread_time()
         targets = np.empty((n, len(self.distances), 2))
         left = np.zeros(n, bool)
         right = np.zeros(n, bool)
@@ -163,14 +168,17 @@ class VisionPerception:
             targets[i] = est.targets
             left[i], right[i] = est.left_seen, est.right_seen
             ests.append(est)
-        t3 = time.perf_counter()
+        t3 = time.thread_time()
         tm = self._times
         tm["render"] += t1 - t0
         tm["segment"] += t2 - t1
         tm["pipeline"] += t3 - t2
         tm["frames"] += n
-        extras = {"masks": masks, "lanes": ests, "labels": np.stack([f.label for f in frames]),
-                  "camera": self.camera} if self.keep_extras else None
+        extras = None
+        if self.keep_extras:
+            extras = {"masks": masks, "lanes": ests, "camera": self.camera}
+            if need_label:
+                extras["labels"] = np.stack([f.label for f in frames])
         return PerceptionResult(targets=targets, left_seen=left, right_seen=right,
                                 image=images if self.render_images else None, extras=extras)
 

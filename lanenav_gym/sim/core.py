@@ -71,8 +71,7 @@ def make_perception(cfg: SimConfig) -> PerceptionStage:
         return GroundTruthPerception(cfg.lookahead_m)
     from lanenav_gym.perception.vision import VisionPerception  # lazy: torch/cv2
 
-    return VisionPerception(perception=cfg.perception, distances=cfg.lookahead_m,
-                            render_images=cfg.obs != "vector")
+    return VisionPerception(perception=cfg.perception, distances=cfg.lookahead_m, render_images=True)
 
 
 def resolve_track(cfg: SimConfig):

@@ -1,0 +1,29 @@
+"""``lanenav perception train|eval``: the lane network's training and the perception evaluation.
+
+The options are those of ``lanenav_gym.perception.train`` and ``lanenav_gym.perception.evaluate``
+(``lanenav perception train --help``).
+"""
+
+from __future__ import annotations
+
+import argparse
+
+
+def register(sub) -> None:
+    p = sub.add_parser("perception", help="train the lane network or evaluate the perception stages")
+    psub = p.add_subparsers(dest="perception_command", metavar="{train,eval}")
+    psub.required = True
+    for name, helptext in (("train", "train the YOLOP-style lane network on simulator frames"),
+                           ("eval", "pixel and lane-fit accuracy of net / classical / oracle on held-out scenes")):
+        q = psub.add_parser(name, help=helptext, add_help=False)
+        q.add_argument("args", nargs=argparse.REMAINDER)
+        q.set_defaults(func=run, which=name)
+
+
+def run(args: argparse.Namespace) -> int:
+    """Run ``lanenav perception train|eval`` with its own options (``args.args``)."""
+    if args.which == "train":
+        from lanenav_gym.perception.train import main
+    else:
+        from lanenav_gym.perception.evaluate import main
+    return int(main(args.args) or 0)
