@@ -37,3 +37,15 @@ def test_reward_terms_sum_to_reward():
     for _ in range(20):
         _, r, _, _, info = env.step(np.array([1.5, 0.1]))
         assert abs(sum(info["reward_terms"].values()) - r) < 1e-9
+
+
+def test_optional_speed_term_penalises_speeding():
+    from lanenav_gym.sim import RewardWeights
+
+    env = LaneNavEnv(target_speed=1.5, reward=RewardWeights(speed=2.0), initial_speed=1.5)
+    env.reset(seed=0)
+    _, _, _, _, info = env.step(np.array([1.5, 0.0]))
+    assert abs(info["reward_terms"]["speed"]) < 1e-3
+    for _ in range(100):
+        _, _, _, _, info = env.step(np.array([1.75, 0.0]))
+    assert info["reward_terms"]["speed"] < -0.04  # ((1.75 - 1.5) / 1.5)^2 * 2 = 0.056

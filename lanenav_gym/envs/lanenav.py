@@ -21,9 +21,10 @@ mode); ``obs="dict"``: ``{"vector": ..., "image": ...}``.
 
 ## Rewards
 Per step ``r = w_p ds/(v_t dt) - w_l (e_y/(W/2))^2 - w_h (e_psi/0.5)^2 - w_s |domega_cmd|/omega_max
-- w_d [off road]``: progress along the path normalised to 1 per step at the target speed, minus lateral
-(W = lane width) and heading penalties, a smoothness penalty on the yaw-rate command, and a one-off
-departure penalty. Progress is signed, so driving backwards or circling earns nothing and standing still
+- w_d [off road] - w_v ((v - v_t)/v_t)^2``: progress along the path normalised to 1 per step at the
+target speed, minus lateral (W = lane width) and heading penalties, a smoothness penalty on the yaw-rate
+command, a one-off departure penalty, and an optional speed-tracking penalty (w_v = 0 by default).
+Defaults w_p = 1, w_l = 0.5, w_h = 0.2, w_s = 0.05, w_d = 50. Progress is signed, so driving backwards or circling earns nothing and standing still
 earns only penalties. Terms are in ``info["reward_terms"]``; weights in ``RewardWeights``.
 
 ## Starting state

@@ -18,7 +18,7 @@ OBS_KINDS = ("vector", "image", "dict")
 
 @dataclass(frozen=True, kw_only=True)
 class RewardWeights:
-    """Per-step reward ``r = progress - lateral - heading - smoothness - departure`` (see envs docs).
+    """Per-step reward ``r = progress - lateral - heading - smoothness - departure - speed`` (envs docs).
 
     Attributes:
         progress: weight of the normalised progress ``ds / (v_t dt)`` (1 per step at target speed).
@@ -26,6 +26,8 @@ class RewardWeights:
         heading: weight of ``(e_psi / 0.5 rad)^2``.
         smoothness: weight of ``|omega_cmd - omega_cmd_prev| / omega_max``.
         departure: one-off penalty when the robot leaves the road (episode terminates).
+        speed: weight of ``((v - v_t) / v_t)^2`` (speed tracking; 0 by default: the progress term already
+            pays for driving, and the action bound v <= v_t + 0.25 caps speeding).
     """
 
     progress: float = 1.0
@@ -33,6 +35,7 @@ class RewardWeights:
     heading: float = 0.2
     smoothness: float = 0.05
     departure: float = 50.0
+    speed: float = 0.0
 
     def __post_init__(self) -> None:
         for f in dataclasses.fields(self):

@@ -135,6 +135,7 @@ class BatchSim:
             rb.max_wheel_speed_mps, lag, cfg.dt, cfg.target_speed, cfg.omega_max, cfg.laps * self.length,
             self.max_time, rw.progress, rw.lateral, rw.heading, rw.smoothness, rw.departure,
             0.5 * float(self.track.lane_width), cfg.v_min, cfg.v_max, max(1, int(round(2.0 / self.track.ds))),
+            rw.speed,
         ])
         from lanenav_gym.track.kernels import LOOKAHEAD_STRIDE, kernel_arrays, lookahead_steps
 
@@ -276,7 +277,8 @@ class BatchSim:
             v_limit=self._lim[:, 0], omega_limit=self._lim[:, 1], accel_limit=self._lim[:, 2],
             wheel_limit=b[:, _WHEEL], off_road=b[:, _TERM], in_lane=b[:, _IN_LANE], lines_seen=lines,
             t=self.t, reward_terms={"progress": f[:, _R_PROG], "lateral": f[:, _R_LAT], "heading": f[:, _R_HEAD],
-                                    "smoothness": f[:, _R_SMOOTH], "departure": f[:, _R_DEP]})
+                                    "smoothness": f[:, _R_SMOOTH], "departure": f[:, _R_DEP],
+                                    "speed": f[:, _R_SPEED]})
         return self.obs, f[:, _REWARD], terminated, truncated, info
 
     # ------------------------------------------------------------------ observe
@@ -314,13 +316,14 @@ class BatchSim:
 (_X, _Y, _PHI, _VREF, _WREF, _VL, _VR, _S, _PROG, _T, _EY, _EPSI, _PV, _PW) = range(14)
 _NS = 14
 # columns of the float / bool step outputs
-(_REWARD, _R_PROG, _R_LAT, _R_HEAD, _R_SMOOTH, _R_DEP, _RHO, _ALPHA, _BETA, _V, _OMEGA) = range(11)
-_NF = 11
+(_REWARD, _R_PROG, _R_LAT, _R_HEAD, _R_SMOOTH, _R_DEP, _RHO, _ALPHA, _BETA, _V, _OMEGA, _R_SPEED) = range(12)
+_NF = 12
 _TERM, _TRUNC, _IN_LANE, _WHEEL = range(4)
 _NB = 4
 # entries of the parameter vector
 (_P_NSUB, _P_H, _P_ACCV, _P_ACCW, _P_HALFTREAD, _P_VMAX, _P_LAG, _P_DT, _P_VT, _P_WMAX, _P_GOAL, _P_TMAX,
- _P_WPROG, _P_WLAT, _P_WHEAD, _P_WSMOOTH, _P_WDEP, _P_HALFLANE, _P_VMIN, _P_VMAXCMD, _P_WINDOW) = range(21)
+ _P_WPROG, _P_WLAT, _P_WHEAD, _P_WSMOOTH, _P_WDEP, _P_HALFLANE, _P_VMIN, _P_VMAXCMD, _P_WINDOW,
+ _P_WSPEED) = range(22)
 
 
 @njit(cache=True, nogil=True, error_model="numpy")
@@ -395,10 +398,12 @@ def _post_row(i, st, p, length, ds, road_l, road_r, targets, cmd, left, right, o
     r_head = p[_P_WHEAD] * (e_psi / 0.5) ** 2
     r_smooth = p[_P_WSMOOTH] * abs(cmd[i, 1] - st[i, _PW]) / p[_P_WMAX]
     r_dep = p[_P_WDEP] if off else 0.0
+    v_now = 0.5 * (st[i, _VL] + st[i, _VR])
+    r_speed = p[_P_WSPEED] * ((v_now - p[_P_VT]) / p[_P_VT]) ** 2
     st[i, _PV], st[i, _PW] = cmd[i, 0], cmd[i, 1]
-    f[i, _REWARD] = r_prog - r_lat - r_head - r_smooth - r_dep
-    f[i, _R_PROG], f[i, _R_LAT], f[i, _R_HEAD], f[i, _R_SMOOTH], f[i, _R_DEP] = (
-        r_prog, -r_lat, -r_head, -r_smooth, -r_dep)
+    f[i, _REWARD] = r_prog - r_lat - r_head - r_smooth - r_dep - r_speed
+    f[i, _R_PROG], f[i, _R_LAT], f[i, _R_HEAD], f[i, _R_SMOOTH], f[i, _R_DEP], f[i, _R_SPEED] = (
+        r_prog, -r_lat, -r_head, -r_smooth, -r_dep, -r_speed)
     ax, ay = targets[i, 0, 0], targets[i, 0, 1]
     bx, by = targets[i, 1, 0], targets[i, 1, 1]
     alpha = math.atan2(ay, ax)
