@@ -40,8 +40,8 @@ class NetConfig:
 
     widths: tuple[int, int, int, int] = (8, 16, 32, 64)
     csp_depth: int = 1
-    input_width: int = 224
-    input_height: int = 80
+    input_width: int = 256
+    input_height: int = 96
     crop_top_frac: float = 0.44
 
     def __post_init__(self) -> None:

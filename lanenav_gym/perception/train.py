@@ -57,10 +57,10 @@ def lane_loss(logits, target, valid, iou_weight: float = 1.0):
     return ce + iou_weight * (1.0 - iou), float(iou.detach())
 
 
-def train(out: str | Path = "lanenav_gym/models/lane_net.pt", seed: int = 0, minutes: float = 15.0,
+def train(out: str | Path = "lanenav_gym/models/lane_net.pt", seed: int = 0, minutes: float = 18.0,
           threads: int = 1, batch: int = 16, lr: float = 4e-3, steps: int | None = None,
           tracks: Sequence[str] | None = None, widths: Sequence[int] = (8, 16, 32, 64),
-          input_size: Sequence[int] = (224, 80), crop_top_frac: float = 0.44, val_frames: int = 96,
+          input_size: Sequence[int] = (256, 96), crop_top_frac: float = 0.44, val_frames: int = 96,
           progress: bool = True,
           log: str | Path | None = None) -> dict:
     """Train from scratch and save the weights; returns a summary dict (also stored in the file's meta).
@@ -192,10 +192,10 @@ def build_parser() -> argparse.ArgumentParser:
     p = argparse.ArgumentParser(prog="lanenav perception train", description=__doc__.splitlines()[0])
     p.add_argument("--out", default="lanenav_gym/models/lane_net.pt", help="output weights (.pt)")
     p.add_argument("--seed", type=int, default=0)
-    p.add_argument("--minutes", type=float, default=15.0, help="wall-clock training budget")
+    p.add_argument("--minutes", type=float, default=18.0, help="wall-clock training budget")
     p.add_argument("--steps", type=int, default=None, help="fixed number of steps instead of --minutes")
     p.add_argument("--threads", type=int, default=1, help="torch CPU threads (1: fastest on a loaded machine)")
-    p.add_argument("--input", default="224x80", help="network input WxH (multiples of 16)")
+    p.add_argument("--input", default="256x96", help="network input WxH (multiples of 16)")
     p.add_argument("--batch", type=int, default=16)
     p.add_argument("--lr", type=float, default=4e-3)
     p.add_argument("--val-frames", type=int, default=96)
