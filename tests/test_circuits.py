@@ -1,0 +1,17 @@
+"""Every built-in circuit: a lap at 2.0 m/s with the default controller, without leaving the road."""
+
+import pytest
+
+import agents
+from lanenav_gym import tracks
+from lanenav_gym.sim import SimConfig
+from lanenav_gym.sim.rollout import run_episodes
+
+
+@pytest.mark.slow
+@pytest.mark.parametrize("name", tracks.names())
+def test_lap_at_2mps_without_leaving_the_road(name):
+    roll = run_episodes(agents.make("thesis"), SimConfig(track=name, target_speed=2.0), num=1, seed=0)
+    m = roll.metrics[0]
+    assert m["lap_completed"] and not m["off_road"], m
+    assert m["lane_departures"] == 0, m
