@@ -261,3 +261,15 @@ def test_evaluate_reports_metrics_per_condition(tmp_path) -> None:
     tr = stadium_track()
     y = gt_line_y(tr, _pose(tr, 10.0, 0.5), 10.0, 1.75, (2.0, 3.0))
     np.testing.assert_allclose(y, 1.25, atol=1e-6)
+
+
+def test_centre_prefers_the_line_that_covers_the_target() -> None:
+    near = np.linspace(0.8, 12.0, 40)
+    far = np.linspace(5.0, 11.0, 20)
+    left = pl.fit_polynomial(np.column_stack((near, np.full_like(near, 1.75))), 1)
+    # a far dash whose fit would extrapolate badly back to 2 m
+    right = pl.fit_polynomial(np.column_stack((far, -1.75 + 0.05 * (far - 5.0) ** 2)), 2)
+    _, yc = pl.centre_targets(left, right, CFG)
+    np.testing.assert_allclose(yc, 0.0, atol=1e-9)  # synthesised from the left line at 2.0-3.0 m
+    avg = 0.5 * (left(np.array(CFG.distances)) + right(np.array(CFG.distances)))
+    assert np.abs(avg).max() > 0.2  # the plain average would have been off

@@ -21,7 +21,20 @@ def register(sub) -> None:
     p.add_argument("--speeds", nargs="+", type=positive_float, default=list(SPEEDS))
     p.add_argument("--seed", type=int, default=0)
     p.add_argument("--out", default="runs/reproduce")
+    p.add_argument("--workers", type=int, default=2, help="laps run in parallel processes (default 2)")
     p.set_defaults(func=run)
+
+
+def _lap(job: tuple) -> tuple:
+    """One reproduction lap (runs in a worker process): (speed, controller, metrics, trace)."""
+    from lanenav_gym.commands.common import load_track
+    from lanenav_gym.commands.evaluate import evaluate
+    from lanenav_gym.sim import SimConfig
+
+    v, c, track, mode, perception, seed = job
+    cfg = SimConfig(track=load_track(track), mode=mode, perception=perception, target_speed=v)
+    roll = evaluate(c, cfg, seed=seed)
+    return v, c, roll.metrics[0], roll.traces[0]
 
 
 def fmt(v, nd=3) -> str:
@@ -56,14 +69,29 @@ def markdown_table(results: list[dict], mode: str) -> str:
     return "\n".join(lines) + "\n"
 
 
+def zone_table(track, traces: dict) -> str:
+    """Markdown: where on the course limit hits, lost lines and lane departures happen."""
+    from lanenav_gym.metrics.zones import events_by_zone
+
+    lines = ["Where events happen (zones from the course markings; lanenav_gym.metrics.zones):", "",
+             "| v_t | controller | zone | steps | v / omega / accel hits | frames < 2 lines | lane dep. | "
+             "MAE lat m |", "|---|---|---|---|---|---|---|---|"]
+    for v, by_c in traces.items():
+        for c, tr in by_c.items():
+            for zone, e in events_by_zone(track, tr).items():
+                lines.append(f"| {v} | {c} | {zone} | {e['steps']} | {e['v_limit_hits']} / "
+                             f"{e['omega_limit_hits']} / {e['accel_limit_hits']} | {e['frames_lt2_lines']} | "
+                             f"{e['lane_departures']} | {e['mae_lateral_m']:.3f} |")
+    return "\n".join(lines) + "\n"
+
+
 def run(args: argparse.Namespace) -> int:
     from tqdm import tqdm
 
     from lanenav_gym.cli import write_json
+    from lanenav_gym.cli import UsageError
     from lanenav_gym.commands.common import load_track, metrics_table, write_trace_csv
-    from lanenav_gym.commands.evaluate import evaluate
     from lanenav_gym.plots import bar_figure, timeseries_figure, trajectory_figure
-    from lanenav_gym.sim import SimConfig
 
     out = Path(args.out)
     out.mkdir(parents=True, exist_ok=True)
@@ -71,13 +99,25 @@ def run(args: argparse.Namespace) -> int:
     results = []
     jobs = [(v, c) for v in args.speeds for c in args.controllers]
     traces: dict[float, dict[str, dict]] = {}
-    for v, c in tqdm(jobs, desc=f"reproduce {args.mode}", unit="lap"):
-        cfg = SimConfig(track=track, mode=args.mode, perception=args.perception, target_speed=v)
-        roll = evaluate(c, cfg, seed=args.seed)
-        m = roll.metrics[0]
+    if args.workers < 1:
+        raise UsageError(f"--workers must be >= 1, got {args.workers}")
+    payload = [(v, c, args.track, args.mode, args.perception, args.seed) for v, c in jobs]
+    if args.workers == 1 or len(jobs) == 1:
+        done = map(_lap, payload)
+    else:
+        import multiprocessing as mp
+        from concurrent.futures import ProcessPoolExecutor
+
+        pool = ProcessPoolExecutor(max_workers=args.workers, mp_context=mp.get_context("spawn"))
+        done = pool.map(_lap, payload)
+    by_job = {}
+    for v, c, m, tr in tqdm(done, total=len(jobs), desc=f"reproduce {args.mode}", unit="lap"):
+        by_job[(v, c)] = (m, tr)
+        write_trace_csv(out / "traces" / f"{c}_v{v}.csv", tr)
+    for v, c in jobs:  # keep the table in job order
+        m, tr = by_job[(v, c)]
         results.append({"speed": v, "controller": c, "metrics": m})
-        traces.setdefault(v, {})[c] = roll.traces[0]
-        write_trace_csv(out / "traces" / f"{c}_v{v}.csv", roll.traces[0])
+        traces.setdefault(v, {})[c] = tr
     for v in args.speeds:
         metrics_table([(c, r["metrics"]) for r in results for c in [r["controller"]] if r["speed"] == v],
                       title=f"{args.mode} mode, v_t = {v} m/s")
@@ -89,7 +129,7 @@ def run(args: argparse.Namespace) -> int:
                                                                    if not isinstance(val, dict)}}
             for r in results]
     bar_figure(flat, "mae_lateral_m", out / "mae_lateral.png")
-    table = markdown_table(results, args.mode)
+    table = markdown_table(results, args.mode) + "\n" + zone_table(track, traces)
     (out / "table.md").write_text(f"# Reproduction, {args.mode} mode, {track.name}\n\n" + table)
     write_json(out / "results.json", {"mode": args.mode, "track": track.name, "results": results})
     with (out / "results.csv").open("w", newline="") as fh:

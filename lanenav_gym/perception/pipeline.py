@@ -49,6 +49,7 @@ class PipelineConfig:
         lane_width: lane width used to pair lines and to synthesise a missing line [m].
         pair_tol: accepted deviation of a left/right pair's separation from the lane width [m].
         x_ref: distance at which chains are compared for the ego-lane selection [m].
+        cover_margin: a fitted line "covers" a target distance within this margin of its stretch [m].
         distances: target distances ahead [m] (A, B, C).
     """
 
@@ -67,6 +68,7 @@ class PipelineConfig:
     lane_width: float = 3.5
     pair_tol: float = 0.9
     x_ref: float = 2.5
+    cover_margin: float = 1.5
     distances: tuple[float, ...] = (2.0, 2.5, 3.0)
 
     def __post_init__(self) -> None:
@@ -84,7 +86,7 @@ class PipelineConfig:
             object.__setattr__(self, name, v)
         for name in ("max_line_width", "link_gap", "link_tol", "resample_ds", "lane_width", "pair_tol"):
             pos(name, getattr(self, name))
-        for name in ("link_tol_slope", "min_chain_length", "x_ref", "row_step"):
+        for name in ("link_tol_slope", "min_chain_length", "x_ref", "row_step", "cover_margin"):
             pos(name, getattr(self, name), allow_zero=True)
         if not isinstance(self.degree, int) or not 0 <= self.degree <= 5:
             raise ConfigError(f"PipelineConfig.degree must be an int in [0, 5], got {self.degree!r}")
@@ -394,15 +396,30 @@ def centre_targets(left: LineFit | None, right: LineFit | None, cfg: PipelineCon
     """Targets (K, 2) where the centre line crosses x = distances, and the centre y on those x.
 
     Both lines: the average. One line: offset by half the lane width along its normal
-    (``y -+ w/2 * sqrt(1 + y'^2)``). None: straight ahead (y = 0; the controller then drives at v_min)."""
+    (``y -+ w/2 * sqrt(1 + y'^2)``). None: straight ahead (y = 0; the controller then drives at v_min).
+    When both lines are found but only one was fitted near a target distance (the other one's stretch
+    begins or ends more than ``cover_margin`` m away, e.g. a far dash extrapolated back), that target is
+    synthesised from the supported line instead of averaging in an extrapolation."""
     xs = np.asarray(cfg.distances, dtype=float)
     half = 0.5 * cfg.lane_width
+
+    def from_left(f: LineFit) -> NDArray:
+        return f(xs) - half * np.sqrt(1.0 + f.slope(xs) ** 2)
+
+    def from_right(f: LineFit) -> NDArray:
+        return f(xs) + half * np.sqrt(1.0 + f.slope(xs) ** 2)
+
     if left is not None and right is not None:
         yc = 0.5 * (left(xs) + right(xs))
+        m = cfg.cover_margin
+        cov_l = (xs >= left.x_min - m) & (xs <= left.x_max + m)
+        cov_r = (xs >= right.x_min - m) & (xs <= right.x_max + m)
+        yc = np.where(cov_l & ~cov_r, from_left(left), yc)
+        yc = np.where(cov_r & ~cov_l, from_right(right), yc)
     elif left is not None:
-        yc = left(xs) - half * np.sqrt(1.0 + left.slope(xs) ** 2)
+        yc = from_left(left)
     elif right is not None:
-        yc = right(xs) + half * np.sqrt(1.0 + right.slope(xs) ** 2)
+        yc = from_right(right)
     else:
         yc = np.zeros_like(xs)
     return np.column_stack((xs, yc)), yc
