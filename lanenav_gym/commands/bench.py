@@ -74,6 +74,40 @@ def batch_rate(n: int, seconds: float, policy=None, **kw) -> float:
     return _rate(f, seconds, 10 * n)
 
 
+def vision_rates(track: str, seconds: float, con) -> dict:
+    """Vision-mode env steps/s (single env, thesis controller) and per-stage ms, per segmentation."""
+    import numpy as np
+    from rich.table import Table
+
+    import agents
+    from lanenav_gym.envs import LaneNavEnv
+
+    t = Table(title="vision mode: single env with the thesis controller (one core)")
+    for col in ("perception", "env steps/s", "render ms", "segment ms", "pipeline ms"):
+        t.add_column(col, justify="right")
+    out = {}
+    for name in ("classical", "net", "oracle"):
+        env = LaneNavEnv(track=track, mode="vision", perception=name, target_speed=2.0)
+        pol = agents.make("thesis")
+        obs, _ = env.reset(seed=0)
+        state = {"obs": obs}
+
+        def f(env=env, pol=pol, state=state):
+            for _ in range(10):
+                o, _, te, tr, _ = env.step(pol.act(state["obs"]))
+                state["obs"] = env.reset()[0] if (te or tr) else o
+
+        f()
+        env.sim.perception.stage_times(reset=True)
+        rate = _rate(f, seconds, 10)
+        st = env.sim.perception.stage_times()
+        out[name] = {"env_steps_per_s": rate, **{f"{k}_ms": float(v) for k, v in st.items()
+                                                 if isinstance(v, (int, float, np.floating))}}
+        t.add_row(name, f"{rate:,.0f}", *(f"{st.get(k, float('nan')):.2f}" for k in ("render", "segment", "pipeline")))
+    con.print(t)
+    return out
+
+
 def run(args: argparse.Namespace) -> int:
     import numpy as np
     from rich.console import Console
@@ -134,12 +168,7 @@ def run(args: argparse.Namespace) -> int:
     con.print(f"full preset lap of {args.track} with thesis at 2.0 m/s: {lap:.3f} s wall "
               f"({roll.robot_steps} steps, lap completed: {roll.metrics[0]['lap_completed']})")
     if args.vision:
-        try:
-            from lanenav_gym.perception.bench import bench as vision_bench
-        except ImportError as exc:
-            con.print(f"vision benchmark unavailable: {exc}")
-        else:
-            res["vision"] = vision_bench(seconds=s, console=con)
+        res["vision"] = vision_rates(args.track, max(s, 2.0), con)
     if args.json:
         write_json(args.json, res)
     return 0
