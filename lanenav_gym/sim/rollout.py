@@ -69,8 +69,11 @@ def run_episodes(
     steps = 0
     robot_steps = 0
     t0 = time.perf_counter()
+    wants_images = getattr(policy, "obs_kind", "vector") == "image"
+    if wants_images and sim.images is None:
+        raise ValueError(f"policy {getattr(policy, 'name', policy)!r} takes camera images: use mode='vision'")
     while active.any():
-        action = policy.act(obs)
+        action = policy.act(sim.images if wants_images else obs)
         _, reward, term, trunc, info = sim.step(action, active=None if active.all() else active)
         acc.update(info, sim.pose, active, laps_length)
         robot_steps += int(active.sum())
