@@ -16,6 +16,7 @@ from numpy.typing import NDArray
 from lanenav_gym.errors import ConfigError
 
 from agents.base import unknown_parameter
+from agents.saturation import batch_size_of
 
 def _coerce(
     owner: str, name: str, value: Any, *, positive: bool, bounds: tuple[float, float] | None = None
@@ -100,11 +101,7 @@ class Gains:
     @property
     def batch_size(self) -> int | None:
         """N if any field is an array (N,), else None."""
-        for f in fields(self):
-            v = getattr(self, f.name)
-            if isinstance(v, np.ndarray):
-                return int(v.shape[0])
-        return None
+        return batch_size_of(self)
 
     def as_dict(self) -> dict[str, Any]:
         """Field name -> value (floats or arrays)."""

@@ -15,6 +15,15 @@ from numpy.typing import ArrayLike, NDArray
 from lanenav_gym.errors import ConfigError
 
 
+def batch_size_of(obj: Any) -> int | None:
+    """N if any dataclass field of ``obj`` is an array (N,) (one value per batch row), else None."""
+    for f in fields(obj):
+        v = getattr(obj, f.name)
+        if isinstance(v, np.ndarray):
+            return int(v.shape[0])
+    return None
+
+
 def _field(name: str, value: Any, *, positive: bool) -> float | NDArray[np.float64]:
     if isinstance(value, (bool, np.bool_)):
         raise ConfigError(f"Saturation.{name} must be a number, got {value!r}")
@@ -64,11 +73,7 @@ class Saturation:
     @property
     def batch_size(self) -> int | None:
         """N if any field is an array (N,), else None."""
-        for f in fields(self):
-            v = getattr(self, f.name)
-            if isinstance(v, np.ndarray):
-                return int(v.shape[0])
-        return None
+        return batch_size_of(self)
 
     def replace(self, **kwargs: Any) -> "Saturation":
         """A copy with some fields changed."""
