@@ -13,6 +13,12 @@ normalisation statistics). Checkpoints ``checkpoints/<algo>_<N>_steps.zip`` of a
 was trained with (see :func:`agents.sb3_vec_env.unit_to_physical`), using each row's target speed v_t
 from the observation.
 
+Image models (``lanenav train --mode vision --obs image``, a ``CnnPolicy`` PPO) load as
+:class:`SB3ImagePolicy` (``obs_kind == "image"``): ``act(images)`` takes camera frames (N, H, W, 3) or
+(H, W, 3) uint8, applies the training's :func:`downscale_images`, and maps the output to physical
+actions with the training target speed (an image carries no v_t). Vector policies have
+``obs_kind == "vector"``; giving either kind the other's input raises ``ValueError`` naming both shapes.
+
 Errors: a missing model or statistics file raises ``FileNotFoundError``; an unknown algorithm, a model of
 another algorithm than requested, or a model trained for another observation layout raise
 ``ConfigError`` naming the file and what was expected. torch and stable-baselines3 are imported when a
@@ -42,6 +48,39 @@ MODELS_DIR = Path(__file__).resolve().parent / "models"
 #: the shipped model per algorithm (``agents.make("ppo")`` without a path)
 SHIPPED = {"ppo": MODELS_DIR / "ppo_lanenav.zip"}
 _CKPT = re.compile(r"^(?P<prefix>.+)_(?P<steps>\d+)_steps$")
+#: observation kinds of a saved model (metadata ``observation.kind``)
+OBS_KINDS = ("vector", "image")
+
+
+def downscaled_shape(camera_shape: tuple[int, ...], factor: int, grayscale: bool) -> tuple[int, int, int]:
+    """(h, w, c) network input of :func:`downscale_images` for camera frames of ``camera_shape`` (H, W, 3).
+
+    Raises ConfigError unless ``factor`` is an integer >= 1 dividing H and W.
+    """
+    if not isinstance(factor, int) or isinstance(factor, bool) or factor < 1:
+        raise ConfigError(f"image_downscale must be an integer >= 1, got {factor!r}")
+    h, w = int(camera_shape[0]), int(camera_shape[1])
+    if h % factor or w % factor:
+        raise ConfigError(f"image_downscale {factor} must divide the camera image size {h} x {w} "
+                          f"(e.g. 1, 2, 4, 5, 8 for 200 x 320)")
+    return h // factor, w // factor, 1 if grayscale else 3
+
+
+def downscale_images(images: NDArray, factor: int, grayscale: bool = False) -> NDArray[np.uint8]:
+    """Block-average camera frames (N, H, W, 3) uint8 by an integer ``factor`` -> (N, H/f, W/f, C) uint8.
+
+    ``grayscale``: C = 1 with ITU-R 601 luma weights (0.299 R + 0.587 G + 0.114 B); else C = 3.
+    Deterministic numpy (no OpenCV), identical in training and in :class:`SB3ImagePolicy`.
+    """
+    x = np.asarray(images)
+    n, h, w, c = x.shape
+    hs, ws, _ = downscaled_shape((h, w, c), factor, grayscale)
+    if factor == 1 and not grayscale:
+        return np.ascontiguousarray(x, dtype=np.uint8)
+    y = x.reshape(n, hs, factor, ws, factor, c).astype(np.float32).mean(axis=(2, 4))
+    if grayscale:
+        y = (y @ np.array([0.299, 0.587, 0.114], dtype=np.float32))[..., None]
+    return np.clip(np.rint(y), 0, 255).astype(np.uint8)
 
 
 def algo_class(algo: str):
@@ -86,15 +125,31 @@ def read_metadata(model_path: str | Path) -> tuple[dict[str, Any], Path]:
                             f"its folder), written by `lanenav train` beside each model")
 
 
-def check_layout(meta: dict[str, Any], where: str | Path) -> None:
-    """Raise ConfigError unless the metadata's observation layout is this lanenav's (11-vector)."""
+def check_layout(meta: dict[str, Any], where: str | Path) -> str:
+    """The observation kind (``"vector"`` or ``"image"``) of a model's metadata; ConfigError unless it is
+    this lanenav's 11-vector layout or a complete image layout (camera shape, downscale, network shape)."""
     obs = meta.get("observation", {})
     kind, names, size = obs.get("kind"), obs.get("names"), obs.get("size")
+    if kind == "image":
+        try:
+            cam = tuple(int(x) for x in obs["camera_shape"])
+            shape = tuple(int(x) for x in obs["shape"])
+            expect = downscaled_shape(cam, obs["downscale"], bool(obs["grayscale"]))
+        except (KeyError, TypeError, ValueError, ConfigError) as exc:
+            raise ConfigError(f"model {where} has an incomplete image observation layout {obs!r} ({exc}); "
+                              f"retrain with `lanenav train --mode vision --obs image`") from None
+        if len(cam) != 3 or cam[2] != 3 or shape != expect:
+            raise ConfigError(f"model {where}: image layout camera_shape={cam}, downscale={obs['downscale']}, "
+                              f"grayscale={obs['grayscale']} gives network shape {expect}, metadata says {shape}")
+        if "v_t" not in meta.get("action", {}):
+            raise ConfigError(f"model {where}: image model metadata lacks action.v_t (the training target speed)")
+        return "image"
     if kind != "vector" or size != OBS_SIZE or list(names or []) != list(OBS_NAMES):
         raise ConfigError(
             f"model {where} was trained for observation layout kind={kind!r}, size={size!r}, names={names!r}; "
             f"this lanenav policy interface takes kind='vector', size={OBS_SIZE}, names={list(OBS_NAMES)} "
             f"(retrain with `lanenav train`)")
+    return "vector"
 
 
 def _sequential_ops(module) -> list[tuple] | None:
@@ -180,8 +235,11 @@ class SB3Policy:
     """A trained SB3 model as a deterministic batched policy (same interface as the controllers).
 
     Attributes: ``name`` (the algorithm), ``path`` (the model zip), ``metadata`` (dict), ``model`` (the SB3
-    model), ``obs_normalizer`` (VecNormalize statistics or None).
+    model), ``obs_normalizer`` (VecNormalize statistics or None), ``obs_kind`` (``"vector"``: act() takes
+    the 11-vector observation).
     """
+
+    obs_kind = "vector"
 
     def __init__(self, model: Any, metadata: dict[str, Any], path: Path, obs_normalizer: Any = None,
                  dt: float | None = None, fast: bool = True) -> None:
@@ -215,6 +273,11 @@ class SB3Policy:
 
     def act(self, obs: ArrayLike, deterministic: bool = True) -> NDArray[np.float64]:
         """Actions ``(v [m/s], omega [rad/s])`` for ``obs`` (11,) -> (2,) or (N, 11) -> (N, 2)."""
+        shape = np.shape(obs) if not isinstance(obs, (dict, tuple)) else None
+        if shape is not None and len(shape) >= 3:
+            raise ValueError(f"{self.name} model {self.path} is a vector model (obs_kind='vector'): it expects "
+                             f"observations of shape ({OBS_SIZE},) or (N, {OBS_SIZE}), got shape {shape} "
+                             f"(camera images need a model trained with --obs image)")
         o, single = as_obs_batch(obs)
         bad = ~np.isfinite(o).all(axis=1)
         o_safe = np.where(bad[:, None], 0.0, o)
@@ -241,9 +304,96 @@ class SB3Policy:
         return self.act(observation, deterministic=deterministic), state
 
 
+class SB3ImagePolicy(SB3Policy):
+    """A trained SB3 ``CnnPolicy`` model on camera images as a deterministic batched policy.
+
+    ``act(images)`` takes uint8 camera frames ``(H, W, 3)`` or ``(N, H, W, 3)`` of the training camera
+    (``camera_shape``, 200 x 320 by default), downscales them as in training (:func:`downscale_images` with
+    ``downscale`` / ``grayscale``) and maps the network's [-1, 1]^2 output to ``(v [m/s], omega [rad/s])``
+    with the training target speed ``target_speed`` (the image carries no v_t; pass ``target_speed=`` to
+    act() to override it). No observation normalisation (SB3 scales images by 1/255 itself).
+    """
+
+    obs_kind = "image"
+
+    def __init__(self, model: Any, metadata: dict[str, Any], path: Path, dt: float | None = None) -> None:
+        super().__init__(model, metadata, path, None, dt, fast=False)
+        ob = metadata["observation"]
+        self.camera_shape: tuple[int, int, int] = tuple(int(x) for x in ob["camera_shape"])  # type: ignore[assignment]
+        self.image_shape: tuple[int, int, int] = tuple(int(x) for x in ob["shape"])  # type: ignore[assignment]
+        self.downscale = int(ob["downscale"])
+        self.grayscale = bool(ob["grayscale"])
+        self.target_speed = float(metadata["action"]["v_t"])
+        h, w, c = self.image_shape
+        space = tuple(getattr(model.observation_space, "shape", ()) or ())
+        if space == (c, h, w):
+            self._channel_first = True
+        elif space == (h, w, c):
+            self._channel_first = False
+        else:
+            raise ConfigError(f"model {path} expects observations of shape {space}, its metadata says images "
+                              f"of shape {self.image_shape} (H, W, C)")
+
+    def __repr__(self) -> str:
+        return (f"SB3ImagePolicy(algo={self.name!r}, path={str(self.path)!r}, camera={self.camera_shape}, "
+                f"input={self.image_shape})")
+
+    def preprocess(self, images: ArrayLike) -> tuple[NDArray[np.uint8], bool]:
+        """``(network input (N, C, H', W') or (N, H', W', C) uint8 as the model's space, was_single)``.
+
+        Raises ValueError for anything but uint8 frames of ``camera_shape`` (e.g. a vector observation).
+        """
+        if isinstance(images, dict) and "image" in images:  # obs="dict"
+            images = images["image"]
+        if isinstance(images, tuple) and len(images) == 2:
+            raise TypeError("got a 2-tuple: pass the observation only, not (obs, info) from env.reset()")
+        x = np.asarray(images)
+        cam = self.camera_shape
+        if x.shape == cam:
+            single, x = True, x[None]
+        elif x.ndim == 4 and x.shape[1:] == cam:
+            single = False
+        else:
+            raise ValueError(f"{self.name} model {self.path} is an image model (obs_kind='image'): it expects "
+                             f"uint8 camera frames of shape {cam} or (N, {', '.join(map(str, cam))}), got shape "
+                             f"{x.shape}" + (" (a vector observation: use a model trained with --obs vector)"
+                                             if x.ndim <= 2 else ""))
+        if x.dtype != np.uint8:
+            raise ValueError(f"{self.name} image model {self.path} expects uint8 camera frames, got dtype {x.dtype}")
+        y = downscale_images(x, self.downscale, self.grayscale)
+        if self._channel_first:
+            y = np.ascontiguousarray(y.transpose(0, 3, 1, 2))
+        return y, single
+
+    def normalize(self, obs: NDArray) -> NDArray[np.uint8]:
+        """The network input for camera frames (see :meth:`preprocess`)."""
+        return self.preprocess(obs)[0]
+
+    def unit_actions(self, obs: ArrayLike, deterministic: bool = True) -> NDArray[np.float32]:
+        """The network's actions in [-1, 1]^2 for a batch of camera frames."""
+        a, _ = self.model.predict(self.preprocess(obs)[0], deterministic=deterministic)
+        return np.asarray(a, dtype=np.float32).reshape(-1, ACT_SIZE)
+
+    def act(self, obs: ArrayLike, deterministic: bool = True,
+            target_speed: ArrayLike | None = None) -> NDArray[np.float64]:
+        """Actions ``(v [m/s], omega [rad/s])`` for frames (H, W, 3) -> (2,) or (N, H, W, 3) -> (N, 2).
+
+        ``target_speed``: v_t [m/s] (scalar or (N,)) of the speed bound v <= v_t + v_max_offset; default
+        the training target speed.
+        """
+        x, single = self.preprocess(obs)
+        a, _ = self.model.predict(x, deterministic=deterministic)
+        v_t = self.target_speed if target_speed is None else np.asarray(target_speed, dtype=np.float64)
+        u = unit_to_physical(np.asarray(a).reshape(-1, ACT_SIZE), v_t, self.v_min, self.v_max_offset,
+                             self.omega_max)
+        return u[0] if single else u
+
+    __call__ = act
+
+
 def load_policy(path: str | Path | None = None, *, algo: str = "ppo", dt: float | None = None,
                 threads: int | None = None, fast: bool = True, **kwargs: Any) -> SB3Policy:
-    """Load a model saved by ``lanenav train`` as a policy.
+    """Load a model saved by ``lanenav train`` as a policy (an :class:`SB3ImagePolicy` for image models).
 
     Args:
         path: the model zip (``.zip`` optional); None = the shipped model of ``algo``.
@@ -272,12 +422,17 @@ def load_policy(path: str | Path | None = None, *, algo: str = "ppo", dt: float 
     if meta.get("algo") != algo:
         raise ConfigError(f"model {zip_path} is a {meta.get('algo')!r} model, not {algo!r}; "
                           f"use '{meta.get('algo')}:{zip_path}'")
-    check_layout(meta, zip_path)
+    kind = check_layout(meta, zip_path)
     if threads is not None:
         import torch
 
         torch.set_num_threads(int(threads))
     model = cls.load(str(zip_path), device="cpu")
+    if kind == "image":
+        meta = dict(meta, metadata_file=str(meta_path))
+        if dt is not None and abs(float(dt) - float(meta.get("dt", dt))) > 1e-12:
+            meta["dt_mismatch"] = {"trained": meta.get("dt"), "used": float(dt)}
+        return SB3ImagePolicy(model, meta, zip_path, dt)
     shape = getattr(model.observation_space, "shape", None)
     if shape != (OBS_SIZE,):
         raise ConfigError(f"model {zip_path} expects observations of shape {shape}, this lanenav's layout "

@@ -4,6 +4,7 @@
 
     lanenav train --algo ppo --mode preset --speed 2.0 --timesteps 300000 --out runs/ppo1
     lanenav train --resume runs/ppo1 [--timesteps 500000]
+    lanenav train --algo ppo --mode vision --obs image --speed 1.5 --out runs/ppo_img   # CnnPolicy on images
     lanenav train --benchmark --timesteps 16384                 # SB3 PPO env steps/s on LaneNav
     lanenav compare --controllers thesis huang2009 pure-pursuit ppo:runs/ppo1/best_model.zip \\
         --speeds 1.5 2.0 --tracks ai-formula Suzuka --seeds 1 --out runs/cmp
@@ -44,6 +45,15 @@ def register(sub) -> None:
                                    "checkpoints, best model by evaluation laps, resume.")
     p.add_argument("--algo", default="ppo", help="ppo, sac or td3 (default ppo)")
     p.add_argument("--mode", choices=("preset", "vision"), default="preset")
+    p.add_argument("--obs", choices=("vector", "image"), default="vector",
+                   help="observation: the 11-vector (MlpPolicy, default) or, with --mode vision and PPO, the "
+                        "downscaled camera image (CnnPolicy)")
+    p.add_argument("--perception", choices=("net", "classical", "oracle"), default=None,
+                   help="vision-mode lane segmentation (default net; oracle with --obs image, whose "
+                        "observation does not depend on it)")
+    p.add_argument("--image-downscale", type=int, default=None,
+                   help="--obs image: integer block-average factor of the 200x320 camera image (default 4: 50x80)")
+    p.add_argument("--grayscale", action="store_true", help="--obs image: one luma channel instead of RGB")
     p.add_argument("--speed", type=positive_float, default=2.0, help="target speed v_t [m/s] (default 2.0)")
     p.add_argument("--speed-range", type=positive_float, nargs=2, metavar=("LOW", "HIGH"), default=None,
                    help="train on v_t drawn in [LOW, HIGH] m/s (one policy for all speeds)")
@@ -115,7 +125,11 @@ def run_train(args: argparse.Namespace) -> int:
         from agents.train import benchmark
 
         benchmark(timesteps=args.timesteps or 16_384, algo=args.algo, n_envs=args.n_envs, threads=args.threads,
-                  speed=args.speed, tracks=tuple(args.tracks) if args.tracks else None, seed=args.seed)
+                  speed=args.speed, tracks=tuple(args.tracks) if args.tracks else None, seed=args.seed,
+                  mode=args.mode, obs=args.obs, hyperparams=_parse_hp(args.hp),
+                  **({"perception": args.perception} if args.perception else {}),
+                  **({"image_downscale": args.image_downscale} if args.image_downscale else {}),
+                  grayscale=bool(args.grayscale))
         return 0
     if args.resume:
         if args.out and Path(args.out) != Path(args.resume):
@@ -127,7 +141,15 @@ def run_train(args: argparse.Namespace) -> int:
     else:
         if not args.out:
             raise UsageError("lanenav train needs --out DIR (or --resume DIR)")
-        opts = {"progress_bar": not args.no_progress, "hyperparams": _parse_hp(args.hp)}
+        opts = {"progress_bar": not args.no_progress, "hyperparams": _parse_hp(args.hp), "obs": args.obs}
+        if args.obs != "image" and (args.image_downscale is not None or args.grayscale):
+            raise UsageError("--image-downscale and --grayscale need --obs image")
+        if args.perception is not None:
+            opts["perception"] = args.perception
+        if args.image_downscale is not None:
+            opts["image_downscale"] = args.image_downscale
+        if args.grayscale:
+            opts["grayscale"] = True
         for name, key in (("speed_range", "speed_range"), ("eval_track", "eval_track"), ("n_groups", "n_groups"),
                           ("eval_freq", "eval_freq"), ("checkpoint_freq", "checkpoint_freq"),
                           ("episode_time", "episode_time_s")):

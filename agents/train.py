@@ -15,6 +15,12 @@ simulators) with domain randomisation: a pool of procedural tracks (``random:<se
 ``speed_range``, random start stations, start offsets / heading errors and wheel-speed noise; episodes of
 ``episode_time_s``. Evaluation env: full laps of ``eval_track`` at ``eval_speeds``, no noise, fixed seed
 (the same laps the controllers are evaluated on). The TUM circuits are never used in training.
+
+Image observations (``obs="image"``, vision mode, PPO): a ``CnnPolicy`` (SB3's NatureCNN) on the camera
+image, block-averaged by ``image_downscale`` (default 4: 200 x 320 -> 50 x 80, the smallest size NatureCNN's
+8/4/3 kernels accept with margin is about 36 x 36), through SB3's ``DummyVecEnv`` of ``LaneNavEnv`` s with
+``VecTransposeImage`` (no VecNormalize: SB3 scales images by 1/255). One target speed (the image has no
+v_t); it is stored as ``action.v_t`` in the metadata with the camera shape, factor and network shape.
 """
 
 from __future__ import annotations
@@ -49,6 +55,10 @@ DEFAULT_HYPERPARAMS: dict[str, dict[str, Any]] = {
 }
 
 DEFAULT_TRAIN_TRACKS = tuple(f"random:{i}" for i in range(1, 17))
+OBS_KINDS = ("vector", "image")
+PERCEPTIONS = ("net", "classical", "oracle")
+#: (H, W, 3) of the default vision-mode camera (lanenav_gym.camera.model.CameraConfig: 320 x 200)
+CAMERA_SHAPE = (200, 320, 3)
 
 
 @dataclass(frozen=True, kw_only=True)
@@ -57,7 +67,15 @@ class TrainConfig:
 
     Attributes:
         algo: ``"ppo"``, ``"sac"`` or ``"td3"``.
-        mode: ``"preset"`` or ``"vision"`` (vector observations from the camera pipeline).
+        mode: ``"preset"`` or ``"vision"`` (camera + lane pipeline).
+        obs: ``"vector"`` (the 11-vector, MlpPolicy) or ``"image"`` (vision mode, PPO only: the camera image
+            downscaled by ``image_downscale`` (block mean), optionally ``grayscale``, into a ``CnnPolicy``;
+            no VecNormalize; the envs are a DummyVecEnv of LaneNavEnv, env i on ``train_tracks[i % len]``).
+        perception: vision-mode lane segmentation (``"net"``, ``"classical"``, ``"oracle"``); default
+            ``"net"`` for vector observations and ``"oracle"`` for images (the camera image does not depend on
+            it, only the unused vector observation and the step cost do).
+        image_downscale: integer factor dividing the 200 x 320 camera image (default 4: 50 x 80 x 3).
+        grayscale: image observations as one luma channel.
         speed: target speed v_t [m/s] (when ``speed_range`` is None).
         speed_range: ``(low, high)`` v_t drawn per group and episode block [m/s], or None.
         timesteps: total env steps.
@@ -75,6 +93,10 @@ class TrainConfig:
 
     algo: str = "ppo"
     mode: str = "preset"
+    obs: str = "vector"
+    perception: str | None = None
+    image_downscale: int = 4
+    grayscale: bool = False
     speed: float = 2.0
     speed_range: tuple[float, float] | None = None
     timesteps: int = 300_000
@@ -105,6 +127,25 @@ class TrainConfig:
         object.__setattr__(self, "algo", algo)
         if self.mode not in ("preset", "vision"):
             raise ConfigError(f"mode must be 'preset' or 'vision', got {self.mode!r}")
+        if self.obs not in OBS_KINDS:
+            raise ConfigError(f"obs must be one of {OBS_KINDS}, got {self.obs!r}")
+        if self.perception is None:
+            object.__setattr__(self, "perception", "oracle" if self.obs == "image" else "net")
+        if self.perception not in PERCEPTIONS:
+            raise ConfigError(f"perception must be one of {PERCEPTIONS}, got {self.perception!r}")
+        if not isinstance(self.grayscale, bool):
+            raise ConfigError(f"grayscale must be True or False, got {self.grayscale!r}")
+        if self.obs == "image":
+            if self.mode != "vision":
+                raise ConfigError(f"obs='image' needs mode='vision' (a camera), got mode={self.mode!r}")
+            if algo != "ppo":
+                raise ConfigError(f"obs='image' is implemented for algo='ppo' (CnnPolicy) only, got {algo!r}")
+            if self.speed_range is not None:
+                raise ConfigError(f"obs='image' trains at one target speed (the image carries no v_t); "
+                                  f"got speed_range={self.speed_range!r}, use speed=")
+            from agents.rl import downscaled_shape
+
+            downscaled_shape(CAMERA_SHAPE, self.image_downscale, self.grayscale)  # validates the factor
         check_positive("speed", self.speed)
         if self.speed_range is not None:
             try:
@@ -199,16 +240,78 @@ def sim_config(tc: TrainConfig, *, train: bool, speed: float | None = None, trac
 
     if train:
         return SimConfig(track=track if track is not None else tc.train_tracks[0], mode=tc.mode,
-                         target_speed=speed if speed is not None else tc.speed,
+                         perception=tc.perception, obs=tc.obs, target_speed=speed if speed is not None else tc.speed,
                          max_time_s=tc.episode_time_s, random_start=True,
                          start_offset_m=tc.start_offset_m, start_heading_rad=tc.start_heading_rad,
                          robot=DiffDriveParams(wheel_noise_std_mps=tc.wheel_noise_std_mps))
     return SimConfig(track=track if track is not None else tc.eval_track, mode=tc.mode,
-                     target_speed=speed if speed is not None else tc.eval_speeds[0], laps=1)
+                     perception=tc.perception, obs=tc.obs, target_speed=speed if speed is not None else tc.eval_speeds[0], laps=1)
+
+
+def unit_action_env(env):
+    """``env`` (a LaneNavEnv) with SB3 actions in [-1, 1]^2, mapped to physical (v [m/s], omega [rad/s]) by
+    :func:`agents.sb3_vec_env.unit_to_physical` with the env's target speed and bounds."""
+    import gymnasium as gym
+    import numpy as np
+
+    from agents.sb3_vec_env import unit_to_physical
+
+    class _UnitActions(gym.ActionWrapper):
+        def __init__(self, inner):
+            super().__init__(inner)
+            self.action_space = gym.spaces.Box(-1.0, 1.0, (2,), np.float32)
+
+        def action(self, a):
+            c = self.env.unwrapped.cfg
+            return unit_to_physical(a, c.target_speed, c.v_min, c.v_max_offset, c.omega_max)[0]
+
+    return _UnitActions(env)
+
+
+def wrap_image_env(env, factor: int, grayscale: bool):
+    """A LaneNavEnv(obs="image") with [-1, 1] actions and camera frames downscaled by ``factor``
+    (:func:`agents.rl.downscale_images`; observation space (H/f, W/f, C) uint8)."""
+    import gymnasium as gym
+    import numpy as np
+
+    from agents.rl import downscale_images, downscaled_shape
+
+    shape = downscaled_shape(env.observation_space.shape, factor, grayscale)
+
+    class _Downscale(gym.ObservationWrapper):
+        def __init__(self, inner):
+            super().__init__(inner)
+            self.observation_space = gym.spaces.Box(0, 255, shape, dtype=np.uint8)
+
+        def observation(self, obs):
+            return downscale_images(obs[None], factor, grayscale)[0]
+
+    return _Downscale(unit_action_env(env))
+
+
+def _image_vec_env(cfgs: list, tc: TrainConfig, seed: int):
+    """A seeded DummyVecEnv of image LaneNavEnvs, one per SimConfig."""
+    from stable_baselines3.common.vec_env import DummyVecEnv
+
+    from lanenav_gym.envs.lanenav import LaneNavEnv
+
+    def factory(cfg):
+        return lambda: wrap_image_env(LaneNavEnv(config=cfg), tc.image_downscale, tc.grayscale)
+
+    venv = DummyVecEnv([factory(c) for c in cfgs])
+    venv.seed(seed)
+    cam = venv.envs[0].unwrapped.observation_space.shape
+    if tuple(cam) != CAMERA_SHAPE:
+        raise ConfigError(f"the vision camera renders {cam}, agents.train.CAMERA_SHAPE says {CAMERA_SHAPE}")
+    return venv
 
 
 def make_train_env(tc: TrainConfig):
     """The randomised training VecEnv (not yet normalised)."""
+    if tc.obs == "image":  # one LaneNavEnv per robot; env i drives train_tracks[i % len] (no track switching)
+        cfgs = [sim_config(tc, train=True, track=tc.train_tracks[i % len(tc.train_tracks)])
+                for i in range(tc.n_envs)]
+        return _image_vec_env(cfgs, tc, tc.seed)
     from agents.sb3_vec_env import DomainRandomization, LaneNavSB3VecEnv
 
     speed = tc.speed if tc.speed_range is None else max(tc.speed_range[1], tc.speed)
@@ -223,10 +326,17 @@ def make_eval_env(tc: TrainConfig):
     from agents.sb3_vec_env import LaneNavSB3VecEnv
 
     cfgs = [sim_config(tc, train=False, speed=v) for v in tc.eval_speeds]
+    if tc.obs == "image":
+        return _image_vec_env(cfgs, tc, 10_000 + tc.seed)
     return LaneNavSB3VecEnv(cfgs[0], len(cfgs), group_configs=cfgs, seed=10_000 + tc.seed)
 
 
 # ---------------------------------------------------------------------------------------------- metadata
+def _uses_vecnormalize(tc: TrainConfig) -> bool:
+    """PPO on vectors normalises observations and rewards; images are scaled by SB3 (1/255) instead."""
+    return tc.algo == "ppo" and tc.obs == "vector"
+
+
 def model_metadata(tc: TrainConfig, num_timesteps: int | None = None) -> dict[str, Any]:
     """The metadata written beside every model (checked by agents.rl when loading)."""
     import stable_baselines3
@@ -236,13 +346,28 @@ def model_metadata(tc: TrainConfig, num_timesteps: int | None = None) -> dict[st
     from lanenav_gym.sim.obs import OBS_NAMES, OBS_SIZE
 
     base = sim_config(tc, train=False)
+    action = {"v_min": base.v_min, "v_max_offset": base.v_max_offset, "omega_max": base.omega_max,
+              "map": "v = v_min + (a0+1)/2*(v_t + v_max_offset - v_min); omega = a1*omega_max"}
+    if tc.obs == "image":
+        from agents.rl import downscaled_shape
+
+        observation = {"kind": "image", "mode": tc.mode, "perception": tc.perception,
+                       "camera_shape": list(CAMERA_SHAPE), "downscale": tc.image_downscale,
+                       "grayscale": tc.grayscale,
+                       "shape": list(downscaled_shape(CAMERA_SHAPE, tc.image_downscale, tc.grayscale)),
+                       "layout": "HWC uint8 (the network sees CHW via VecTransposeImage, scaled by 1/255)",
+                       "policy": "CnnPolicy"}
+        action["v_t"] = tc.speed  # an image has no v_t: the speed bound uses the training target speed
+    else:
+        observation = {"kind": "vector", "size": OBS_SIZE, "names": list(OBS_NAMES), "mode": tc.mode,
+                       "lookahead_m": list(base.lookahead_m)}
+        if tc.mode == "vision":
+            observation["perception"] = tc.perception
     return {
         "format": META_FORMAT, "algo": tc.algo,
-        "observation": {"kind": "vector", "size": OBS_SIZE, "names": list(OBS_NAMES), "mode": tc.mode,
-                        "lookahead_m": list(base.lookahead_m)},
-        "action": {"v_min": base.v_min, "v_max_offset": base.v_max_offset, "omega_max": base.omega_max,
-                   "map": "v = v_min + (a0+1)/2*(v_t + v_max_offset - v_min); omega = a1*omega_max"},
-        "dt": base.dt, "vecnormalize": tc.algo == "ppo",
+        "observation": observation,
+        "action": action,
+        "dt": base.dt, "vecnormalize": _uses_vecnormalize(tc),
         "train_config": tc.to_dict(), "hyperparams": tc.resolved_hyperparams(),
         "num_timesteps": num_timesteps,
         "versions": {"stable_baselines3": stable_baselines3.__version__, "torch": torch.__version__},
@@ -303,13 +428,15 @@ def _build_model(tc: TrainConfig, env, tb_log: str | None):
             raise ConfigError(f"PPO batch_size {hp['batch_size']} must divide n_steps*n_envs = "
                               f"{hp['n_steps'] * tc.n_envs}")
     cls = algo_class(tc.algo)
-    return cls("MlpPolicy", env, seed=tc.seed, device="cpu", verbose=0, tensorboard_log=tb_log, **hp, **kwargs)
+    return cls("CnnPolicy" if tc.obs == "image" else "MlpPolicy", env, seed=tc.seed, device="cpu", verbose=0, tensorboard_log=tb_log, **hp, **kwargs)
 
 
 def _wrap_env(tc: TrainConfig, env, training: bool):
-    from stable_baselines3.common.vec_env import VecMonitor, VecNormalize
+    from stable_baselines3.common.vec_env import VecMonitor, VecNormalize, VecTransposeImage
 
     env = VecMonitor(env)
+    if tc.obs == "image":
+        return VecTransposeImage(env)  # HWC -> CHW for SB3's CNN; normalize_images scales by 1/255
     if tc.algo == "ppo":
         hp = tc.resolved_hyperparams()
         env = VecNormalize(env, training=training, norm_obs=True, norm_reward=training and hp.get("norm_reward", True),
@@ -387,7 +514,7 @@ def train(algo: str = "ppo", mode: str = "preset", speed: float = 2.0, timesteps
         ckpt, start_steps = last
         from agents.rl import algo_class
 
-        if tc.algo == "ppo":
+        if _uses_vecnormalize(tc):
             pkl = ckpt.with_name(f"{tc.algo}_vecnormalize_{start_steps}_steps.pkl")
             if not pkl.is_file():
                 raise FileNotFoundError(f"cannot resume: VecNormalize statistics {pkl} are missing")
@@ -431,7 +558,7 @@ def train(algo: str = "ppo", mode: str = "preset", speed: float = 2.0, timesteps
     per_call = tc.n_envs
     ckpt_cb = CheckpointCallback(save_freq=max(tc.checkpoint_freq // per_call, 1), save_path=str(out / "checkpoints"),
                                  name_prefix=tc.algo, save_replay_buffer=tc.algo != "ppo",
-                                 save_vecnormalize=tc.algo == "ppo")
+                                 save_vecnormalize=_uses_vecnormalize(tc))
     eval_cb = EvalCallback(eval_venv, callback_on_new_best=_SaveBest(), n_eval_episodes=tc.n_eval_episodes,
                            eval_freq=max(tc.eval_freq // per_call, 1), log_path=str(out / "eval"),
                            best_model_save_path=str(out), deterministic=True, verbose=0)
@@ -468,12 +595,15 @@ def train(algo: str = "ppo", mode: str = "preset", speed: float = 2.0, timesteps
 
 def benchmark(timesteps: int = 16_384, algo: str = "ppo", n_envs: int | None = None, threads: int = 1,
               speed: float = 2.0, tracks: tuple[str, ...] | None = None, seed: int = 0, verbose: bool = True,
-              ) -> float:
-    """Measure SB3 training throughput on LaneNav (env steps/s including the gradient updates); prints it."""
+              **options: Any) -> float:
+    """Measure SB3 training throughput on LaneNav (env steps/s including the gradient updates); prints it.
+
+    ``options``: further TrainConfig fields, e.g. ``mode="vision", obs="image", hyperparams={...}``.
+    """
     import torch
 
     tc = TrainConfig(algo=algo, speed=speed, timesteps=timesteps, n_envs=n_envs, threads=threads, seed=seed,
-                     progress_bar=False, **({"train_tracks": tuple(tracks)} if tracks else {}))
+                     progress_bar=False, **({"train_tracks": tuple(tracks)} if tracks else {}), **options)
     torch.set_num_threads(tc.threads)
     env = _wrap_env(tc, make_train_env(tc), training=True)
     model = _build_model(tc, env, None)
@@ -482,6 +612,6 @@ def benchmark(timesteps: int = 16_384, algo: str = "ppo", n_envs: int | None = N
     wall = time.perf_counter() - t0
     rate = model.num_timesteps / wall
     if verbose:
-        print(f"{algo.upper()} on LaneNav {tc.mode}: {model.num_timesteps} env steps in {wall:.1f} s = "
+        print(f"{algo.upper()} on LaneNav {tc.mode} obs={tc.obs}: {model.num_timesteps} env steps in {wall:.1f} s = "
               f"{rate:,.0f} steps/s (n_envs={tc.n_envs}, threads={tc.threads})")
     return rate
