@@ -102,18 +102,10 @@ def register(sub) -> None:
 
 # ---------------------------------------------------------------------------------------------- train
 def _parse_hp(items: Sequence[str]) -> dict[str, Any]:
-    from lanenav_gym.cli import UsageError
+    """--hp KEY=VALUE options (SB3 hyperparameters; values parsed as JSON when possible)."""
+    from lanenav_gym.commands.common import parse_sets
 
-    out: dict[str, Any] = {}
-    for item in items:
-        if "=" not in item:
-            raise UsageError(f"--hp expects KEY=VALUE, got {item!r}")
-        k, v = item.split("=", 1)
-        try:
-            out[k.strip()] = json.loads(v)
-        except json.JSONDecodeError:
-            out[k.strip()] = v
-    return out
+    return parse_sets(list(items), flag="--hp")
 
 
 def run_train(args: argparse.Namespace) -> int:

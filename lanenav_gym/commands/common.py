@@ -26,14 +26,14 @@ def add_sim_args(p: argparse.ArgumentParser, speed: bool = True) -> None:
                    help="extra SimConfig option, e.g. --set start_offset_m=0.5 --set robot.latency_steps=2")
 
 
-def parse_sets(items: list[str]) -> dict[str, Any]:
-    """KEY=VALUE strings -> nested dict (values parsed as JSON when possible)."""
+def parse_sets(items: list[str], flag: str = "--set") -> dict[str, Any]:
+    """KEY=VALUE strings -> dict (values parsed as JSON when possible; dotted keys nest)."""
     import json
 
     out: dict[str, Any] = {}
     for item in items:
         if "=" not in item:
-            raise UsageError(f"--set expects KEY=VALUE, got {item!r}")
+            raise UsageError(f"{flag} expects KEY=VALUE, got {item!r}")
         key, val = item.split("=", 1)
         try:
             value = json.loads(val)
