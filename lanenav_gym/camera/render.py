@@ -22,7 +22,6 @@ Label values: 0 background, 1 lane line, 2 zebra bar, 3 stop line, 255 ignore (s
 
 from __future__ import annotations
 
-import dataclasses
 import math
 from collections import OrderedDict
 from dataclasses import dataclass, field
@@ -704,7 +703,6 @@ class Renderer:
         return tuple(np.round(base * sg).astype(np.int16) for sg in self._NOISE_LEVELS)
 
     def _make_glare(self) -> NDArray[np.float32]:
-        n = 129
         yy, xx = np.mgrid[-64:65, -64:65] / 64.0
         r2 = xx ** 2 + yy ** 2
         window = np.clip(1.0 - r2, 0.0, 1.0) ** 2  # zero at the sprite border: no visible box

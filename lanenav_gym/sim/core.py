@@ -238,7 +238,6 @@ class BatchSim:
         return self._step_rows(a, idx)
 
     def _step_rows(self, a: NDArray, idx: NDArray | None):
-        cfg = self.cfg
         rows = self._rows if idx is None else idx
         noise = self._noise
         has_noise = self._noise_std > 0
