@@ -108,6 +108,24 @@ def vision_rates(track: str, seconds: float, con) -> dict:
     return out
 
 
+def vector_env_rate(n: int, seconds: float, **kw) -> float:
+    """Robot-steps/s of gym.make_vec('LaneNav-v0', num_envs=n) (NEXT_STEP autoreset, constant action)."""
+    import gymnasium as gym
+    import numpy as np
+
+    import lanenav_gym  # noqa: F401
+
+    venv = gym.make_vec("LaneNav-v0", num_envs=n, vectorization_mode="vector_entry_point", **kw)
+    venv.reset(seed=0)
+    a = np.tile(np.array([1.5, 0.05], dtype=np.float32), (n, 1))
+
+    def f():
+        for _ in range(10):
+            venv.step(a)
+
+    return _rate(f, seconds, 10 * n)
+
+
 def run(args: argparse.Namespace) -> int:
     import numpy as np
     from rich.console import Console
@@ -132,14 +150,16 @@ def run(args: argparse.Namespace) -> int:
 
     t = Table(title="batched core: robot-steps/s")
     t.add_column("N", justify="right")
-    t.add_column("constant action", justify="right")
-    t.add_column("+ thesis controller", justify="right")
+    t.add_column("BatchSim, constant action", justify="right")
+    t.add_column("gym.make_vec", justify="right")
+    t.add_column("BatchSim + thesis controller", justify="right")
     res["batch_robot_steps_per_s"] = {}
     for n in args.sizes:
         r0 = batch_rate(n, s, track=args.track)
+        rv = vector_env_rate(n, s, track=args.track)
         r1 = batch_rate(n, s, policy=agents.make("thesis"), track=args.track)
-        res["batch_robot_steps_per_s"][n] = {"constant": r0, "thesis": r1}
-        t.add_row(str(n), f"{r0:,.0f}", f"{r1:,.0f}")
+        res["batch_robot_steps_per_s"][n] = {"constant": r0, "vector_env": rv, "thesis": r1}
+        t.add_row(str(n), f"{r0:,.0f}", f"{rv:,.0f}", f"{r1:,.0f}")
     con.print(t)
 
     t = Table(title="controllers: act() calls/s")
