@@ -134,7 +134,6 @@ def rollout_group(space: GainSpace, u: NDArray[np.float64], speed: float, scenar
                   ) -> tuple[list[dict[str, Any]], NDArray, int]:
     """Run P*K rows on one track/perturbation; returns (metrics per row, covered distance per row [m],
     robot steps). ``values`` (P, d) physical gains replace ``u`` when given."""
-    from lanenav_gym.metrics import LapAccumulator
     from lanenav_gym.sim import BatchSim
 
     p_count, k = u.shape[0], len(seeds)
@@ -144,22 +143,40 @@ def rollout_group(space: GainSpace, u: NDArray[np.float64], speed: float, scenar
     policy = space.make_policy(u, repeat=k, values=values, dt=cfg.dt, v_min=cfg.v_min, v_max_offset=cfg.v_max_offset,
                                omega_max=cfg.omega_max)
     sim.seed([int(seeds[j % k]) for j in range(n)])
+    metrics, covered, steps, _ = run_rows(sim, policy, episode_distance(scenarios, sim.length))
+    return metrics, covered, steps
+
+
+def run_rows(sim, policy, distance: float, record_rows: Sequence[int] = ()
+             ) -> tuple[list[dict[str, Any]], NDArray, int, NDArray | None]:
+    """Reset ``sim`` and drive every row with ``policy`` until it ends or has covered ``distance`` [m].
+
+    Returns (metrics per row, covered distance per row [m], robot steps, and for ``record_rows`` the
+    per-step (x, y, progress, e_y) array (steps, rows, 4) with NaN after a row ended, or None).
+    """
+    from lanenav_gym.metrics import LapAccumulator
+
+    cfg = sim.cfg
+    n = sim.num
     obs = sim.reset()
     policy.reset()
-    distance = episode_distance(scenarios, sim.length)
     acc = LapAccumulator(sim.pose, cfg.target_speed, cfg.dt)
     active = np.ones(n, dtype=bool)
     covered = np.zeros(n)
     steps = 0
     idle = np.array([cfg.v_min, 0.0])
+    rec = list(record_rows)
+    xy: list[NDArray] = []
     while active.any():
-        action = _idle_finished(policy.act(obs), active, idle)
-        obs, _, term, trunc, info = sim.step(action)
+        obs, _, term, trunc, info = sim.step(_idle_finished(policy.act(obs), active, idle))
         acc.update(info, sim.pose, active, distance)
         covered = np.where(active, info.progress, covered)
         steps += int(active.sum())
+        if rec:
+            row = np.column_stack([sim.pose[rec, :2], info.progress[rec], info.e_y[rec]])
+            xy.append(np.where(active[rec, None], row, np.nan))
         active &= ~(term | trunc | (info.progress >= distance))
-    return acc.results(), covered, steps
+    return acc.results(), covered, steps, (np.asarray(xy) if rec else None)
 
 
 def _idle_finished(action: NDArray, active: NDArray, idle: NDArray) -> NDArray:
@@ -219,7 +236,6 @@ def evaluate_members(controller: str, speed: float, scenarios: Scenarios, seeds:
     the traces (x, y [m], progress [m], e_y [m]) of its first ``record`` rows of each group. Returns (EvalResult, traces per member).
     """
     import agents
-    from lanenav_gym.metrics import LapAccumulator
     from lanenav_gym.sim import BatchSim
 
     if not members:
@@ -247,31 +263,16 @@ def evaluate_members(controller: str, speed: float, scenarios: Scenarios, seeds:
         policy = agents.make(controller, dt=cfg.dt, v_min=cfg.v_min, v_max_offset=cfg.v_max_offset,
                              omega_max=cfg.omega_max, **kw)
         sim.seed([int(seeds[j % k_n]) for j in range(n)])
-        obs = sim.reset()
-        policy.reset()
         distance = episode_distance(scenarios, sim.length)
-        acc = LapAccumulator(sim.pose, cfg.target_speed, cfg.dt)
-        active = np.ones(n, dtype=bool)
-        covered = np.zeros(n)
         rec_rows = [p * k_n + j for p in range(len(members)) for j in range(min(record, k_n))]
-        xy: list[NDArray] = []
-        idle = np.array([cfg.v_min, 0.0])
-        while active.any():
-            obs, _, term, trunc, info = sim.step(_idle_finished(policy.act(obs), active, idle))
-            acc.update(info, sim.pose, active, distance)
-            covered = np.where(active, info.progress, covered)
-            steps += int(active.sum())
-            if rec_rows:
-                row = np.column_stack([sim.pose[rec_rows, :2], info.progress[rec_rows], info.e_y[rec_rows]])
-                xy.append(np.where(active[rec_rows, None], row, np.nan))
-            active &= ~(term | trunc | (info.progress >= distance))
-        for j, m in enumerate(acc.results()):
+        metrics, covered, n_steps, arr = run_rows(sim, policy, distance, rec_rows)
+        steps += n_steps
+        for j, m in enumerate(metrics):
             terms = cost_terms(m, distance, float(covered[j]), speed, weights)
             records[j // k_n].append({"track": track_name, "perturbation": pert.name, "seed": int(seeds[j % k_n]),
                                       "cost": terms.pop("total"), "terms": terms, "covered_m": float(covered[j]),
                                       "metrics": {key: m.get(key) for key in JOURNAL_METRICS}})
         if rec_rows:
-            arr = np.asarray(xy)
             for c, row in enumerate(rec_rows):
                 ok = np.isfinite(arr[:, c, 0])
                 traces[row // k_n].append({"track": track_name, "perturbation": pert.name,
