@@ -37,7 +37,7 @@ from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any, Mapping
 
-from lanenav_gym.errors import ConfigError, check_positive
+from lanenav_gym.errors import ConfigError, check_known_keys, check_positive
 
 ALGOS = ("ppo", "sac", "td3")
 
@@ -190,11 +190,7 @@ class TrainConfig:
         if not isinstance(self.hyperparams, Mapping):
             raise ConfigError(f"hyperparams must be a mapping, got {type(self.hyperparams).__name__}")
         allowed = _allowed_hyperparams(algo)
-        for k in self.hyperparams:
-            if k not in allowed:
-                close = difflib.get_close_matches(k, sorted(allowed), n=3)
-                hint = f" (did you mean {', '.join(close)}?)" if close else ""
-                raise ConfigError(f"unknown {algo} hyperparameter {k!r}{hint}; allowed: {', '.join(sorted(allowed))}")
+        check_known_keys(f"{algo} hyperparameter", self.hyperparams, allowed)
         object.__setattr__(self, "hyperparams", dict(self.hyperparams))
 
     def resolved_hyperparams(self) -> dict[str, Any]:
@@ -210,12 +206,7 @@ class TrainConfig:
 
     @classmethod
     def from_dict(cls, data: Mapping[str, Any]) -> TrainConfig:
-        names = {f.name for f in dataclasses.fields(cls)}
-        for k in data:
-            if k not in names:
-                close = difflib.get_close_matches(k, sorted(names), n=3)
-                hint = f" (did you mean {', '.join(close)}?)" if close else ""
-                raise ConfigError(f"unknown training option {k!r}{hint}; allowed: {', '.join(sorted(names))}")
+        check_known_keys("training option", data, [f.name for f in dataclasses.fields(cls)])
         kw = dict(data)
         for k in ("speed_range", "train_tracks", "eval_speeds"):
             if kw.get(k) is not None:

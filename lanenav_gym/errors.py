@@ -15,6 +15,19 @@ class TrackError(LanenavError, ValueError):
     """A track that cannot be loaded or is malformed (names the file, the line and the reason)."""
 
 
+def check_known_keys(kind: str, keys, allowed) -> None:
+    """Raise ConfigError ``unknown {kind} 'k' (did you mean ...?); allowed: ...`` for the first key of
+    ``keys`` not in ``allowed`` (close matches by difflib)."""
+    import difflib
+
+    allowed = sorted(allowed)
+    for key in keys:
+        if key not in allowed:
+            close = difflib.get_close_matches(key, allowed, n=3)
+            hint = f" (did you mean {', '.join(close)}?)" if close else ""
+            raise ConfigError(f"unknown {kind} {key!r}{hint}; allowed: {', '.join(allowed)}")
+
+
 def check_positive(name: str, value: float, *, allow_zero: bool = False) -> None:
     """Raise ConfigError unless ``value`` is a finite number > 0 (or >= 0 with ``allow_zero``)."""
     import math

@@ -22,13 +22,12 @@ perturbation is non-zero (or with ``random_start``).
 from __future__ import annotations
 
 import dataclasses
-import difflib
 import math
 from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any, Mapping, Sequence
 
-from lanenav_gym.errors import ConfigError, check_positive
+from lanenav_gym.errors import ConfigError, check_known_keys, check_positive
 
 
 @dataclass(frozen=True)
@@ -203,11 +202,7 @@ class Scenarios:
 
 
 def _check_keys(where: str, d: Mapping[str, Any], allowed: Sequence[str]) -> None:
-    for k in d:
-        if k not in allowed:
-            close = difflib.get_close_matches(k, allowed, n=3)
-            hint = f" (did you mean {', '.join(close)}?)" if close else ""
-            raise ConfigError(f"unknown {where} option {k!r}{hint}; allowed: {', '.join(sorted(allowed))}")
+    check_known_keys(f"{where} option", d, allowed)
 
 
 def weights_from_dict(d: Mapping[str, Any]) -> Weights:

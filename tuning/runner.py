@@ -28,7 +28,7 @@ from typing import Any, Callable, Mapping
 
 import numpy as np
 
-from lanenav_gym.errors import ConfigError
+from lanenav_gym.errors import ConfigError, check_known_keys
 from tuning.evaluate import EvalResult, generation_seeds
 from tuning.journal import JOURNAL_NAME, STATE_NAME, Journal, load_state, read_journal, save_state
 from tuning.objective import Perturbation, Scenarios, Weights, weights_from_dict
@@ -156,14 +156,7 @@ class TuneConfig:
     def from_dict(cls, d: Mapping[str, Any]) -> TuneConfig:
         """Build from a mapping (the ``[tune]`` table of a TOML file plus nested tables)."""
         d = dict(d)
-        names = {f.name for f in dataclasses.fields(cls)}
-        for k in d:
-            if k not in names:
-                import difflib
-
-                close = difflib.get_close_matches(k, sorted(names), n=3)
-                hint = f" (did you mean {', '.join(close)}?)" if close else ""
-                raise ConfigError(f"unknown tune option {k!r}{hint}; allowed: {', '.join(sorted(names))}")
+        check_known_keys("tune option", d, [f.name for f in dataclasses.fields(cls)])
         if isinstance(d.get("scenarios"), Mapping):
             d["scenarios"] = Scenarios.from_dict(d["scenarios"])
         if isinstance(d.get("final"), Mapping):

@@ -3,12 +3,11 @@
 from __future__ import annotations
 
 import dataclasses
-import difflib
 import math
 from dataclasses import dataclass, field
 from typing import Any, Mapping
 
-from lanenav_gym.errors import ConfigError, check_positive
+from lanenav_gym.errors import ConfigError, check_known_keys, check_positive
 from lanenav_gym.robot import DiffDriveParams
 
 MODES = ("preset", "vision")
@@ -128,13 +127,8 @@ class SimConfig:
     @classmethod
     def from_dict(cls, data: Mapping[str, Any]) -> SimConfig:
         """Build from a mapping, rejecting unknown keys (with close-match suggestions)."""
-        names = {f.name for f in dataclasses.fields(cls)}
         kwargs = dict(data)
-        for key in list(kwargs):
-            if key not in names:
-                close = difflib.get_close_matches(key, names, n=3)
-                hint = f" (did you mean {', '.join(close)}?)" if close else ""
-                raise ConfigError(f"unknown option {key!r}{hint}; allowed: {', '.join(sorted(names))}")
+        check_known_keys("option", kwargs, [f.name for f in dataclasses.fields(cls)])
         if isinstance(kwargs.get("robot"), Mapping):
             kwargs["robot"] = _strict(DiffDriveParams, kwargs["robot"])
         if isinstance(kwargs.get("reward"), Mapping):
@@ -153,10 +147,5 @@ class SimConfig:
 
 
 def _strict(cls, data: Mapping[str, Any]):
-    names = {f.name for f in dataclasses.fields(cls)}
-    for key in data:
-        if key not in names:
-            close = difflib.get_close_matches(key, names, n=3)
-            hint = f" (did you mean {', '.join(close)}?)" if close else ""
-            raise ConfigError(f"unknown {cls.__name__} option {key!r}{hint}; allowed: {', '.join(sorted(names))}")
+    check_known_keys(f"{cls.__name__} option", data, [f.name for f in dataclasses.fields(cls)])
     return cls(**data)

@@ -306,9 +306,6 @@ class BatchSim:
         """(N, 3) world poses (x [m], y [m], phi [rad], unwrapped)."""
         return self.drive.pose
 
-    def lap_time_estimate(self) -> float:
-        """Lap time at the target speed [s] (for time limits and progress bars)."""
-        return self.length / self.cfg.target_speed if self.cfg.target_speed > 0 else math.inf
 
 
 # columns of the state matrix
