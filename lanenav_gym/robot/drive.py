@@ -24,7 +24,7 @@ from numpy.typing import NDArray
 
 from numba import njit
 
-from lanenav_gym.errors import ConfigError, check_positive
+from lanenav_gym.spec import param, validate
 
 
 @dataclass(frozen=True, kw_only=True)
@@ -43,24 +43,23 @@ class DiffDriveParams:
         latency_steps: actuation delay in control periods (0 = the command acts in the same period).
     """
 
-    tread_m: float = 0.60
-    wheel_diameter_m: float = 0.254
-    max_wheel_speed_mps: float = 4.0
-    max_linear_accel_mps2: float = 1.0
-    max_angular_accel_radps2: float = 2.0
-    motor_time_constant_s: float = 0.05
-    physics_dt_s: float = 0.01
-    wheel_noise_std_mps: float = 0.0
-    latency_steps: int = 0
+    tread_m: float = param(0.60, lo=0.1, hi=3.0, unit="m", doc="distance between the driven wheels")
+    wheel_diameter_m: float = param(0.254, lo=0.02, hi=2.0, unit="m", doc="driven wheel diameter")
+    max_wheel_speed_mps: float = param(4.0, lo=0.0, hi=20.0, lo_open=True, unit="m/s",
+                                       doc="wheel rim speed limit")
+    max_linear_accel_mps2: float = param(1.0, lo=0.0, hi=1e9, lo_open=True, unit="m/s^2",
+                                         doc="limit on dv/dt of the speed reference")
+    max_angular_accel_radps2: float = param(2.0, lo=0.0, hi=1e9, lo_open=True, unit="rad/s^2",
+                                            doc="limit on domega/dt of the yaw-rate reference")
+    motor_time_constant_s: float = param(0.05, lo=0.0, hi=5.0, unit="s",
+                                         doc="first-order lag from wheel target to wheel speed (0 = ideal)")
+    physics_dt_s: float = param(0.01, lo=0.0005, hi=0.1, unit="s", doc="physics substep")
+    wheel_noise_std_mps: float = param(0.0, lo=0.0, hi=2.0, unit="m/s",
+                                       doc="std of Gaussian noise on each wheel-speed target per period")
+    latency_steps: int = param(0, lo=0, hi=500, unit="control periods", doc="actuation delay")
 
     def __post_init__(self) -> None:
-        for name in ("tread_m", "wheel_diameter_m", "max_wheel_speed_mps", "max_linear_accel_mps2",
-                     "max_angular_accel_radps2", "physics_dt_s"):
-            check_positive(f"DiffDriveParams.{name}", getattr(self, name))
-        for name in ("motor_time_constant_s", "wheel_noise_std_mps"):
-            check_positive(f"DiffDriveParams.{name}", getattr(self, name), allow_zero=True)
-        if not isinstance(self.latency_steps, (int, np.integer)) or self.latency_steps < 0:
-            raise ConfigError(f"DiffDriveParams.latency_steps must be an integer >= 0, got {self.latency_steps!r}")
+        validate(self)
 
     @property
     def half_tread_m(self) -> float:

@@ -7,8 +7,9 @@ import math
 from dataclasses import dataclass, field
 from typing import Any, Mapping
 
-from lanenav_gym.errors import ConfigError, check_known_keys, check_positive
+from lanenav_gym.errors import ConfigError, check_known_keys
 from lanenav_gym.robot import DiffDriveParams
+from lanenav_gym.spec import param, validate
 
 MODES = ("preset", "vision")
 PERCEPTIONS = ("net", "classical", "oracle")
@@ -29,16 +30,15 @@ class RewardWeights:
             pays for driving, and the action bound v <= v_t + 0.25 caps speeding).
     """
 
-    progress: float = 1.0
-    lateral: float = 0.5
-    heading: float = 0.2
-    smoothness: float = 0.05
-    departure: float = 50.0
-    speed: float = 0.0
+    progress: float = param(1.0, lo=0.0, hi=1e6, doc="weight of the normalised progress")
+    lateral: float = param(0.5, lo=0.0, hi=1e6, doc="weight of the lateral penalty")
+    heading: float = param(0.2, lo=0.0, hi=1e6, doc="weight of the heading penalty")
+    smoothness: float = param(0.05, lo=0.0, hi=1e6, doc="weight of the yaw-rate command change penalty")
+    departure: float = param(50.0, lo=0.0, hi=1e6, doc="one-off penalty for leaving the road")
+    speed: float = param(0.0, lo=0.0, hi=1e6, doc="weight of the speed-tracking penalty")
 
     def __post_init__(self) -> None:
-        for f in dataclasses.fields(self):
-            check_positive(f"RewardWeights.{f.name}", getattr(self, f.name), allow_zero=True)
+        validate(self)
 
 
 @dataclass(frozen=True, kw_only=True)
@@ -70,21 +70,23 @@ class SimConfig:
     mode: str = "preset"
     perception: str = "net"
     obs: str = "vector"
-    target_speed: float = 1.5
-    dt: float = 0.02
+    target_speed: float = param(1.5, lo=0.0, hi=10.0, lo_open=True, unit="m/s", doc="target speed v_t")
+    dt: float = param(0.02, lo=0.001, hi=1.0, unit="s", doc="control period")
     lookahead_m: tuple[float, ...] = (2.0, 2.5, 3.0)
-    laps: int = 1
-    max_time_s: float | None = None
-    v_min: float = 0.6
-    v_max_offset: float = 0.25
-    omega_max: float = 0.4
+    laps: int = param(1, lo=1, hi=100, doc="laps until truncation")
+    max_time_s: float | None = param(None, kind="float", lo=0.0, hi=1e5, lo_open=True, optional=True,
+                                     unit="s", doc="episode time limit (None: from the lap length)")
+    v_min: float = param(0.6, lo=0.0, hi=10.0, unit="m/s", doc="lower speed bound of the action")
+    v_max_offset: float = param(0.25, lo=0.0, hi=10.0, unit="m/s", doc="v_max = v_t + v_max_offset")
+    omega_max: float = param(0.4, lo=0.0, hi=10.0, lo_open=True, unit="rad/s", doc="yaw-rate bound")
     robot: DiffDriveParams = field(default_factory=DiffDriveParams)
     reward: RewardWeights = field(default_factory=RewardWeights)
-    start_offset_m: float = 0.0
-    start_heading_rad: float = 0.0
-    random_start: bool = False
-    initial_speed: float = 0.0
-    track_seed: int | None = None
+    start_offset_m: float = param(0.0, lo=0.0, hi=10.0, unit="m", doc="max start lateral offset")
+    start_heading_rad: float = param(0.0, lo=0.0, hi=math.pi, unit="rad", doc="max start heading error")
+    random_start: bool = param(False, doc="start at a uniformly drawn station")
+    initial_speed: float = param(0.0, lo=0.0, hi=10.0, unit="m/s", doc="initial speed (0 = from rest)")
+    track_seed: int | None = param(None, kind="int", lo=0, hi=2**32 - 1, optional=True,
+                                   doc="seed of a procedural track when track == 'random'")
 
     def __post_init__(self) -> None:
         if self.mode not in MODES:
@@ -95,11 +97,7 @@ class SimConfig:
             raise ConfigError(f"obs must be one of {OBS_KINDS}, got {self.obs!r}")
         if self.obs != "vector" and self.mode != "vision":
             raise ConfigError(f"obs={self.obs!r} needs mode='vision' (a camera), got mode={self.mode!r}")
-        check_positive("target_speed", self.target_speed)
-        check_positive("dt", self.dt)
-        check_positive("v_max_offset", self.v_max_offset, allow_zero=True)
-        check_positive("v_min", self.v_min, allow_zero=True)
-        check_positive("omega_max", self.omega_max)
+        validate(self)
         if self.v_min >= self.v_max:
             raise ConfigError(
                 f"v_min ({self.v_min}) must be below v_max = target_speed + v_max_offset ({self.v_max})")
@@ -110,12 +108,6 @@ class SimConfig:
         if len(la) != 3 or any(not math.isfinite(x) or x <= 0 for x in la) or list(la) != sorted(la):
             raise ConfigError(f"lookahead_m must be 3 increasing positive distances, got {self.lookahead_m!r}")
         object.__setattr__(self, "lookahead_m", la)
-        if not isinstance(self.laps, (int,)) or isinstance(self.laps, bool) or self.laps < 1:
-            raise ConfigError(f"laps must be an integer >= 1, got {self.laps!r}")
-        if self.max_time_s is not None:
-            check_positive("max_time_s", self.max_time_s)
-        for name in ("start_offset_m", "start_heading_rad", "initial_speed"):
-            check_positive(name, getattr(self, name), allow_zero=True)
         if self.initial_speed > self.v_max:
             raise ConfigError(f"initial_speed {self.initial_speed} exceeds v_max {self.v_max}")
 
