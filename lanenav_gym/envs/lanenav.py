@@ -56,7 +56,9 @@ import gymnasium as gym
 import numpy as np
 from gymnasium import spaces
 from gymnasium.vector.utils import batch_space
+from numpy.typing import NDArray
 
+from lanenav_gym.errors import ConfigError, check_known_keys
 from lanenav_gym.sim import BatchSim, SimConfig
 from lanenav_gym.sim.core import StepInfo
 
@@ -98,23 +100,83 @@ def action_space(cfg: SimConfig) -> spaces.Box:
                       np.array([cfg.v_max, cfg.omega_max], dtype=np.float32), dtype=np.float32)
 
 
+# info key -> (StepInfo field, Python type of the single env's value); one table for both front ends
+_INFO_FIELDS: tuple[tuple[str, str, type], ...] = (
+    ("s", "s", float), ("lap", "lap", int), ("progress", "progress", float),
+    ("lateral_error", "e_y", float), ("heading_error", "e_psi", float),
+    ("rho", "rho", float), ("alpha", "alpha", float), ("beta", "beta", float),
+    ("v", "v", float), ("omega", "omega", float), ("v_cmd", "v_cmd", float), ("omega_cmd", "omega_cmd", float),
+    ("off_road", "off_road", bool), ("in_lane", "in_lane", bool), ("lines_seen", "lines_seen", int),
+    ("t", "t", float),
+)
+_HIT_KEYS = ("v_limit_hits", "omega_limit_hits", "accel_limit_hits")
+
+
 def info_row(sim: BatchSim, info: StepInfo, i: int) -> dict[str, Any]:
-    """The info dict of row i (scalars)."""
+    """The info dict of row i (Python scalars, ``pose`` (3,) and the ``reward_terms`` dict are copies)."""
+    out: dict[str, Any] = {key: typ(getattr(info, field)[i]) for key, field, typ in _INFO_FIELDS}
     hits = sim.hit_counts[i]
-    return {
-        "s": float(info.s[i]), "lap": int(info.lap[i]), "progress": float(info.progress[i]),
-        "lateral_error": float(info.e_y[i]), "heading_error": float(info.e_psi[i]),
-        "rho": float(info.rho[i]), "alpha": float(info.alpha[i]), "beta": float(info.beta[i]),
-        "v": float(info.v[i]), "omega": float(info.omega[i]),
-        "v_cmd": float(info.v_cmd[i]), "omega_cmd": float(info.omega_cmd[i]),
-        "action_clipped": bool(info.v_limit[i] or info.omega_limit[i]),
-        "v_limit_hits": int(hits[0]), "omega_limit_hits": int(hits[1]), "accel_limit_hits": int(hits[2]),
-        "off_road": bool(info.off_road[i]), "in_lane": bool(info.in_lane[i]),
-        "lines_seen": int(info.lines_seen[i]), "t": float(info.t[i]),
-        "lap_completed": bool(info.progress[i] >= sim.cfg.laps * sim.length),
-        "pose": sim.pose[i].copy(),
-        "reward_terms": {k: float(v[i]) for k, v in info.reward_terms.items()},
-    }
+    out["action_clipped"] = bool(info.v_limit[i] or info.omega_limit[i])
+    for k, key in enumerate(_HIT_KEYS):
+        out[key] = int(hits[k])
+    out["lap_completed"] = bool(info.progress[i] >= sim.cfg.laps * sim.length)
+    out["pose"] = sim.pose[i].copy()
+    out["reward_terms"] = {k: float(v[i]) for k, v in info.reward_terms.items()}
+    return out
+
+
+def reset_info_row(sim: BatchSim, i: int) -> dict[str, Any]:
+    """The info dict ``reset`` returns for row i."""
+    return {"s": float(sim.s[i]), "lateral_error": float(sim.e_y[i]), "heading_error": float(sim.e_psi[i]),
+            "pose": sim.pose[i].copy()}
+
+
+def _masked(values: dict[str, Any], mask: NDArray[np.bool_]) -> dict[str, Any]:
+    """Gymnasium's vector info layout: ``d[key]`` batched values, ``d["_" + key]`` the rows that have it
+    (a nested dict is laid out the same way, as ``VectorEnv._add_info`` does)."""
+    out: dict[str, Any] = {}
+    for key, val in values.items():
+        out[key] = _masked(val, mask) if isinstance(val, dict) else val
+        out["_" + key] = mask.copy()
+    return out
+
+
+def vector_infos(sim: BatchSim, info: StepInfo, stepped: NDArray[np.bool_]) -> dict[str, Any]:
+    """The vector env's step infos: the keys of ``info_row`` as (N, ...) copies with ``_key`` masks.
+
+    Rows not ``stepped`` (autoreset this step) carry the keys of ``reset_info_row`` only, as
+    ``SyncVectorEnv`` reports their reset infos; their other entries are zero and masked out (a key no
+    row has is left out, as in ``SyncVectorEnv``).
+    """
+    vals: dict[str, Any] = {key: getattr(info, field).astype(typ) for key, field, typ in _INFO_FIELDS}
+    vals["action_clipped"] = info.v_limit | info.omega_limit
+    for k, key in enumerate(_HIT_KEYS):
+        vals[key] = sim.hit_counts[:, k].copy()
+    vals["lap_completed"] = info.progress >= sim.cfg.laps * sim.length
+    vals["pose"] = sim.pose.copy()
+    vals["reward_terms"] = {k: v.copy() for k, v in info.reward_terms.items()}
+    if stepped.all():
+        return _masked(vals, stepped)
+    if not stepped.any():  # every row reset: only the reset keys exist (as in SyncVectorEnv)
+        return _masked({k: vals[k] for k in ("s", "lateral_error", "heading_error", "pose")}, ~stepped)
+    reset_rows = ~stepped  # their state is the reset state: s, errors and pose are already right
+    reset_keys = ("s", "lateral_error", "heading_error", "pose")
+    out = _masked(vals, stepped)
+    for key in reset_keys:
+        out["_" + key] = np.ones(sim.num, dtype=bool)
+    for key, val in vals.items():
+        if key in reset_keys or key == "reward_terms":
+            continue
+        val[reset_rows] = 0
+    for val in vals["reward_terms"].values():
+        val[reset_rows] = 0.0
+    return out
+
+
+def check_render_mode(render_mode: str | None, allowed: list[str]) -> None:
+    """Raise ConfigError unless ``render_mode`` is None or one of ``allowed``."""
+    if render_mode is not None and render_mode not in allowed:
+        raise ConfigError(f"render_mode must be one of {allowed} or None, got {render_mode!r}")
 
 
 class LaneNavEnv(gym.Env):
@@ -124,9 +186,7 @@ class LaneNavEnv(gym.Env):
 
     def __init__(self, config: SimConfig | dict | None = None, render_mode: str | None = None,
                  **kwargs: Any) -> None:
-        if render_mode is not None and render_mode not in self.metadata["render_modes"]:
-            raise ValueError(f"render_mode must be one of {self.metadata['render_modes']} or None, "
-                             f"got {render_mode!r}")
+        check_render_mode(render_mode, self.metadata["render_modes"])
         self.cfg = make_config(config, **kwargs)
         self.sim = BatchSim(self.cfg, 1)
         self.render_mode = render_mode
@@ -144,6 +204,8 @@ class LaneNavEnv(gym.Env):
         return img if self.cfg.obs == "image" else {"vector": vec, "image": img}
 
     def reset(self, *, seed: int | None = None, options: dict | None = None):
+        """Reset (no options are defined: any key raises ConfigError)."""
+        check_known_keys("reset option", options or {}, ())
         super().reset(seed=seed)
         if seed is not None:
             self.sim.seed([seed])
@@ -152,8 +214,7 @@ class LaneNavEnv(gym.Env):
         self._seeded = True
         self.sim.reset()
         self._trace = [self.sim.pose[0, :2].copy()]
-        return self._obs(), {"s": float(self.sim.s[0]), "lateral_error": float(self.sim.e_y[0]),
-                             "heading_error": float(self.sim.e_psi[0]), "pose": self.sim.pose[0].copy()}
+        return self._obs(), reset_info_row(self.sim, 0)
 
     def step(self, action):
         a = np.asarray(action, dtype=np.float64)
@@ -183,6 +244,9 @@ class LaneNavVectorEnv(gym.vector.VectorEnv):
 
     def __init__(self, num_envs: int = 1, config: SimConfig | dict | None = None,
                  render_mode: str | None = None, **kwargs: Any) -> None:
+        check_render_mode(render_mode, self.metadata["render_modes"])
+        if not isinstance(num_envs, (int, np.integer)) or isinstance(num_envs, bool) or num_envs < 1:
+            raise ConfigError(f"num_envs must be an integer >= 1, got {num_envs!r}")
         self.cfg = make_config(config, **kwargs)
         self.num_envs = int(num_envs)
         self.sim = BatchSim(self.cfg, self.num_envs)
@@ -201,22 +265,51 @@ class LaneNavVectorEnv(gym.vector.VectorEnv):
         img = self.sim.images.copy()
         return img if self.cfg.obs == "image" else {"vector": vec, "image": img}
 
-    def reset(self, *, seed: int | list[int] | None = None, options: dict | None = None):
-        mask = None if options is None else options.get("reset_mask")
+    def reset(self, *, seed: int | list[int | None] | None = None, options: dict | None = None):
+        """Reset all rows, or only ``options["reset_mask"]`` (bool (num_envs,)) as ``SyncVectorEnv`` does.
+
+        ``seed``: an int seeds row i with ``seed + i``, a list gives one seed per row; with a mask only the
+        masked rows are re-seeded (the others keep their generators and trajectories). Infos follow the
+        Gymnasium vector layout (``infos[key]`` and the mask ``infos["_" + key]``).
+        """
+        options = dict(options or {})
+        check_known_keys("reset option", options, ("reset_mask",))
+        n = self.num_envs
+        mask = options.get("reset_mask")
+        if mask is not None:
+            mask = np.asarray(mask)
+            if mask.dtype != np.bool_ or mask.shape != (n,):
+                raise ConfigError(f"reset_mask must be a bool array of shape ({n},), got dtype {mask.dtype} "
+                                  f"shape {mask.shape}")
+        idx = np.arange(n) if mask is None else np.flatnonzero(mask)
+        seeds = None
         if seed is not None:
-            seeds = [seed + i for i in range(self.num_envs)] if isinstance(seed, (int, np.integer)) else seed
-            self.sim.seed(list(seeds))
+            if isinstance(seed, (int, np.integer)):
+                all_seeds = [int(seed) + i for i in range(n)]
+            else:
+                all_seeds = list(seed)
+                if len(all_seeds) != n:
+                    raise ConfigError(f"seed must be an int or a list of {n} seeds, got {len(all_seeds)} seeds")
+            seeds = [all_seeds[i] for i in idx]
         elif not getattr(self, "_seeded", False):
-            self.sim.seed(list(np.random.SeedSequence().generate_state(self.num_envs)))
+            self.sim.seed([int(x) for x in np.random.SeedSequence().generate_state(n)])
         self._seeded = True
-        self.sim.reset(mask=mask)
-        if mask is None:
-            self._autoreset[:] = False
-        else:
-            self._autoreset[np.asarray(mask)] = False
-        return self._obs(), {}
+        self.sim.reset(mask=mask, seeds=seeds)
+        sel = np.zeros(n, dtype=bool)
+        sel[idx] = True
+        self._autoreset[sel] = False
+        rows = {"s": self.sim.s.copy(), "lateral_error": self.sim.e_y.copy(),
+                "heading_error": self.sim.e_psi.copy(), "pose": self.sim.pose.copy()}
+        for val in rows.values():
+            val[~sel] = 0.0  # rows not reset have no info (zero and masked out, as in SyncVectorEnv)
+        return self._obs(), _masked(rows, sel)
 
     def step(self, actions):
+        """One step of every row; rows that ended last step are reset instead (NEXT_STEP autoreset).
+
+        Returns copies (obs, rewards float64, terminated, truncated, infos in the Gymnasium vector layout
+        with the keys of the single env's info; see ``vector_infos``).
+        """
         reset_rows = self._autoreset.copy()
         if reset_rows.any():
             self.sim.reset(mask=reset_rows)
@@ -224,13 +317,7 @@ class LaneNavVectorEnv(gym.vector.VectorEnv):
         else:
             _, reward, term, trunc, info = self.sim.step(actions)
         self._autoreset = term | trunc
-        infos = {
-            "s": info.s, "lap": info.lap, "lateral_error": info.e_y, "heading_error": info.e_psi,
-            "rho": info.rho, "alpha": info.alpha, "beta": info.beta, "v": info.v, "omega": info.omega,
-            "action_clipped": info.v_limit | info.omega_limit, "off_road": info.off_road,
-            "lines_seen": info.lines_seen, "t": info.t,
-            "lap_completed": info.progress >= self.cfg.laps * self.sim.length,
-        }
+        infos = vector_infos(self.sim, info, ~reset_rows)
         return self._obs(), reward.astype(np.float64), term.copy(), trunc.copy(), infos
 
     def render(self):

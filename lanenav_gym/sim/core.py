@@ -230,6 +230,9 @@ class BatchSim:
 
         ``active`` (N,) bool restricts the step to some rows (the others keep their state, reward 0,
         and draw nothing from their generators); used by autoresetting front ends.
+
+        For speed the returned arrays (and the ``StepInfo`` fields) are views of internal buffers that
+        the next ``step``/``reset`` overwrites; copy what you keep (the Gymnasium front ends do).
         """
         a = self.check_actions(actions)
         if active is None or active.all():
