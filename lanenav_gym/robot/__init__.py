@@ -1,5 +1,5 @@
-"""Differential-drive robot (Honda AI Formula): parameters and batched dynamics."""
+"""Differential-drive robot (Honda AI Formula): parameters and the compiled dynamics (``drive_row``)."""
 
-from lanenav_gym.robot.drive import DiffDriveParams, DriveState, LimitHits, body_velocity, drive_step, wheel_speeds
+from lanenav_gym.robot.drive import DiffDriveParams, DriveState
 
-__all__ = ["DiffDriveParams", "DriveState", "LimitHits", "body_velocity", "drive_step", "wheel_speeds"]
+__all__ = ["DiffDriveParams", "DriveState"]

@@ -11,7 +11,8 @@ The robot is a unicycle driven by two wheels (plus a passive caster): ``v = (v_R
 
 Public AI Formula parameters (aiformula-support/aiformula, MIT): tread 0.60 m, wheel diameter 0.254 m.
 Everything else is unknown for the real robot; the defaults below are documented choices.
-All functions work on batches of N robots and update the state arrays in place.
+``drive_row`` (one robot, one control period) is the model; the simulation core
+(``lanenav_gym.sim.core``) runs it for every row after its own actuation delay line.
 """
 
 from __future__ import annotations
@@ -95,63 +96,6 @@ class DriveState:
         return cls(np.zeros((n, 3)), np.zeros((n, 2)), np.zeros((n, 2)), np.zeros((latency_steps, n, 2)))
 
 
-@dataclass
-class LimitHits:
-    """Per-robot flags of the limits that acted during the last control period (arrays of (N,) bool)."""
-
-    accel: NDArray[np.bool_]
-    wheel: NDArray[np.bool_]
-
-
-def wheel_speeds(v: NDArray, omega: NDArray, params: DiffDriveParams) -> tuple[NDArray, NDArray]:
-    """Rim speeds (v_L, v_R) [m/s] for body speeds v [m/s], omega [rad/s]."""
-    return v - omega * params.half_tread_m, v + omega * params.half_tread_m
-
-
-def body_velocity(state: DriveState, params: DiffDriveParams) -> NDArray[np.float64]:
-    """(N, 2) body (v [m/s], omega [rad/s]) from the actual wheel speeds."""
-    w = state.wheels
-    out = np.empty_like(w)
-    out[:, 0] = 0.5 * (w[:, 0] + w[:, 1])
-    out[:, 1] = (w[:, 1] - w[:, 0]) / params.tread_m
-    return out
-
-
-def drive_step(
-    state: DriveState,
-    command: NDArray[np.float64],
-    params: DiffDriveParams,
-    dt: float,
-    noise: NDArray[np.float64] | None = None,
-) -> LimitHits:
-    """Advance N robots by one control period ``dt`` [s] under ``command`` (N, 2) = (v, omega).
-
-    ``noise`` (N, 2) [m/s] is added to the (v_L, v_R) targets for the whole period (actuator noise).
-    The state arrays are updated in place; the returned flags say which limits acted.
-    """
-    if params.latency_steps:
-        q = state.queue
-        delayed = q[0].copy()
-        q[:-1] = q[1:]
-        q[-1] = command
-        command = delayed
-    n_sub = params.substeps(dt)
-    h = dt / n_sub
-    lag = 1.0 - math.exp(-h / params.motor_time_constant_s) if params.motor_time_constant_s > 0 else 1.0
-    n = state.pose.shape[0]
-    accel_hit = np.zeros(n, dtype=np.bool_)
-    wheel_hit = np.zeros(n, dtype=np.bool_)
-    cmd = np.ascontiguousarray(command, dtype=np.float64)
-    _drive_kernel(state.pose, state.ref, state.wheels, cmd, _NO_NOISE if noise is None else noise,
-                  noise is not None, n_sub, h, params.max_linear_accel_mps2 * h,
-                  params.max_angular_accel_radps2 * h, params.half_tread_m, params.max_wheel_speed_mps, lag,
-                  accel_hit, wheel_hit)
-    return LimitHits(accel=accel_hit, wheel=wheel_hit)
-
-
-_NO_NOISE = np.zeros((1, 2))
-
-
 @njit(cache=True, nogil=True, error_model="numpy", inline="always")
 def drive_row(x, y, phi, v_ref, w_ref, v_l, v_r, vc, wc, noise_l, noise_r, n_sub, h, acc_v, acc_w,
               half_tread, vmax, lag):  # pragma: no cover - compiled
@@ -202,15 +146,3 @@ def drive_row(x, y, phi, v_ref, w_ref, v_l, v_r, vc, wc, noise_l, noise_r, n_sub
         phi += dphi
     return x, y, phi, v_ref, w_ref, v_l, v_r, ah, wh
 
-
-@njit(cache=True, nogil=True, error_model="numpy")
-def _drive_kernel(pose, ref, wheels, cmd, noise, has_noise, n_sub, h, acc_v, acc_w, half_tread, vmax, lag,
-                  accel_hit, wheel_hit):  # pragma: no cover - compiled
-    """``drive_row`` for every robot of a DriveState."""
-    for i in range(pose.shape[0]):
-        nl = noise[i, 0] if has_noise else 0.0
-        nr = noise[i, 1] if has_noise else 0.0
-        (pose[i, 0], pose[i, 1], pose[i, 2], ref[i, 0], ref[i, 1], wheels[i, 0], wheels[i, 1],
-         accel_hit[i], wheel_hit[i]) = drive_row(pose[i, 0], pose[i, 1], pose[i, 2], ref[i, 0], ref[i, 1],
-                                                 wheels[i, 0], wheels[i, 1], cmd[i, 0], cmd[i, 1], nl, nr,
-                                                 n_sub, h, acc_v, acc_w, half_tread, vmax, lag)

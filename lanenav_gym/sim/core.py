@@ -7,8 +7,8 @@ lives anywhere else.
 Per control period ``step(actions)``:
 
 1. validate the commands (NaN/inf raise ``ValueError``), clip them to the action bounds and count hits;
-2. advance the differential drive (``lanenav_gym.robot.drive_step``: acceleration limits, wheel limits,
-   motor lag, substeps, optional noise and latency);
+2. advance the differential drive (the actuation delay line, then ``lanenav_gym.robot.drive.drive_row``:
+   acceleration limits, wheel limits, motor lag, substeps, optional noise);
 3. project onto the track (Frenet s, e_y left positive, e_psi), accumulate progress and laps;
 4. perceive (ground truth in preset mode, camera + lane pipeline in vision mode) and build observations;
 5. reward, termination (robot centre beyond the road edge) and truncation (laps done or time limit).
