@@ -85,6 +85,8 @@ def test_tiny_run_with_toml_then_resume_and_report(capsys, tmp_path):
     assert main(["tune-report", str(out), "--unseen", "--extra-speeds", "--tuned-max-m", "20",
                  "--no-progress"]) == 0
     md = (out / "report.md").read_text()
-    assert "| ai-formula | 1.75 | between |" in md and "MAE lat thesis" in md
+    assert "| ai-formula | 1.75 | between |" in md and "MAE lat thesis defaults" in md
+    val = json.loads((out / "validation.json").read_text())
+    assert val[0]["controller"] == "thesis" and "mae_lateral_m" in val[0]["defaults"]
     for png in ("convergence.png", "gains_vs_speed.png", "laps.png"):
         assert (out / png).stat().st_size > 1000

@@ -192,7 +192,7 @@ def run_tune(args: argparse.Namespace) -> int:
                   f"{', '.join(f'{v:g}' for v in cfg.speeds)} m/s with {cfg.method}, budget {cfg.budget}, "
                   f"{ev.description} -> {out}")
         res = tune(cfg, out, evaluator=ev, resume=bool(args.resume), progress=not args.no_progress)
-    _print_stages(res.stages)
+    _print_stages(res.stages, cfg.controller)
     print(f"{res.evaluations} evaluations in {res.wall_s:.1f} s; wrote {res.schedule_path}")
     if not args.no_report:
         from tuning.report import write_report
@@ -203,7 +203,7 @@ def run_tune(args: argparse.Namespace) -> int:
     return 0
 
 
-def _print_stages(stages: list[dict[str, Any]]) -> None:
+def _print_stages(stages: list[dict[str, Any]], controller: str) -> None:
     from rich.console import Console
     from rich.table import Table
 
@@ -211,7 +211,8 @@ def _print_stages(stages: list[dict[str, Any]]) -> None:
         return
     t = Table(title="tuned gains (final re-evaluation on fresh seeds)")
     names = list(stages[0]["gains"])
-    for c in ["v_t", *names, "cost", "thesis cost", "MAE lat", "thesis MAE lat"]:
+    d = f"{controller} defaults"
+    for c in ["v_t", *names, "cost", f"{d} cost", "MAE lat", f"{d} MAE lat"]:
         t.add_column(c, justify="right")
     for s in stages:
         t.add_row(f"{s['speed']:g}", *[f"{s['gains'][n]:.4g}" for n in names], f"{s['cost']:.4g}",

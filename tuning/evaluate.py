@@ -229,7 +229,7 @@ def evaluate_members(controller: str, speed: float, scenarios: Scenarios, seeds:
                      members: Sequence[dict[str, float]], weights: Weights | None = None,
                      fixed: dict[str, Any] | None = None, record: int = 0,
                      ) -> tuple[EvalResult, list[list[dict[str, Any]]]]:
-    """Evaluate gain sets given as keyword dicts (e.g. the thesis's defaults ``{}`` and a schedule's gains
+    """Evaluate gain sets given as keyword dicts (e.g. the controller's defaults ``{}`` and a schedule's gains
     at ``speed``) in one batch per scenario group: member p drives rows ``p*K ... p*K+K-1``.
 
     Used for baselines and validation (full laps, unseen tracks). ``record`` > 0 also returns, per member,

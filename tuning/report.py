@@ -1,10 +1,11 @@
-"""Report of a tuning run: Markdown tables (thesis gains vs tuned gains and their lap metrics per speed,
+"""Report of a tuning run: Markdown tables (default gains vs tuned gains and their lap metrics per speed,
 validation between the tuned speeds and above them, circuits not tuned on) and figures (convergence,
 gains vs speed, laps).
 
 All validation laps are nominal (no perturbation, start at the track start from rest, preset mode), so
-each row is deterministic; "thesis" is the controller's default gains, "tuned" is the run's
-``schedule.json`` (gains interpolated in v_t, clamped outside the tuned range).
+each row is deterministic; "<controller> defaults" is the controller's default gains (with the run's
+``fixed`` ones), "tuned" is the run's ``schedule.json`` (gains interpolated in v_t, clamped outside the
+tuned range). Only the ``thesis`` controller's defaults are the thesis's gains.
 """
 
 from __future__ import annotations
@@ -30,12 +31,12 @@ COLUMNS = (("lap_completed", "lap", "{:.0%}"), ("completion_time_s", "time s", "
 
 @dataclass
 class Comparison:
-    """Thesis vs tuned on one (track, speed): metrics dicts and the traces of the laps."""
+    """Default gains vs tuned on one (track, speed): metrics dicts and the traces of the laps."""
 
     track: str
     speed: float
     kind: str               # "tuned", "between", "above", "unseen"
-    thesis: dict[str, Any]
+    defaults: dict[str, Any]  # the controller's default gains (plus the run's fixed ones)
     tuned: dict[str, Any]
     distance_m: float
     traces: dict[str, dict[str, np.ndarray]]
@@ -43,7 +44,7 @@ class Comparison:
     @property
     def lateral_gain_pct(self) -> float | None:
         """Reduction of MAE lateral by the tuned schedule [%] (positive = better)."""
-        a, b = self.thesis.get("mae_lateral_m"), self.tuned.get("mae_lateral_m")
+        a, b = self.defaults.get("mae_lateral_m"), self.tuned.get("mae_lateral_m")
         if a is None or b is None or a <= 0:
             return None
         return 100.0 * (a - b) / a
@@ -58,7 +59,8 @@ def nominal(track: str, max_distance_m: float | None, length: float, dt: float) 
 
 def compare(controller: str, schedule: Path, track: str, speed: float, kind: str, dt: float = 0.02,
             max_distance_m: float | None = None, fixed: dict[str, Any] | None = None) -> Comparison:
-    """Drive the thesis gains and the tuned schedule (its gains at ``speed``) on ``track`` in one batch."""
+    """Drive the default gains and the tuned schedule (its gains at ``speed``) on ``track`` in one batch
+    (traces keyed ``"<controller> defaults"`` and ``"tuned"``)."""
     from agents.schedule import Schedule
 
     from tuning.evaluate import episode_distance, evaluate_members, get_track
@@ -68,7 +70,13 @@ def compare(controller: str, schedule: Path, track: str, speed: float, kind: str
     tuned = {k: float(v[0]) for k, v in Schedule.load(schedule).evaluate([speed]).items()}
     res, traces = evaluate_members(controller, speed, sc, (0,), [{}, tuned], Weights(), fixed=fixed, record=1)
     return Comparison(track, float(speed), kind, res.records[0][0]["metrics"], res.records[1][0]["metrics"],
-                      episode_distance(sc, float(tr.length)), {"thesis": traces[0][0], "tuned": traces[1][0]})
+                      episode_distance(sc, float(tr.length)),
+                      {defaults_label(controller): traces[0][0], "tuned": traces[1][0]})
+
+
+def defaults_label(controller: str) -> str:
+    """The label of a controller's default gains in tables and figures, e.g. ``"stanley defaults"``."""
+    return f"{controller} defaults"
 
 
 def validation_speeds(tuned: Sequence[float], extra: Sequence[float] = ()) -> list[tuple[float, str]]:
@@ -89,7 +97,8 @@ def _fmt(key: str, fmt: str, v: Any) -> str:
 
 def _gain_table(cfg: TuneConfig, stages: list[dict[str, Any]]) -> list[str]:
     names = list(stages[0]["gains"])
-    head = "| v_t m/s | " + " | ".join(f"{n} thesis | {n} tuned" for n in names) + " | cost thesis | cost tuned |"
+    d = defaults_label(cfg.controller)
+    head = "| v_t m/s | " + " | ".join(f"{n} {d} | {n} tuned" for n in names) + f" | cost {d} | cost tuned |"
     lines = [head, "|" + "---|" * (1 + 2 * len(names) + 2)]
     for s in stages:
         cells = []
@@ -100,24 +109,25 @@ def _gain_table(cfg: TuneConfig, stages: list[dict[str, Any]]) -> list[str]:
     return lines
 
 
-def _metric_table(rows: list[Comparison]) -> list[str]:
+def _metric_table(rows: list[Comparison], controller: str) -> list[str]:
     head = "| track | v_t m/s | kind | gains | " + " | ".join(h for _, h, _ in COLUMNS) + " |"
     lines = [head, "|" + "---|" * (4 + len(COLUMNS))]
     for c in rows:
-        for label, m in (("thesis", c.thesis), ("tuned", c.tuned)):
+        for label, m in ((defaults_label(controller), c.defaults), ("tuned", c.tuned)):
             cells = [_fmt(k, f, m.get(k)) for k, _, f in COLUMNS]
             lines.append(f"| {c.track} | {c.speed:g} | {c.kind} | {label} | " + " | ".join(cells) + " |")
     return lines
 
 
-def _summary_table(rows: list[Comparison]) -> list[str]:
-    lines = ["| track | v_t m/s | kind | distance m | MAE lat thesis | MAE lat tuned | reduction | laps done (thesis/tuned) |",
+def _summary_table(rows: list[Comparison], controller: str) -> list[str]:
+    d = defaults_label(controller)
+    lines = [f"| track | v_t m/s | kind | distance m | MAE lat {d} | MAE lat tuned | reduction | laps done ({d}/tuned) |",
              "|---|---|---|---|---|---|---|---|"]
     for c in rows:
         g = c.lateral_gain_pct
-        done = f"{'yes' if c.thesis.get('lap_completed') else 'no'}/{'yes' if c.tuned.get('lap_completed') else 'no'}"
+        done = f"{'yes' if c.defaults.get('lap_completed') else 'no'}/{'yes' if c.tuned.get('lap_completed') else 'no'}"
         lines.append(f"| {c.track} | {c.speed:g} | {c.kind} | {c.distance_m:.0f} | "
-                     f"{_fmt('', '{:.4f}', c.thesis.get('mae_lateral_m'))} | "
+                     f"{_fmt('', '{:.4f}', c.defaults.get('mae_lateral_m'))} | "
                      f"{_fmt('', '{:.4f}', c.tuned.get('mae_lateral_m'))} | "
                      f"{'-' if g is None else f'{g:+.1f} %'} | {done} |")
     return lines
@@ -172,15 +182,19 @@ def write_report(run_dir: str | Path, *, out_dir: str | Path | None = None, unse
            f"flying start {cfg.scenarios.flying_start}, perturbations {perts}. Validation below: nominal "
            f"laps from the start, from rest, preset mode, one lap{cap}"
            + (f" (tuned tracks: first {tuned_max_m:g} m)" if tuned_max_m else "") + ".", ""]
-    md += ["## Gains per speed (thesis = the controller's defaults)", ""] + _gain_table(cfg, stages) + [""]
-    md += ["Costs: the objective (`tuning.objective`) on the final re-evaluation scenarios (fresh seeds).", ""]
-    md += ["## MAE lateral, thesis gains vs tuned schedule", ""] + _summary_table(rows) + [""]
-    md += ["## All metrics", ""] + _metric_table(rows) + [""]
+    d = defaults_label(cfg.controller)
+    md += [f"## Gains per speed ({d} = the controller's default gains, with the run's fixed ones)", ""]
+    md += _gain_table(cfg, stages) + [""]
+    md += ["Costs: the objective (`tuning.objective`) on the final re-evaluation (fresh seeds, the search "
+           "scenarios plus the final ones).", ""]
+    md += [f"## MAE lateral, {d} vs tuned schedule", ""] + _summary_table(rows, cfg.controller) + [""]
+    md += ["## All metrics", ""] + _metric_table(rows, cfg.controller) + [""]
     md += ["## Figures", ""] + [f"![{name}]({p.name})" for name, p in figs.items()] + [""]
     path = out / "report.md"
     path.write_text("\n".join(md) + "\n")
     (out / "validation.json").write_text(json.dumps(
-        [{"track": c.track, "speed": c.speed, "kind": c.kind, "distance_m": c.distance_m, "thesis": c.thesis,
+        [{"track": c.track, "speed": c.speed, "kind": c.kind, "distance_m": c.distance_m,
+          "controller": cfg.controller, "defaults": c.defaults,
           "tuned": c.tuned, "lateral_reduction_pct": c.lateral_gain_pct} for c in rows], indent=1) + "\n")
     return path
 
@@ -216,7 +230,8 @@ def _figures(out: Path, cfg: TuneConfig, results: dict[str, Any], rows: list[Com
     space = cfg.space()
     for ax, n in zip(axes[0], names):
         ax.plot(sp, [s["gains"][n] for s in stages], "o-", label="tuned")
-        ax.axhline(stages[0]["baseline"]["gains"][n], color="k", ls="--", lw=0.8, label="thesis")
+        ax.axhline(stages[0]["baseline"]["gains"][n], color="k", ls="--", lw=0.8,
+                   label=defaults_label(cfg.controller))
         p = next(p for p in space.params if p.name == n)
         if p.scale == "log":
             ax.set_yscale("log")
@@ -247,7 +262,7 @@ def _figures(out: Path, cfg: TuneConfig, results: dict[str, Any], rows: list[Com
             for col, c in enumerate(pick):
                 axe = fig.add_subplot(gs[1, :]) if len(pick) == 1 else fig.add_subplot(gs[1, col])
                 for label, tr in c.traces.items():
-                    m = c.thesis if label == "thesis" else c.tuned
+                    m = c.tuned if label == "tuned" else c.defaults
                     axe.plot(tr["progress"], tr["e_y"], lw=0.8,
                              label=f"{label} (MAE {m['mae_lateral_m']:.3f} m)")
                 axe.axhline(0.0, color="k", lw=0.5)

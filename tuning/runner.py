@@ -3,9 +3,10 @@
 For every speed (ascending) a stage runs ask -> batched evaluation -> tell until its share of the
 budget is spent, journaling every evaluation and pickling the state after every generation. The stage
 ends with a re-evaluation of the top candidates (the optimiser's recommendation and the best points
-seen) on fresh seeds and the ``final`` scenarios (full laps by default), which picks the gains, plus the
-controller's default gains (the thesis's) on the same seeds as the baseline. The chosen gains of all
-speeds are written to ``schedule.json`` in the format ``agents.schedule.Schedule`` reads.
+seen) on fresh seeds, on the search scenarios *and* the ``final`` scenarios (full laps by default), which
+picks the gains (lowest mean cost over all those evaluations), plus the controller's default gains (with
+the ``fixed`` ones) on the same seeds as the baseline. The chosen gains of all speeds, and the ``fixed``
+gains, are written to ``schedule.json`` in the format ``agents.schedule.Schedule`` reads.
 
 Budget accounting: one *evaluation* is one episode of one gain set (a row of the batch); the budget
 covers the search and the re-evaluation; the baseline runs (``len(final groups) x reeval_seeds`` per
@@ -60,7 +61,8 @@ class TuneConfig:
         popsize: population per generation (CMA-ES, DE); None = the optimiser's default.
         sigma0: initial CMA step / simplex size in unit-box units (first speed); ``warm_sigma0`` later ones.
         scenarios: where candidates are evaluated during the search.
-        final: where the top candidates and the baseline are re-evaluated (fresh seeds).
+        final: scenarios added to the search scenarios for the final re-evaluation of the top candidates
+            and the baseline (fresh seeds); None = the search scenarios as full laps from the start.
         weights: objective weights.
         top_k: candidates re-evaluated per speed.
         bounds, only, fixed: search-space overrides (see ``GainSpace.from_controller``).
@@ -135,9 +137,14 @@ class TuneConfig:
         """Evaluations per speed."""
         return self.budget // len(self.speeds)
 
+    @property
+    def choice_scenarios(self) -> tuple[Scenarios, Scenarios]:
+        """The scenario sets the final choice is made on: the search scenarios and ``final``."""
+        return (self.scenarios, self.final_scenarios)
+
     def reeval_evaluations(self) -> int:
         """Evaluations of the final re-evaluation per speed."""
-        return self.top_k * self.final_scenarios.per_candidate
+        return self.top_k * sum(sc.per_candidate for sc in self.choice_scenarios)
 
     def stage_search_budget(self) -> int:
         """Evaluations per speed available to the search."""
@@ -371,13 +378,16 @@ def _finish_stage(cfg: TuneConfig, space: GainSpace, state: RunState, ev: Evalua
     cands = cands[: cfg.top_k]
     if not cands:
         cands = [space.default_unit()]
-    final = cfg.final_scenarios
-    seeds = generation_seeds(cfg.seed, stage, -1, final.seeds)
     xc = np.asarray(cands)
     # the baseline (exact default gains) rides in the same batch as the candidates (last member)
     values = np.vstack([space.from_unit(xc), space.defaults()[None, :]])
-    both = ev.evaluate(space, np.vstack([xc, space.default_unit()[None, :]]), speed, final, seeds, cfg.weights,
-                       values=values)
+    parts = []
+    for name, sc in zip(("search", "final"), cfg.choice_scenarios):
+        seeds = generation_seeds(cfg.seed, stage, -1, sc.seeds)
+        part = ev.evaluate(space, np.vstack([xc, space.default_unit()[None, :]]), speed, sc, seeds, cfg.weights,
+                           values=values)
+        parts.append((name, part))
+    both = merge_scenario_sets(parts)
     n_c = len(xc)
     res = EvalResult(both.costs[:n_c], both.records[:n_c])
     base = EvalResult(both.costs[n_c:], both.records[n_c:])
@@ -419,6 +429,18 @@ def _finish_stage(cfg: TuneConfig, space: GainSpace, state: RunState, ev: Evalua
     state.optimizer = None
 
 
+def merge_scenario_sets(parts: list[tuple[str, EvalResult]]) -> EvalResult:
+    """One result from results of the same members on several scenario sets: each member's records are
+    joined (tagged ``"scenarios": name``) and its cost is the mean over all of them."""
+    n = len(parts[0][1].records)
+    records: list[list[dict[str, Any]]] = [[] for _ in range(n)]
+    for name, part in parts:
+        for m, recs in enumerate(part.records):
+            records[m] += [{"scenarios": name, **r} for r in recs]
+    costs = np.array([float(np.mean([r["cost"] for r in recs])) for recs in records])
+    return EvalResult(costs, records, sum(p.robot_steps for _, p in parts), sum(p.wall_s for _, p in parts))
+
+
 def _default_gains(space: GainSpace) -> dict[str, float]:
     return {n: float(v) for n, v in zip(space.names, space.defaults())}
 
@@ -429,14 +451,32 @@ def write_schedule(cfg: TuneConfig, stages: list[dict[str, Any]], path: Path) ->
 
     if not stages:
         return path
-    sched = Schedule.from_points({s["speed"]: s["gains"] for s in stages}, controller=cfg.space().controller)
+    space = cfg.space()
+    fixed_gains, fixed_other = schedule_fixed(space)
+    sched = Schedule.from_points({s["speed"]: {**fixed_gains, **s["gains"]} for s in stages},
+                                 controller=space.controller)
     d = sched.to_dict()
     d["meta"] = {"method": cfg.method, "budget": cfg.budget, "seed": cfg.seed,
                  "costs": [s["cost"] for s in stages],
                  "baseline_costs": [s["baseline"]["cost"] for s in stages],
                  "mae_lateral_m": [s["metrics"].get("mae_lateral_m") for s in stages],
                  "baseline_mae_lateral_m": [s["baseline"]["metrics"].get("mae_lateral_m") for s in stages],
-                 "note": "written by lanenav tune; speeds [m/s], gains interpolated linearly, clamped outside"}
+                 "fixed_gains": fixed_gains, "fixed_options": fixed_other,
+                 "note": "written by lanenav tune; speeds [m/s], gains interpolated linearly, clamped outside; "
+                         "the fixed gains are constant columns of the table; fixed_options (not gains) must be "
+                         "passed to agents.make as well"}
     path.write_text(json.dumps(d, indent=2) + "\n")
     Schedule.load(path)  # round-trip check
     return path
+
+
+def schedule_fixed(space: GainSpace) -> tuple[dict[str, float], dict[str, Any]]:
+    """The ``fixed`` keywords of a space split into gains (which ``schedule.json`` stores as constant
+    columns, so a run from the schedule uses them) and other ``agents.make`` options."""
+    from tuning.space import policy_class
+
+    gcls = policy_class(space.controller).gains_cls
+    gain_names = set(gcls.field_names()) | set(gcls.ALIASES)
+    gains = {k: float(v) for k, v in space.fixed.items() if k in gain_names}
+    other = {k: v for k, v in space.fixed.items() if k not in gain_names}
+    return gains, other
