@@ -44,3 +44,23 @@ def test_obs_image_needs_vision_mode():
 
     with pytest.raises(ConfigError, match="vision"):
         LaneNavEnv(obs="image")
+
+
+def test_vision_env_leaves_torch_threads_alone():
+    torch = pytest.importorskip("torch")
+    before = torch.get_num_threads()
+    want = 2 if before != 2 else 3
+    torch.set_num_threads(want)
+    try:
+        env = LaneNavEnv(mode="vision", perception="net")
+        assert torch.get_num_threads() == want  # building the env changes nothing process-wide
+        seg = env.sim.perception._net
+        seen = []
+        infer = seg.infer
+        seg.infer = lambda x: (seen.append(torch.get_num_threads()), infer(x))[1]
+        env.reset(seed=0)
+        env.step(np.array([1.5, 0.0]))
+        assert seen and set(seen) == {1}  # inference runs on the configured single thread
+        assert torch.get_num_threads() == want  # and the setting is restored after it
+    finally:
+        torch.set_num_threads(before)

@@ -11,6 +11,8 @@ from __future__ import annotations
 
 import dataclasses
 import time
+from collections.abc import Iterator
+from contextlib import contextmanager
 from pathlib import Path
 from typing import Any
 
@@ -25,18 +27,38 @@ from lanenav_gym.perception.pipeline import LaneEstimate, PipelineConfig, run_pi
 PERCEPTIONS = ("net", "classical", "oracle")
 
 
+@contextmanager
+def torch_threads(threads: int | None) -> Iterator[None]:
+    """Run the block with ``threads`` torch intra-op threads, restoring the process's setting afterwards
+    (None: leave it alone). Nothing outside the block sees the change."""
+    if threads is None:
+        yield
+        return
+    import torch
+
+    old = torch.get_num_threads()
+    if old == int(threads):
+        yield
+        return
+    torch.set_num_threads(int(threads))
+    try:
+        yield
+    finally:
+        torch.set_num_threads(old)
+
+
 class NetSegmenter:
-    """The lane network as a segmenter: batched ``segment(images (N,H,W,3)) -> masks (N,H,W) bool``."""
+    """The lane network as a segmenter: batched ``segment(images (N,H,W,3)) -> masks (N,H,W) bool``.
+
+    ``threads``: torch threads used during inference only (``torch_threads``); None = the process setting.
+    """
 
     def __init__(self, weights: str | Path | None = None, camera: Camera | None = None,
                  threshold: float = 0.5, threads: int | None = None) -> None:
-        import torch
-
         from lanenav_gym.perception import net
         from lanenav_gym.perception.preprocess import Letterbox
 
-        if threads is not None:
-            torch.set_num_threads(int(threads))
+        self.threads = None if threads is None else int(threads)
         self.model, self.meta = net.load(weights if weights is not None else net.default_weights())
         cfg = self.model.config
         self.infer = net.fuse_for_inference(self.model)
@@ -52,7 +74,7 @@ class NetSegmenter:
         from lanenav_gym.perception.preprocess import letterbox, normalise, unletterbox
 
         x = normalise(np.stack([letterbox(im, self.box) for im in images]))
-        with torch.inference_mode():
+        with torch_threads(self.threads), torch.inference_mode():
             p = torch.softmax(self.infer(torch.from_numpy(x)), 1)[:, 1].numpy()
         return np.stack([unletterbox(pi, self.box) for pi in p])
 
@@ -74,8 +96,9 @@ class VisionPerception:
         render_config: RenderConfig (appearance).
         pipeline: PipelineConfig (its lane_width is replaced by each track's lane width).
         weights: lane-net weights (default ``lanenav_gym/models/lane_net.pt``).
-        threads: torch threads to set for the net (default 1: multi-threaded torch is ~10x slower on a
-            loaded 2-core machine; None leaves the process setting alone).
+        threads: torch threads of the net's inference (default 1: multi-threaded torch is ~10x slower on a
+            loaded 2-core machine), set only around each inference call and restored after it; None uses
+            the process setting.
         keep_extras: put masks and lane fits into ``PerceptionResult.extras`` (for overlays).
         keep_labels: also render the label maps (always for oracle) into ``extras["labels"]``.
         seed: scene seed of the renderer (world-fixed shadow layout and grain).
