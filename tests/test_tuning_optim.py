@@ -77,3 +77,61 @@ def test_different_seeds_differ_and_errors():
     x = opt.ask()
     with pytest.raises(ValueError, match="tell expects"):
         opt.tell(x, np.zeros(3))
+
+
+@pytest.mark.parametrize("method", ["cma", "de"])
+def test_optimisers_never_touch_the_global_rng_while_other_threads_use_it(method):
+    """Another thread's seeded global-RNG draws stay exact while the optimiser asks and tells (an
+    optimiser that swapped the global state around ask/tell would hand that thread foreign draws)."""
+    import sys
+    import threading
+
+    np.random.seed(3)
+    expected = np.random.rand()
+    bad, stop = [], threading.Event()
+
+    def user():
+        while not stop.is_set():
+            np.random.seed(3)
+            if np.random.rand() != expected:
+                bad.append(1)
+
+    old = sys.getswitchinterval()
+    sys.setswitchinterval(1e-6)
+    t = threading.Thread(target=user, daemon=True)
+    t.start()
+    try:
+        opt = make_optimizer(method, 3, np.full(3, 0.5), popsize=8, seed=1)
+        for _ in range(60):
+            x = opt.ask()
+            opt.tell(x, f(x))
+        opt.close()
+    finally:
+        stop.set()
+        t.join()
+        sys.setswitchinterval(old)
+    assert not bad
+
+
+def test_thread_bridge_ask_times_out_with_a_clear_error():
+    import threading
+
+    from tuning.optimizers import _ThreadBridge
+
+    release = threading.Event()
+
+    class Stuck(_ThreadBridge):
+        method = "stuck"
+        ask_timeout_s = 0.3
+
+        def __init__(self):
+            self._args = {}
+            super().__init__(2)
+
+        def _run(self, objective):
+            release.wait(10)  # a solver that never hands over candidates
+
+    opt = Stuck()
+    with pytest.raises(TimeoutError, match=r"stuck: the scipy solver thread handed over no candidates within 0.3 s"):
+        opt.ask()
+    release.set()

@@ -1,9 +1,10 @@
 """Derivative-free optimisers behind one ask/tell interface, on the unit box ``[0, 1]^d``.
 
 * ``cma`` (default): pycma's CMA-ES (``bounds=[0, 1]``, BoundTransform). pycma samples with its
-  ``randn`` option (by default the global ``numpy.random``); this wrapper passes a ``RandomState`` it owns
-  (pickled with it) and also swaps a private copy of the global state in around ``ask``/``tell``, so runs
-  are reproducible whatever else uses ``numpy.random`` and a pickle restores the RNG exactly.
+  ``randn`` option (by default the global ``numpy.random``, which its ``seed`` option would re-seed); this
+  wrapper passes the ``randn`` of a ``RandomState`` it owns (seeded from ``seed``, pickled with it) and
+  no pycma seed, so the global ``numpy.random`` state is neither read nor changed: runs are reproducible
+  whatever else uses ``numpy.random`` and a pickle restores the RNG exactly.
 * ``de``: scipy's ``differential_evolution`` (``vectorized=True``, ``updating='deferred'``,
   ``polish=False``). scipy has no ask/tell, so the solver runs in a worker thread whose vectorised
   objective hands each generation to ``ask`` and waits for ``tell``. Its state is (arguments, told
@@ -21,6 +22,7 @@ from __future__ import annotations
 import math
 import queue
 import threading
+import time
 from typing import Any, Callable
 
 import numpy as np
@@ -95,47 +97,30 @@ class CMAOptimizer(AskTell):
 
         if not 0 < sigma0 <= 1:
             raise ConfigError(f"sigma0 must be in (0, 1] (unit-box units), got {sigma0}")
-        opts: dict[str, Any] = {"bounds": [0.0, 1.0], "seed": int(seed) % (2**31 - 2) + 1, "verbose": -9,
-                                "tolfun": 0.0, "tolfunhist": 0.0, "tolflatfitness": 10**9,
+        # pycma samples with opts["randn"]: a generator owned (and pickled) by this object; seed NaN tells
+        # pycma not to seed (its seeding would re-seed the global numpy.random)
+        self._rs = np.random.RandomState(int(seed) % (2**31 - 2) + 1)
+        opts: dict[str, Any] = {"bounds": [0.0, 1.0], "seed": float("nan"), "randn": self._rs.randn,
+                                "verbose": -9, "tolfun": 0.0, "tolfunhist": 0.0, "tolflatfitness": 10**9,
                                 "tolx": 1e-6, "maxiter": 10**9}
         if popsize is not None:
             opts["popsize"] = int(popsize)
-        # pycma samples with opts["randn"]; give it a generator owned (and pickled) by this object
-        self._rs = np.random.RandomState(opts["seed"])
-        opts["randn"] = self._rs.randn
         x0 = np.clip(np.asarray(x0, dtype=np.float64), 1e-6, 1 - 1e-6)
-        outer = np.random.get_state()
-        try:
-            self.es = cma.CMAEvolutionStrategy(x0, float(sigma0), opts)
-            self._rng_state = np.random.get_state()
-        finally:
-            np.random.set_state(outer)
+        self.es = cma.CMAEvolutionStrategy(x0, float(sigma0), opts)
         self.popsize = int(self.es.popsize)
         self._pending: NDArray[np.float64] | None = None
 
     def ask(self) -> NDArray[np.float64] | None:
         if self.es.stop():
             return None
-        outer = np.random.get_state()
-        try:
-            np.random.set_state(self._rng_state)
-            xs = self.es.ask()
-            self._rng_state = np.random.get_state()
-        finally:
-            np.random.set_state(outer)
+        xs = self.es.ask()
         self._pending = np.asarray(xs, dtype=np.float64)
         return np.clip(self._pending.copy(), 0.0, 1.0)
 
     def _tell(self, x, f) -> None:
         if self._pending is None or self._pending.shape != x.shape:
             raise RuntimeError("tell() without a matching ask()")
-        outer = np.random.get_state()
-        try:
-            np.random.set_state(self._rng_state)
-            self.es.tell(list(self._pending), list(f))
-            self._rng_state = np.random.get_state()
-        finally:
-            np.random.set_state(outer)
+        self.es.tell(list(self._pending), list(f))
         self._pending = None
 
     def recommendation(self) -> NDArray[np.float64]:
@@ -158,7 +143,11 @@ class _ThreadBridge(AskTell):
 
     The objective receives ``(d,)`` (one point) or ``(d, S)`` (vectorised) and blocks until ``tell``.
     State for pickling = constructor arguments + told history; unpickling replays the history.
+    ``ask`` waits at most ``ask_timeout_s`` [s] for the solver thread's next candidates (TimeoutError).
     """
+
+    #: longest wait [s] for the solver thread to hand over its next candidates (it needs milliseconds)
+    ask_timeout_s: float = 120.0
 
     def __init__(self, dim: int) -> None:
         super().__init__(dim)
@@ -208,7 +197,7 @@ class _ThreadBridge(AskTell):
         if self._finished:
             return None
         self._start()
-        kind, pts, vector = self._from_opt.get()
+        kind, pts, vector = self._next_message()
         if kind == "done":
             self._finished = True
             if self._error is not None:
@@ -216,6 +205,21 @@ class _ThreadBridge(AskTell):
             return None
         self._pending, self._vector_last = pts, vector
         return pts
+
+    def _next_message(self) -> tuple[str, Any, bool]:
+        """The solver thread's next message; TimeoutError after ``ask_timeout_s`` without one."""
+        deadline = time.monotonic() + self.ask_timeout_s
+        while True:
+            try:
+                return self._from_opt.get(timeout=max(0.0, min(1.0, deadline - time.monotonic())))
+            except queue.Empty:
+                if self._thread is not None and not self._thread.is_alive() and self._from_opt.empty():
+                    raise RuntimeError(f"{self.method}: the optimiser thread ended without a result") from None
+                if time.monotonic() >= deadline:
+                    raise TimeoutError(
+                        f"{self.method}: the scipy solver thread handed over no candidates within "
+                        f"{self.ask_timeout_s:g} s (ask_timeout_s); it is stuck or the interpreter is "
+                        f"starved; the run can be resumed from its last saved generation") from None
 
     def _replay(self) -> None:
         hist = self.history
