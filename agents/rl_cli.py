@@ -173,15 +173,11 @@ def _init_worker() -> None:
         pass
 
 
-_TRACKS: dict[str, Any] = {}
-
-
 def _track(name: str):
-    if name not in _TRACKS:
-        from lanenav_gym import tracks
+    """A track by name (``lanenav_gym.tracks.load`` caches it per process)."""
+    from lanenav_gym import tracks
 
-        _TRACKS[name] = tracks.load(name)
-    return _TRACKS[name]
+    return tracks.load(name)
 
 
 _POLICIES: dict[tuple[str, float], Any] = {}

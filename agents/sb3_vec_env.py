@@ -246,7 +246,6 @@ class LaneNavSB3VecEnv(_VecEnvBase):  # type: ignore[misc,valid-type]
             if dr.speed_range[0] + cfg.v_max_offset <= cfg.v_min:
                 raise ConfigError(f"speed_range low {dr.speed_range[0]} m/s leaves no speed range above "
                                   f"v_min={cfg.v_min} m/s")
-        self._track_cache: dict[str, Any] = {}
         for t in dr.tracks:  # load the pool now: bad names fail here, and lazily loading costs steps
             self._load_track(t)
         # the base track is loaded only when it is used (a pool replaces it)
@@ -280,21 +279,18 @@ class LaneNavSB3VecEnv(_VecEnvBase):  # type: ignore[misc,valid-type]
             self.seed(seed)
 
     # ------------------------------------------------------------------ helpers
-    def _load_track(self, t: Any):
-        if not isinstance(t, str):
-            return t
-        if t not in self._track_cache:
-            from lanenav_gym import tracks
+    @staticmethod
+    def _load_track(t: Any):
+        """A Track (``lanenav_gym.tracks.load`` caches names and paths per process)."""
+        from lanenav_gym import tracks
 
-            self._track_cache[t] = tracks.load(t)
-        return self._track_cache[t]
+        return tracks.load(t)
 
-    def _track_for(self, cfg: SimConfig):
-        if isinstance(cfg.track, str):
-            if cfg.track == "random" and cfg.track_seed is not None:
-                return self._load_track(f"random:{cfg.track_seed}")
-            return self._load_track(cfg.track)
-        return cfg.track
+    @staticmethod
+    def _track_for(cfg: SimConfig):
+        from lanenav_gym.sim.core import resolve_track
+
+        return resolve_track(cfg)
 
     def _draw_config(self, rng: np.random.Generator) -> SimConfig:
         dr, cfg = self.randomization, self.base_config

@@ -15,7 +15,6 @@ bit-equality).
 from __future__ import annotations
 
 import dataclasses
-import functools
 import math
 import time
 from dataclasses import dataclass, field
@@ -24,6 +23,7 @@ from typing import Any, Sequence
 import numpy as np
 from numpy.typing import ArrayLike, NDArray
 
+from lanenav_gym import tracks
 from tuning.objective import Perturbation, Scenarios, Weights, cost_terms
 from tuning.space import GainSpace
 
@@ -32,20 +32,6 @@ JOURNAL_METRICS = ("lap_completed", "completion_time_s", "mean_speed_mps", "mean
                    "mae_lateral_m", "max_abs_lateral_m", "mae_heading_rad", "speed_std_mps",
                    "speed_deviation_pct", "accumulated_heading_rad", "lane_departures", "omega_limit_hits",
                    "off_road", "time_s")
-
-
-@functools.lru_cache(maxsize=32)
-def get_track(name: str):
-    """A Track by name or path, cached per process (workers load each track once)."""
-    try:
-        from lanenav_gym import tracks
-    except ImportError:  # pragma: no cover - only before lanenav_gym.tracks existed
-        if name == "ai-formula":
-            from lanenav_gym.track import ai_formula
-
-            return ai_formula.build()
-        raise
-    return tracks.load(name)
 
 
 def sim_config(scenarios: Scenarios, track, pert: Perturbation, speed: float):
@@ -199,7 +185,7 @@ def run_task(task: EvalTask) -> EvalResult:
     records: list[list[dict[str, Any]]] = [[] for _ in range(p_count)]
     steps = 0
     for track_name, pert in task.scenarios.groups:
-        track = get_track(track_name)
+        track = tracks.load(track_name)  # cached per process: workers load each track once
         metrics, covered, n_steps = rollout_group(task.space, u, task.speed, task.scenarios, track, pert,
                                                   task.seeds, values=task.values)
         steps += n_steps
@@ -255,7 +241,7 @@ def evaluate_members(controller: str, speed: float, scenarios: Scenarios, seeds:
     t0 = time.perf_counter()
     n = len(members) * k_n
     for track_name, pert in scenarios.groups:
-        track = get_track(track_name)
+        track = tracks.load(track_name)
         cfg = sim_config(scenarios, track, pert, speed)
         sim = BatchSim(cfg, n, track=track)
         kw: dict[str, Any] = dict(fixed or {})

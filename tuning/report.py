@@ -63,9 +63,10 @@ def compare(controller: str, schedule: Path, track: str, speed: float, kind: str
     (traces keyed ``"<controller> defaults"`` and ``"tuned"``)."""
     from agents.schedule import Schedule
 
-    from tuning.evaluate import episode_distance, evaluate_members, get_track
+    from lanenav_gym import tracks
+    from tuning.evaluate import episode_distance, evaluate_members
 
-    tr = get_track(track)
+    tr = tracks.load(track)
     sc = nominal(track, max_distance_m, float(tr.length), dt)
     tuned = {k: float(v[0]) for k, v in Schedule.load(schedule).evaluate([speed]).items()}
     res, traces = evaluate_members(controller, speed, sc, (0,), [{}, tuned], Weights(), fixed=fixed, record=1)
@@ -248,7 +249,7 @@ def _figures(out: Path, cfg: TuneConfig, results: dict[str, Any], rows: list[Com
         pick += [c for c in rows if c.kind == "unseen" and abs(c.speed - lap_speed) < 1e-9][:1]
         if pick:
             from lanenav_gym.plots import draw_track
-            from tuning.evaluate import get_track
+            from lanenav_gym.tracks import load as get_track
 
             fig = plt.figure(figsize=(11, 7))
             gs = fig.add_gridspec(2, 2, height_ratios=(1.4, 1.0))

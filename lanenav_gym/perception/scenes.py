@@ -11,6 +11,7 @@ from __future__ import annotations
 
 import math
 from dataclasses import dataclass
+from typing import Any
 
 import numpy as np
 from numpy.typing import NDArray
@@ -83,19 +84,17 @@ def track_by_name(name: str):
     ``lanenav_gym.tracks.load`` accepts."""
     if name.startswith("marked:"):
         return procedural_track(int(name.split(":", 1)[1]))
-    from lanenav_gym.track import ai_formula
+    from lanenav_gym import tracks  # loads and caches every built-in track
 
-    if name == "ai-formula":
-        return ai_formula.build()
-    if name == "ai-formula-cw":
-        return ai_formula.build(direction="cw")
-    if name == "ai-formula-solid":
-        return ai_formula.build(centre_line="solid", junctions=False)
-    if name == "ai-formula-3.3":
-        return ai_formula.build(lane_width=3.3, line_width=0.2)
-    from lanenav_gym import tracks  # the public facade (may not exist in every build)
+    return tracks.load("ai-formula", **AI_FORMULA_VARIANTS[name]) if name in AI_FORMULA_VARIANTS else tracks.load(name)
 
-    return tracks.load(name)
+
+#: the ai-formula variants of the training scenes: name -> options of ``tracks.load("ai-formula", ...)``
+AI_FORMULA_VARIANTS: dict[str, dict[str, Any]] = {
+    "ai-formula-cw": {"direction": "cw"},
+    "ai-formula-solid": {"centre_line": "solid", "junctions": False},
+    "ai-formula-3.3": {"lane_width": 3.3, "line_width": 0.2},
+}
 
 
 @dataclass(frozen=True)
