@@ -38,6 +38,7 @@ def sim_config(scenarios: Scenarios, track, pert: Perturbation, speed: float):
     """The SimConfig of one (track, perturbation) group at target speed ``speed`` [m/s]."""
     from lanenav_gym.robot import DiffDriveParams
     from lanenav_gym.sim import SimConfig
+    from lanenav_gym.sim.config import default_time_limit_s
 
     data: dict[str, Any] = dict(scenarios.sim)
     robot = data.pop("robot", {})
@@ -48,7 +49,7 @@ def sim_config(scenarios: Scenarios, track, pert: Perturbation, speed: float):
         **data,
         "track": track, "mode": scenarios.mode, "target_speed": float(speed), "dt": scenarios.dt,
         "laps": scenarios.laps if scenarios.lap_fraction >= 1.0 else 1,
-        "max_time_s": distance / (0.3 * float(speed)) + 30.0,
+        "max_time_s": default_time_limit_s(distance, speed),
         "robot": robot, "start_offset_m": pert.start_offset_m, "start_heading_rad": pert.start_heading_rad,
         "random_start": scenarios.random_start,
         "initial_speed": float(speed) if scenarios.flying_start else 0.0,

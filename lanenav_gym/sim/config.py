@@ -16,6 +16,12 @@ PERCEPTIONS = ("net", "classical", "oracle")
 OBS_KINDS = ("vector", "image", "dict")
 
 
+def default_time_limit_s(distance_m: float, target_speed: float) -> float:
+    """The default episode time limit [s] for ``distance_m`` [m] at ``target_speed`` [m/s]: the time at 30 %
+    of the target speed plus 30 s (room for a slow start; the one formula every front end uses)."""
+    return float(distance_m) / (0.3 * float(target_speed)) + 30.0
+
+
 @dataclass(frozen=True, kw_only=True)
 class RewardWeights:
     """Per-step reward ``r = progress - lateral - heading - smoothness - departure - speed`` (envs docs).
@@ -110,6 +116,13 @@ class SimConfig:
         object.__setattr__(self, "lookahead_m", la)
         if self.initial_speed > self.v_max:
             raise ConfigError(f"initial_speed {self.initial_speed} exceeds v_max {self.v_max}")
+
+    def time_limit_s(self, length_m: float) -> float:
+        """Episode time limit [s] on a track of lap length ``length_m`` [m]: ``max_time_s``, or when None
+        ``default_time_limit_s(laps * length_m, target_speed)``."""
+        if self.max_time_s is not None:
+            return float(self.max_time_s)
+        return default_time_limit_s(self.laps * float(length_m), self.target_speed)
 
     @property
     def v_max(self) -> float:

@@ -99,8 +99,7 @@ class BatchSim:
         self.dt = cfg.dt
         self.length = float(self.track.length)
         self.half_lane = 0.5 * float(self.track.lane_width)
-        self.max_time = (cfg.max_time_s if cfg.max_time_s is not None
-                         else cfg.laps * self.length / (0.3 * cfg.target_speed) + 30.0)
+        self.max_time = cfg.time_limit_s(self.length)
         self.act_low = np.array([cfg.v_min, -cfg.omega_max])
         self.act_high = np.array([cfg.v_max, cfg.omega_max])
         self._tol = 1e-9 + 1e-9 * np.abs(self.act_high)
