@@ -34,3 +34,38 @@ def test_one_time_limit_formula():
     tr = tracks.load("ai-formula")
     tuned = sim_config(Scenarios(lap_fraction=0.25), tr, Perturbation(), 1.5)
     assert tuned.max_time_s == default_time_limit_s(0.25 * tr.length, 1.5)
+
+
+class ConstantCommands:
+    """A policy that sends row i the fixed command ``cmds[i]``."""
+
+    def __init__(self, cmds):
+        self.cmds = np.asarray(cmds, dtype=np.float64)
+
+    def act(self, obs):
+        return self.cmds.copy()
+
+    def reset(self, mask=None):
+        pass
+
+
+def test_tuning_and_evaluation_share_one_stepping_rule():
+    from lanenav_gym.sim import BatchSim, SimConfig
+    from lanenav_gym.sim.rollout import run_episodes
+    from tuning.evaluate import run_rows
+
+    cfg = SimConfig(target_speed=1.5, initial_speed=1.0, start_offset_m=0.3)
+    pol = ConstantCommands([[1.75, 0.0], [0.6, 0.0]])
+    sim = BatchSim(cfg, 2)
+    sim.seed(0)
+    _, covered, robot_steps, _ = run_rows(sim, pol, 4.0)
+    assert covered.min() >= 4.0
+    # a row that has stopped is not stepped again: each row's step count is its own episode length
+    assert sim.steps[0] < sim.steps[1] and robot_steps == int(sim.steps.sum())
+    # the tuning loop and run_episodes give the same rows (constant straight driving leaves the road)
+    sim.seed(0)
+    m_tune, _, steps_tune, _ = run_rows(sim, pol, cfg.laps * sim.length)
+    roll = run_episodes(pol, cfg, num=2, seed=0)
+    assert steps_tune == roll.robot_steps
+    for a, b in zip(m_tune, roll.metrics):
+        assert a["off_road"] and {k: a[k] for k in a if "ms" not in k} == {k: b[k] for k in a if "ms" not in k}

@@ -136,44 +136,23 @@ def rollout_group(space: GainSpace, u: NDArray[np.float64], speed: float, scenar
 
 def run_rows(sim, policy, distance: float, record_rows: Sequence[int] = ()
              ) -> tuple[list[dict[str, Any]], NDArray, int, NDArray | None]:
-    """Reset ``sim`` and drive every row with ``policy`` until it ends or has covered ``distance`` [m].
+    """Reset ``sim`` and drive every row with ``policy`` until it ends or has covered ``distance`` [m]
+    (``lanenav_gym.sim.rollout.drive_episodes``: the one episode loop and stepping rule).
 
     Returns (metrics per row, covered distance per row [m], robot steps, and for ``record_rows`` the
     per-step (x, y, progress, e_y) array (steps, rows, 4) with NaN after a row ended, or None).
     """
-    from lanenav_gym.metrics import LapAccumulator
+    from lanenav_gym.sim.rollout import drive_episodes
 
-    cfg = sim.cfg
-    n = sim.num
-    obs = sim.reset()
-    policy.reset()
-    acc = LapAccumulator(sim.pose, cfg.target_speed, cfg.dt)
-    active = np.ones(n, dtype=bool)
-    covered = np.zeros(n)
-    steps = 0
-    idle = np.array([cfg.v_min, 0.0])
     rec = list(record_rows)
     xy: list[NDArray] = []
-    while active.any():
-        obs, _, term, trunc, info = sim.step(_idle_finished(policy.act(obs), active, idle))
-        acc.update(info, sim.pose, active, distance)
-        covered = np.where(active, info.progress, covered)
-        steps += int(active.sum())
-        if rec:
-            row = np.column_stack([sim.pose[rec, :2], info.progress[rec], info.e_y[rec]])
-            xy.append(np.where(active[rec, None], row, np.nan))
-        active &= ~(term | trunc | (info.progress >= distance))
-    return acc.results(), covered, steps, (np.asarray(xy) if rec else None)
 
+    def record(step: int, info, reward, active) -> None:
+        row = np.column_stack([sim.pose[rec, :2], info.progress[rec], info.e_y[rec]])
+        xy.append(np.where(active[rec, None], row, np.nan))
 
-def _idle_finished(action: NDArray, active: NDArray, idle: NDArray) -> NDArray:
-    """Finished rows keep being stepped (whole-batch steps; their metrics are frozen by ``active``) with a
-    benign command, so a finished row can never feed NaN into the batch."""
-    if active.all():
-        return action
-    out = np.array(action, dtype=np.float64, copy=True)
-    out[~active] = idle
-    return out
+    ep = drive_episodes(sim, policy, distance, on_step=record if rec else None)
+    return ep.accumulator.results(), ep.covered_m, ep.robot_steps, (np.asarray(xy) if rec else None)
 
 
 def run_task(task: EvalTask) -> EvalResult:

@@ -1,4 +1,10 @@
-"""Run policies for whole episodes on the batched core and collect lap metrics and traces."""
+"""Run policies for whole episodes on the batched core and collect lap metrics and traces.
+
+``drive_episodes`` is the one episode loop (evaluation, reproduction, comparison, RL evaluation and the
+tuning toolkit all use it). Its stepping rule: reset every row, then each control period ask the policy
+for the whole batch and step only the rows still running (``BatchSim.step(active=...)``); a row stops when
+it is terminated or truncated or has covered ``distance_m``. Rows that stopped are not stepped again.
+"""
 
 from __future__ import annotations
 
@@ -59,36 +65,75 @@ def run_episodes(
     """
     sim = sim if sim is not None else BatchSim(config, num)
     sim.seed(seed if seed is None else int(seed))
-    obs = sim.reset()
-    policy.reset()
-    acc = LapAccumulator(sim.pose, config.target_speed, config.dt)
-    laps_length = config.laps * sim.length
     n_rec = num if record is True else int(record or 0)
     traces: list[dict[str, list]] | None = [{k: [] for k in TRACE_FIELDS} for _ in range(n_rec)] or None
-    active = np.ones(num, dtype=bool)
-    steps = 0
-    robot_steps = 0
-    t0 = time.perf_counter()
-    wants_images = getattr(policy, "obs_kind", "vector") == "image"
-    if wants_images and sim.images is None:
-        raise ValueError(f"policy {getattr(policy, 'name', policy)!r} takes camera images: use mode='vision'")
-    while active.any():
-        action = policy.act(sim.images if wants_images else obs)
-        _, reward, term, trunc, info = sim.step(action, active=None if active.all() else active)
-        acc.update(info, sim.pose, active, laps_length)
-        robot_steps += int(active.sum())
+
+    def hook(step: int, info, reward, active) -> None:
         if traces is not None:
             _record(traces, sim, info, reward, active)
-        active &= ~(term | trunc)
-        steps += 1
         if on_step is not None:
-            on_step(steps, sim)
+            on_step(step, sim)
+
+    t0 = time.perf_counter()
+    ep = drive_episodes(sim, policy, on_step=hook)
     wall = time.perf_counter() - t0
-    step_ms = 1000.0 * wall / max(robot_steps, 1)
+    step_ms = 1000.0 * wall / max(ep.robot_steps, 1)
     out = None
     if traces is not None:
         out = [{k: np.asarray(v) for k, v in tr.items()} for tr in traces]
-    return Rollout(acc.results(step_ms), out, wall, robot_steps, config)
+    return Rollout(ep.accumulator.results(step_ms), out, wall, ep.robot_steps, config)
+
+
+@dataclass
+class Episodes:
+    """What ``drive_episodes`` returns.
+
+    Attributes:
+        accumulator: the lap metrics (``accumulator.results()``: one dict per row).
+        covered_m: (N,) progress along the reference when each row stopped [m].
+        robot_steps: control steps summed over rows.
+        steps: control periods until the last row stopped.
+    """
+
+    accumulator: LapAccumulator
+    covered_m: NDArray[np.float64]
+    robot_steps: int
+    steps: int
+
+
+def drive_episodes(sim: BatchSim, policy: ActsOnBatch, distance_m: float | None = None,
+                   on_step: Callable[[int, Any, NDArray, NDArray], None] | None = None) -> Episodes:
+    """Reset every row of ``sim`` and drive it with ``policy`` until every row has stopped (the stepping rule
+    of the module docstring). The generators are used as seeded (call ``sim.seed`` first).
+
+    Args:
+        distance_m: a row also stops once it has covered this distance [m] (None: ``laps`` laps, where
+            the core truncates anyway).
+        on_step: called as ``on_step(step, info, reward, active)`` after each period, with the rows that
+            were stepped in ``active`` (before this period's endings are removed). ``info`` holds views.
+    """
+    cfg = sim.cfg
+    goal = cfg.laps * sim.length if distance_m is None else float(distance_m)
+    wants_images = getattr(policy, "obs_kind", "vector") == "image"
+    obs = sim.reset()  # the core's observation buffer: refreshed in place by every step
+    if wants_images and sim.images is None:
+        raise ValueError(f"policy {getattr(policy, 'name', policy)!r} takes camera images: use mode='vision'")
+    policy.reset()
+    acc = LapAccumulator(sim.pose, cfg.target_speed, cfg.dt)
+    active = np.ones(sim.num, dtype=bool)
+    covered = np.zeros(sim.num)
+    steps = robot_steps = 0
+    while active.any():
+        action = policy.act(sim.images if wants_images else obs)
+        _, reward, term, trunc, info = sim.step(action, active=None if active.all() else active)
+        acc.update(info, sim.pose, active, goal)
+        covered = np.where(active, info.progress, covered)
+        robot_steps += int(active.sum())
+        steps += 1
+        if on_step is not None:
+            on_step(steps, info, reward, active)
+        active = active & ~(term | trunc | (info.progress >= goal))
+    return Episodes(acc, covered, robot_steps, steps)
 
 
 def _record(traces, sim: BatchSim, info, reward, active) -> None:
