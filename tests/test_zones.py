@@ -10,7 +10,8 @@ def test_ai_formula_zones():
     tr = tracks.load("ai-formula")
     z = lambda s: ZONES[int(course_zones(tr, np.array([s]))[0])]  # noqa: E731
     assert z(150.0) != "solid" and z(180.0) == "dashed"      # the dashed centre line (136.0 -> 228.25)
-    assert z(235.0) == "zebra" and z(228.0) == "zebra"      # Z1 at 233.82 and the 8 m before it
+    assert z(235.0) == "zebra" and z(222.5) == "zebra"      # Z1 at 233.82 and the 12 m before it
+    assert z(221.0) != "zebra" and z(238.0) != "zebra"
     assert z(10.0) == "junction"                            # J1, dotted inner edge 7.0 -> 17.0
     assert z(100.0) == "solid"
 

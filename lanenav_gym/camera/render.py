@@ -33,6 +33,7 @@ from numpy.typing import NDArray
 
 from lanenav_gym.camera.model import Camera, CameraConfig, CameraRandomisation
 from lanenav_gym.errors import ConfigError, TrackError
+from lanenav_gym.track.stations import unwrap_interval
 
 if TYPE_CHECKING:
     from lanenav_gym.track import Track
@@ -268,15 +269,6 @@ def _periodic_intervals(total: float, on: float, off: float, phase: float) -> li
     return out
 
 
-def _unwrap_range(a: float, b: float, length: float) -> tuple[float, float]:
-    """Station interval [a, b] on a closed track with wrap (b < a means it passes s = 0)."""
-    a = float(a) % length
-    b = float(b) % length
-    if b <= a:
-        b += length
-    return a, b
-
-
 @dataclass
 class _Ribbon:
     kind: int
@@ -313,7 +305,7 @@ class TrackScene:
             ribbons.append(_Ribbon(KIND_KERB, 0.0, L, lambda s: rr(s) - kw, rr, "kerb"))
         markings = getattr(track, "markings", None)
         for ln in (getattr(markings, "lines", ()) or ()):
-            a, b = _unwrap_range(ln.s_start, ln.s_end, L)
+            a, b = unwrap_interval(ln.s_start, ln.s_end, L)
             off, hw = float(ln.offset_m), 0.5 * float(ln.width_m)
             if ln.pattern == "solid":
                 ribbons.append(_Ribbon(KIND_LINE, a, b, off - hw, off + hw, "paint"))
@@ -324,7 +316,7 @@ class TrackScene:
                 sa, sb = np.interp([ua, ub], u, ss)
                 ribbons.append(_Ribbon(KIND_LINE, float(sa), float(sb), off - hw, off + hw, "paint"))
         for z in (getattr(markings, "zebras", ()) or ()):
-            a, b = _unwrap_range(z.s_start, z.s_end, L)
+            a, b = unwrap_interval(z.s_start, z.s_end, L)
             for k in range(int(z.n_bars)):
                 lo = float(z.d_min) + k * (float(z.bar_width_m) + float(z.gap_m))
                 hi = min(lo + float(z.bar_width_m), float(z.d_max))

@@ -1,7 +1,7 @@
 """Where on the course things happen: course zones from the track's markings, events counted per zone.
 
-Zones (first match wins, by station s of the robot): ``zebra`` (from 8 m before a zebra crossing to its
-end: the camera sees it ahead), ``no line`` (a stretch of the ego lane where one of its two lines is not
+Zones (first match wins, by station s of the robot): ``zebra`` (from ``ZEBRA_LEAD_M`` = 12 m before a
+zebra crossing to its end: the camera sees it ahead; ``lanenav_gym.track.stations``), ``no line`` (a stretch of the ego lane where one of its two lines is not
 painted, e.g. the gap at a crossing), ``dashed`` (an ego-lane line is dashed), ``junction`` (an ego-lane
 line is dotted: a junction mouth), ``solid`` (everything else).
 """
@@ -13,14 +13,11 @@ from typing import Any
 import numpy as np
 from numpy.typing import NDArray
 
+from lanenav_gym.track.stations import ZEBRA_LEAD_M, in_interval, zebra_interval
+
+__all__ = ["ZONES", "ZEBRA_LEAD_M", "course_zones", "events_by_zone"]
+
 ZONES = ("zebra", "no line", "dashed", "junction", "solid")
-ZEBRA_LEAD_M = 8.0
-
-
-def _in_span(s: NDArray, a: float, b: float, length: float) -> NDArray[np.bool_]:
-    """s in the forward span a -> b (wrapping; a == b = the whole loop)."""
-    span = (b - a) % length or length
-    return (s - a) % length <= span
 
 
 def course_zones(track, s: NDArray) -> NDArray[np.int64]:
@@ -31,15 +28,15 @@ def course_zones(track, s: NDArray) -> NDArray[np.int64]:
     ego = [ln for ln in track.markings.lines if abs(abs(ln.offset_m) - half) < 0.3]
     painted = {side: np.zeros(s.shape, bool) for side in (1, -1)}
     for ln in ego:
-        painted[1 if ln.offset_m > 0 else -1] |= _in_span(s, ln.s_start, ln.s_end, track.length)
+        painted[1 if ln.offset_m > 0 else -1] |= in_interval(s, ln.s_start, ln.s_end, track.length)
     for pattern, name in (("dotted", "junction"), ("dashed", "dashed")):
         for ln in ego:
             if ln.pattern == pattern:
-                zone[_in_span(s, ln.s_start, ln.s_end, track.length)] = ZONES.index(name)
+                zone[in_interval(s, ln.s_start, ln.s_end, track.length)] = ZONES.index(name)
     if ego:
         zone[~(painted[1] & painted[-1])] = ZONES.index("no line")
     for z in track.markings.zebras:
-        zone[_in_span(s, z.s_start - ZEBRA_LEAD_M, z.s_end, track.length)] = ZONES.index("zebra")
+        zone[in_interval(s, *zebra_interval(z), track.length)] = ZONES.index("zebra")
     return zone
 
 

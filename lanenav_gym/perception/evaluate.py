@@ -48,6 +48,8 @@ def gt_line_y(track, pose: NDArray, s: float, offset: float, xs: Sequence[float]
 
 def _line_pattern_near(track, s: float, offset: float, span: tuple[float, float] = (0.0, 8.0)) -> str:
     """'dashed' if any line marking at ``offset`` within stations s+span is dashed/dotted or absent."""
+    from lanenav_gym.track.stations import in_interval
+
     L = track.length
     pats = set()
     for a in np.arange(span[0], span[1], 0.5):
@@ -56,9 +58,7 @@ def _line_pattern_near(track, s: float, offset: float, span: tuple[float, float]
         for ln in track.markings.lines:
             if abs(ln.offset_m - offset) > 0.3:
                 continue
-            s0, s1 = ln.s_start % L, ln.s_end % L
-            inside = (s0 <= q < s1) if s0 < s1 else (q >= s0 or q < s1) if s0 != s1 else True
-            if inside:
+            if in_interval(q, ln.s_start, ln.s_end, L):
                 found = ln.pattern
                 break
         pats.add(found or "none")
@@ -75,9 +75,10 @@ def scene_conditions(track, s: float, info: dict) -> list[str]:
     if "dashed" in (_line_pattern_near(track, s, 0.5 * w), _line_pattern_near(track, s, -0.5 * w)):
         pat = "dashed"
     tags.append(f"{curve}_{pat}")
+    from lanenav_gym.track.stations import in_interval, zebra_interval
+
     for z in track.markings.zebras:
-        ahead = (z.s_start - s) % track.length
-        if ahead < 12.0 or (s - z.s_start) % track.length < (z.s_end - z.s_start) % track.length:
+        if in_interval(s, *zebra_interval(z), track.length):
             tags.append("zebra")
             break
     if "glare" in info:

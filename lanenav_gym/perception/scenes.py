@@ -17,6 +17,7 @@ import numpy as np
 from numpy.typing import NDArray
 
 from lanenav_gym.errors import ConfigError
+from lanenav_gym.track.stations import ZEBRA_LEAD_M
 
 
 def procedural_track(seed: int, ds: float = 0.1):
@@ -132,7 +133,8 @@ class FrameSampler:
         tracks: track names (see :func:`track_by_name`) or Track objects.
         effects: Effects preset name or Effects (default: domain randomisation).
         poses: PoseSampling of ordinary frames; ``hard_fraction`` of frames use 2x the ranges.
-        zebra_fraction: fraction of frames placed 0-12 m before a zebra crossing or stop line (hard negatives).
+        zebra_fraction: fraction of frames placed up to ``stations.ZEBRA_LEAD_M`` (12 m) before a zebra
+            crossing or stop line (hard negatives).
         camera_pool: number of randomised cameras drawn once (``Effects.camera_randomisation``) and reused;
             0 = the nominal camera only.
         seed: seed of the camera pool and scene layouts.
@@ -172,7 +174,7 @@ class FrameSampler:
         tags = {}
         u = rng.random()
         if u < self.zebra_fraction and self._hazards[k].size:
-            s0 = float(rng.choice(self._hazards[k])) - float(rng.uniform(0.0, 12.0))
+            s0 = float(rng.choice(self._hazards[k])) - float(rng.uniform(0.0, ZEBRA_LEAD_M))
             e = rng.uniform(-self.poses.offset_m, self.poses.offset_m)
             x, y, h = tr.pose_at(np.array([s0 % tr.length]), np.array([e]))
             pose = np.array([x[0], y[0], h[0] + rng.uniform(-self.poses.heading_rad, self.poses.heading_rad)])

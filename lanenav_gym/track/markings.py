@@ -14,6 +14,7 @@ from dataclasses import dataclass, field
 from typing import Literal
 
 from lanenav_gym.errors import ConfigError
+from lanenav_gym.track.stations import span_length  # noqa: F401  (re-exported: the one interval rule)
 
 __all__ = ["LineMarking", "ZebraCrossing", "StopLine", "Markings", "span_length"]
 
@@ -37,12 +38,6 @@ def _positive(owner: str, name: str, value: float, *, allow_zero: bool = False) 
         allowed = ">= 0" if allow_zero else "> 0"
         raise ConfigError(f"{owner}.{name} must be {allowed}, got {value!r}")
     return v
-
-
-def span_length(s_start: float, s_end: float, length: float) -> float:
-    """Forward distance [m] from ``s_start`` to ``s_end`` on a loop of ``length`` (equal ends: a full lap)."""
-    span = (s_end - s_start) % length
-    return length if span == 0.0 else span
 
 
 @dataclass(frozen=True)
