@@ -12,11 +12,11 @@ imported when a clf-qp / mpc policy is built).
 
 from __future__ import annotations
 
-import difflib
 import importlib
 import importlib.util
 from typing import Any, Callable
 
+from lanenav_gym.errors import close_matches
 from agents.base import (
     ACT_SIZE,
     OBS_A_X,
@@ -92,7 +92,7 @@ def register(name: str, factory: Callable[..., Any], *, overwrite: bool = False)
 
 def _unknown(name: str) -> ValueError:
     known = names() + [p for p in _PLUGINS if p not in _REGISTRY]
-    close = difflib.get_close_matches(name, known, n=3, cutoff=0.5)
+    close = close_matches(name, known)
     hint = f" Did you mean {', '.join(repr(c) for c in close)}?" if close else ""
     return ValueError(f"unknown controller/agent {name!r}.{hint} Available: {', '.join(names())}")
 

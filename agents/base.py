@@ -13,7 +13,6 @@ Actions are ``(v [m/s], omega [rad/s])`` rows, float64, always inside the policy
 
 from __future__ import annotations
 
-import difflib
 from dataclasses import fields
 from pathlib import Path
 from typing import Any, ClassVar, Mapping
@@ -21,13 +20,15 @@ from typing import Any, ClassVar, Mapping
 import numpy as np
 from numpy.typing import ArrayLike, NDArray
 
-from lanenav_gym.errors import ConfigError
+from lanenav_gym.errors import ConfigError, unknown_key_error
 
-OBS_A_X, OBS_A_Y, OBS_B_X, OBS_B_Y, OBS_C_X, OBS_C_Y = range(6)
-OBS_V, OBS_OMEGA, OBS_VT, OBS_LEFT_SEEN, OBS_RIGHT_SEEN = range(6, 11)
-OBS_SIZE = 11
+# the observation layout has one source: lanenav_gym.sim.obs (re-exported here for the policies)
+from lanenav_gym.sim.obs import (  # noqa: F401
+    OBS_A_X, OBS_A_Y, OBS_B_X, OBS_B_Y, OBS_C_X, OBS_C_Y, OBS_LEFT_SEEN, OBS_NAMES, OBS_OMEGA, OBS_RIGHT_SEEN,
+    OBS_SIZE, OBS_V, OBS_VT,
+)
+
 ACT_SIZE = 2
-OBS_NAMES = ("A_x", "A_y", "B_x", "B_y", "C_x", "C_y", "v", "omega", "v_t", "left_seen", "right_seen")
 
 #: Observation sanitisation: positions are clipped to +-POS_LIMIT [m], speeds to +-SPEED_LIMIT
 #: (v_t to [0, SPEED_LIMIT]) before the laws are evaluated, so no finite input can overflow float64.
@@ -40,12 +41,11 @@ class UnknownParameterError(ConfigError, TypeError):
 
 
 def unknown_parameter(kind: str, bad: str, allowed: list[str] | tuple[str, ...]) -> UnknownParameterError:
-    """Build the error for an unknown keyword ``bad`` with close matches among ``allowed``."""
-    close = difflib.get_close_matches(bad, list(allowed), n=3, cutoff=0.5)
-    hint = f" (did you mean {', '.join(repr(c) for c in close)}?)" if close else ""
-    return UnknownParameterError(
-        f"unknown {kind} {bad!r}{hint}; allowed: {', '.join(sorted(allowed))}"
-    )
+    """The error for an unknown keyword ``bad`` (``lanenav_gym.errors.unknown_key_error``: the message and
+    close-match rule of every unknown-key check)."""
+    err = unknown_key_error(kind, bad, allowed, error=UnknownParameterError)
+    assert isinstance(err, UnknownParameterError)
+    return err
 
 
 def as_obs_batch(obs: ArrayLike) -> tuple[NDArray[np.float64], bool]:

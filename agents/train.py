@@ -26,7 +26,6 @@ v_t); it is stored as ``action.v_t`` in the metadata with the camera shape, fact
 from __future__ import annotations
 
 import dataclasses
-import difflib
 import importlib.util
 import json
 import math
@@ -37,7 +36,7 @@ from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any, Mapping
 
-from lanenav_gym.errors import ConfigError, check_known_keys, check_positive
+from lanenav_gym.errors import ConfigError, check_known_keys, check_positive, close_matches
 
 ALGOS = ("ppo", "sac", "td3")
 
@@ -121,7 +120,7 @@ class TrainConfig:
     def __post_init__(self) -> None:
         algo = str(self.algo).strip().lower()
         if algo not in ALGOS:
-            close = difflib.get_close_matches(algo, ALGOS, n=1)
+            close = close_matches(algo, ALGOS)[:1]
             hint = f" (did you mean {close[0]!r}?)" if close else ""
             raise ConfigError(f"unknown algo {self.algo!r}{hint}; allowed: {', '.join(ALGOS)}")
         object.__setattr__(self, "algo", algo)

@@ -15,17 +15,32 @@ class TrackError(LanenavError, ValueError):
     """A track that cannot be loaded or is malformed (names the file, the line and the reason)."""
 
 
-def check_known_keys(kind: str, keys, allowed) -> None:
-    """Raise ConfigError ``unknown {kind} 'k' (did you mean ...?); allowed: ...`` for the first key of
-    ``keys`` not in ``allowed`` (close matches by difflib)."""
+#: difflib similarity a name needs to be suggested as a close match (one cut-off for every message)
+SUGGEST_CUTOFF = 0.6
+
+
+def close_matches(key: str, allowed) -> list[str]:
+    """Up to three entries of ``allowed`` close to ``key`` (difflib, ``SUGGEST_CUTOFF``)."""
     import difflib
 
+    return difflib.get_close_matches(str(key), list(allowed), n=3, cutoff=SUGGEST_CUTOFF)
+
+
+def unknown_key_error(kind: str, key: str, allowed, error: type[Exception] = ConfigError) -> Exception:
+    """The error ``unknown {kind} 'k' (did you mean ...?); allowed: ...`` (an ``error`` instance)."""
+    allowed = sorted(allowed)
+    close = close_matches(key, allowed)
+    hint = f" (did you mean {', '.join(close)}?)" if close else ""
+    return error(f"unknown {kind} {key!r}{hint}; allowed: {', '.join(allowed)}")
+
+
+def check_known_keys(kind: str, keys, allowed) -> None:
+    """Raise ConfigError ``unknown {kind} 'k' (did you mean ...?); allowed: ...`` for the first key of
+    ``keys`` not in ``allowed`` (close matches by difflib). The one unknown-key check."""
     allowed = sorted(allowed)
     for key in keys:
         if key not in allowed:
-            close = difflib.get_close_matches(key, allowed, n=3)
-            hint = f" (did you mean {', '.join(close)}?)" if close else ""
-            raise ConfigError(f"unknown {kind} {key!r}{hint}; allowed: {', '.join(allowed)}")
+            raise unknown_key_error(kind, key, allowed)
 
 
 def check_positive(name: str, value: float, *, allow_zero: bool = False) -> None:

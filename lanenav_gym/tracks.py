@@ -15,7 +15,6 @@ Loaded tracks are immutable and cached per (name, options) (files: per path, siz
 
 from __future__ import annotations
 
-import difflib
 import functools
 import inspect
 import os
@@ -24,7 +23,7 @@ from collections.abc import Callable
 from pathlib import Path
 from typing import Any
 
-from lanenav_gym.errors import ConfigError, TrackError
+from lanenav_gym.errors import ConfigError, TrackError, check_known_keys, close_matches
 from lanenav_gym.track import Track
 
 __all__ = ["load", "names", "TrackError", "DEFAULT"]
@@ -66,11 +65,7 @@ def _builder(kind: str) -> Callable[..., Track]:
 def _check_opts(kind: str, target: str, opts: dict[str, Any]) -> None:
     fn = _builder(kind)
     params = [p for p in inspect.signature(fn).parameters.values() if p.kind is inspect.Parameter.KEYWORD_ONLY]
-    allowed = {p.name for p in params}
-    unknown = sorted(set(opts) - allowed)
-    if unknown:
-        raise ConfigError(f"unknown option(s) {', '.join(unknown)} for track {target!r}; "
-                          f"allowed: {', '.join(sorted(allowed))}")
+    check_known_keys(f"option for track {target!r}:", sorted(opts), {p.name for p in params})
 
 
 def _freeze(v: Any) -> Any:
@@ -140,7 +135,7 @@ def load(name_or_path: str | os.PathLike[str] | Track, **opts: Any) -> Track:
         else:
             all_names = names()
             by_norm = {_norm(n): n for n in all_names}
-            close = difflib.get_close_matches(norm, list(by_norm), n=3, cutoff=0.6)
+            close = close_matches(norm, by_norm)
             hint = f" Did you mean {', '.join(repr(by_norm[c]) for c in close)}?" if close else ""
             raise TrackError(f"unknown track {target!r}.{hint} Available: {', '.join(all_names)}, "
                              "'random', 'random:<seed>', or a path to a CSV file.")

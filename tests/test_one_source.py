@@ -69,3 +69,23 @@ def test_tuning_and_evaluation_share_one_stepping_rule():
     assert steps_tune == roll.robot_steps
     for a, b in zip(m_tune, roll.metrics):
         assert a["off_road"] and {k: a[k] for k in a if "ms" not in k} == {k: b[k] for k in a if "ms" not in k}
+
+
+def test_agents_use_the_observation_layout_of_the_core():
+    import agents.base
+    from lanenav_gym.sim import obs
+
+    assert agents.base.OBS_NAMES is obs.OBS_NAMES  # the same object, not a copy
+    for name in ("OBS_A_X", "OBS_C_Y", "OBS_V", "OBS_OMEGA", "OBS_VT", "OBS_LEFT_SEEN", "OBS_RIGHT_SEEN", "OBS_SIZE"):
+        assert getattr(agents.base, name) == getattr(obs, name)
+
+
+def test_one_unknown_key_rule():
+    from agents.base import unknown_parameter
+    from lanenav_gym.errors import ConfigError, check_known_keys
+
+    allowed = ["lambda_a", "lambda_v", "k_ratio", "omega_max"]
+    for bad in ("lambda_b", "omegamax", "k_rat", "zzz"):
+        with pytest.raises(ConfigError) as exc:
+            check_known_keys("gain", [bad], allowed)
+        assert str(unknown_parameter("gain", bad, allowed)) == str(exc.value)
