@@ -50,6 +50,7 @@ seeded ``seed + i`` equals a single env seeded ``seed + i``.
 
 from __future__ import annotations
 
+import operator
 from typing import Any
 
 import gymnasium as gym
@@ -133,12 +134,33 @@ def reset_info_row(sim: BatchSim, i: int) -> dict[str, Any]:
 
 def _masked(values: dict[str, Any], mask: NDArray[np.bool_]) -> dict[str, Any]:
     """Gymnasium's vector info layout: ``d[key]`` batched values, ``d["_" + key]`` the rows that have it
-    (a nested dict is laid out the same way, as ``VectorEnv._add_info`` does)."""
+    (a nested dict is laid out the same way, as ``VectorEnv._add_info`` does). The masks of one call are
+    one read-only array (cheap, and no caller can change one key's mask through another's)."""
+    mask = mask.copy()
+    mask.flags.writeable = False
+    return _masked_into(values, mask)
+
+
+def _masked_into(values: dict[str, Any], mask: NDArray[np.bool_]) -> dict[str, Any]:
     out: dict[str, Any] = {}
     for key, val in values.items():
-        out[key] = _masked(val, mask) if isinstance(val, dict) else val
-        out["_" + key] = mask.copy()
+        out[key] = _masked_into(val, mask) if isinstance(val, dict) else val
+        out["_" + key] = mask
     return out
+
+
+_FLOAT_KEYS = tuple(key for key, _, typ in _INFO_FIELDS if typ is float)
+_INT_KEYS = tuple(key for key, _, typ in _INFO_FIELDS if typ is int) + _HIT_KEYS
+_BOOL_KEYS = tuple(key for key, _, typ in _INFO_FIELDS if typ is bool) + ("action_clipped", "lap_completed")
+_GET_FLOAT = operator.attrgetter(*[field for _, field, typ in _INFO_FIELDS if typ is float])
+_GET_INT = operator.attrgetter(*[field for _, field, typ in _INFO_FIELDS if typ is int])
+_GET_BOOL = operator.attrgetter(*[field for _, field, typ in _INFO_FIELDS if typ is bool])
+_N_INT = len(_INT_KEYS) - len(_HIT_KEYS)
+_N_BOOL = len(_BOOL_KEYS) - 2
+_RESET_KEYS = ("s", "lateral_error", "heading_error", "pose")
+_MASK_KEYS = tuple("_" + k for k in _FLOAT_KEYS + _INT_KEYS + _BOOL_KEYS + ("pose", "reward_terms"))
+_RESET_MASK_KEYS = tuple("_" + k for k in _RESET_KEYS)
+_NOT_RESET_FLOAT = [k for k, key in enumerate(_FLOAT_KEYS) if key not in _RESET_KEYS]
 
 
 def vector_infos(sim: BatchSim, info: StepInfo, stepped: NDArray[np.bool_]) -> dict[str, Any]:
@@ -146,30 +168,49 @@ def vector_infos(sim: BatchSim, info: StepInfo, stepped: NDArray[np.bool_]) -> d
 
     Rows not ``stepped`` (autoreset this step) carry the keys of ``reset_info_row`` only, as
     ``SyncVectorEnv`` reports their reset infos; their other entries are zero and masked out (a key no
-    row has is left out, as in ``SyncVectorEnv``).
+    row has is left out, as in ``SyncVectorEnv``). The values are rows of a few fresh arrays (one copy of
+    the core's buffers per dtype), so nothing the caller keeps changes on the next step; the masks of one
+    call are one read-only array.
     """
-    vals: dict[str, Any] = {key: getattr(info, field).astype(typ) for key, field, typ in _INFO_FIELDS}
-    vals["action_clipped"] = info.v_limit | info.omega_limit
-    for k, key in enumerate(_HIT_KEYS):
-        vals[key] = sim.hit_counts[:, k].copy()
-    vals["lap_completed"] = info.progress >= sim.cfg.laps * sim.length
-    vals["pose"] = sim.pose.copy()
-    vals["reward_terms"] = {k: v.copy() for k, v in info.reward_terms.items()}
-    if stepped.all():
-        return _masked(vals, stepped)
-    if not stepped.any():  # every row reset: only the reset keys exist (as in SyncVectorEnv)
-        return _masked({k: vals[k] for k in ("s", "lateral_error", "heading_error", "pose")}, ~stepped)
-    reset_rows = ~stepped  # their state is the reset state: s, errors and pose are already right
-    reset_keys = ("s", "lateral_error", "heading_error", "pose")
-    out = _masked(vals, stepped)
-    for key in reset_keys:
-        out["_" + key] = np.ones(sim.num, dtype=bool)
-    for key, val in vals.items():
-        if key in reset_keys or key == "reward_terms":
-            continue
-        val[reset_rows] = 0
-    for val in vals["reward_terms"].values():
-        val[reset_rows] = 0.0
+    n = sim.num
+    fl = np.array(_GET_FLOAT(info), dtype=np.float64)
+    it = np.empty((len(_INT_KEYS), n), dtype=np.int64)
+    it[:_N_INT] = _GET_INT(info)
+    it[_N_INT:] = sim.hit_counts.T
+    bo = np.empty((len(_BOOL_KEYS), n), dtype=np.bool_)
+    bo[:_N_BOOL] = _GET_BOOL(info)
+    np.logical_or(info.v_limit, info.omega_limit, out=bo[_N_BOOL])
+    np.greater_equal(info.progress, sim.cfg.laps * sim.length, out=bo[_N_BOOL + 1])
+    terms = info.reward_terms
+    rt = np.array(list(terms.values()), dtype=np.float64)
+    out: dict[str, Any] = dict(zip(_FLOAT_KEYS, fl))
+    out.update(zip(_INT_KEYS, it))
+    out.update(zip(_BOOL_KEYS, bo))
+    out["pose"] = sim.pose.copy()
+    mask = stepped.copy()
+    mask.flags.writeable = False
+    nested: dict[str, Any] = dict(zip(terms, rt))
+    nested.update(dict.fromkeys(["_" + k for k in terms], mask))
+    out["reward_terms"] = nested
+    if not stepped.all():
+        if not stepped.any():  # every row reset: only the reset keys exist (as in SyncVectorEnv)
+            out = {k: out[k] for k in _RESET_KEYS}
+            mask = np.ones(n, dtype=bool)
+            mask.flags.writeable = False
+            out.update(dict.fromkeys(_RESET_MASK_KEYS, mask))
+            return out
+        # rows reset this step: their state is the reset state (s, errors, pose are already right);
+        # everything else is zero and masked out
+        rows = np.flatnonzero(~stepped)
+        for arr in (it, bo, rt):
+            arr[:, rows] = 0
+        fl[np.ix_(_NOT_RESET_FLOAT, rows)] = 0.0
+        out.update(dict.fromkeys(_MASK_KEYS, mask))
+        reset_mask = np.ones(n, dtype=bool)
+        reset_mask.flags.writeable = False
+        out.update(dict.fromkeys(_RESET_MASK_KEYS, reset_mask))
+        return out
+    out.update(dict.fromkeys(_MASK_KEYS, mask))
     return out
 
 
