@@ -39,7 +39,9 @@ def bench(budget: int = 2000, speeds: tuple[float, ...] = (1.5, 2.0, 2.5), worke
         "search_s": round(search_s, 2), "evaluations_per_s": round(res.evaluations / wall, 1),
         "s_per_generation": round(search_s / max(gens, 1), 3),
         "lap_equivalents": round(sum(s["search_evaluations"] for s in res.stages) * lap_fraction
-                                 + sum(s["reeval_evaluations"] for s in res.stages), 1),
+                                 + len(res.stages) * cfg.top_k * sum(
+                                     sc.per_candidate * (sc.lap_fraction if sc.lap_fraction < 1 else sc.laps)
+                                     for sc in cfg.choice_scenarios), 1),
         "load_avg_1min": round(os.getloadavg()[0], 2),
         "mae_lateral_tuned_m": [round(s["metrics"]["mae_lateral_m"], 4) for s in res.stages],
         "mae_lateral_thesis_m": [round(s["baseline"]["metrics"]["mae_lateral_m"], 4) for s in res.stages],

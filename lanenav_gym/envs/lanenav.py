@@ -42,7 +42,11 @@ Every ``SimConfig`` field as a keyword (``track``, ``mode``, ``perception``, ``o
 
 ## Vectorized environment
 ``gym.make_vec("LaneNav-v0", num_envs=N)`` runs one batched core (autoreset ``NEXT_STEP``); element i
-seeded ``seed + i`` equals a single env seeded ``seed + i``.
+seeded ``seed + i`` equals a single env seeded ``seed + i``. Observations, rewards and infos are copies;
+infos use Gymnasium's vector layout (``infos[key]`` (N, ...) and the mask ``infos["_" + key]``, nested for
+``reward_terms``) with the single env's keys, exactly as ``SyncVectorEnv`` of single envs reports them.
+``reset(seed=s, options={"reset_mask": m})`` resets and re-seeds only the rows in ``m`` (row i with
+``s + i``); other option keys raise ``ConfigError``.
 
 ## Version history
 - v0: initial version.
