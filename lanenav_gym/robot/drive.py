@@ -91,10 +91,6 @@ class DriveState:
     wheels: NDArray[np.float64]
     queue: NDArray[np.float64] = field(default_factory=lambda: np.zeros((0, 0, 2)))
 
-    @classmethod
-    def zeros(cls, n: int, latency_steps: int = 0) -> DriveState:
-        return cls(np.zeros((n, 3)), np.zeros((n, 2)), np.zeros((n, 2)), np.zeros((latency_steps, n, 2)))
-
 
 @njit(cache=True, nogil=True, error_model="numpy", inline="always")
 def drive_row(x, y, phi, v_ref, w_ref, v_l, v_r, vc, wc, noise_l, noise_r, n_sub, h, acc_v, acc_w,
