@@ -11,6 +11,7 @@ import numpy as np
 import pytest
 
 pytest.importorskip("stable_baselines3")
+pytestmark = pytest.mark.torch  # one torch thread, seed 0 (tests/conftest.py)
 
 import agents  # noqa: E402
 from agents.rl import SB3ImagePolicy, SB3Policy, downscale_images, downscaled_shape  # noqa: E402
@@ -21,6 +22,9 @@ from lanenav_gym.errors import ConfigError  # noqa: E402
 
 ROOT = Path(__file__).resolve().parents[1]
 CAM = (200, 320, 3)
+#: float32 network outputs: batch layout and thread count change the last bits (~1e-7 relative); allow
+#: a few hundred ulps, far below any real difference in an action (0.6-1.75 m/s, +-0.4 rad/s)
+F32 = 1e-5
 #: a tiny CPU-friendly run: 40 x 64 images, 2 envs, 2 PPO updates of 128 steps
 TINY = dict(algo="ppo", mode="vision", obs="image", perception="oracle", speed=1.5, timesteps=256, n_envs=2,
             image_downscale=5, train_tracks=("random:1",), eval_freq=10**6, checkpoint_freq=10**6,
@@ -136,18 +140,18 @@ def test_load_image_policy_and_act(run, frames):
     assert u.shape == (3, 2) and u.dtype == np.float64 and np.isfinite(u).all()
     assert (u[:, 0] >= 0.6 - 1e-12).all() and (u[:, 0] <= 1.5 + 0.25 + 1e-12).all()
     assert (np.abs(u[:, 1]) <= 0.4 + 1e-12).all()
-    np.testing.assert_allclose(pol.act(frames[1]), u[1], atol=1e-6)  # single frame -> (2,)
+    np.testing.assert_allclose(pol.act(frames[1]), u[1], rtol=F32, atol=F32)  # single frame -> (2,)
     assert pol.act(frames[1]).shape == (2,)
     # equals SB3's predict after the same preprocessing (downscale, HWC -> CHW), mapped with v_t = 1.5
     x = downscale_images(frames, 5).transpose(0, 3, 1, 2)
     a, _ = pol.model.predict(x, deterministic=True)
-    np.testing.assert_allclose(u, unit_to_physical(a, 1.5, 0.6, 0.25, 0.4), atol=1e-9)
+    np.testing.assert_allclose(u, unit_to_physical(a, 1.5, 0.6, 0.25, 0.4), rtol=F32, atol=F32)
     # the target speed sets the speed bound: v_t = 1.0 shrinks v's range
     u1 = pol.act(frames, target_speed=1.0)
-    np.testing.assert_allclose(u1, unit_to_physical(a, 1.0, 0.6, 0.25, 0.4), atol=1e-9)
+    np.testing.assert_allclose(u1, unit_to_physical(a, 1.0, 0.6, 0.25, 0.4), rtol=F32, atol=F32)
     # SB3-style predict and dict observations
-    np.testing.assert_allclose(pol.predict(frames)[0], u)
-    np.testing.assert_allclose(pol.act({"vector": np.zeros(11), "image": frames[0]}), u[0], atol=1e-6)
+    np.testing.assert_allclose(pol.predict(frames)[0], u, rtol=F32, atol=F32)
+    np.testing.assert_allclose(pol.act({"vector": np.zeros(11), "image": frames[0]}), u[0], rtol=F32, atol=F32)
 
 
 def test_image_policy_drives_the_env(run):

@@ -5,7 +5,6 @@ from __future__ import annotations
 
 import math
 import pickle
-import time
 from pathlib import Path
 
 import numpy as np
@@ -82,20 +81,14 @@ def test_unknown_option_is_config_error() -> None:
         tracks.load("ai-formula", lane_width=9.0)
 
 
-def test_load_times() -> None:
-    t0 = time.perf_counter()
-    ai_formula.build()
-    best = time.perf_counter() - t0
-    for _ in range(2):
-        t0 = time.perf_counter()
-        ai_formula.build()
-        best = min(best, time.perf_counter() - t0)
-    assert best < 0.05, f"ai-formula build took {best * 1e3:.1f} ms"
-    tum.load_builtin("norisring")                     # warm up scipy imports
-    t0 = time.perf_counter()
-    tum.load_builtin("silverstone")                   # the longest circuit
-    dt = time.perf_counter() - t0
-    assert dt < 0.5, f"silverstone took {dt:.3f} s"
+def test_builds_are_deterministic() -> None:
+    """Two builds give the same arrays (build and load times are printed by ``lanenav bench``)."""
+    a, b = ai_formula.build(), ai_formula.build()
+    np.testing.assert_array_equal(a.xy, b.xy)
+    np.testing.assert_array_equal(a.curvature, b.curvature)
+    s1, s2 = tum.load_builtin("silverstone"), tum.load_builtin("silverstone")   # the longest circuit
+    np.testing.assert_array_equal(s1.xy, s2.xy)
+    assert s1.length > 5000.0
 
 
 # ---------------------------------------------------------------- Track basics
@@ -444,22 +437,6 @@ def test_lookahead_straight_ahead_and_fallback(af: Track) -> None:
     np.testing.assert_array_equal(many, np.broadcast_to(pts, (3000, 2, 2)))
     with pytest.raises(TrackError, match="distances"):
         af.lookahead_points(pose, np.array([5.0]), (0.0,))
-
-
-def test_hot_path_is_fast(af: Track) -> None:
-    """Loose guard (the 2-core CI machine is shared); the report gives the measured numbers."""
-    rng = np.random.default_rng(0)
-    for n, budget in ((1, 0.5e-3), (1024, 5e-3)):
-        s = rng.uniform(0, af.length, n)
-        x, y, h = af.pose_at(s, rng.uniform(-1, 1, n))
-        pose = np.column_stack([x, y, h])
-        best = 1.0
-        for _ in range(20):
-            t0 = time.perf_counter()
-            sr, _, _ = af.project(pose[:, :2], s)
-            af.lookahead_points(pose, sr)
-            best = min(best, time.perf_counter() - t0)
-        assert best < budget, f"N={n}: {best * 1e6:.0f} us"
 
 
 # ---------------------------------------------------------------- TUM circuits

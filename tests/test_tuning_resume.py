@@ -18,8 +18,29 @@ from tuning.journal import read_journal
 from tuning.runner import tune
 
 OVER = dict(budget=72, popsize=4)
-SCRIPT = ("import sys; from tuning.bench import smoke_config; from tuning.runner import tune; "
-          "tune(smoke_config(budget=72, popsize=4), sys.argv[1], progress=False)")
+#: the child runs the real tuner; after its KILL_AT-th "eval" journal line it writes a marker file and
+#: blocks, so the parent's kill -9 always lands at the same point (mid-run, mid-generation)
+SCRIPT = """
+import sys, threading
+from pathlib import Path
+from tuning import journal
+from tuning.bench import smoke_config
+from tuning.runner import tune
+
+out, kill_at = sys.argv[1], int(sys.argv[2])
+write, count = journal.Journal.write, [0]
+
+def write_then_block(self, record):
+    write(self, record)
+    if record.get("type") == "eval":
+        count[0] += 1
+        if count[0] == kill_at:
+            (Path(out) / "BLOCKED").write_text(str(count[0]))
+            threading.Event().wait()   # until kill -9
+
+journal.Journal.write = write_then_block
+tune(smoke_config(budget=72, popsize=4), out, progress=False)
+"""
 
 
 def _result(d: Path):
@@ -34,22 +55,27 @@ def test_kill_minus_9_then_resume_equals_straight_run(tmp_path):
     n_total = sum(1 for r in read_journal(straight / "evals.jsonl") if r["type"] == "eval")
 
     killed = tmp_path / "killed"
-    proc = subprocess.Popen([sys.executable, "-c", SCRIPT, str(killed)], env={**os.environ, "PYTHONHASHSEED": "0"})
-    journal = killed / "evals.jsonl"
-    deadline = time.time() + 120
+    kill_at = n_total // 2 + 1          # not a generation boundary (popsize 4): a generation is cut
+    proc = subprocess.Popen([sys.executable, "-c", SCRIPT, str(killed), str(kill_at)],
+                            env={**os.environ, "PYTHONHASHSEED": "0"})
+    marker = killed / "BLOCKED"
     try:
-        while time.time() < deadline:
-            if journal.exists() and journal.read_bytes().count(b'"type":"eval"') >= n_total // 2:
-                break
+        # only a safety net against a hung child; the kill point is fixed by the marker
+        deadline = time.monotonic() + 600
+        while not marker.exists():
             if proc.poll() is not None:
-                pytest.fail("the run finished before it could be killed")
-            time.sleep(0.01)
-        assert proc.poll() is None, "the run finished before it could be killed"
+                pytest.fail(f"the run ended (code {proc.returncode}) before its {kill_at}th evaluation")
+            if time.monotonic() > deadline:
+                pytest.fail("the run did not reach its kill point in 600 s")
+            time.sleep(0.05)
         os.kill(proc.pid, signal.SIGKILL)
-        proc.wait(10)
+        proc.wait(60)
     finally:
         if proc.poll() is None:
             proc.kill()
+            proc.wait(60)
+    journal = killed / "evals.jsonl"
+    assert sum(1 for r in read_journal(journal) if r["type"] == "eval") == kill_at
     assert proc.returncode == -signal.SIGKILL
     assert not (killed / "schedule.json").exists()
     # simulate the worst case too: a half-written last line
