@@ -6,7 +6,7 @@ PY := $(VENV)/bin/python
 STAMP := $(VENV)/.lanenav-installed
 OUT ?= runs
 
-.PHONY: run test test-all bench install clean
+.PHONY: run reproduce test test-all bench install clean
 
 $(STAMP): pyproject.toml
 	test -x $(PY) || $(PYTHON) -m venv $(VENV)
@@ -16,11 +16,24 @@ $(STAMP): pyproject.toml
 
 install: $(STAMP)
 
-# the thesis's experiments on the built-in course: preset path (all four controllers, ~20 s) and vision
-# mode (camera + lane net + pipeline; the proposed and the comparative controller, ~3 min on 2 cores)
+# a quick, complete first look (about 2 minutes on 2 busy cores): the thesis's preset experiment (all four
+# controllers, tables 5.2/5.3 analogues), one vision lap of the proposed controller (camera + lane net +
+# pipeline) with its figures and an H.264 MP4 of its first 20 s, and a summary of where everything is
 run: $(STAMP)
 	$(VENV)/bin/lanenav reproduce --mode preset --out $(OUT)/preset
-	$(VENV)/bin/lanenav reproduce --mode vision --controllers thesis huang2009 --out $(OUT)/vision
+	$(VENV)/bin/lanenav evaluate --mode vision --controller thesis --speed 2.0 \
+		--video $(OUT)/vision-lap/lap.mp4 --video-seconds 20 --out $(OUT)/vision-lap --json $(OUT)/vision-lap/lap.json
+	@echo
+	@echo "== outputs =="
+	@echo "preset reproduction (tables 5.2/5.3): $(OUT)/preset/table.md, results.csv, trajectory_v*.png, timeseries_v*.png, mae_lateral.png"
+	@echo "vision lap of thesis at 2.0 m/s:      $(OUT)/vision-lap/trajectory.png, timeseries.png, trace.csv, metrics.json"
+	@echo "video (H.264, first 20 s, 50 fps):    $(OUT)/vision-lap/lap.mp4"
+	@echo "full vision reproduction (tables 5.4/5.5, about 20 min on 2 cores): make reproduce"
+
+# the full reproduction: preset and vision mode, all four controllers at both speeds
+reproduce: $(STAMP)
+	$(VENV)/bin/lanenav reproduce --mode preset --out $(OUT)/preset
+	$(VENV)/bin/lanenav reproduce --mode vision --out $(OUT)/vision
 
 test: $(STAMP)
 	$(PY) -m pytest -q

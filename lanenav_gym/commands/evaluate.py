@@ -5,6 +5,7 @@ from __future__ import annotations
 import argparse
 from pathlib import Path
 
+from lanenav_gym.cli import positive_float
 from lanenav_gym.commands.common import add_sim_args, make_policy, metrics_table, sim_config, write_trace_csv
 
 
@@ -15,64 +16,93 @@ def register(sub) -> None:
     p.add_argument("--schedule", default=None, help="gain schedule JSON from `lanenav tune`")
     p.add_argument("--json", default=None, help="write {'metrics': ..., 'config': ...} here")
     p.add_argument("--out", default=None, help="folder for trace.csv and figures")
-    p.add_argument("--video", default=None, help="write an MP4 of the lap (top-down view; camera in vision mode)")
+    p.add_argument("--video", default=None, help="write an H.264 MP4 of the lap at the control rate (top-down "
+                   "view; camera with the lane overlay in vision mode); needs the 'video' extra")
+    p.add_argument("--video-seconds", type=positive_float, default=None,
+                   help="only the first this many seconds of the lap go into the MP4 (default: all)")
     p.set_defaults(func=run)
 
 
 def evaluate(controller: str, cfg, seed: int = 0, schedule: str | None = None, record: bool = True,
-             video: str | None = None):
-    """Run one episode; returns the Rollout (metrics of row 0 in ``.metrics[0]``)."""
+             video: str | None = None, video_seconds: float | None = None, progress: bool = False):
+    """Run one episode; returns the Rollout (metrics of row 0 in ``.metrics[0]``).
+
+    ``video``: MP4 path (H.264, one frame per control step, the first ``video_seconds`` s of the lap);
+    ``progress``: a progress bar over the course on stderr (shown on a terminal only).
+    """
     from lanenav_gym.sim.core import BatchSim
     from lanenav_gym.sim.rollout import run_episodes
 
     policy = make_policy(controller, cfg, schedule)
     sim = BatchSim(cfg, 1)
-    writer = None
-    on_step = None
-    if video:
-        writer = VideoRecorder(video, sim, fps=25)
-        on_step = writer.on_step
-    roll = run_episodes(policy, cfg, num=1, seed=seed, record=record, sim=sim, on_step=on_step)
+    hooks = []
+    writer = VideoRecorder(video, sim, max_seconds=video_seconds) if video else None
     if writer is not None:
-        writer.close()
+        hooks.append(writer.on_step)
+    bar = None
+    if progress:
+        from tqdm import tqdm
+
+        total = float(cfg.laps) * sim.length
+        bar = tqdm(total=round(total), unit="m", desc=f"{controller} {cfg.mode} lap", disable=None, leave=False,
+                   mininterval=0.5, bar_format="{desc}: {percentage:3.0f}% of the course [{elapsed}<{remaining}]")
+        every = max(1, int(round(0.5 / sim.dt)))
+
+        def tick(k: int, sim) -> None:
+            if k % every == 0:
+                bar.n = int(min(max(float(sim.progress[0]), 0.0), total))
+                bar.refresh()
+
+        hooks.append(tick)
+
+    def on_step(k: int, sim) -> None:
+        for h in hooks:
+            h(k, sim)
+
+    try:
+        roll = run_episodes(policy, cfg, num=1, seed=seed, record=record, sim=sim,
+                            on_step=on_step if hooks else None)
+    finally:
+        if bar is not None:
+            bar.close()
+        if writer is not None:
+            writer.close()
     return roll
 
 
 class VideoRecorder:
-    """Collects top-down (and camera) frames every few control steps and writes an MP4 (OpenCV)."""
+    """Writes one frame per control step (fps = 1 / dt, the control rate) of robot 0 into an H.264 MP4:
+    the top-down view, and in vision mode the camera image with the lane overlay beside it.
 
-    def __init__(self, path: str, sim, fps: int = 25) -> None:
-        import cv2
+    Args:
+        path: MP4 file.
+        sim: the BatchSim being run.
+        max_seconds: stop recording after this much simulated time [s] (None: the whole episode).
+    """
 
+    def __init__(self, path: str, sim, max_seconds: float | None = None) -> None:
         from lanenav_gym.envs.render import TopDownRenderer
+        from lanenav_gym.video import Mp4Writer
 
-        self.path = Path(path)
-        self.path.parent.mkdir(parents=True, exist_ok=True)
         self.sim = sim
         self.renderer = TopDownRenderer(sim.track)
-        self.every = max(1, int(round(1.0 / (fps * sim.dt))))
-        self.fps = fps
+        self.writer = Mp4Writer(path, fps=1.0 / sim.dt)
+        self.path = self.writer.path
+        self.max_steps = None if max_seconds is None else int(round(max_seconds / sim.dt))
         self.trace = [sim.pose[0, :2].copy()]
-        self.writer = None
-        self.cv2 = cv2
 
     def on_step(self, k: int, sim) -> None:
         import numpy as np
 
         from lanenav_gym.envs.render import render_frame
 
-        self.trace.append(sim.pose[0, :2].copy())
-        if k % self.every:
+        if self.max_steps is not None and self.writer.frames >= self.max_steps:
             return
-        frame = render_frame(self.renderer, sim, 0, np.asarray(self.trace))
-        if self.writer is None:
-            h, w = frame.shape[:2]
-            self.writer = self.cv2.VideoWriter(str(self.path), self.cv2.VideoWriter_fourcc(*"mp4v"), self.fps, (w, h))
-        self.writer.write(frame[:, :, ::-1])
+        self.trace.append(sim.pose[0, :2].copy())
+        self.writer.write(render_frame(self.renderer, sim, 0, np.asarray(self.trace)))
 
     def close(self) -> None:
-        if self.writer is not None:
-            self.writer.release()
+        self.writer.close()
 
 
 def run(args: argparse.Namespace) -> int:
@@ -80,7 +110,8 @@ def run(args: argparse.Namespace) -> int:
     from lanenav_gym.plots import timeseries_figure, trajectory_figure
 
     cfg = sim_config(args)
-    roll = evaluate(args.controller, cfg, seed=args.seed, schedule=args.schedule, video=args.video)
+    roll = evaluate(args.controller, cfg, seed=args.seed, schedule=args.schedule, video=args.video,
+                    video_seconds=args.video_seconds, progress=True)
     m = roll.metrics[0]
     metrics_table([(args.controller, m)], title=f"{cfg.mode} mode, {getattr(cfg.track, 'name', cfg.track)}, "
                                                  f"v_t = {cfg.target_speed} m/s")

@@ -102,18 +102,29 @@ def run(args: argparse.Namespace) -> int:
     if args.workers < 1:
         raise UsageError(f"--workers must be >= 1, got {args.workers}")
     payload = [(v, c, args.track, args.mode, args.perception, args.seed) for v, c in jobs]
+    by_job = {}
+
+    def collect(done) -> None:
+        for v, c, m, tr in tqdm(done, total=len(jobs), desc=f"reproduce {args.mode}", unit="lap"):
+            by_job[(v, c)] = (m, tr)
+            write_trace_csv(out / "traces" / f"{c}_v{v}.csv", tr)
+
     if args.workers == 1 or len(jobs) == 1:
-        done = map(_lap, payload)
+        collect(map(_lap, payload))
     else:
         import multiprocessing as mp
         from concurrent.futures import ProcessPoolExecutor
 
-        pool = ProcessPoolExecutor(max_workers=args.workers, mp_context=mp.get_context("spawn"))
-        done = pool.map(_lap, payload)
-    by_job = {}
-    for v, c, m, tr in tqdm(done, total=len(jobs), desc=f"reproduce {args.mode}", unit="lap"):
-        by_job[(v, c)] = (m, tr)
-        write_trace_csv(out / "traces" / f"{c}_v{v}.csv", tr)
+        # the pool is shut down here, not by the interpreter's exit hooks (which raised
+        # "OSError: [Errno 9] Bad file descriptor" after the run); on an error or Ctrl-C the queued laps
+        # are cancelled
+        pool = ProcessPoolExecutor(max_workers=min(args.workers, len(jobs)), mp_context=mp.get_context("spawn"))
+        try:
+            collect(pool.map(_lap, payload))
+        except BaseException:
+            pool.shutdown(wait=False, cancel_futures=True)
+            raise
+        pool.shutdown(wait=True)
     for v, c in jobs:  # keep the table in job order
         m, tr = by_job[(v, c)]
         results.append({"speed": v, "controller": c, "metrics": m})

@@ -38,6 +38,17 @@ class TopDownRenderer:
         cv2.polylines(img, [self._px(track.xy)], True, (120, 120, 200), 1, cv2.LINE_AA)
         self.background = img
 
+    def ground_mask(self, camera, shape: tuple[int, ...]) -> NDArray[np.bool_]:
+        """(H, W) bool: pixels of ``camera`` whose ray hits the ground (below the horizon), cached."""
+        key = (id(camera), tuple(shape[:2]))
+        cached = getattr(self, "_ground", None)
+        if cached is None or cached[0] != key:
+            g = np.isfinite(np.asarray(camera.ground_distance_map()))
+            if g.shape != tuple(shape[:2]):
+                g = np.ones(shape[:2], dtype=bool)
+            self._ground = cached = (key, g)
+        return cached[1]
+
     def _px(self, xy: NDArray) -> NDArray[np.int32]:
         """World xy (M, 2) [m] to integer pixel coordinates (y up)."""
         xy = np.asarray(xy, dtype=float)
@@ -78,7 +89,10 @@ def render_frame(renderer: TopDownRenderer, sim, i: int, trace: NDArray | None) 
     view = sim.images[i]
     ex = sim.last.extras if sim.last is not None else None
     if ex and len(ex.get("masks", ())) == sim.num:
-        view = draw_overlay(view, ex["masks"][i], ex["lanes"][i], ex["camera"])
+        mask = ex["masks"][i]
+        if mask is not None:
+            mask = mask & renderer.ground_mask(ex["camera"], mask.shape)  # never tint the sky
+        view = draw_overlay(view, mask, ex["lanes"][i], ex["camera"])
     h = top.shape[0]
     view = cv2.resize(view, (int(round(view.shape[1] * h / view.shape[0])), h), interpolation=cv2.INTER_LINEAR)
     return np.concatenate([view, top], axis=1)
