@@ -1,12 +1,71 @@
-"""Thesis-style figures (matplotlib, Agg): trajectory over the course and v/omega/x/y/phi time series."""
+"""Thesis-style figures (matplotlib, Agg): trajectory over the course and v/omega/x/y/phi time series.
+
+Every figure colours a controller the same way (:func:`controller_colour`, one table
+:data:`CONTROLLER_COLOURS`), and legends sit outside the axes so they never cover data.
+"""
 
 from __future__ import annotations
 
 from pathlib import Path
 from typing import Mapping
+from zlib import crc32
 
 import numpy as np
 from numpy.typing import NDArray
+
+
+#: one colour per controller, used by every figure (trajectory, time series, bars, comparisons); a
+#: proposed / as-printed pair shares a hue (the as-printed variant is the lighter shade)
+CONTROLLER_COLOURS: dict[str, str] = {
+    "thesis": "#1f77b4",
+    "thesis-as-printed": "#7fb8e0",
+    "huang2009": "#d62728",
+    "huang2009-as-printed": "#f09a9a",
+    "pure-pursuit": "#2ca02c",
+    "stanley": "#9467bd",
+    "samson": "#8c564b",
+    "clf-qp": "#e377c2",
+    "mpc": "#17becf",
+    "ppo": "#ff7f0e",
+    "sac": "#bcbd22",
+    "td3": "#7f7f7f",
+    "tuned": "#08306b",
+}
+#: colours for labels that name no known controller (picked by a stable hash of the label)
+_FALLBACK = ("#393b79", "#637939", "#8c6d31", "#843c39", "#7b4173", "#3182bd", "#e6550d", "#31a354")
+
+
+def controller_colour(label: str) -> str:
+    """The colour of the controller a figure label names: the longest key of :data:`CONTROLLER_COLOURS`
+    that starts the label followed by nothing, a space, ':' or '(' (``"thesis v_t=2.0"`` -> thesis,
+    ``"ppo:runs/x.zip"`` -> ppo); other labels get a fixed colour from a hash of the label."""
+    text = str(label)
+    best = ""
+    for name in CONTROLLER_COLOURS:
+        if text.startswith(name) and (len(text) == len(name) or text[len(name)] in " :(,_") and len(name) > len(best):
+            best = name
+    if best:
+        return CONTROLLER_COLOURS[best]
+    return _FALLBACK[crc32(text.encode("utf-8")) % len(_FALLBACK)]
+
+
+def _legend_outside(ax, where: str = "right", **kw) -> None:
+    """Legend beside (right) or below (below) the axes, never over the data."""
+    handles, labels = ax.get_legend_handles_labels()
+    if not handles:
+        return
+    if where == "below":
+        ax.legend(handles, labels, loc="upper center", bbox_to_anchor=(0.5, -0.12), ncol=min(3, len(labels)),
+                  fontsize=8, frameon=False, **kw)
+    else:
+        ax.legend(handles, labels, loc="upper left", bbox_to_anchor=(1.01, 1.0), fontsize=8, frameon=False, **kw)
+
+
+def _save(fig, path: str | Path, dpi: int) -> Path:
+    path = Path(path)
+    path.parent.mkdir(parents=True, exist_ok=True)
+    fig.savefig(path, dpi=dpi, bbox_inches="tight")  # "tight" keeps the outside legends in the image
+    return path
 
 
 def _plt():
@@ -46,17 +105,14 @@ def trajectory_figure(track, traces: Mapping[str, Mapping[str, NDArray]], path: 
     fig, ax = plt.subplots(figsize=(7, 7))
     draw_track(ax, track)
     for label, tr in traces.items():
-        ax.plot(tr["x"], tr["y"], lw=1.2, label=label)
+        ax.plot(tr["x"], tr["y"], lw=1.2, label=label, color=controller_colour(label))
     if traces:
         first = next(iter(traces.values()))
         if len(first["x"]):
             ax.plot(first["x"][0], first["y"][0], "k^", ms=8, label="start")
-    ax.legend(loc="best", fontsize=8)
+    _legend_outside(ax, "below")
     ax.set_title(title)
-    fig.tight_layout()
-    path = Path(path)
-    path.parent.mkdir(parents=True, exist_ok=True)
-    fig.savefig(path, dpi=120)
+    path = _save(fig, path, 120)
     plt.close(fig)
     return path
 
@@ -69,17 +125,15 @@ def timeseries_figure(traces: Mapping[str, Mapping[str, NDArray]], path: str | P
     keys = (("v", "v [m/s]"), ("omega", "omega [rad/s]"), ("x", "x [m]"), ("y", "y [m]"), ("phi", "phi [rad]"))
     for label, tr in traces.items():
         for ax, (k, name) in zip(axes, keys):
-            ax.plot(tr["t"], tr[k], lw=1.0, label=label)
+            ax.plot(tr["t"], tr[k], lw=1.0, label=label, color=controller_colour(label))
             ax.set_ylabel(name)
     if target_speed is not None:
         axes[0].axhline(target_speed, color="k", lw=0.6, ls=":", label="v_t")
-    axes[0].legend(loc="best", fontsize=8)
+    _legend_outside(axes[0], "right")
     axes[-1].set_xlabel("t [s]")
     fig.suptitle(title)
     fig.tight_layout()
-    path = Path(path)
-    path.parent.mkdir(parents=True, exist_ok=True)
-    fig.savefig(path, dpi=110)
+    path = _save(fig, path, 110)
     plt.close(fig)
     return path
 
@@ -97,14 +151,13 @@ def bar_figure(rows: list[dict], metric: str, path: str | Path, group: str = "co
         for b in bys:
             v = [r[metric] for r in rows if r[group] == g and r[by] == b and r.get(metric) is not None]
             vals.append(float(np.mean(v)) if v else np.nan)
-        ax.bar(np.arange(len(bys)) + j * width, vals, width, label=str(g))
+        colour = controller_colour(str(g)) if group == "controller" else None
+        ax.bar(np.arange(len(bys)) + j * width, vals, width, label=str(g), color=colour)
     ax.set_xticks(np.arange(len(bys)) + 0.4 - width / 2, [str(b) for b in bys])
     ax.set_xlabel(by)
     ax.set_ylabel(metric)
-    ax.legend(fontsize=8)
+    _legend_outside(ax, "right")
     fig.tight_layout()
-    path = Path(path)
-    path.parent.mkdir(parents=True, exist_ok=True)
-    fig.savefig(path, dpi=110)
+    path = _save(fig, path, 110)
     plt.close(fig)
     return path

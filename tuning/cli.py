@@ -204,7 +204,7 @@ def run_tune(args: argparse.Namespace) -> int:
 
 
 def _print_stages(stages: list[dict[str, Any]]) -> None:
-    from rich.console import Console
+    from lanenav_gym.console import console
     from rich.table import Table
 
     if not stages:
@@ -217,7 +217,7 @@ def _print_stages(stages: list[dict[str, Any]]) -> None:
         t.add_row(f"{s['speed']:g}", *[f"{s['gains'][n]:.4g}" for n in names], f"{s['cost']:.4g}",
                   f"{s['baseline']['cost']:.4g}", f"{s['metrics']['mae_lateral_m']:.4f}",
                   f"{s['baseline']['metrics']['mae_lateral_m']:.4f}")
-    Console().print(t)
+    console().print(t)
 
 
 def run_report(args: argparse.Namespace) -> int:

@@ -232,7 +232,7 @@ def _figures(out: Path, cfg: TuneConfig, results: dict[str, Any], rows: list[Com
         pick = [c for c in rows if abs(c.speed - lap_speed) < 1e-9 and c.kind != "unseen"][:1]
         pick += [c for c in rows if c.kind == "unseen" and abs(c.speed - lap_speed) < 1e-9][:1]
         if pick:
-            from lanenav_gym.plots import draw_track
+            from lanenav_gym.plots import controller_colour, draw_track
             from tuning.evaluate import get_track
 
             fig = plt.figure(figsize=(11, 7))
@@ -241,14 +241,14 @@ def _figures(out: Path, cfg: TuneConfig, results: dict[str, Any], rows: list[Com
             c0 = pick[0]
             draw_track(ax, get_track(c0.track), lane_lines=True)
             for label, tr in c0.traces.items():
-                ax.plot(tr["x"], tr["y"], lw=1.0, label=label)
+                ax.plot(tr["x"], tr["y"], lw=1.0, label=label, color=controller_colour(label))
             ax.set_title(f"{c0.track}, v_t = {c0.speed:g} m/s")
-            ax.legend(fontsize=7, loc="center")
+            ax.legend(fontsize=7, loc="upper left", bbox_to_anchor=(1.01, 1.0), frameon=False)
             for col, c in enumerate(pick):
                 axe = fig.add_subplot(gs[1, :]) if len(pick) == 1 else fig.add_subplot(gs[1, col])
                 for label, tr in c.traces.items():
                     m = c.thesis if label == "thesis" else c.tuned
-                    axe.plot(tr["progress"], tr["e_y"], lw=0.8,
+                    axe.plot(tr["progress"], tr["e_y"], lw=0.8, color=controller_colour(label),
                              label=f"{label} (MAE {m['mae_lateral_m']:.3f} m)")
                 axe.axhline(0.0, color="k", lw=0.5)
                 axe.set_xlabel("distance along the reference [m]")
@@ -260,7 +260,7 @@ def _figures(out: Path, cfg: TuneConfig, results: dict[str, Any], rows: list[Com
                 c1 = pick[1]
                 draw_track(ax2, get_track(c1.track), lane_lines=False)
                 for label, tr in c1.traces.items():
-                    ax2.plot(tr["x"], tr["y"], lw=1.0, label=label)
+                    ax2.plot(tr["x"], tr["y"], lw=1.0, label=label, color=controller_colour(label))
                 xs = np.concatenate([t["x"] for t in c1.traces.values()])
                 ys = np.concatenate([t["y"] for t in c1.traces.values()])
                 ax2.set_xlim(xs.min() - 30, xs.max() + 30)

@@ -1,4 +1,6 @@
-"""``lanenav bench``: throughput of the single env, the batched core, each controller, a full lap."""
+"""``lanenav bench``: throughput of the single env, the batched core, each controller, a full lap, the
+track geometry (build/load, projection) and optionally vision mode. A progress bar on stderr (terminal only)
+names the measurement running; the tables go to stdout at full width even when piped."""
 
 from __future__ import annotations
 
@@ -74,7 +76,43 @@ def batch_rate(n: int, seconds: float, policy=None, **kw) -> float:
     return _rate(f, seconds, 10 * n)
 
 
-def vision_rates(track: str, seconds: float, con) -> dict:
+def track_times(track: str, seconds: float) -> dict:
+    """Track geometry timings: build of ai-formula and load of the longest TUM circuit [ms], and one
+    projection + look-ahead call on ``track`` for N = 1 and N = 1024 poses [us] (speed is checked here,
+    not in the tests)."""
+    import numpy as np
+
+    from lanenav_gym import tracks
+    from lanenav_gym.track import ai_formula, tum
+
+    def best_ms(fn, repeats: int) -> float:
+        best = np.inf
+        for _ in range(repeats):
+            t0 = time.perf_counter()
+            fn()
+            best = min(best, time.perf_counter() - t0)
+        return 1e3 * best
+
+    # built from scratch (tracks.load may cache)
+    out = {"build_ai_formula_ms": best_ms(ai_formula.build, 3),
+           "load_silverstone_ms": best_ms(lambda: tum.load_builtin("silverstone"), 2)}
+    tr = tracks.load(track)
+    rng = np.random.default_rng(0)
+    for n in (1, 1024):
+        s = rng.uniform(0, tr.length, n)
+        x, y, h = tr.pose_at(s, rng.uniform(-1, 1, n))
+        pose = np.column_stack([x, y, h])
+
+        def f(pose=pose, s=s):
+            sr, _, _ = tr.project(pose[:, :2], s)
+            tr.lookahead_points(pose, sr)
+
+        f()
+        out[f"project_lookahead_n{n}_us"] = 1e3 * best_ms(f, 20)
+    return out
+
+
+def vision_rates(track: str, seconds: float, con, step=lambda desc: None) -> dict:
     """Vision-mode env steps/s (single env, thesis controller) and per-stage ms, per segmentation."""
     import numpy as np
     from rich.table import Table
@@ -87,6 +125,7 @@ def vision_rates(track: str, seconds: float, con) -> dict:
         t.add_column(col, justify="right")
     out = {}
     for name in ("classical", "net", "oracle"):
+        step(f"vision, {name}")
         env = LaneNavEnv(track=track, mode="vision", perception=name, target_speed=2.0)
         pol = agents.make("thesis")
         obs, _ = env.reset(seed=0)
@@ -128,67 +167,102 @@ def vector_env_rate(n: int, seconds: float, **kw) -> float:
 
 def run(args: argparse.Namespace) -> int:
     import numpy as np
-    from rich.console import Console
     from rich.table import Table
+    from tqdm import tqdm
 
     import agents
     from lanenav_gym.cli import write_json
     from lanenav_gym.commands.evaluate import evaluate
+    from lanenav_gym.console import console
     from lanenav_gym.sim import SimConfig
 
-    con = Console()
+    con = console()
+    names = agents.names()
+    total = 2 + 3 * len(args.sizes) + len(names) + 1 + (3 if args.vision else 0)
+    bar = tqdm(total=total, desc="bench", unit="measurement", disable=None, leave=False)
+
+    started = [False]
+
+    def step(desc: str) -> None:
+        """Mark the previous measurement done and name the next one."""
+        if started[0]:
+            bar.update(1)
+        started[0] = True
+        bar.set_description(f"bench: {desc}")
+
     res: dict = {}
     s = args.seconds
-    wrapped, bare = single_env_rate(s, track=args.track)
-    res["single_env_steps_per_s"] = {"gym.make": wrapped, "unwrapped": bare}
-    t = Table(title="single env (preset mode, one core)")
-    t.add_column("env")
-    t.add_column("steps/s", justify="right")
-    t.add_row("gym.make('LaneNav-v0')", f"{wrapped:,.0f}")
-    t.add_row("env.unwrapped", f"{bare:,.0f}")
-    con.print(t)
+    try:
+        step("single env")
+        wrapped, bare = single_env_rate(s, track=args.track)
+        res["single_env_steps_per_s"] = {"gym.make": wrapped, "unwrapped": bare}
+        t = Table(title="single env (preset mode, one core)")
+        t.add_column("env")
+        t.add_column("steps/s", justify="right")
+        t.add_row("gym.make('LaneNav-v0')", f"{wrapped:,.0f}")
+        t.add_row("env.unwrapped", f"{bare:,.0f}")
+        con.print(t)
 
-    t = Table(title="batched core: robot-steps/s")
-    t.add_column("N", justify="right")
-    t.add_column("BatchSim, constant action", justify="right")
-    t.add_column("gym.make_vec", justify="right")
-    t.add_column("BatchSim + thesis controller", justify="right")
-    res["batch_robot_steps_per_s"] = {}
-    for n in args.sizes:
-        r0 = batch_rate(n, s, track=args.track)
-        rv = vector_env_rate(n, s, track=args.track)
-        r1 = batch_rate(n, s, policy=agents.make("thesis"), track=args.track)
-        res["batch_robot_steps_per_s"][n] = {"constant": r0, "vector_env": rv, "thesis": r1}
-        t.add_row(str(n), f"{r0:,.0f}", f"{rv:,.0f}", f"{r1:,.0f}")
-    con.print(t)
+        t = Table(title="batched core: robot-steps/s")
+        t.add_column("N", justify="right")
+        t.add_column("BatchSim, constant action", justify="right")
+        t.add_column("gym.make_vec", justify="right")
+        t.add_column("BatchSim + thesis controller", justify="right")
+        res["batch_robot_steps_per_s"] = {}
+        for n in args.sizes:
+            step(f"BatchSim N={n}")
+            r0 = batch_rate(n, s, track=args.track)
+            step(f"gym.make_vec N={n}")
+            rv = vector_env_rate(n, s, track=args.track)
+            step(f"BatchSim + thesis N={n}")
+            r1 = batch_rate(n, s, policy=agents.make("thesis"), track=args.track)
+            res["batch_robot_steps_per_s"][n] = {"constant": r0, "vector_env": rv, "thesis": r1}
+            t.add_row(str(n), f"{r0:,.0f}", f"{rv:,.0f}", f"{r1:,.0f}")
+        con.print(t)
 
-    t = Table(title="controllers: act() calls/s")
-    t.add_column("controller")
-    t.add_column("N=1 [calls/s]", justify="right")
-    t.add_column("N=1024 [robot-steps/s]", justify="right")
-    res["controllers"] = {}
-    rng = np.random.default_rng(0)
-    for name in agents.names():
-        pol = agents.make(name)
-        slow = name in ("clf-qp", "mpc")
-        obs1 = np.array([2.0, 0.1, 2.5, 0.15, 3.0, 0.22, 1.5, 0.0, 1.5, 1, 1], dtype=np.float32)
-        obsn = np.tile(obs1, (1 if slow else 1024, 1))
-        obsn[:, 1:6:2] += rng.normal(0, 0.1, (obsn.shape[0], 3)).astype(np.float32)
-        r1 = _rate(lambda: pol.act(obs1), min(s, 0.5))
-        rn = _rate(lambda: pol.act(obsn), min(s, 0.5), obsn.shape[0])
-        res["controllers"][name] = {"n1_calls_per_s": r1, "batch_robot_steps_per_s": rn}
-        t.add_row(name, f"{r1:,.0f}", f"{rn:,.0f}" + (" (N=1)" if slow else ""))
-    con.print(t)
+        t = Table(title="controllers: act() calls/s")
+        t.add_column("controller")
+        t.add_column("N=1 [calls/s]", justify="right")
+        t.add_column("N=1024 [robot-steps/s]", justify="right")
+        res["controllers"] = {}
+        rng = np.random.default_rng(0)
+        for name in names:
+            step(f"controller {name}")
+            pol = agents.make(name)
+            slow = name in ("clf-qp", "mpc")
+            obs1 = np.array([2.0, 0.1, 2.5, 0.15, 3.0, 0.22, 1.5, 0.0, 1.5, 1, 1], dtype=np.float32)
+            obsn = np.tile(obs1, (1 if slow else 1024, 1))
+            obsn[:, 1:6:2] += rng.normal(0, 0.1, (obsn.shape[0], 3)).astype(np.float32)
+            r1 = _rate(lambda: pol.act(obs1), min(s, 0.5))
+            rn = _rate(lambda: pol.act(obsn), min(s, 0.5), obsn.shape[0])
+            res["controllers"][name] = {"n1_calls_per_s": r1, "batch_robot_steps_per_s": rn}
+            t.add_row(name, f"{r1:,.0f}", f"{rn:,.0f}" + (" (N=1)" if slow else ""))
+        con.print(t)
 
-    cfg = SimConfig(track=args.track, target_speed=2.0)
-    t0 = time.perf_counter()
-    roll = evaluate("thesis", cfg, record=False)
-    lap = time.perf_counter() - t0
-    res["full_lap_thesis_preset_s"] = lap
-    con.print(f"full preset lap of {args.track} with thesis at 2.0 m/s: {lap:.3f} s wall "
-              f"({roll.robot_steps} steps, lap completed: {roll.metrics[0]['lap_completed']})")
-    if args.vision:
-        res["vision"] = vision_rates(args.track, max(s, 2.0), con)
+        step("track geometry")
+        tt = track_times(args.track, s)
+        res["track"] = tt
+        t = Table(title="track geometry (best of several calls)")
+        t.add_column("what")
+        t.add_column("time", justify="right")
+        t.add_row("build 'ai-formula'", f"{tt['build_ai_formula_ms']:.1f} ms")
+        t.add_row("load 'silverstone' (longest circuit)", f"{tt['load_silverstone_ms']:.1f} ms")
+        for n in (1, 1024):
+            t.add_row(f"project + look-ahead, N={n}", f"{tt[f'project_lookahead_n{n}_us']:,.0f} us")
+        con.print(t)
+
+        step("full preset lap")
+        cfg = SimConfig(track=args.track, target_speed=2.0)
+        t0 = time.perf_counter()
+        roll = evaluate("thesis", cfg, record=False)
+        lap = time.perf_counter() - t0
+        res["full_lap_thesis_preset_s"] = lap
+        con.print(f"full preset lap of {args.track} with thesis at 2.0 m/s: {lap:.3f} s wall "
+                  f"({roll.robot_steps} steps, lap completed: {roll.metrics[0]['lap_completed']})")
+        if args.vision:
+            res["vision"] = vision_rates(args.track, max(s, 2.0), con, step)
+    finally:
+        bar.close()
     if args.json:
         write_json(args.json, res)
     return 0

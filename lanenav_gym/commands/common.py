@@ -96,7 +96,7 @@ def write_trace_csv(path: Path, trace: dict[str, np.ndarray]) -> Path:
 
 def metrics_table(rows: list[tuple[str, dict[str, Any]]], title: str = "") -> None:
     """Print metrics side by side (rich table)."""
-    from rich.console import Console
+    from lanenav_gym.console import console
     from rich.table import Table
 
     from lanenav_gym.metrics import METRIC_KEYS
@@ -120,4 +120,4 @@ def metrics_table(rows: list[tuple[str, dict[str, Any]]], title: str = "") -> No
             else:
                 vals.append(f"{v:.4g}")
         table.add_row(key, *vals)
-    Console().print(table)
+    console().print(table)
