@@ -91,14 +91,17 @@ def test_camera_overlay_never_paints_the_sky():
     sim.step(np.array([[1.5, 0.0]]))
     ex = sim.last.extras
     cam = ex["camera"]
-    sky = ~np.isfinite(cam.ground_distance_map())
-    assert sky.any() and (~sky).any()
+    dist = cam.ground_distance_map()
+    sky = ~np.isfinite(dist)
+    far = np.isfinite(dist) & (dist > 20.0)      # beyond the pipeline's region of interest
+    assert sky.any() and far.any() and (~sky).any()
     r = TopDownRenderer(sim.track, size_px=(cam.height, cam.height))  # camera view keeps its size
     ex["masks"][0] = np.ones((cam.height, cam.width), dtype=bool)   # a segmentation that says "all lane"
     frame = render_frame(r, sim, 0, None)
     view = frame[:, :cam.width]
     raw = sim.images[0]
     assert np.array_equal(view[sky], raw[sky])            # sky untouched
+    assert np.array_equal(view[far], raw[far])            # and the haze at the horizon
     assert not np.array_equal(view[~sky], raw[~sky])      # the ground is tinted
     assert obs.shape == (1, 11)
 

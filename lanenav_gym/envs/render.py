@@ -39,13 +39,18 @@ class TopDownRenderer:
         self.background = img
 
     def ground_mask(self, camera, shape: tuple[int, ...]) -> NDArray[np.bool_]:
-        """(H, W) bool: pixels of ``camera`` whose ray hits the ground (below the horizon), cached."""
+        """(H, W) bool, cached: pixels of ``camera`` whose ray hits the ground below the horizon within the
+        lane pipeline's region of interest (forward distance <= ``PipelineConfig().roi_x[1]``, 20 m); the
+        overlay tints only these, never the sky or the haze at the horizon."""
         key = (id(camera), tuple(shape[:2]))
         cached = getattr(self, "_ground", None)
         if cached is None or cached[0] != key:
-            g = np.isfinite(np.asarray(camera.ground_distance_map()))
+            from lanenav_gym.perception.pipeline import PipelineConfig
+
+            x = np.asarray(camera.ground_distance_map())
+            g = np.isfinite(x) & (x <= PipelineConfig().roi_x[1])
             if g.shape != tuple(shape[:2]):
-                g = np.ones(shape[:2], dtype=bool)
+                raise ValueError(f"segmentation mask shape {tuple(shape[:2])} differs from the camera's {g.shape}")
             self._ground = cached = (key, g)
         return cached[1]
 
