@@ -151,3 +151,15 @@ def test_py_typed_and_one_version():
     assert meta["project"]["license"] == "MIT"
     assert all((ROOT / f).is_file() for f in meta["project"]["license-files"])
     assert re.fullmatch(r"\d+\.\d+\.\d+", lanenav_gym.__version__)
+
+
+# ------------------------------------------------------------------ clean exit
+def test_reproduce_with_a_process_pool_exits_cleanly(tmp_path):
+    """The pool is shut down by the command: no 'Exception ignored' / OSError traceback at interpreter exit."""
+    env = {**os.environ, "PYTHONPATH": str(ROOT)}
+    out = subprocess.run([sys.executable, "-m", "lanenav_gym.cli", "reproduce", "--mode", "preset",
+                          "--controllers", "thesis", "pure-pursuit", "--speeds", "2.0", "--workers", "2",
+                          "--out", str(tmp_path / "r")], capture_output=True, text=True, env=env, timeout=600)
+    assert out.returncode == 0, out.stderr
+    assert "Traceback" not in out.stderr and "Exception ignored" not in out.stderr, out.stderr
+    assert (tmp_path / "r" / "table.md").is_file()
