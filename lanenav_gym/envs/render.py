@@ -38,6 +38,22 @@ class TopDownRenderer:
         cv2.polylines(img, [self._px(track.xy)], True, (120, 120, 200), 1, cv2.LINE_AA)
         self.background = img
 
+    def ground_mask(self, camera, shape: tuple[int, ...]) -> NDArray[np.bool_]:
+        """(H, W) bool, cached: pixels of ``camera`` whose ray hits the ground below the horizon within the
+        lane pipeline's region of interest (forward distance <= ``PipelineConfig().roi_x[1]``, 20 m); the
+        overlay tints only these, never the sky or the haze at the horizon."""
+        key = (id(camera), tuple(shape[:2]))
+        cached = getattr(self, "_ground", None)
+        if cached is None or cached[0] != key:
+            from lanenav_gym.perception.pipeline import PipelineConfig
+
+            x = np.asarray(camera.ground_distance_map())
+            g = np.isfinite(x) & (x <= PipelineConfig().roi_x[1])
+            if g.shape != tuple(shape[:2]):
+                raise ValueError(f"segmentation mask shape {tuple(shape[:2])} differs from the camera's {g.shape}")
+            self._ground = cached = (key, g)
+        return cached[1]
+
     def _px(self, xy: NDArray) -> NDArray[np.int32]:
         """World xy (M, 2) [m] to integer pixel coordinates (y up)."""
         xy = np.asarray(xy, dtype=float)
@@ -78,7 +94,10 @@ def render_frame(renderer: TopDownRenderer, sim, i: int, trace: NDArray | None) 
     view = sim.images[i]
     ex = sim.last.extras if sim.last is not None else None
     if ex and len(ex.get("masks", ())) == sim.num:
-        view = draw_overlay(view, ex["masks"][i], ex["lanes"][i], ex["camera"])
+        mask = ex["masks"][i]
+        if mask is not None:
+            mask = mask & renderer.ground_mask(ex["camera"], mask.shape)  # never tint the sky
+        view = draw_overlay(view, mask, ex["lanes"][i], ex["camera"])
     h = top.shape[0]
     view = cv2.resize(view, (int(round(view.shape[1] * h / view.shape[0])), h), interpolation=cv2.INTER_LINEAR)
     return np.concatenate([view, top], axis=1)
