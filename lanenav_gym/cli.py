@@ -22,6 +22,37 @@ class UsageError(Exception):
     """A bad command-line value (exit code 2)."""
 
 
+class HelpFormatter(argparse.HelpFormatter):
+    """Help with every option's default: ``(default: X)`` is appended unless the text already names it;
+    options without a help text get one from their metavar."""
+
+    def _get_help_string(self, action: argparse.Action) -> str:
+        text = action.help or ""
+        if action.help is argparse.SUPPRESS:
+            return text
+        if action.option_strings and action.nargs != 0 and "default" not in text.lower():
+            default = action.default
+            shown = "none" if default is None or default == [] else (" ".join(map(str, default))
+                                                    if isinstance(default, (list, tuple)) else default)
+            text = f"{text} (default: {shown})".strip() if default is not argparse.SUPPRESS else text
+        elif action.option_strings and action.nargs == 0 and not text:
+            text = "flag (default: off)"
+        return text.replace("%", "%%") if "%(" not in text else text
+
+
+class LanenavArgumentParser(argparse.ArgumentParser):
+    """An ArgumentParser whose errors are one ``lanenav: error: ...`` line (UsageError, exit 2) instead of
+    the usage block; subparsers inherit the class. ``--help`` shows every option's default."""
+
+    def __init__(self, *args: Any, **kwargs: Any) -> None:
+        kwargs.setdefault("formatter_class", HelpFormatter)
+        super().__init__(*args, **kwargs)
+
+    def error(self, message: str):  # type: ignore[override]
+        where = self.prog.removeprefix("lanenav").strip()
+        raise UsageError(f"{where}: {message}" if where else message)
+
+
 def positive_float(text: str) -> float:
     """argparse type: a finite float > 0."""
     try:
@@ -34,7 +65,7 @@ def positive_float(text: str) -> float:
 
 
 def build_parser() -> argparse.ArgumentParser:
-    parser = argparse.ArgumentParser(prog="lanenav", description=__doc__.splitlines()[0])
+    parser = LanenavArgumentParser(prog="lanenav", description=__doc__.splitlines()[0])
     sub = parser.add_subparsers(dest="command", metavar="COMMAND")
     sub.required = True
     for mod in PLUGINS:
@@ -76,6 +107,15 @@ def _clean(x: Any) -> Any:
     return x
 
 
+def error_line(exc: BaseException) -> str:
+    """One line for ``lanenav: error:`` (an OSError names its file; newlines are folded)."""
+    if isinstance(exc, OSError) and exc.filename is not None and not isinstance(exc, UsageError):
+        text = f"{exc.filename}: {exc.strerror or exc}"
+    else:
+        text = str(exc) or type(exc).__name__
+    return " ".join(text.split())
+
+
 def _perception(args: argparse.Namespace) -> int:
     from lanenav_gym.perception.cli import run
 
@@ -87,19 +127,20 @@ def main(argv: Sequence[str] | None = None) -> int:
     from lanenav_gym.errors import LanenavError
 
     argv = list(sys.argv[1:] if argv is None else argv)
-    parser = build_parser()
-    if argv[:1] == ["perception"] and len(argv) > 1 and argv[1] in ("train", "eval"):
-        # the perception commands own their full option parsers: pass the rest through
-        args = argparse.Namespace(func=_perception, which=argv[1], args=argv[2:])
-    else:
-        args = parser.parse_args(argv)
     try:
+        parser = build_parser()
+        if argv[:1] == ["perception"] and len(argv) > 1 and argv[1] in ("train", "eval"):
+            # the perception commands own their full option parsers: pass the rest through
+            args = argparse.Namespace(func=_perception, which=argv[1], args=argv[2:])
+        else:
+            args = parser.parse_args(argv)
         rc = args.func(args)
-    except (UsageError, LanenavError, FileNotFoundError, IsADirectoryError, PermissionError) as exc:
-        print(f"lanenav: error: {exc}", file=sys.stderr)
-        return 2
-    except ValueError as exc:
-        print(f"lanenav: error: {exc}", file=sys.stderr)
+    except SystemExit as exc:           # --help / --version (0) or a plugin's own parser error
+        return exc.code if isinstance(exc.code, int) else (0 if exc.code is None else 2)
+    except (UsageError, LanenavError, ValueError, OSError) as exc:
+        # every bad value from the library is a ValueError subclass (ConfigError, TrackError, ...);
+        # OSError: unreadable / unwritable files named by the message
+        print(f"lanenav: error: {error_line(exc)}", file=sys.stderr)
         return 2
     except KeyboardInterrupt:
         print("lanenav: interrupted", file=sys.stderr)

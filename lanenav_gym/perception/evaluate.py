@@ -237,7 +237,9 @@ def format_table(results: dict) -> str:
 
 
 def build_parser() -> argparse.ArgumentParser:
-    p = argparse.ArgumentParser(prog="lanenav perception eval", description=__doc__.splitlines()[0])
+    from lanenav_gym.cli import LanenavArgumentParser
+
+    p = LanenavArgumentParser(prog="lanenav perception eval", description=__doc__.splitlines()[0])
     p.add_argument("--json", default=None, help="write the results to this JSON file")
     p.add_argument("--methods", default="net,classical,oracle", help="comma-separated methods")
     p.add_argument("--frames", type=int, default=240)

@@ -189,7 +189,9 @@ def validate(model, box, n: int = 96, seed: int = 1000, tracks: Sequence[str] | 
 
 
 def build_parser() -> argparse.ArgumentParser:
-    p = argparse.ArgumentParser(prog="lanenav perception train", description=__doc__.splitlines()[0])
+    from lanenav_gym.cli import LanenavArgumentParser
+
+    p = LanenavArgumentParser(prog="lanenav perception train", description=__doc__.splitlines()[0])
     p.add_argument("--out", default="lanenav_gym/models/lane_net.pt", help="output weights (.pt)")
     p.add_argument("--seed", type=int, default=0)
     p.add_argument("--minutes", type=float, default=18.0, help="wall-clock training budget")
