@@ -106,6 +106,40 @@ def check_value(name: str, value: Any, spec: Spec) -> Any:
     return out
 
 
+def check_choice(name: str, value: Any, choices: tuple[str, ...]) -> str:
+    """``value`` if it is one of the string ``choices``; ConfigError naming ``name`` and the choices."""
+    if not isinstance(value, str) or value not in choices:
+        raise ConfigError(f"{name} must be one of {', '.join(repr(c) for c in choices)}, got {value!r}")
+    return value
+
+
+def check_type(name: str, value: Any, types: type | tuple[type, ...], what: str) -> Any:
+    """``value`` if ``isinstance(value, types)``; ConfigError ``name must be <what>, got ...`` otherwise."""
+    if not isinstance(value, types) or (isinstance(value, bool) and bool not in _as_tuple(types)):
+        raise ConfigError(f"{name} must be {what}, got {value!r} ({type(value).__name__})")
+    return value
+
+
+def check_numbers(name: str, value: Any, spec: Spec, *, length: int | None = None,
+                  increasing: bool = False) -> tuple[Any, ...]:
+    """A list/tuple (or 1-D array) of numbers each satisfying ``spec`` -> tuple of plain numbers."""
+    if isinstance(value, np.ndarray) and value.ndim == 1:
+        value = value.tolist()
+    if not isinstance(value, (list, tuple)):
+        n = f"{length} " if length else ""
+        raise ConfigError(f"{name} must be a list of {n}numbers, got {value!r} ({type(value).__name__})")
+    if length is not None and len(value) != length:
+        raise ConfigError(f"{name} must have {length} entries, got {len(value)}: {list(value)!r}")
+    out = tuple(check_value(f"{name}[{i}]", v, spec) for i, v in enumerate(value))
+    if increasing and any(b <= a for a, b in zip(out, out[1:])):
+        raise ConfigError(f"{name} must be strictly increasing, got {list(value)!r}")
+    return out
+
+
+def _as_tuple(types: type | tuple[type, ...]) -> tuple[type, ...]:
+    return types if isinstance(types, tuple) else (types,)
+
+
 def validate(obj: Any) -> None:
     """Check (and normalise to plain Python numbers) every declared field of a frozen dataclass."""
     cls = type(obj).__name__

@@ -41,10 +41,10 @@ def test_bad_arguments_exit_2(argv, needle, capsys):
 
 
 def test_negative_speed_is_rejected_by_argparse(capsys):
-    with pytest.raises(SystemExit) as exc:
-        main(["evaluate", "--speed", "-1"])
-    assert exc.value.code == 2
-    assert "-1" in capsys.readouterr().err
+    assert main(["evaluate", "--speed", "-1"]) == 2
+    err = capsys.readouterr().err
+    assert err.startswith("lanenav: error:") and "--speed" in err and "-1" in err
+    assert len(err.strip().splitlines()) == 1
 
 
 def test_reproduce_small(tmp_path):

@@ -4,6 +4,8 @@ from __future__ import annotations
 
 import argparse
 import csv
+import os
+from collections.abc import Iterable
 from pathlib import Path
 from typing import Any
 
@@ -24,6 +26,10 @@ def add_sim_args(p: argparse.ArgumentParser, speed: bool = True) -> None:
     p.add_argument("--seed", type=int, default=0)
     p.add_argument("--set", action="append", default=[], metavar="KEY=VALUE",
                    help="extra SimConfig option, e.g. --set start_offset_m=0.5 --set robot.latency_steps=2")
+    p.add_argument("--track-option", action="append", default=[], metavar="KEY=VALUE",
+                   help="option of the track loader (lanenav_gym.tracks.load), e.g. --track-option "
+                        "allow_self_intersection=true for a CSV whose centre line crosses itself (a bridge), "
+                        "--track-option lane_width=3.0 (default: none)")
 
 
 def parse_sets(items: list[str], flag: str = "--set") -> dict[str, Any]:
@@ -51,20 +57,39 @@ def sim_config(args: argparse.Namespace, speed: float | None = None, **over: Any
     """SimConfig from parsed arguments."""
     from lanenav_gym.sim import SimConfig
 
-    if args.laps < 1:
-        raise UsageError(f"--laps must be >= 1, got {args.laps}")
-    data: dict[str, Any] = {"track": load_track(args.track), "mode": args.mode, "perception": args.perception,
+    if not 1 <= args.laps <= 100:
+        raise UsageError(f"--laps must be an integer in [1, 100], got {args.laps}")
+    track = load_track(args.track, **parse_sets(getattr(args, "track_option", []), "--track-option"))
+    data: dict[str, Any] = {"track": track, "mode": args.mode, "perception": args.perception,
                             "target_speed": speed if speed is not None else args.speed, "laps": args.laps}
     data.update(parse_sets(getattr(args, "set", [])))
     data.update(over)
     return SimConfig.from_dict(data)
 
 
-def load_track(name: str):
-    """A Track by name or path (TrackError names the problem)."""
+def load_track(name: str, **opts: Any):
+    """A Track by name or path with loader options (TrackError / ConfigError name the problem)."""
     from lanenav_gym import tracks
 
-    return tracks.load(name)
+    return tracks.load(name, **opts)
+
+
+def input_paths(args: argparse.Namespace) -> list[str]:
+    """Files a command reads (track CSV, schedule, model zip): outputs must never be one of them."""
+    out = []
+    for key in ("track", "schedule", "config", "resume"):
+        v = getattr(args, key, None)
+        if isinstance(v, str) and v:
+            out.append(v)
+    for key in ("tracks", "controllers"):
+        out += [x for x in (getattr(args, key, None) or []) if isinstance(x, str)]
+    ctrl = getattr(args, "controller", None)
+    if isinstance(ctrl, str):
+        out.append(ctrl)
+    paths = []
+    for x in out:
+        paths.append(x.partition(":")[2] if ":" in x and not os.path.exists(x) else x)
+    return [x for x in paths if x and os.path.exists(x)]
 
 
 def make_policy(name: str, cfg, schedule: str | None = None):
@@ -76,7 +101,8 @@ def make_policy(name: str, cfg, schedule: str | None = None):
     kwargs: dict[str, Any] = {"dt": cfg.dt}
     if schedule:
         if not Path(schedule).is_file():
-            raise UsageError(f"schedule file {schedule!r} does not exist")
+            what = "is a directory, not a" if Path(schedule).is_dir() else "does not exist: no such"
+            raise UsageError(f"--schedule {schedule!r} {what} file")
         kwargs["schedule"] = schedule
     return agents.make(name, **kwargs)
 
@@ -121,3 +147,98 @@ def metrics_table(rows: list[tuple[str, dict[str, Any]]], title: str = "") -> No
                 vals.append(f"{v:.4g}")
         table.add_row(key, *vals)
     Console().print(table)
+
+
+# ---------------------------------------------------------------------------------------------------
+# output paths: one rule for every command that writes
+# ---------------------------------------------------------------------------------------------------
+
+#: the rule, quoted in errors and help texts
+OUT_DIR_RULE = ("an existing output directory must be empty, unless --overwrite is given "
+                "(commands that continue runs: --resume DIR)")
+
+
+def _same_file(a: Path, b: Path) -> bool:
+    try:
+        return a.exists() and b.exists() and os.path.samefile(a, b)
+    except OSError:
+        return False
+
+
+def _writable_parent(path: Path, flag: str) -> None:
+    """UsageError unless the nearest existing ancestor of ``path`` is a writable directory."""
+    parent = path.parent
+    while not parent.exists() and parent != parent.parent:
+        parent = parent.parent
+    if not parent.is_dir():
+        raise UsageError(f"{flag} {path}: {parent} is a file, not a directory")
+    if not os.access(parent, os.W_OK | os.X_OK):
+        raise UsageError(f"{flag} {path}: directory {parent} is not writable")
+
+
+def _inputs(inputs: Iterable[str | os.PathLike[str] | None]) -> list[Path]:
+    return [Path(x) for x in inputs if isinstance(x, (str, os.PathLike)) and str(x)]
+
+
+def check_output_file(path: str | os.PathLike[str] | None, flag: str,
+                      inputs: Iterable[str | os.PathLike[str] | None] = (),
+                      suffixes: tuple[str, ...] = ()) -> Path | None:
+    """Validate an output *file* option (``--json``, ``--video``, ``--export``) before any work.
+
+    Refuses a directory, a path under a file, an unwritable location, a file that is one of ``inputs``
+    (never overwrite an input) and, with ``suffixes``, another extension. An existing output file is
+    replaced. Returns the Path (None if ``path`` is None); creates nothing.
+    """
+    if path is None:
+        return None
+    p = Path(path).expanduser()
+    if not str(path).strip():
+        raise UsageError(f"{flag} needs a file path, got an empty string")
+    if p.is_dir() or str(path).endswith(("/", os.sep)):
+        raise UsageError(f"{flag} {path} is a directory; give a file path")
+    if suffixes and p.suffix.lower() not in suffixes:
+        raise UsageError(f"{flag} {path}: expected a {' or '.join(suffixes)} file")
+    for inp in _inputs(inputs):
+        if _same_file(p, inp) or p.resolve() == inp.resolve():
+            raise UsageError(f"{flag} {path} is an input file ({inp}); refusing to overwrite it")
+    if p.exists() and not os.access(p, os.W_OK):
+        raise UsageError(f"{flag} {path}: file is not writable")
+    _writable_parent(p, flag)
+    return p
+
+
+def check_output_dir(path: str | os.PathLike[str] | None, flag: str = "--out",
+                     inputs: Iterable[str | os.PathLike[str] | None] = (), *, overwrite: bool = False,
+                     resume_flag: str | None = None) -> Path | None:
+    """Validate an output *directory* option before any work (see :data:`OUT_DIR_RULE`).
+
+    Refuses a file, an unwritable location, a directory holding one of ``inputs`` and an existing
+    non-empty directory unless ``overwrite`` (``resume_flag`` names the command's resume option in the
+    message). Creates nothing; returns the Path (None if ``path`` is None).
+    """
+    if path is None:
+        return None
+    if not str(path).strip():
+        raise UsageError(f"{flag} needs a directory path, got an empty string")
+    p = Path(path).expanduser()
+    if p.exists() and not p.is_dir():
+        raise UsageError(f"{flag} {path} is a file, not a directory")
+    for inp in _inputs(inputs):
+        if _same_file(p, inp):
+            raise UsageError(f"{flag} {path} is an input ({inp}); choose another directory")
+    if p.is_dir():
+        if not os.access(p, os.W_OK | os.X_OK):
+            raise UsageError(f"{flag} {path}: directory is not writable")
+        if not overwrite and any(p.iterdir()):
+            how = f"{resume_flag} {path} to continue the run there" if resume_flag else "--overwrite"
+            raise UsageError(f"{flag} {path} exists and is not empty; use {how} or another directory")
+    else:
+        _writable_parent(p, flag)
+    return p
+
+
+def add_overwrite_arg(p: argparse.ArgumentParser) -> None:
+    """``--overwrite``: write into an existing non-empty output directory."""
+    p.add_argument("--overwrite", action="store_true",
+                   help="write into an existing non-empty --out directory (default: refuse; "
+                        "files of the same name are replaced, inputs never)")

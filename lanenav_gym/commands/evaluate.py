@@ -5,17 +5,33 @@ from __future__ import annotations
 import argparse
 from pathlib import Path
 
-from lanenav_gym.commands.common import add_sim_args, make_policy, metrics_table, sim_config, write_trace_csv
+from lanenav_gym.commands.common import (
+    OUT_DIR_RULE,
+    add_overwrite_arg,
+    add_sim_args,
+    check_output_dir,
+    check_output_file,
+    input_paths,
+    make_policy,
+    metrics_table,
+    sim_config,
+    write_trace_csv,
+)
 
 
 def register(sub) -> None:
     p = sub.add_parser("evaluate", help="run a controller or RL policy and report the lap metrics")
     add_sim_args(p)
-    p.add_argument("--controller", default="thesis", help="controller name (agents.names()) or ppo:PATH")
-    p.add_argument("--schedule", default=None, help="gain schedule JSON from `lanenav tune`")
-    p.add_argument("--json", default=None, help="write {'metrics': ..., 'config': ...} here")
-    p.add_argument("--out", default=None, help="folder for trace.csv and figures")
-    p.add_argument("--video", default=None, help="write an MP4 of the lap (top-down view; camera in vision mode)")
+    p.add_argument("--controller", default="thesis",
+                   help="controller name (lanenav_gym agents: thesis, huang2009, pure-pursuit, ...) or "
+                        "ppo:PATH / sac:PATH / td3:PATH for a trained model zip")
+    p.add_argument("--schedule", default=None, help="gain schedule JSON from 'lanenav tune' (default: none)")
+    p.add_argument("--json", default=None, help="write {'metrics': ..., 'config': ...} to this file (default: none)")
+    p.add_argument("--out", default=None,
+                   help=f"folder for trace.csv, metrics.json and figures; {OUT_DIR_RULE} (default: none)")
+    p.add_argument("--video", default=None,
+                   help="write an MP4 of the lap (top-down view; camera in vision mode) (default: none)")
+    add_overwrite_arg(p)
     p.set_defaults(func=run)
 
 
@@ -79,6 +95,10 @@ def run(args: argparse.Namespace) -> int:
     from lanenav_gym.cli import write_json
     from lanenav_gym.plots import timeseries_figure, trajectory_figure
 
+    inputs = input_paths(args)
+    check_output_file(args.json, "--json", inputs)
+    check_output_file(args.video, "--video", inputs, suffixes=(".mp4",))
+    check_output_dir(args.out, "--out", inputs, overwrite=args.overwrite)
     cfg = sim_config(args)
     roll = evaluate(args.controller, cfg, seed=args.seed, schedule=args.schedule, video=args.video)
     m = roll.metrics[0]

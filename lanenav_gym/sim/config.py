@@ -4,12 +4,13 @@ from __future__ import annotations
 
 import dataclasses
 import math
+import os
 from dataclasses import dataclass, field
 from typing import Any, Mapping
 
 from lanenav_gym.errors import ConfigError, check_known_keys
 from lanenav_gym.robot import DiffDriveParams
-from lanenav_gym.spec import param, validate
+from lanenav_gym.spec import Spec, check_choice, check_numbers, check_type, param, validate
 
 MODES = ("preset", "vision")
 PERCEPTIONS = ("net", "classical", "oracle")
@@ -89,12 +90,15 @@ class SimConfig:
                                    doc="seed of a procedural track when track == 'random'")
 
     def __post_init__(self) -> None:
-        if self.mode not in MODES:
-            raise ConfigError(f"mode must be one of {MODES}, got {self.mode!r}")
-        if self.perception not in PERCEPTIONS:
-            raise ConfigError(f"perception must be one of {PERCEPTIONS}, got {self.perception!r}")
-        if self.obs not in OBS_KINDS:
-            raise ConfigError(f"obs must be one of {OBS_KINDS}, got {self.obs!r}")
+        from lanenav_gym.track import Track
+
+        check_choice("SimConfig.mode", self.mode, MODES)
+        check_choice("SimConfig.perception", self.perception, PERCEPTIONS)
+        check_choice("SimConfig.obs", self.obs, OBS_KINDS)
+        check_type("SimConfig.track", self.track, (str, os.PathLike, Track),
+                   "a track name (lanenav_gym.tracks.names()), a CSV path or a Track")
+        check_type("SimConfig.robot", self.robot, DiffDriveParams, "a DiffDriveParams (or a mapping of its fields)")
+        check_type("SimConfig.reward", self.reward, RewardWeights, "a RewardWeights (or a mapping of its fields)")
         if self.obs != "vector" and self.mode != "vision":
             raise ConfigError(f"obs={self.obs!r} needs mode='vision' (a camera), got mode={self.mode!r}")
         validate(self)
@@ -104,9 +108,8 @@ class SimConfig:
         if self.target_speed > self.robot.max_wheel_speed_mps:
             raise ConfigError(f"target_speed {self.target_speed} m/s exceeds the wheel-speed limit "
                               f"{self.robot.max_wheel_speed_mps} m/s (robot.max_wheel_speed_mps)")
-        la = tuple(float(x) for x in self.lookahead_m)
-        if len(la) != 3 or any(not math.isfinite(x) or x <= 0 for x in la) or list(la) != sorted(la):
-            raise ConfigError(f"lookahead_m must be 3 increasing positive distances, got {self.lookahead_m!r}")
+        la = check_numbers("SimConfig.lookahead_m", self.lookahead_m,
+                           Spec(lo=0.0, hi=50.0, lo_open=True, unit="m"), length=3, increasing=True)
         object.__setattr__(self, "lookahead_m", la)
         if self.initial_speed > self.v_max:
             raise ConfigError(f"initial_speed {self.initial_speed} exceeds v_max {self.v_max}")
@@ -125,8 +128,6 @@ class SimConfig:
             kwargs["robot"] = _strict(DiffDriveParams, kwargs["robot"])
         if isinstance(kwargs.get("reward"), Mapping):
             kwargs["reward"] = _strict(RewardWeights, kwargs["reward"])
-        if "lookahead_m" in kwargs:
-            kwargs["lookahead_m"] = tuple(kwargs["lookahead_m"])
         return cls(**kwargs)
 
     def to_dict(self) -> dict[str, Any]:
