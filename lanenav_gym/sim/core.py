@@ -33,6 +33,7 @@ from lanenav_gym.geometry import wrap_angle
 from lanenav_gym.perception.base import GroundTruthPerception, PerceptionResult, PerceptionStage
 from lanenav_gym.robot import DriveState
 from lanenav_gym.robot.drive import drive_row
+from lanenav_gym.track.core import check_drivable
 from lanenav_gym.track.kernels import lookahead_row, project_row
 from lanenav_gym.sim.config import SimConfig
 from lanenav_gym.sim.obs import OBS_SIZE
@@ -95,6 +96,7 @@ class BatchSim:
         self.cfg = cfg = config if config is not None else SimConfig()
         self.num = n = int(num)
         self.track = track if track is not None else resolve_track(cfg)
+        check_drivable(self.track, cfg.v_min, cfg.omega_max)   # TrackError: corner tighter than v_min/omega_max
         self.perception = perception if perception is not None else make_perception(cfg)
         self.dt = cfg.dt
         self.length = float(self.track.length)

@@ -29,7 +29,7 @@ from lanenav_gym.track.kernels import (
 )
 from lanenav_gym.track.markings import LineMarking, Markings, span_length
 
-__all__ = ["Track"]
+__all__ = ["Track", "check_drivable"]
 
 _PAD_M = 25.0          # periodic padding of the lookup tables [m] (local windows and lookahead spans)
 
@@ -51,6 +51,39 @@ def _per_sample(name: str, value: ArrayLike, m: int, *, positive: bool) -> NDArr
     if positive and not np.all(arr > 0):
         raise TrackError(f"Track.{name} must be > 0 everywhere, min is {arr.min()}")
     return arr.copy()
+
+
+def _check_offsets_fold(name: str, kp: NDArray[np.float64], markings: Markings, lane_width: float,
+                        ds: float) -> None:
+    """TrackError if a corner is tighter than the offset of a lane line on its inner side (the offset
+    curve at ``d`` folds where ``kappa * d >= 1``): the lane lines could not be painted or followed."""
+    offs = [ln.offset_m for ln in markings.lines] or [0.5 * lane_width, -0.5 * lane_width]
+    left = max([d for d in offs if d > 0], default=0.0)
+    right = -min([d for d in offs if d < 0], default=0.0)
+    for side, d, k in (("left", left, kp), ("right", right, -kp)):
+        if d <= 0:
+            continue
+        i = int(np.argmax(k))
+        if k[i] * d >= 1.0:
+            raise TrackError(
+                f"Track {name!r}: the corner at s = {i * ds:.1f} m has radius {1.0 / k[i]:.2f} m, tighter "
+                f"than its inner ({side}) lane line at {d:.2f} m from the reference (the lane folds); "
+                f"allowed: corner radius > {d:.2f} m (smooth the corner or lower lane_width)")
+
+
+def check_drivable(track: Track, v_min: float, omega_max: float) -> None:
+    """TrackError if the tightest corner of ``track`` is tighter than the robot's turning radius at its
+    lowest speed, ``v_min / omega_max`` [m] (it could not follow the lane at any allowed action)."""
+    kmax = float(np.abs(track.curvature).max())
+    if omega_max <= 0 or kmax <= 0:
+        return
+    r_turn = v_min / omega_max
+    if kmax * r_turn > 1.0:
+        i = int(np.argmax(np.abs(track.curvature)))
+        raise TrackError(
+            f"track {track.name!r}: the corner at s = {i * track.ds:.1f} m has radius {1.0 / kmax:.2f} m, "
+            f"tighter than the robot's turning radius v_min / omega_max = {v_min:g} / {omega_max:g} = "
+            f"{r_turn:.2f} m; allowed: corner radius >= {r_turn:.2f} m (lower v_min or raise omega_max)")
 
 
 class Track:
@@ -125,6 +158,7 @@ class Track:
         if not isinstance(markings, Markings):
             raise TrackError(f"Track {name!r}: markings must be a Markings, got {type(markings).__name__}")
         markings.validate_for(length)
+        _check_offsets_fold(name, kp, markings, float(lane_width), ds)
         bnd: tuple[NDArray[np.float64], NDArray[np.float64]] | None = None
         if boundaries is not None:
             left, right = (np.array(b, dtype=np.float64) for b in boundaries)

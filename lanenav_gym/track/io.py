@@ -1,7 +1,8 @@
 """User track files: TUM CSV (x, y, w_tr_right, w_tr_left) or plain ``x,y`` CSV, header optional.
 
 Rows are points in driving order, closed implicitly (a repeated first point at the end is accepted and
-dropped). Separators: comma, semicolon or whitespace; lines starting with ``#`` and blank lines are
+dropped; a large closing gap, i.e. an open polyline, is an error). A UTF-8 byte-order mark is ignored.
+Separators: comma, semicolon or whitespace; lines starting with ``#`` and blank lines are
 skipped; one non-numeric header line before the first data row is allowed. Every error is a TrackError
 naming the file, the line and the reason.
 """
@@ -16,10 +17,10 @@ from typing import Literal
 import numpy as np
 from numpy.typing import NDArray
 
-from lanenav_gym.errors import ConfigError, TrackError
+from lanenav_gym.errors import TrackError
 from lanenav_gym.track.core import Track
 from lanenav_gym.track.geometry import find_self_intersection
-from lanenav_gym.track.lanes import check_lane_options, lane_track, resample
+from lanenav_gym.track.lanes import check_lane_options, check_option, lane_track, resample
 from lanenav_gym.track.tum import from_array
 
 __all__ = ["read_points", "load_file"]
@@ -27,6 +28,9 @@ __all__ = ["read_points", "load_file"]
 _SPLIT = re.compile(r"[,;\s]+")
 MIN_POINTS = 4
 DUPLICATE_TOL_M = 1e-6
+#: the closing segment (last point -> first point) may be at most this many times the median spacing,
+#: or twice the longest other segment, whichever is larger: more means an open polyline
+CLOSING_GAP_FACTOR = 5.0
 
 
 def read_points(path: str | os.PathLike[str]) -> tuple[NDArray[np.float64], list[int]]:
@@ -38,7 +42,7 @@ def read_points(path: str | os.PathLike[str]) -> tuple[NDArray[np.float64], list
     """
     p = Path(path)
     try:
-        text = p.read_text(encoding="utf-8")
+        text = p.read_text(encoding="utf-8-sig")        # a UTF-8 byte-order mark is not part of row 1
     except FileNotFoundError:
         raise TrackError(f"{p}: track file not found") from None
     except IsADirectoryError:
@@ -93,6 +97,13 @@ def read_points(path: str | os.PathLike[str]) -> tuple[NDArray[np.float64], list
     if len(dup):
         i = int(dup[0])
         raise TrackError(f"{p}:{lines[i + 1]}: point duplicates the previous point (line {lines[i]})")
+    closing = float(np.hypot(*(data[0, :2] - data[-1, :2])))
+    allowed = max(CLOSING_GAP_FACTOR * float(np.median(gaps)), 2.0 * float(gaps.max()))
+    if closing > allowed:
+        raise TrackError(f"{p}:{lines[-1]}: the track is not closed: the gap from the last point (line "
+                         f"{lines[-1]}) back to the first (line {lines[0]}) is {closing:.2f} m, allowed at most "
+                         f"{allowed:.2f} m ({CLOSING_GAP_FACTOR:g} x the median point spacing or 2 x the "
+                         "longest segment); add the missing points or close the polyline")
     return data, lines
 
 
@@ -118,9 +129,9 @@ def load_file(path: str | os.PathLike[str], *, lane_width: float = 3.5, line_wid
     """
     p = Path(path)
     check_lane_options(f"{p}:", lane_width, line_width, centre_line, ds)
-    if not (isinstance(road_half_width_m, (int, float)) and 0.5 * lane_width < road_half_width_m <= 50.0):
-        raise ConfigError(f"{p}: road_half_width_m must be in ({0.5 * lane_width}, 50] m, "
-                          f"got {road_half_width_m!r}")
+    check_option(f"{p}:", "road_half_width_m", road_half_width_m, 0.5 * lane_width, 50.0, "m", lo_open=True)
+    check_option(f"{p}:", "smoothing_m", smoothing_m, 0.0, 20.0, "m", optional=True)
+    check_option(f"{p}:", "allow_self_intersection", allow_self_intersection, None, None, kind="bool")
     data, lines = read_points(p)
     if not allow_self_intersection:
         hit = find_self_intersection(data[:, :2])
@@ -137,12 +148,18 @@ def load_file(path: str | os.PathLike[str], *, lane_width: float = 3.5, line_wid
                           centre_line=centre_line, smoothing_m=2.5 if smoothing_m is None else smoothing_m,
                           ds=ds)
     sm = 0.0 if smoothing_m is None else smoothing_m
-    if not (isinstance(sm, (int, float)) and 0.0 <= sm <= 20.0):
-        raise ConfigError(f"{p}: smoothing_m must be a number in [0, 20] m, got {smoothing_m!r}")
     try:
         res = resample(data, ds, float(sm))
     except Exception as exc:
         raise TrackError(f"{p}: cannot fit a smooth closed curve through the points: {exc}") from exc
+    kmax = float(np.abs(res.curvature).max())
+    if kmax * float(road_half_width_m) >= 1.0:
+        i = int(np.argmax(np.abs(res.curvature)))
+        raise TrackError(f"{p}: the corner at s = {i * res.length / len(res.curvature):.1f} m has radius "
+                         f"{1.0 / kmax:.2f} m, tighter than the road half-width road_half_width_m = "
+                         f"{float(road_half_width_m):g} m (the road edge folds); allowed: corner radius > "
+                         f"{float(road_half_width_m):g} m (add points to round the corner, or lower "
+                         "road_half_width_m with --track-option)")
     return lane_track(name, res, lane_width=float(lane_width), line_width=float(line_width),
                       centre_line=centre_line, road_left=float(road_half_width_m),
                       road_right=float(road_half_width_m), source=source)

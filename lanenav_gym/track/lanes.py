@@ -20,14 +20,21 @@ DASH_ON, DASH_OFF = 5.0, 4.0
 
 def check_lane_options(owner: str, lane_width: float, line_width: float, centre_line: str, ds: float) -> None:
     """Raise ConfigError for out-of-range common lane options (owner names the track kind)."""
-    if not (isinstance(lane_width, (int, float)) and 2.0 <= lane_width <= 6.0):
-        raise ConfigError(f"{owner} lane_width must be a number in [2.0, 6.0] m, got {lane_width!r}")
-    if not (isinstance(line_width, (int, float)) and 0.05 <= line_width <= 0.5):
-        raise ConfigError(f"{owner} line_width must be a number in [0.05, 0.5] m, got {line_width!r}")
+    check_option(owner, "lane_width", lane_width, 2.0, 6.0, "m")
+    check_option(owner, "line_width", line_width, 0.05, 0.5, "m")
     if centre_line not in ("solid", "dashed"):
         raise ConfigError(f"{owner} centre_line must be 'solid' or 'dashed', got {centre_line!r}")
-    if not (isinstance(ds, (int, float)) and 0.01 <= ds <= 1.0):
-        raise ConfigError(f"{owner} ds must be a number in [0.01, 1.0] m, got {ds!r}")
+    check_option(owner, "ds", ds, 0.01, 1.0, "m")
+
+
+def check_option(owner: str, name: str, value: object, lo: float | None, hi: float | None, unit: str = "",
+                 *, kind: str = "float", lo_open: bool = False, optional: bool = False) -> float | int | None:
+    """One track-loader option checked by the declared-spec rule (a bool or string is not a number):
+    returns the plain number; ConfigError ``<owner> <name> must be ..., got ...`` otherwise."""
+    from lanenav_gym.spec import Spec, check_value
+
+    spec = Spec(kind=kind, lo=lo, hi=hi, unit=unit, lo_open=lo_open, optional=optional)
+    return check_value(f"{owner} {name}".strip(), value, spec)
 
 
 def lane_markings(lane_width: float, line_width: float = 0.15,

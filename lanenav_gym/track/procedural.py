@@ -17,7 +17,7 @@ import numpy as np
 from lanenav_gym.errors import ConfigError, TrackError
 from lanenav_gym.track.core import Track
 from lanenav_gym.track.geometry import find_self_intersection, min_branch_clearance, resample_closed_spline
-from lanenav_gym.track.lanes import check_lane_options, lane_track
+from lanenav_gym.track.lanes import check_lane_options, check_option, lane_track
 
 __all__ = ["random_track", "LENGTH_RANGE_M"]
 
@@ -45,19 +45,15 @@ def random_track(seed: int, *, min_radius_m: float = 10.0, length_m: float | Non
     if isinstance(seed, bool) or not isinstance(seed, (int, np.integer)) or seed < 0:
         raise ConfigError(f"random track seed must be an int >= 0, got {seed!r}")
     check_lane_options("random track", lane_width, line_width, centre_line, ds)
-    if not (isinstance(min_radius_m, (int, float)) and 3.0 <= min_radius_m <= 100.0):
-        raise ConfigError(f"random track min_radius_m must be in [3, 100] m, got {min_radius_m!r}")
-    if length_m is not None and not (isinstance(length_m, (int, float)) and 100.0 <= length_m <= 5000.0):
-        raise ConfigError(f"random track length_m must be None or in [100, 5000] m, got {length_m!r}")
-    if n_control is not None and not (isinstance(n_control, int) and 5 <= n_control <= 40):
-        raise ConfigError(f"random track n_control must be None or an int in [5, 40], got {n_control!r}")
-    if not (isinstance(jitter, (int, float)) and 0.0 <= jitter <= 0.6):
-        raise ConfigError(f"random track jitter must be in [0, 0.6], got {jitter!r}")
-    if not (isinstance(road_half_width_m, (int, float)) and 0.5 * lane_width < road_half_width_m <= 20.0):
-        raise ConfigError(f"random track road_half_width_m must be in ({0.5 * lane_width}, 20] m, "
-                          f"got {road_half_width_m!r}")
-    if not (isinstance(max_tries, int) and max_tries >= 1):
-        raise ConfigError(f"random track max_tries must be an int >= 1, got {max_tries!r}")
+    check_option("random track", "min_radius_m", min_radius_m, 3.0, 100.0, "m")
+    check_option("random track", "length_m", length_m, 100.0, 5000.0, "m", optional=True)
+    check_option("random track", "n_control", n_control, 5, 40, kind="int", optional=True)
+    check_option("random track", "jitter", jitter, 0.0, 0.6)
+    check_option("random track", "road_half_width_m", road_half_width_m, 0.5 * lane_width, 20.0, "m",
+                 lo_open=True)
+    check_option("random track", "max_tries", max_tries, 1, 10000, kind="int")
+    n_control = None if n_control is None else int(n_control)
+    max_tries = int(max_tries)
 
     rng = np.random.default_rng(int(seed))
     clearance = 2.0 * road_half_width_m + 1.0
