@@ -48,11 +48,15 @@ def unknown_parameter(kind: str, bad: str, allowed: list[str] | tuple[str, ...])
     )
 
 
+#: a lane-centred observation at 1.5 m/s, substituted for rows with NaN/inf before the control law runs
+NOMINAL_OBS = np.array([2.0, 0.0, 2.5, 0.0, 3.0, 0.0, 1.5, 0.0, 1.5, 1.0, 1.0])
+
+
 def as_obs_batch(obs: ArrayLike) -> tuple[NDArray[np.float64], bool]:
     """Return ``(obs as a sanitised (N, 11) float64 array, was_single)``.
 
     Raises TypeError for an ``(obs, info)`` tuple or a dict, ValueError for a wrong shape.
-    Non-finite entries are passed through (NaN in gives NaN out for that row).
+    Non-finite entries (NaN, +-inf) become NaN (every policy returns NaN actions for that row).
     """
     if isinstance(obs, dict):
         raise TypeError("policies take the vector observation array, got a dict (use obs='vector')")
@@ -70,6 +74,7 @@ def as_obs_batch(obs: ArrayLike) -> tuple[NDArray[np.float64], bool]:
     else:
         raise ValueError(f"observation must have shape ({OBS_SIZE},) or (N, {OBS_SIZE}), got {a.shape}")
     a = a.copy()
+    a[~np.isfinite(a)] = np.nan  # +-inf is as invalid as NaN: never clipped into a finite observation
     a[:, :6] = np.clip(a[:, :6], -POS_LIMIT, POS_LIMIT)
     a[:, OBS_V : OBS_OMEGA + 1] = np.clip(a[:, OBS_V : OBS_OMEGA + 1], -SPEED_LIMIT, SPEED_LIMIT)
     a[:, OBS_VT] = np.clip(a[:, OBS_VT], 0.0, SPEED_LIMIT)
@@ -207,6 +212,12 @@ class Policy:
         """Actions ``(v [m/s], omega [rad/s])`` for ``obs`` (11,) -> (2,) or (N, 11) -> (N, 2)."""
         o, single = as_obs_batch(obs)
         n = o.shape[0]
+        bad = np.isnan(o).any(axis=1)
+        if bad.any():
+            # NaN in, NaN out: the control law runs on a nominal observation for those rows (solvers
+            # reject NaN parameters, and a clip or a max() could turn NaN into a finite action)
+            o = o.copy()
+            o[bad] = NOMINAL_OBS
         v_t = o[:, OBS_VT]
         g = self.gains_for(v_t)
         for what, bs in (("gains", g.batch_size), ("saturation", self._saturation.batch_size)):
@@ -224,6 +235,7 @@ class Policy:
         out = np.empty((n, ACT_SIZE), dtype=np.float64)
         out[:, 0] = v
         out[:, 1] = w
+        out[bad] = np.nan
         return out[0] if single else out
 
     __call__ = act

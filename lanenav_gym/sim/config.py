@@ -15,6 +15,9 @@ from lanenav_gym.spec import Spec, check_choice, check_numbers, check_type, para
 MODES = ("preset", "vision")
 PERCEPTIONS = ("net", "classical", "oracle")
 OBS_KINDS = ("vector", "image", "dict")
+#: bounds that keep a run finite: physics substeps per control period, control steps per episode
+MAX_SUBSTEPS = 1000
+MAX_EPISODE_STEPS = 10_000_000
 
 
 @dataclass(frozen=True, kw_only=True)
@@ -113,6 +116,14 @@ class SimConfig:
         object.__setattr__(self, "lookahead_m", la)
         if self.initial_speed > self.v_max:
             raise ConfigError(f"initial_speed {self.initial_speed} exceeds v_max {self.v_max}")
+        n_sub = self.robot.substeps(self.dt)
+        if n_sub > MAX_SUBSTEPS:
+            raise ConfigError(f"dt / robot.physics_dt_s = {self.dt:g} / {self.robot.physics_dt_s:g} = {n_sub} physics "
+                              f"substeps per control period; allowed at most {MAX_SUBSTEPS} (raise physics_dt_s)")
+        if self.max_time_s is not None and self.max_time_s / self.dt > MAX_EPISODE_STEPS:
+            raise ConfigError(f"max_time_s / dt = {self.max_time_s:g} / {self.dt:g} = "
+                              f"{self.max_time_s / self.dt:.3g} control steps per episode; allowed at most "
+                              f"{MAX_EPISODE_STEPS:.0e} (lower max_time_s or raise dt)")
 
     @property
     def v_max(self) -> float:
