@@ -140,12 +140,14 @@ class Policy:
                 raise ConfigError(f"saturation must be a Saturation, got {type(saturation).__name__}")
             if sat_kw:
                 saturation = saturation.replace(**sat_kw)
+        if isinstance(dt, (bool, np.bool_, str)):
+            raise ConfigError(f"dt must be a number [s], got {dt!r}")
         try:
             dt_f = float(dt)
         except (TypeError, ValueError):
             raise ConfigError(f"dt must be a number [s], got {dt!r}") from None
-        if not np.isfinite(dt_f) or dt_f <= 0:
-            raise ConfigError(f"dt must be finite and > 0 [s], got {dt!r}")
+        if not np.isfinite(dt_f) or not 0 < dt_f <= 1.0:
+            raise ConfigError(f"dt must be a finite number in (0, 1] s, got {dt!r}")
         if schedule is not None and not isinstance(schedule, Schedule):
             if isinstance(schedule, (str, Path)):
                 schedule = Schedule.load(schedule)

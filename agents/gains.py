@@ -18,10 +18,17 @@ from lanenav_gym.errors import ConfigError
 from agents.base import unknown_parameter
 from agents.saturation import batch_size_of
 
+#: upper bound of every gain without an explicit range (generous: the tuned gains are below 100)
+GAIN_MAX = 1e6
+
+
 def _coerce(
     owner: str, name: str, value: Any, *, positive: bool, bounds: tuple[float, float] | None = None
 ) -> float | NDArray[np.float64]:
-    """Validate one gain: finite and >= 0 (> 0 if ``positive``; in [lo, hi] if ``bounds``), scalar or 1-D."""
+    """Validate one gain: finite, >= 0 (> 0 if ``positive``) and <= GAIN_MAX (in [lo, hi] if ``bounds``),
+    a number (not a bool or string) or a 1-D array of numbers."""
+    if isinstance(value, str) or (isinstance(value, np.ndarray) and value.dtype.kind not in "iuf"):
+        raise ConfigError(f"{owner}.{name} must be a number or a 1-D array of numbers, got {value!r}")
     if isinstance(value, (bool, np.bool_)):
         raise ConfigError(f"{owner}.{name} must be a number, got {value!r}")
     try:
@@ -37,8 +44,8 @@ def _coerce(
             allowed = f"in [{bounds[0]}, {bounds[1]}]"
             bad = ~np.isfinite(arr) | (arr < bounds[0]) | (arr > bounds[1])
         else:
-            allowed = "> 0" if positive else ">= 0"
-            bad = ~np.isfinite(arr) | (arr <= 0 if positive else arr < 0)
+            allowed = f"{'> 0' if positive else '>= 0'} and <= {GAIN_MAX:g}"
+            bad = ~np.isfinite(arr) | (arr <= 0 if positive else arr < 0) | (arr > GAIN_MAX)
     if np.any(bad):
         if arr.ndim == 0:
             raise ConfigError(f"{owner}.{name} must be finite and {allowed}, got {value!r}")

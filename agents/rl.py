@@ -114,7 +114,9 @@ def read_metadata(model_path: str | Path) -> tuple[dict[str, Any], Path]:
     for m in metas:
         if m.is_file():
             try:
-                data = json.loads(m.read_text())
+                data = json.loads(m.read_text(encoding="utf-8"))
+            except UnicodeDecodeError:
+                raise ConfigError(f"model metadata {m} is not a UTF-8 JSON text file") from None
             except json.JSONDecodeError as exc:
                 raise ConfigError(f"model metadata {m} is not valid JSON: {exc}") from None
             if not isinstance(data, dict) or data.get("format") != META_FORMAT:
@@ -412,6 +414,10 @@ def load_policy(path: str | Path | None = None, *, algo: str = "ppo", dt: float 
         if algo not in SHIPPED:
             raise ConfigError(f"no shipped {algo} model; pass a path: agents.make('{algo}:runs/x/best_model.zip')")
         path = SHIPPED[algo]
+    given = Path(path)
+    if given.is_file() and given.suffix != ".zip":
+        raise ConfigError(f"{given} is not a model zip (a {given.suffix or 'suffix-less'} file); pass the .zip "
+                          "written by `lanenav train`, e.g. ppo:runs/x/best_model.zip")
     zip_path, pkl_path, _ = companion_paths(path)
     if zip_path.is_dir():
         raise IsADirectoryError(f"{zip_path} is a folder; pass the model zip, e.g. {zip_path / 'best_model.zip'}")
@@ -427,7 +433,11 @@ def load_policy(path: str | Path | None = None, *, algo: str = "ppo", dt: float 
         import torch
 
         torch.set_num_threads(int(threads))
-    model = cls.load(str(zip_path), device="cpu")
+    try:
+        model = cls.load(str(zip_path), device="cpu")
+    except Exception as exc:  # BadZipFile, KeyError, pickle/torch errors: a corrupt or foreign zip
+        raise ConfigError(f"model {zip_path} cannot be loaded as a {algo} model (corrupt or not written by "
+                          f"stable-baselines3): {type(exc).__name__}: {exc}") from None
     if kind == "image":
         meta = dict(meta, metadata_file=str(meta_path))
         if dt is not None and abs(float(dt) - float(meta.get("dt", dt))) > 1e-12:
@@ -442,8 +452,15 @@ def load_policy(path: str | Path | None = None, *, algo: str = "ppo", dt: float 
         if not pkl_path.is_file():
             raise FileNotFoundError(f"model {zip_path} was trained with VecNormalize but its statistics file "
                                     f"{pkl_path} does not exist")
-        with pkl_path.open("rb") as fh:
-            normalizer = pickle.load(fh)
+        try:
+            with pkl_path.open("rb") as fh:
+                normalizer = pickle.load(fh)
+        except Exception as exc:  # UnpicklingError, EOFError, ...: a truncated or foreign file
+            raise ConfigError(f"VecNormalize statistics {pkl_path} of model {zip_path} cannot be read "
+                              f"(corrupt or not a pickle): {type(exc).__name__}: {exc}") from None
+        if not hasattr(normalizer, "normalize_obs") or not hasattr(normalizer, "obs_rms"):
+            raise ConfigError(f"{pkl_path} is not a VecNormalize statistics file (it holds a "
+                              f"{type(normalizer).__name__})")
         normalizer.training = False
     meta = dict(meta, metadata_file=str(meta_path))
     if dt is not None and abs(float(dt) - float(meta.get("dt", dt))) > 1e-12:

@@ -163,8 +163,10 @@ def run_train(args: argparse.Namespace) -> int:
 
 
 # ---------------------------------------------------------------------------------------------- compare
-def _init_worker() -> None:
-    os.environ.setdefault("OMP_NUM_THREADS", "1")
+def _init_worker(owner_pid: int | None = None) -> None:
+    from lanenav_gym.workers import init_worker
+
+    init_worker(owner_pid)  # die with the parent (kill -9 of `lanenav compare` leaves no worker)
     try:
         import torch
 
@@ -260,7 +262,8 @@ def compare(controllers: Sequence[str], speeds: Sequence[float], tracks: Sequenc
             if progress is not None:
                 progress.update()
     else:
-        with ProcessPoolExecutor(max_workers=workers, initializer=_init_worker) as pool:
+        with ProcessPoolExecutor(max_workers=workers, initializer=_init_worker,
+                                 initargs=(os.getpid(),)) as pool:
             futs = [pool.submit(run_lap, task) for task in tasks]
             for f in as_completed(futs):
                 rows.append(f.result())

@@ -24,6 +24,7 @@ import numpy as np
 from numpy.typing import ArrayLike, NDArray
 
 from lanenav_gym.errors import ConfigError
+from lanenav_gym.spec import Spec, check_numbers
 
 
 @dataclass(frozen=True)
@@ -41,28 +42,17 @@ class Schedule:
     controller: str | None = None
 
     def __post_init__(self) -> None:
-        try:
-            speeds = tuple(float(s) for s in self.speeds)
-        except (TypeError, ValueError):
-            raise ConfigError(f"Schedule.speeds must be a list of numbers, got {self.speeds!r}") from None
-        if not speeds:
+        if isinstance(self.speeds, (list, tuple)) and not self.speeds:
             raise ConfigError("Schedule.speeds must hold at least one speed")
-        if not all(math.isfinite(s) for s in speeds):
-            raise ConfigError(f"Schedule.speeds must be finite, got {list(speeds)}")
-        if any(b <= a for a, b in zip(speeds, speeds[1:])):
-            raise ConfigError(f"Schedule.speeds must be strictly increasing, got {list(speeds)}")
+        speeds = check_numbers("Schedule.speeds", self.speeds, Spec(lo=0.0, hi=10.0, lo_open=True, unit="m/s"),
+                               increasing=True)
         if not isinstance(self.gains, Mapping) or not self.gains:
             raise ConfigError(
                 f"Schedule.gains must be a non-empty mapping name -> values, got {self.gains!r}"
             )
         table: dict[str, tuple[float, ...]] = {}
         for name, vals in self.gains.items():
-            try:
-                tv = tuple(float(x) for x in vals)
-            except (TypeError, ValueError):
-                raise ConfigError(
-                    f"Schedule.gains[{name!r}] must be a list of numbers, got {vals!r}"
-                ) from None
+            tv = check_numbers(f"Schedule.gains[{name!r}]", vals, Spec())
             if len(tv) != len(speeds):
                 raise ConfigError(
                     f"Schedule.gains[{name!r}] has {len(tv)} values but there are {len(speeds)} speeds"
@@ -89,7 +79,7 @@ class Schedule:
         for k in ("speeds", "gains"):
             if k not in d:
                 raise ConfigError(f"gain schedule is missing {k!r}")
-        return cls(speeds=tuple(d["speeds"]), gains=dict(d["gains"]), controller=d.get("controller"))
+        return cls(speeds=d["speeds"], gains=d["gains"], controller=d.get("controller"))
 
     @classmethod
     def from_points(
@@ -114,9 +104,15 @@ class Schedule:
         """Read a JSON schedule file."""
         p = Path(path)
         try:
-            d = json.loads(p.read_text())
+            d = json.loads(p.read_text(encoding="utf-8"))
         except FileNotFoundError:
             raise ConfigError(f"gain schedule file not found: {p}") from None
+        except IsADirectoryError:
+            raise ConfigError(f"gain schedule {p} is a directory, not a JSON file") from None
+        except UnicodeDecodeError:
+            raise ConfigError(f"gain schedule {p} is not a UTF-8 JSON text file") from None
+        except OSError as exc:
+            raise ConfigError(f"cannot read gain schedule {p}: {exc.strerror or exc}") from None
         except json.JSONDecodeError as exc:
             raise ConfigError(f"gain schedule {p} is not valid JSON: {exc}") from None
         try:

@@ -118,7 +118,10 @@ def iter_journal(path: str | Path) -> Iterator[dict[str, Any]]:
         if not raw.strip():
             continue
         try:
-            yield json.loads(raw.decode("utf-8"))
+            rec = json.loads(raw.decode("utf-8"))
+            if not isinstance(rec, dict):
+                raise ValueError("not a JSON object")
+            yield rec
         except (ValueError, UnicodeDecodeError):
             if i >= len(lines) - 2 and not any(x.strip() for x in lines[i + 1:]):
                 return  # half-written last line
@@ -143,5 +146,11 @@ def save_state(path: str | Path, state: Any) -> None:
 
 def load_state(path: str | Path) -> Any:
     """Unpickle a state written by :func:`save_state` (a run directory you trust: pickle runs code)."""
-    with Path(path).open("rb") as fh:
-        return pickle.load(fh)
+    from lanenav_gym.errors import ConfigError
+
+    try:
+        with Path(path).open("rb") as fh:
+            return pickle.load(fh)
+    except (OSError, pickle.UnpicklingError, EOFError, AttributeError, ImportError, ValueError) as exc:
+        raise ConfigError(f"tuning state {path} cannot be read (corrupt, truncated or not a lanenav tune "
+                          f"state): {type(exc).__name__}: {exc}") from None

@@ -24,10 +24,12 @@ from tuning.objective import Scenarios, Weights
 from tuning.space import GainSpace
 
 
-def _worker_init() -> None:
-    """One BLAS / OpenMP thread per worker process (they are single-threaded numpy loops anyway)."""
-    for k in ("OMP_NUM_THREADS", "OPENBLAS_NUM_THREADS", "MKL_NUM_THREADS"):
-        os.environ.setdefault(k, "1")
+def _worker_init(owner_pid: int | None = None) -> None:
+    """One BLAS / OpenMP thread per worker process (they are single-threaded numpy loops anyway); the
+    worker dies with the process that made the pool (lanenav_gym.workers)."""
+    from lanenav_gym.workers import init_worker
+
+    init_worker(owner_pid)
 
 
 def split_rows(n: int, chunks: int) -> list[slice]:
@@ -76,7 +78,7 @@ class Evaluator:
 
             method = "forkserver" if "forkserver" in mp.get_all_start_methods() else "spawn"
             self._pool = ProcessPoolExecutor(max_workers=workers, mp_context=mp.get_context(method),
-                                             initializer=_worker_init)
+                                             initializer=_worker_init, initargs=(os.getpid(),))
             self._executor = self._pool
             self.chunks = workers
 

@@ -221,13 +221,24 @@ def load(path: str | Path) -> tuple[LaneNet, dict]:
                           "`python -m lanenav_gym.perception.train --out <path>`")
     from torch.torch_version import TorchVersion
 
-    with torch.serialization.safe_globals([TorchVersion]):
-        blob = torch.load(str(p), map_location="cpu", weights_only=True)
-    cfg = dict(blob["config"])
-    cfg["widths"] = tuple(cfg["widths"])
-    cfg.setdefault("crop_top_frac", 0.0)  # files written before the crop existed
-    model = LaneNet(NetConfig(**cfg))
-    model.load_state_dict({k: v.float() if v.is_floating_point() else v for k, v in blob["state_dict"].items()})
+    try:
+        with torch.serialization.safe_globals([TorchVersion]):
+            blob = torch.load(str(p), map_location="cpu", weights_only=True)
+    except Exception as exc:  # truncated file, not a torch file, foreign pickle
+        raise ConfigError(f"lane-net weights {p} cannot be read (corrupt or not a torch file written by "
+                          f"lanenav_gym.perception.train): {type(exc).__name__}: {exc}") from None
+    try:
+        cfg = dict(blob["config"])
+        cfg["widths"] = tuple(cfg["widths"])
+        cfg.setdefault("crop_top_frac", 0.0)  # files written before the crop existed
+        model = LaneNet(NetConfig(**cfg))
+        model.load_state_dict({k: v.float() if v.is_floating_point() else v
+                               for k, v in blob["state_dict"].items()})
+    except ConfigError:
+        raise
+    except Exception as exc:  # missing keys, wrong shapes: weights of another network
+        raise ConfigError(f"lane-net weights {p} do not hold a lanenav lane network "
+                          f"({type(exc).__name__}: {exc})") from None
     model.eval()
     return model, dict(blob.get("meta", {}))
 
