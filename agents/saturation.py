@@ -24,10 +24,6 @@ def batch_size_of(obj: Any) -> int | None:
     return None
 
 
-#: upper bound of the saturation fields [m/s or rad/s]
-SAT_MAX = 10.0
-
-
 def _field(name: str, value: Any, *, positive: bool) -> float | NDArray[np.float64]:
     if isinstance(value, (bool, np.bool_)):
         raise ConfigError(f"Saturation.{name} must be a number, got {value!r}")
@@ -40,9 +36,9 @@ def _field(name: str, value: Any, *, positive: bool) -> float | NDArray[np.float
     if isinstance(value, str):
         raise ConfigError(f"Saturation.{name} must be a number or a 1-D array, got {value!r}")
     with np.errstate(invalid="ignore"):
-        bad = ~np.isfinite(arr) | ((arr <= 0) if positive else (arr < 0)) | (arr > SAT_MAX)
+        bad = ~np.isfinite(arr) | ((arr <= 0) if positive else np.zeros(arr.shape, bool))
     if np.any(bad):
-        allowed = f"finite, {'> 0' if positive else '>= 0'} and <= {SAT_MAX:g}"
+        allowed = "finite and > 0" if positive else "finite"
         shown = value if arr.ndim == 0 else arr[np.flatnonzero(bad)[0]]
         raise ConfigError(f"Saturation.{name} must be {allowed}, got {shown!r}")
     if arr.ndim == 0:
