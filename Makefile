@@ -19,8 +19,8 @@ install: $(STAMP)
 # the thesis's experiments on the built-in course: preset path (all four controllers, ~20 s) and vision
 # mode (camera + lane net + pipeline; the proposed and the comparative controller, ~3 min on 2 cores)
 run: $(STAMP)
-	$(VENV)/bin/lanenav reproduce --mode preset --out $(OUT)/preset
-	$(VENV)/bin/lanenav reproduce --mode vision --controllers thesis huang2009 --out $(OUT)/vision
+	$(VENV)/bin/lanenav reproduce --mode preset --overwrite --out $(OUT)/preset
+	$(VENV)/bin/lanenav reproduce --mode vision --controllers thesis huang2009 --overwrite --out $(OUT)/vision
 
 test: $(STAMP)
 	$(PY) -m pytest -q

@@ -90,11 +90,20 @@ def register(name: str, factory: Callable[..., Any], *, overwrite: bool = False)
     _REGISTRY[key] = factory
 
 
+def all_names() -> list[str]:
+    """Every name ``make`` accepts: the controllers, then the RL agents (registered or loadable) as
+    ``ppo``, ``ppo:PATH``, ... (the form with a model path)."""
+    rl = [n for n in _REGISTRY if n not in _BUILTIN] + [p for p in _PLUGINS if p not in _REGISTRY]
+    return list(_BUILTIN) + [x for n in rl for x in (n, f"{n}:PATH")]
+
+
 def _unknown(name: str) -> ValueError:
-    known = names() + [p for p in _PLUGINS if p not in _REGISTRY]
-    close = difflib.get_close_matches(name, known, n=3, cutoff=0.5)
+    known = all_names()
+    typed = _normalise(name)
+    close = [c for c in difflib.get_close_matches(typed, known, n=4, cutoff=0.5)
+             if c != typed and not c.endswith(":PATH")][:3]
     hint = f" Did you mean {', '.join(repr(c) for c in close)}?" if close else ""
-    return ValueError(f"unknown controller/agent {name!r}.{hint} Available: {', '.join(names())}")
+    return ValueError(f"unknown controller/agent {name!r}.{hint} Available: {', '.join(known)}")
 
 
 def _load_plugin(key: str) -> None:
@@ -142,7 +151,8 @@ def make(name: str = DEFAULT, **kwargs: Any) -> Any:
         if key in _PLUGINS:
             raise ValueError(
                 f"agent {key!r} is not available: no module registered it (expected agents.rl or "
-                f"agents.sb3 to call agents.register({key!r}, factory)). Available: {', '.join(names())}"
+                f"agents.sb3 to call agents.register({key!r}, factory); install the RL extra: "
+                f"pip install 'lanenav-gym[rl]'). Available: {', '.join(names())}"
             )
         raise _unknown(base)
     if sep:
@@ -174,6 +184,7 @@ __all__ = [
     "Saturation",
     "Schedule",
     "UnknownParameterError",
+    "all_names",
     "get_class",
     "make",
     "names",

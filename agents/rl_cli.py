@@ -95,7 +95,10 @@ def register(sub) -> None:
     c.add_argument("--set", action="append", default=[], metavar="KEY=VALUE",
                    help="extra SimConfig option, e.g. --set start_offset_m=0.5")
     c.add_argument("--workers", type=int, default=2, help="parallel processes (default 2)")
-    c.add_argument("--out", required=True, help="output folder")
+    c.add_argument("--out", required=True,
+                   help="output folder (an existing one must be empty unless --overwrite) (default: none, required)")
+    c.add_argument("--overwrite", action="store_true",
+                   help="write into an existing non-empty --out folder (default: refuse)")
     c.set_defaults(func=run_compare)
 
 
@@ -122,7 +125,13 @@ def run_train(args: argparse.Namespace) -> int:
                   **({"image_downscale": args.image_downscale} if args.image_downscale else {}),
                   grayscale=bool(args.grayscale))
         return 0
+    from lanenav_gym.commands.common import check_output_dir, check_output_file, input_paths
+
+    inputs = input_paths(args)
+    check_output_file(args.export, "--export", inputs, suffixes=(".zip",))
     if args.resume:
+        if not Path(args.resume).is_dir():
+            raise UsageError(f"--resume {args.resume}: no such run directory")
         if args.out and Path(args.out) != Path(args.resume):
             raise UsageError("--resume DIR continues DIR; do not pass a different --out")
         opts: dict[str, Any] = {"progress_bar": not args.no_progress}
@@ -132,6 +141,7 @@ def run_train(args: argparse.Namespace) -> int:
     else:
         if not args.out:
             raise UsageError("lanenav train needs --out DIR (or --resume DIR)")
+        check_output_dir(args.out, "--out", inputs, resume_flag="--resume")
         opts = {"progress_bar": not args.no_progress, "hyperparams": _parse_hp(args.hp), "obs": args.obs}
         if args.obs != "image" and (args.image_downscale is not None or args.grayscale):
             raise UsageError("--image-downscale and --grayscale need --obs image")
@@ -370,8 +380,12 @@ def run_compare(args: argparse.Namespace) -> int:
     from lanenav_gym.cli import UsageError
     from lanenav_gym.commands.common import parse_sets
 
-    if args.laps < 1:
-        raise UsageError(f"--laps must be >= 1, got {args.laps}")
+    from lanenav_gym.commands.common import check_output_dir, check_workers, input_paths
+
+    if not 1 <= args.laps <= 100:
+        raise UsageError(f"--laps must be an integer in [1, 100], got {args.laps}")
+    check_workers(args.workers)
+    check_output_dir(args.out, "--out", input_paths(args), overwrite=args.overwrite)
     compare(args.controllers, args.speeds, args.tracks, seeds=args.seeds, out=args.out, mode=args.mode,
             perception=args.perception, laps=args.laps, sets=parse_sets(args.set), workers=args.workers)
     return 0

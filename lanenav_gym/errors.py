@@ -2,6 +2,8 @@
 
 from __future__ import annotations
 
+import contextlib
+
 
 class LanenavError(Exception):
     """Base class of all lanenav errors."""
@@ -13,6 +15,29 @@ class ConfigError(LanenavError, ValueError):
 
 class TrackError(LanenavError, ValueError):
     """A track that cannot be loaded or is malformed (names the file, the line and the reason)."""
+
+
+class MissingExtraError(LanenavError, ImportError):
+    """An optional dependency is missing (names the feature and the ``pip install`` line)."""
+
+
+#: optional-dependency extras of pyproject.toml and the modules that need them
+EXTRAS = {"vision": ("torch", "cv2", "imageio"), "rl": ("stable_baselines3", "torch", "tqdm", "rich"),
+          "tune": ("cma", "dask", "distributed")}
+
+
+@contextlib.contextmanager
+def require_extra(extra: str, feature: str):
+    """Turn a ModuleNotFoundError of one of the ``extra``'s modules inside the block into a
+    MissingExtraError ``<feature> needs <module>: pip install 'lanenav-gym[<extra>]'``."""
+    try:
+        yield
+    except ModuleNotFoundError as exc:
+        top = (exc.name or "").split(".")[0]
+        if top not in EXTRAS.get(extra, ()):
+            raise
+        raise MissingExtraError(f"{feature} needs the {top!r} package, which is not installed: "
+                                f"pip install 'lanenav-gym[{extra}]'") from exc
 
 
 def check_known_keys(kind: str, keys, allowed) -> None:

@@ -164,6 +164,14 @@ def default_unseen() -> list[str]:
     return prefer[:3]
 
 
+def _check_tracks(cfg) -> None:
+    """Load every scenario track now: a bad name fails before the run directory exists."""
+    from lanenav_gym import tracks
+
+    for t in cfg.scenarios.tracks:
+        tracks.load(t)
+
+
 def run_tune(args: argparse.Namespace) -> int:
     from lanenav_gym.cli import UsageError
     from tuning.parallel import Evaluator
@@ -178,14 +186,27 @@ def run_tune(args: argparse.Namespace) -> int:
         if args.out and Path(args.out) != out:
             raise UsageError(f"--resume {out} and --out {args.out} differ; give only --resume")
         conf = out / CONFIG_NAME
-        if not conf.exists():
+        if not conf.is_file():
             raise UsageError(f"nothing to resume: {conf} does not exist")
-        cfg = TuneConfig.from_dict(json.loads(conf.read_text()))
+        try:
+            stored = json.loads(conf.read_text(encoding="utf-8"))
+        except (ValueError, UnicodeDecodeError) as exc:
+            raise UsageError(f"--resume {out}: {conf} is not valid JSON ({exc})") from None
+        if not isinstance(stored, dict):
+            raise UsageError(f"--resume {out}: {conf} must hold a JSON object, got {type(stored).__name__}")
+        cfg = TuneConfig.from_dict(stored)
     else:
+        from lanenav_gym.commands.common import check_output_dir, input_paths
+
         if not args.out:
             raise UsageError("--out DIR is required (or --resume DIR)")
+        check_output_dir(args.out, "--out", input_paths(args), resume_flag="--resume")
         out = Path(args.out)
         cfg = build_config(args)
+        _check_tracks(cfg)
+    from lanenav_gym.commands.common import check_workers
+
+    check_workers(args.workers)
     with Evaluator(workers=args.workers, scheduler=args.scheduler, connect_timeout_s=args.scheduler_timeout) as ev:
         if not args.no_progress:
             print(f"tuning {cfg.controller} ({', '.join(cfg.space().names)}) at v_t = "
@@ -221,8 +242,13 @@ def _print_stages(stages: list[dict[str, Any]]) -> None:
 
 
 def run_report(args: argparse.Namespace) -> int:
+    from lanenav_gym.cli import UsageError
+    from lanenav_gym.commands.common import check_output_dir
     from tuning.report import write_report
 
+    if not Path(args.run_dir).is_dir():
+        raise UsageError(f"tune-report: {args.run_dir} is not a run directory")
+    check_output_dir(args.out, "--out", overwrite=True)   # the report is (re)written beside the run
     unseen = default_unseen() if args.unseen is None else args.unseen
     path = write_report(args.run_dir, out_dir=args.out, unseen=unseen, unseen_speeds=args.unseen_speeds,
                         extra_speeds=args.extra_speeds, unseen_max_m=args.unseen_max_m,
@@ -233,8 +259,11 @@ def run_report(args: argparse.Namespace) -> int:
 
 
 def run_bench(args: argparse.Namespace) -> int:
+    from lanenav_gym.commands.common import check_output_dir, check_workers
     from tuning.bench import bench
 
+    check_workers(args.workers)
+    check_output_dir(args.out, "--out", resume_flag="--resume")
     r = bench(budget=args.budget, speeds=tuple(args.speeds), workers=args.workers, lap_fraction=args.lap_fraction,
               seeds=args.seeds, popsize=args.popsize, out=args.out)
     for k, v in r.items():

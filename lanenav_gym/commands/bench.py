@@ -12,7 +12,7 @@ def register(sub) -> None:
     p.add_argument("--seconds", type=float, default=1.0, help="time per measurement [s]")
     p.add_argument("--sizes", type=int, nargs="+", default=[1, 4, 16, 64, 256, 1024, 4096])
     p.add_argument("--vision", action="store_true", help="also benchmark vision mode stages")
-    p.add_argument("--json", default=None)
+    p.add_argument("--json", default=None, help="also write the numbers to this JSON file")
     p.set_defaults(func=run)
 
 
@@ -133,6 +133,9 @@ def run(args: argparse.Namespace) -> int:
 
     import agents
     from lanenav_gym.cli import write_json
+    from lanenav_gym.commands.common import check_output_file
+
+    check_output_file(args.json, "--json")
     from lanenav_gym.commands.evaluate import evaluate
     from lanenav_gym.sim import SimConfig
 

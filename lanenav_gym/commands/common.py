@@ -242,3 +242,14 @@ def add_overwrite_arg(p: argparse.ArgumentParser) -> None:
     p.add_argument("--overwrite", action="store_true",
                    help="write into an existing non-empty --out directory (default: refuse; "
                         "files of the same name are replaced, inputs never)")
+
+
+#: at most this many worker processes (a generous bound: the point is a bounded run, not a tuned one)
+MAX_WORKERS = 256
+
+
+def check_workers(n: int, flag: str = "--workers") -> int:
+    """UsageError unless ``n`` is an int in [1, MAX_WORKERS]."""
+    if isinstance(n, bool) or not isinstance(n, int) or not 1 <= n <= MAX_WORKERS:
+        raise UsageError(f"{flag} must be an integer in [1, {MAX_WORKERS}], got {n!r}")
+    return n

@@ -20,7 +20,10 @@ def register(sub) -> None:
     p.add_argument("--controllers", nargs="+", default=list(CONTROLLERS))
     p.add_argument("--speeds", nargs="+", type=positive_float, default=list(SPEEDS))
     p.add_argument("--seed", type=int, default=0)
-    p.add_argument("--out", default="runs/reproduce")
+    p.add_argument("--out", default="runs/reproduce",
+                   help="output folder (an existing one must be empty unless --overwrite)")
+    p.add_argument("--overwrite", action="store_true",
+                   help="write into an existing non-empty --out folder (default: refuse)")
     p.add_argument("--workers", type=int, default=2, help="laps run in parallel processes (default 2)")
     p.set_defaults(func=run)
 
@@ -93,9 +96,16 @@ def run(args: argparse.Namespace) -> int:
     from lanenav_gym.commands.common import load_track, metrics_table, write_trace_csv
     from lanenav_gym.plots import bar_figure, timeseries_figure, trajectory_figure
 
-    out = Path(args.out)
-    out.mkdir(parents=True, exist_ok=True)
+    from lanenav_gym.commands.common import check_output_dir, check_workers, input_paths, make_policy
+
+    out = check_output_dir(args.out, "--out", input_paths(args), overwrite=args.overwrite)
+    check_workers(args.workers)
     track = load_track(args.track)
+    from lanenav_gym.sim import SimConfig
+
+    for c in args.controllers:  # bad controller names fail before the output folder exists
+        make_policy(c, SimConfig(track=track, mode=args.mode, perception=args.perception))
+    out.mkdir(parents=True, exist_ok=True)
     results = []
     jobs = [(v, c) for v in args.speeds for c in args.controllers]
     traces: dict[float, dict[str, dict]] = {}

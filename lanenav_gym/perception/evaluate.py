@@ -252,6 +252,9 @@ def build_parser() -> argparse.ArgumentParser:
 
 def main(argv: Sequence[str] | None = None) -> int:
     a = build_parser().parse_args(argv)
+    from lanenav_gym.commands.common import check_output_file
+
+    check_output_file(a.json, "--json", [a.weights])
     res = evaluate(a.json, methods=[m.strip() for m in a.methods.split(",") if m.strip()], frames=a.frames,
                    seed=a.seed, weights=a.weights, effects=a.effects, progress=not a.no_progress)
     print(format_table(res))

@@ -208,9 +208,20 @@ def build_parser() -> argparse.ArgumentParser:
 
 def main(argv: Sequence[str] | None = None) -> int:
     args = build_parser().parse_args(argv)
+    from lanenav_gym.cli import UsageError
+    from lanenav_gym.commands.common import check_output_file
+
+    check_output_file(args.out, "--out", suffixes=(".pt",))
+    check_output_file(args.log, "--log", [args.out])
+    try:
+        size = tuple(int(v) for v in args.input.lower().split("x"))
+    except ValueError:
+        size = ()
+    if len(size) != 2:
+        raise UsageError(f"--input must be WxH, e.g. 256x96, got {args.input!r}")
     summary = train(out=args.out, seed=args.seed, minutes=args.minutes, steps=args.steps, threads=args.threads,
                     batch=args.batch, lr=args.lr, val_frames=args.val_frames, progress=not args.no_progress,
-                    log=args.log, input_size=tuple(int(v) for v in args.input.lower().split("x")))
+                    log=args.log, input_size=size)
     print(json.dumps(summary, indent=2))
     return 0
 

@@ -70,9 +70,12 @@ def make_perception(cfg: SimConfig) -> PerceptionStage:
     """The perception stage a config asks for (vision stages are imported lazily)."""
     if cfg.mode == "preset":
         return GroundTruthPerception(cfg.lookahead_m)
-    from lanenav_gym.perception.vision import VisionPerception  # lazy: torch/cv2
+    from lanenav_gym.errors import require_extra
 
-    return VisionPerception(perception=cfg.perception, distances=cfg.lookahead_m, render_images=True)
+    with require_extra("vision", f"mode='vision' (perception={cfg.perception!r})"):
+        from lanenav_gym.perception.vision import VisionPerception  # lazy: torch/cv2
+
+        return VisionPerception(perception=cfg.perception, distances=cfg.lookahead_m, render_images=True)
 
 
 def resolve_track(cfg: SimConfig):
