@@ -37,40 +37,41 @@ BAR_METRICS = ("mae_lateral_m", "mae_heading_rad", "completion_time_s", "speed_s
 # ---------------------------------------------------------------------------------------------- register
 def register(sub) -> None:
     """Add the ``train`` and ``compare`` subcommands."""
-    from lanenav_gym.cli import positive_float
+    from lanenav_gym.cli import SEED, SPEED, Bounded
 
     p = sub.add_parser("train", help="train a stable-baselines3 agent (PPO/SAC/TD3) on LaneNav",
                        description="Train PPO/SAC/TD3 on randomised procedural tracks (TUM circuits held out); "
                                    "checkpoints, best model by evaluation laps, resume.")
     p.add_argument("--algo", default="ppo", help="ppo, sac or td3 (default ppo)")
-    p.add_argument("--mode", choices=("preset", "vision"), default="preset")
+    p.add_argument("--mode", choices=("preset", "vision"), default="preset",
+        help="preset: ground-truth look-ahead points; vision: camera and lane pipeline")
     p.add_argument("--obs", choices=("vector", "image"), default="vector",
                    help="observation: the 11-vector (MlpPolicy, default) or, with --mode vision and PPO, the "
                         "downscaled camera image (CnnPolicy)")
     p.add_argument("--perception", choices=("net", "classical", "oracle"), default=None,
                    help="vision-mode lane segmentation (default net; oracle with --obs image, whose "
                         "observation does not depend on it)")
-    p.add_argument("--image-downscale", type=int, default=None,
+    p.add_argument("--image-downscale", type=Bounded(int, 1, 64), default=None,
                    help="--obs image: integer block-average factor of the 200x320 camera image (default 4: 50x80)")
     p.add_argument("--grayscale", action="store_true", help="--obs image: one luma channel instead of RGB")
-    p.add_argument("--speed", type=positive_float, default=2.0, help="target speed v_t [m/s] (default 2.0)")
-    p.add_argument("--speed-range", type=positive_float, nargs=2, metavar=("LOW", "HIGH"), default=None,
+    p.add_argument("--speed", type=SPEED, default=2.0, help="target speed v_t [m/s] (default 2.0)")
+    p.add_argument("--speed-range", type=SPEED, nargs=2, metavar=("LOW", "HIGH"), default=None,
                    help="train on v_t drawn in [LOW, HIGH] m/s (one policy for all speeds)")
-    p.add_argument("--timesteps", type=int, default=None, help="total env steps (default 300000)")
+    p.add_argument("--timesteps", type=Bounded(int, 1, 10**9, "env steps"), default=None, help="total env steps (default 300000)")
     p.add_argument("--out", default=None, help="run folder (checkpoints, best/final model, logs)")
     p.add_argument("--resume", default=None, metavar="DIR", help="continue the run in DIR from its last checkpoint")
-    p.add_argument("--seed", type=int, default=0)
-    p.add_argument("--n-envs", type=int, default=None, help="robots stepped together (default 8 PPO, 2 SAC/TD3)")
-    p.add_argument("--n-groups", type=int, default=None, help="batched simulators (tracks at a time; default 4)")
-    p.add_argument("--threads", type=int, default=1, help="torch threads (default 1: the cores are shared)")
+    p.add_argument("--seed", type=SEED, default=0, help="training seed")
+    p.add_argument("--n-envs", type=Bounded(int, 1, 4096, "robots"), default=None, help="robots stepped together (default 8 PPO, 2 SAC/TD3)")
+    p.add_argument("--n-groups", type=Bounded(int, 1, 256), default=None, help="batched simulators (tracks at a time; default 4)")
+    p.add_argument("--threads", type=Bounded(int, 1, 256), default=1, help="torch threads (default 1: the cores are shared)")
     p.add_argument("--tracks", nargs="+", default=None,
                    help="training track pool (default random:1 ... random:16)")
     p.add_argument("--eval-track", default="ai-formula", help="evaluation laps for the best model (default ai-formula)")
-    p.add_argument("--eval-speeds", type=positive_float, nargs="+", default=None,
+    p.add_argument("--eval-speeds", type=SPEED, nargs="+", default=None,
                    help="v_t of the evaluation laps (default --speed, or the ends of --speed-range)")
-    p.add_argument("--eval-freq", type=int, default=None, help="env steps between evaluations (default 50000)")
-    p.add_argument("--checkpoint-freq", type=int, default=None, help="env steps between checkpoints (default 50000)")
-    p.add_argument("--episode-time", type=positive_float, default=None, help="training episode limit [s] (default 30)")
+    p.add_argument("--eval-freq", type=Bounded(int, 1, 10**9, "env steps"), default=None, help="env steps between evaluations (default 50000)")
+    p.add_argument("--checkpoint-freq", type=Bounded(int, 1, 10**9, "env steps"), default=None, help="env steps between checkpoints (default 50000)")
+    p.add_argument("--episode-time", type=Bounded(float, 0.0, 1e5, "s", lo_open=True), default=None, help="training episode limit [s] (default 30)")
     p.add_argument("--hp", action="append", default=[], metavar="KEY=VALUE",
                    help="SB3 hyperparameter override, e.g. --hp learning_rate=1e-4 --hp n_steps=512")
     p.add_argument("--export", default=None, metavar="ZIP",
@@ -85,16 +86,18 @@ def register(sub) -> None:
                                    "thesis-style Markdown/CSV tables of the lap metrics and figures.")
     c.add_argument("--controllers", nargs="+", default=["thesis", "huang2009", "pure-pursuit", "ppo"],
                    help="controller names (agents.names()) or ppo:PATH (default thesis huang2009 pure-pursuit ppo)")
-    c.add_argument("--speeds", type=positive_float, nargs="+", default=[1.5, 2.0], help="target speeds [m/s]")
+    c.add_argument("--speeds", type=SPEED, nargs="+", default=[1.5, 2.0], help="target speeds [m/s]")
     c.add_argument("--tracks", nargs="+", default=["ai-formula"], help="track names or CSV paths")
-    c.add_argument("--seeds", type=int, default=1, help="seeds 0..N-1 per lap (they differ only with randomised "
+    c.add_argument("--seeds", type=Bounded(int, 1, 1000), default=1, help="seeds 0..N-1 per lap (they differ only with randomised "
                                                         "starts or noise, see --set)")
-    c.add_argument("--mode", choices=("preset", "vision"), default="preset")
-    c.add_argument("--perception", choices=("net", "classical", "oracle"), default="net")
-    c.add_argument("--laps", type=int, default=1)
+    c.add_argument("--mode", choices=("preset", "vision"), default="preset",
+                   help="preset: ground-truth look-ahead points; vision: camera and lane pipeline")
+    c.add_argument("--perception", choices=("net", "classical", "oracle"), default="net",
+        help="lane segmentation in vision mode")
+    c.add_argument("--laps", type=Bounded(int, 1, 100, "laps"), default=1, help="laps per run")
     c.add_argument("--set", action="append", default=[], metavar="KEY=VALUE",
                    help="extra SimConfig option, e.g. --set start_offset_m=0.5")
-    c.add_argument("--workers", type=int, default=2, help="parallel processes (default 2)")
+    c.add_argument("--workers", type=Bounded(int, 1, 256, "processes"), default=2, help="parallel processes (default 2)")
     c.add_argument("--out", required=True,
                    help="output folder (an existing one must be empty unless --overwrite) (default: none, required)")
     c.add_argument("--overwrite", action="store_true",

@@ -18,8 +18,52 @@ PLUGINS = ("lanenav_gym.commands.evaluate", "lanenav_gym.commands.reproduce", "l
            "lanenav_gym.perception.cli", "tuning.cli", "agents.rl_cli")
 
 
-class UsageError(Exception):
-    """A bad command-line value (exit code 2)."""
+from lanenav_gym.errors import UsageError  # noqa: E402  (re-exported: commands raise cli.UsageError)
+
+
+class Bounded:
+    """argparse type: an int or float in [lo, hi] (``lo_open``: (lo, hi]); the help text shows the range.
+
+    >>> p.add_argument("--budget", type=Bounded(int, 1, 10**6, "evaluations"), default=2000, help="...")
+    """
+
+    def __init__(self, kind: type, lo: float | None, hi: float | None, unit: str = "", *,
+                 lo_open: bool = False) -> None:
+        self.kind, self.lo, self.hi, self.unit, self.lo_open = kind, lo, hi, unit, lo_open
+        self.__name__ = "integer" if kind is int else "number"
+
+    def describe(self) -> str:
+        def num(x: float | None, inf: str) -> str:
+            if x is None:
+                return inf
+            return str(int(x)) if float(x).is_integer() and abs(x) < 1e15 else f"{x:g}"
+
+        lo, hi = num(self.lo, "-inf"), num(self.hi, "inf")
+        unit = f" {self.unit}" if self.unit else ""
+        what = "an integer" if self.kind is int else "a number"
+        return f"{what} in {'(' if self.lo_open else '['}{lo}, {hi}]{unit}"
+
+    def __call__(self, text: str) -> int | float:
+        import math
+
+        try:
+            v = self.kind(text)
+        except ValueError:
+            raise argparse.ArgumentTypeError(f"expected {self.describe()}, got {text!r}") from None
+        bad = (isinstance(v, float) and not math.isfinite(v)) or \
+            (self.lo is not None and (v < self.lo or (self.lo_open and v == self.lo))) or \
+            (self.hi is not None and v > self.hi)
+        if bad:
+            raise argparse.ArgumentTypeError(f"must be {self.describe()}, got {text!r}")
+        return v
+
+
+def plain_text(text: str) -> str:
+    """Help text without reStructuredText markup: ``:role:`x``` -> x, double backticks -> single quotes."""
+    import re
+
+    text = re.sub(r":[a-z]+:`~?([^`]+)`", r"\1", text)
+    return text.replace("``", "'")
 
 
 class HelpFormatter(argparse.HelpFormatter):
@@ -30,6 +74,8 @@ class HelpFormatter(argparse.HelpFormatter):
         text = action.help or ""
         if action.help is argparse.SUPPRESS:
             return text
+        if isinstance(action.type, Bounded) and "range:" not in text:
+            text = f"{text}; range: {action.type.describe()}" if text else f"range: {action.type.describe()}"
         if action.option_strings and action.nargs != 0 and "default" not in text.lower():
             default = action.default
             shown = "none" if default is None or default == [] else (" ".join(map(str, default))
@@ -48,9 +94,20 @@ class LanenavArgumentParser(argparse.ArgumentParser):
         kwargs.setdefault("formatter_class", HelpFormatter)
         super().__init__(*args, **kwargs)
 
+    def format_help(self) -> str:
+        return plain_text(super().format_help())
+
+    def format_usage(self) -> str:
+        return plain_text(super().format_usage())
+
     def error(self, message: str):  # type: ignore[override]
         where = self.prog.removeprefix("lanenav").strip()
         raise UsageError(f"{where}: {message}" if where else message)
+
+
+#: argparse types of the options every command shares
+SPEED = Bounded(float, 0.0, 10.0, "m/s", lo_open=True)
+SEED = Bounded(int, 0, 2**32 - 1)
 
 
 def positive_float(text: str) -> float:

@@ -13,6 +13,10 @@ class ConfigError(LanenavError, ValueError):
     """An invalid configuration value (names the field, the value and the allowed range)."""
 
 
+class UsageError(LanenavError, ValueError):
+    """A bad command-line value (the CLI prints ``lanenav: error: <message>`` and exits with code 2)."""
+
+
 class TrackError(LanenavError, ValueError):
     """A track that cannot be loaded or is malformed (names the file, the line and the reason)."""
 

@@ -12,6 +12,8 @@ import json
 from pathlib import Path
 from typing import Any
 
+from lanenav_gym.cli import SEED, SPEED, Bounded
+
 
 def _speed(text: str) -> float:
     from lanenav_gym.cli import positive_float
@@ -46,29 +48,29 @@ def register(sub) -> None:
     p = sub.add_parser("tune", help="tune controller gains per speed into a gain schedule (CMA-ES, DE, ...)",
                        description=__doc__.splitlines()[0])
     p.add_argument("--controller", default=None, help="controller to tune (default thesis)")
-    p.add_argument("--speeds", type=_speed, nargs="*", default=None, help="target speeds [m/s] (default 1.5 2.0 2.5)")
+    p.add_argument("--speeds", type=SPEED, nargs="*", default=None, help="target speeds [m/s] (default 1.5 2.0 2.5)")
     p.add_argument("--method", default=None, help="cma (default) | de | nelder-mead | powell")
-    p.add_argument("--budget", type=int, default=None, help="evaluations over all speeds (default 2000)")
-    p.add_argument("--seed", type=int, default=None, help="run seed (default 1)")
-    p.add_argument("--popsize", type=int, default=None, help="population per generation (default 16)")
-    p.add_argument("--sigma0", type=float, default=None, help="initial step in unit-box units (default 0.25)")
+    p.add_argument("--budget", type=Bounded(int, 1, 10**6, "evaluations"), default=None, help="evaluations over all speeds (default 2000)")
+    p.add_argument("--seed", type=SEED, default=None, help="run seed (default 1)")
+    p.add_argument("--popsize", type=Bounded(int, 2, 10000), default=None, help="population per generation (default 16)")
+    p.add_argument("--sigma0", type=Bounded(float, 0.0, 1.0, lo_open=True), default=None, help="initial step in unit-box units (default 0.25)")
     p.add_argument("--tracks", nargs="+", default=None, help="tracks to tune on (default ai-formula)")
-    p.add_argument("--seeds", type=int, default=None, help="seeds per candidate and generation (default 2)")
-    p.add_argument("--lap-fraction", type=float, default=None,
+    p.add_argument("--seeds", type=Bounded(int, 1, 1000), default=None, help="seeds per candidate and generation (default 2)")
+    p.add_argument("--lap-fraction", type=Bounded(float, 0.0, 1.0, lo_open=True), default=None,
                    help="search episode length as a fraction of a lap (default 0.25; 1 = full laps)")
-    p.add_argument("--offset", type=float, default=None, help="start lateral offset range +- [m] (default 0.25)")
+    p.add_argument("--offset", type=Bounded(float, 0.0, 10.0, "m"), default=None, help="start lateral offset range +- [m] (default 0.25)")
     p.add_argument("--mode", choices=("preset", "vision"), default=None,
                    help="simulation mode (default preset; vision is far slower: use --workers/--scheduler)")
-    p.add_argument("--noise", type=float, default=None, help="actuator noise std of the wheel speeds [m/s] (default 0)")
+    p.add_argument("--noise", type=Bounded(float, 0.0, 2.0, "m/s"), default=None, help="actuator noise std of the wheel speeds [m/s] (default 0)")
     p.add_argument("--bound", type=_bound, action="append", default=None, metavar="NAME=LOW,HIGH[,SCALE]",
                    help="override the search bounds of a parameter")
-    p.add_argument("--top-k", type=int, default=None, help="candidates re-evaluated per speed (default 4)")
+    p.add_argument("--top-k", type=Bounded(int, 1, 1000), default=None, help="candidates re-evaluated per speed (default 4)")
     p.add_argument("--config", default=None, help="TOML file with [tune] [objective] [scenarios] [bounds] [fixed]")
     p.add_argument("--out", default=None, help="run directory (required unless --resume)")
     p.add_argument("--resume", default=None, metavar="DIR", help="continue the run in DIR")
-    p.add_argument("--workers", type=int, default=1, help="local worker processes (default 1)")
+    p.add_argument("--workers", type=Bounded(int, 1, 256, "processes"), default=1, help="local worker processes (default 1)")
     p.add_argument("--scheduler", default=None, help="dask.distributed scheduler address, e.g. tcp://host:8786")
-    p.add_argument("--scheduler-timeout", type=float, default=10.0, help="seconds to reach the scheduler")
+    p.add_argument("--scheduler-timeout", type=Bounded(float, 0.0, 3600.0, "s", lo_open=True), default=10.0, help="seconds to reach the scheduler")
     p.add_argument("--no-progress", action="store_true", help="no progress bar")
     p.add_argument("--no-report", action="store_true", help="skip the validation report")
     p.add_argument("--unseen", nargs="*", default=None,
@@ -79,20 +81,23 @@ def register(sub) -> None:
     r.add_argument("run_dir")
     r.add_argument("--out", default=None, help="where to write the report (default: the run directory)")
     r.add_argument("--unseen", nargs="*", default=None, help="circuits not tuned on (default: three TUM tracks)")
-    r.add_argument("--unseen-speeds", type=_speed, nargs="+", default=[2.0])
-    r.add_argument("--unseen-max-m", type=float, default=1500.0, help="distance cap on long circuits [m]")
-    r.add_argument("--extra-speeds", type=_speed, nargs="*", default=[3.0])
-    r.add_argument("--tuned-max-m", type=float, default=None, help="distance cap on the tuned tracks [m]")
-    r.add_argument("--no-progress", action="store_true")
+    r.add_argument("--unseen-speeds", type=SPEED, nargs="+", default=[2.0], help="target speeds on the unseen circuits [m/s]")
+    r.add_argument("--unseen-max-m", type=Bounded(float, 0.0, 1e6, "m", lo_open=True), default=1500.0, help="distance cap on long circuits [m]")
+    r.add_argument("--extra-speeds", type=SPEED, nargs="*", default=[3.0], help="extra target speeds beyond the tuned ones [m/s]")
+    r.add_argument("--tuned-max-m", type=Bounded(float, 0.0, 1e6, "m", lo_open=True), default=None, help="distance cap on the tuned tracks [m]")
+    r.add_argument("--no-progress", action="store_true",
+        help="no progress bar")
     r.set_defaults(func=run_report)
 
     b = sub.add_parser("tune-bench", help="time a tuning run (default: 2000-evaluation CMA-ES over 3 speeds)")
-    b.add_argument("--budget", type=int, default=2000)
-    b.add_argument("--speeds", type=_speed, nargs="+", default=[1.5, 2.0, 2.5])
-    b.add_argument("--workers", type=int, default=2)
-    b.add_argument("--lap-fraction", type=float, default=0.25)
-    b.add_argument("--seeds", type=int, default=2)
-    b.add_argument("--popsize", type=int, default=16)
+    b.add_argument("--budget", type=Bounded(int, 1, 10**6, "evaluations"), default=2000,
+                   help="evaluations over all speeds")
+    b.add_argument("--speeds", type=SPEED, nargs="+", default=[1.5, 2.0, 2.5], help="target speeds [m/s]")
+    b.add_argument("--workers", type=Bounded(int, 1, 256, "processes"), default=2, help="local worker processes")
+    b.add_argument("--lap-fraction", type=Bounded(float, 0.0, 1.0, lo_open=True), default=0.25,
+                   help="search episode length as a fraction of a lap")
+    b.add_argument("--seeds", type=Bounded(int, 1, 1000), default=2, help="seeds per candidate and generation")
+    b.add_argument("--popsize", type=Bounded(int, 2, 10000), default=16, help="population per generation")
     b.add_argument("--out", default=None, help="keep the run here (default: a temporary directory)")
     b.set_defaults(func=run_bench)
 

@@ -7,10 +7,13 @@ import time
 
 
 def register(sub) -> None:
+    from lanenav_gym.cli import Bounded
+
     p = sub.add_parser("bench", help="print steps/s of the env, the batched core and the controllers")
-    p.add_argument("--track", default="ai-formula")
-    p.add_argument("--seconds", type=float, default=1.0, help="time per measurement [s]")
-    p.add_argument("--sizes", type=int, nargs="+", default=[1, 4, 16, 64, 256, 1024, 4096])
+    p.add_argument("--track", default="ai-formula",
+        help="built-in track name or CSV path")
+    p.add_argument("--seconds", type=Bounded(float, 0.01, 60.0, "s"), default=1.0, help="time per measurement [s]")
+    p.add_argument("--sizes", type=Bounded(int, 1, 65536, "robots"), nargs="+", default=[1, 4, 16, 64, 256, 1024, 4096], help="batch sizes of the batched-core measurement")
     p.add_argument("--vision", action="store_true", help="also benchmark vision mode stages")
     p.add_argument("--json", default=None, help="also write the numbers to this JSON file")
     p.set_defaults(func=run)

@@ -11,19 +11,20 @@ from typing import Any
 
 import numpy as np
 
-from lanenav_gym.cli import UsageError, positive_float
+from lanenav_gym.cli import SEED, SPEED, Bounded, UsageError
 
 
 def add_sim_args(p: argparse.ArgumentParser, speed: bool = True) -> None:
     """--track --mode --perception --laps --seed --set (and --speed)."""
     p.add_argument("--track", default="ai-formula", help="built-in track name or CSV path (default ai-formula)")
-    p.add_argument("--mode", choices=("preset", "vision"), default="preset")
+    p.add_argument("--mode", choices=("preset", "vision"), default="preset",
+        help="preset: ground-truth look-ahead points; vision: camera and lane pipeline")
     p.add_argument("--perception", choices=("net", "classical", "oracle"), default="net",
                    help="lane segmentation in vision mode (default net)")
     if speed:
-        p.add_argument("--speed", type=positive_float, default=1.5, help="target speed v_t [m/s]")
-    p.add_argument("--laps", type=int, default=1)
-    p.add_argument("--seed", type=int, default=0)
+        p.add_argument("--speed", type=SPEED, default=1.5, help="target speed v_t [m/s]")
+    p.add_argument("--laps", type=Bounded(int, 1, 100, "laps"), default=1, help="laps until the episode ends")
+    p.add_argument("--seed", type=SEED, default=0, help="episode seed (start pose draws, sensor noise)")
     p.add_argument("--set", action="append", default=[], metavar="KEY=VALUE",
                    help="extra SimConfig option, e.g. --set start_offset_m=0.5 --set robot.latency_steps=2")
     p.add_argument("--track-option", action="append", default=[], metavar="KEY=VALUE",

@@ -6,7 +6,7 @@ import argparse
 import csv
 from pathlib import Path
 
-from lanenav_gym.cli import positive_float
+from lanenav_gym.cli import SEED, SPEED, Bounded
 
 CONTROLLERS = ("thesis", "thesis-as-printed", "huang2009", "huang2009-as-printed")
 SPEEDS = (1.5, 2.0)
@@ -14,17 +14,21 @@ SPEEDS = (1.5, 2.0)
 
 def register(sub) -> None:
     p = sub.add_parser("reproduce", help="the thesis's lap experiments side by side with its tables")
-    p.add_argument("--mode", choices=("preset", "vision"), default="preset")
-    p.add_argument("--perception", choices=("net", "classical", "oracle"), default="net")
-    p.add_argument("--track", default="ai-formula")
-    p.add_argument("--controllers", nargs="+", default=list(CONTROLLERS))
-    p.add_argument("--speeds", nargs="+", type=positive_float, default=list(SPEEDS))
-    p.add_argument("--seed", type=int, default=0)
+    p.add_argument("--mode", choices=("preset", "vision"), default="preset",
+        help="preset: ground-truth look-ahead points; vision: camera and lane pipeline")
+    p.add_argument("--perception", choices=("net", "classical", "oracle"), default="net",
+        help="lane segmentation in vision mode")
+    p.add_argument("--track", default="ai-formula",
+        help="built-in track name or CSV path")
+    p.add_argument("--controllers", nargs="+", default=list(CONTROLLERS),
+        help="controllers to run (names of agents.names())")
+    p.add_argument("--speeds", nargs="+", type=SPEED, default=list(SPEEDS), help="target speeds v_t [m/s]")
+    p.add_argument("--seed", type=SEED, default=0, help="episode seed")
     p.add_argument("--out", default="runs/reproduce",
                    help="output folder (an existing one must be empty unless --overwrite)")
     p.add_argument("--overwrite", action="store_true",
                    help="write into an existing non-empty --out folder (default: refuse)")
-    p.add_argument("--workers", type=int, default=2, help="laps run in parallel processes (default 2)")
+    p.add_argument("--workers", type=Bounded(int, 1, 256, "processes"), default=2, help="laps run in parallel processes (default 2)")
     p.set_defaults(func=run)
 
 

@@ -237,16 +237,19 @@ def format_table(results: dict) -> str:
 
 
 def build_parser() -> argparse.ArgumentParser:
-    from lanenav_gym.cli import LanenavArgumentParser
+    from lanenav_gym.cli import SEED, Bounded, LanenavArgumentParser
 
     p = LanenavArgumentParser(prog="lanenav perception eval", description=__doc__.splitlines()[0])
     p.add_argument("--json", default=None, help="write the results to this JSON file")
     p.add_argument("--methods", default="net,classical,oracle", help="comma-separated methods")
-    p.add_argument("--frames", type=int, default=240)
-    p.add_argument("--seed", type=int, default=12345)
-    p.add_argument("--weights", default=None)
-    p.add_argument("--effects", default="eval")
-    p.add_argument("--no-progress", action="store_true")
+    p.add_argument("--frames", type=Bounded(int, 1, 100000, "frames"), default=240, help="held-out scenes evaluated per method")
+    p.add_argument("--seed", type=SEED, default=12345, help="seed of the held-out scenes")
+    p.add_argument("--weights", default=None,
+        help="lane-net weights (.pt) for the net method (default: the shipped lanenav_gym/models/lane_net.pt)")
+    p.add_argument("--effects", default="eval",
+        help="image-effect preset of the held-out scenes")
+    p.add_argument("--no-progress", action="store_true",
+        help="no progress bar")
     return p
 
 

@@ -189,20 +189,21 @@ def validate(model, box, n: int = 96, seed: int = 1000, tracks: Sequence[str] | 
 
 
 def build_parser() -> argparse.ArgumentParser:
-    from lanenav_gym.cli import LanenavArgumentParser
+    from lanenav_gym.cli import SEED, Bounded, LanenavArgumentParser
 
     p = LanenavArgumentParser(prog="lanenav perception train", description=__doc__.splitlines()[0])
     p.add_argument("--out", default="lanenav_gym/models/lane_net.pt", help="output weights (.pt)")
-    p.add_argument("--seed", type=int, default=0)
-    p.add_argument("--minutes", type=float, default=18.0, help="wall-clock training budget")
-    p.add_argument("--steps", type=int, default=None, help="fixed number of steps instead of --minutes")
-    p.add_argument("--threads", type=int, default=1, help="torch CPU threads (1: fastest on a loaded machine)")
+    p.add_argument("--seed", type=SEED, default=0, help="training seed (scenes, initial weights)")
+    p.add_argument("--minutes", type=Bounded(float, 0.0, 120.0, "min", lo_open=True), default=18.0, help="wall-clock training budget")
+    p.add_argument("--steps", type=Bounded(int, 1, 10**7, "steps"), default=None, help="fixed number of steps instead of --minutes")
+    p.add_argument("--threads", type=Bounded(int, 1, 256), default=1, help="torch CPU threads (1: fastest on a loaded machine)")
     p.add_argument("--input", default="256x96", help="network input WxH (multiples of 16)")
-    p.add_argument("--batch", type=int, default=16)
-    p.add_argument("--lr", type=float, default=4e-3)
-    p.add_argument("--val-frames", type=int, default=96)
+    p.add_argument("--batch", type=Bounded(int, 1, 256, "frames"), default=16, help="frames per optimiser step")
+    p.add_argument("--lr", type=Bounded(float, 0.0, 1.0, lo_open=True), default=4e-3, help="AdamW learning rate")
+    p.add_argument("--val-frames", type=Bounded(int, 1, 10000, "frames"), default=96, help="held-out validation frames")
     p.add_argument("--log", default=None, help="JSON-lines training log")
-    p.add_argument("--no-progress", action="store_true")
+    p.add_argument("--no-progress", action="store_true",
+        help="no progress bar")
     return p
 
 
