@@ -29,6 +29,7 @@ from numpy.typing import NDArray
 
 from numba import njit
 
+from lanenav_gym.errors import ConfigError
 from lanenav_gym.geometry import wrap_angle
 from lanenav_gym.perception.base import GroundTruthPerception, PerceptionResult, PerceptionStage
 from lanenav_gym.robot import DriveState
@@ -89,13 +90,17 @@ def resolve_track(cfg: SimConfig):
     return cfg.track
 
 
+#: robots in one batch at most (2^18: a few hundred MB of state and traces, not gigabytes)
+MAX_ROBOTS = 1 << 18
+
+
 class BatchSim:
     """N robots on one track. Arrays are (N, ...) numpy, world frame, SI units."""
 
     def __init__(self, config: SimConfig | None = None, num: int = 1,
                  perception: PerceptionStage | None = None, track=None) -> None:
-        if not isinstance(num, (int, np.integer)) or num < 1:
-            raise ValueError(f"num must be an integer >= 1, got {num!r}")
+        if isinstance(num, bool) or not isinstance(num, (int, np.integer)) or not 1 <= num <= MAX_ROBOTS:
+            raise ConfigError(f"num (robots in the batch) must be an integer in [1, {MAX_ROBOTS}], got {num!r}")
         self.cfg = cfg = config if config is not None else SimConfig()
         self.num = n = int(num)
         self.track = track if track is not None else resolve_track(cfg)
