@@ -1,0 +1,800 @@
+"""Bad inputs, by class (issue 8, part 4 and the help items of part 5): one parametrised table per class.
+
+API cases must raise a ValueError subclass whose message names the bad field; CLI cases run
+``lanenav_gym.cli.main([...])`` in-process and must return 2 with exactly one ``lanenav: error: ...`` line
+naming the option, no traceback, and nothing written. Keep adding rows.
+"""
+
+from __future__ import annotations
+
+import json
+import math
+import os
+import shutil
+import signal
+import subprocess
+import sys
+import time
+from pathlib import Path
+from typing import Any, Callable
+
+import numpy as np
+import pytest
+
+import agents
+from lanenav_gym import tracks
+from lanenav_gym.cli import main
+from lanenav_gym.errors import ConfigError, LanenavError
+from lanenav_gym.robot import DiffDriveParams
+from lanenav_gym.sim import SimConfig
+from lanenav_gym.sim.config import RewardWeights
+from lanenav_gym.track import Track
+from lanenav_gym.track import io as track_io
+from lanenav_gym.track.procedural import random_track
+
+ROOT = Path(__file__).resolve().parents[1]
+MODELS = ROOT / "agents" / "models"
+
+
+# ---------------------------------------------------------------------------------------------- helpers
+def _snapshot(root: Path) -> dict[str, int]:
+    return {str(p.relative_to(root)): p.stat().st_size for p in root.rglob("*")}
+
+
+def cli_error(argv: list[str], capsys, cwd: Path) -> str:
+    """Run the CLI in ``cwd``; assert exit 2, one ``lanenav: error:`` line, no traceback, nothing written."""
+    before = _snapshot(cwd)
+    old = os.getcwd()
+    os.chdir(cwd)
+    try:
+        rc = main(argv)
+    finally:
+        os.chdir(old)
+    err = capsys.readouterr().err
+    lines = [ln for ln in err.strip().splitlines() if ln.strip()]
+    assert rc == 2, (argv, rc, err)
+    assert len(lines) == 1 and lines[0].startswith("lanenav: error: "), (argv, err)
+    assert "Traceback" not in err
+    assert _snapshot(cwd) == before, f"{argv} wrote {set(_snapshot(cwd)) - set(before)}"
+    return lines[0]
+
+
+def api_error(fn: Callable[[], Any], match: str) -> str:
+    with pytest.raises(ValueError) as ei:
+        fn()
+    msg = str(ei.value)
+    assert match in msg, msg
+    return msg
+
+
+def _ellipse(n: int = 60, a: float = 40.0, b: float = 25.0) -> np.ndarray:
+    t = np.linspace(0, 2 * np.pi, n, endpoint=False)
+    return np.column_stack([a * np.cos(t), b * np.sin(t)])
+
+
+def _write_xy(path: Path, pts: np.ndarray, header: str | None = None, encoding: str = "utf-8") -> Path:
+    rows = ([header] if header else []) + [f"{x:.6f},{y:.6f}" for x, y in pts]
+    path.write_text("\n".join(rows) + "\n", encoding=encoding)
+    return path
+
+
+@pytest.fixture()
+def files(tmp_path: Path) -> dict[str, Path]:
+    """Inputs for the file and output-path classes, in tmp_path/in (outputs go to tmp_path)."""
+    d = tmp_path / "in"
+    d.mkdir()
+    out: dict[str, Path] = {}
+    out["oval"] = _write_xy(d / "oval.csv", _ellipse())
+    t = np.linspace(0, 2 * np.pi, 80, endpoint=False)
+    out["eight"] = _write_xy(d / "eight.csv", np.column_stack([60 * np.sin(t), 30 * np.sin(2 * t)]))
+    out["open"] = _write_xy(d / "open.csv", _ellipse()[:40])
+    out["tight"] = _write_xy(d / "tight.csv", _ellipse(a=2.5, b=2.5))
+    (d / "binary.csv").write_bytes(b"\x00\x81\xff garbage")
+    out["binary"] = d / "binary.csv"
+    (d / "empty.csv").write_text("")
+    out["empty"] = d / "empty.csv"
+    (d / "header_only.csv").write_text("x,y\n")
+    out["header_only"] = d / "header_only.csv"
+    (d / "folder.csv").mkdir()
+    out["folder"] = d / "folder.csv"
+    sched = {"controller": "thesis", "speeds": [1.5, 2.0], "gains": {"lambda_a": [0.2, 0.3]}}
+    for name, data in {"good": sched, "list": [1, 2], "speeds_str": dict(sched, speeds="1.5"),
+                       "speeds_bool": dict(sched, speeds=[True, 2.0]),
+                       "gains_str": dict(sched, gains={"lambda_a": ["0.2", "0.3"]}),
+                       "gains_list": dict(sched, gains=[0.2]), "neg_speed": dict(sched, speeds=[-1.0, 2.0])}.items():
+        (d / f"sched_{name}.json").write_text(json.dumps(data))
+        out[f"sched_{name}"] = d / f"sched_{name}.json"
+    (d / "sched_broken.json").write_text("{not json")
+    out["sched_broken"] = d / "sched_broken.json"
+    (d / "sched_latin1.json").write_bytes(b'{"speeds": [1.5], "gains": {"\xe9": [1]}}')
+    out["sched_latin1"] = d / "sched_latin1.json"
+    out["nonempty"] = tmp_path / "nonempty"
+    out["nonempty"].mkdir()
+    (out["nonempty"] / "keep.txt").write_text("do not lose me\n")
+    out["afile"] = tmp_path / "afile.txt"
+    out["afile"].write_text("a file\n")
+    return out
+
+
+# ================================================================================ class 1: wrong types
+TYPES_API: list[tuple[str, Callable[[], Any], str]] = [
+    ("dt str", lambda: SimConfig(dt="0.02"), "SimConfig.dt"),
+    ("dt bool", lambda: SimConfig(dt=True), "SimConfig.dt"),
+    ("laps float", lambda: SimConfig(laps=1.5), "SimConfig.laps"),
+    ("laps bool", lambda: SimConfig(laps=True), "SimConfig.laps"),
+    ("max_time str", lambda: SimConfig(max_time_s="10"), "SimConfig.max_time_s"),
+    ("track int", lambda: SimConfig(track=3), "SimConfig.track"),
+    ("track None", lambda: SimConfig(track=None), "SimConfig.track"),
+    ("track list", lambda: SimConfig(track=["ai-formula"]), "SimConfig.track"),
+    ("robot int", lambda: SimConfig(robot=3), "SimConfig.robot"),
+    ("robot str", lambda: SimConfig(robot="fast"), "SimConfig.robot"),
+    ("reward list", lambda: SimConfig(reward=[1.0]), "SimConfig.reward"),
+    ("mode int", lambda: SimConfig(mode=1), "SimConfig.mode"),
+    ("mode list", lambda: SimConfig(mode=["preset"]), "SimConfig.mode"),
+    ("perception None", lambda: SimConfig(perception=None), "SimConfig.perception"),
+    ("obs bad", lambda: SimConfig(obs="pixels"), "SimConfig.obs"),
+    ("lookahead int", lambda: SimConfig(lookahead_m=5), "SimConfig.lookahead_m"),
+    ("lookahead str", lambda: SimConfig(lookahead_m="abc"), "SimConfig.lookahead_m"),
+    ("lookahead str entry", lambda: SimConfig(lookahead_m=(2.0, "a", 3.0)), "SimConfig.lookahead_m[1]"),
+    ("lookahead two", lambda: SimConfig(lookahead_m=(2.0, 3.0)), "3 entries"),
+    ("lookahead bool", lambda: SimConfig(lookahead_m=(True, 2.0, 3.0)), "SimConfig.lookahead_m[0]"),
+    ("random_start int", lambda: SimConfig(random_start=1), "SimConfig.random_start"),
+    ("track_seed float", lambda: SimConfig(track_seed=1.5), "SimConfig.track_seed"),
+    ("robot field str", lambda: DiffDriveParams(tread_m="0.6"), "DiffDriveParams.tread_m"),
+    ("latency str", lambda: DiffDriveParams(latency_steps="2"), "DiffDriveParams.latency_steps"),
+    ("latency float", lambda: DiffDriveParams(latency_steps=1.5), "DiffDriveParams.latency_steps"),
+    ("reward bool", lambda: RewardWeights(progress=True), "RewardWeights.progress"),
+    ("from_dict robot key", lambda: SimConfig.from_dict({"robot": {"tread": 0.6}}), "tread_m"),
+    ("from_dict robot list", lambda: SimConfig.from_dict({"robot": [0.6]}), "SimConfig.robot"),
+    ("from_dict lookahead int", lambda: SimConfig.from_dict({"lookahead_m": 3}), "SimConfig.lookahead_m"),
+    ("gain str", lambda: agents.make("thesis", lambda_a="x"), "lambda_a"),
+    ("gain bool", lambda: agents.make("thesis", lambda_a=True), "lambda_a"),
+    ("gain str array", lambda: agents.make("thesis", lambda_a=np.array(["1"])), "lambda_a"),
+    ("saturation str", lambda: agents.make("thesis", omega_max="0.4"), "omega_max"),
+    ("policy dt bool", lambda: agents.make("thesis", dt=True), "dt"),
+    ("policy dt str", lambda: agents.make("thesis", dt="0.02"), "dt"),
+    ("mpc horizon str", lambda: agents.make("mpc", horizon="x"), "horizon"),
+    ("schedule int", lambda: agents.make("thesis", schedule=5), "schedule"),
+    ("track name float", lambda: tracks.load(3.5), "track must be"),
+    ("random min_radius str", lambda: random_track(1, min_radius_m="10"), "min_radius_m"),
+    ("random jitter bool", lambda: tracks.load("random", jitter=True), "jitter"),
+    ("random n_control float", lambda: random_track(1, n_control=8.5), "n_control"),
+    ("file lane_width str", lambda: tracks.load(ROOT / "missing.csv", lane_width="3"), "lane_width"),
+    ("file allow bool str", lambda: tracks.load(ROOT / "missing.csv", allow_self_intersection="yes"),
+     "allow_self_intersection"),
+]
+
+
+@pytest.mark.parametrize("fn, match", [c[1:] for c in TYPES_API], ids=[c[0] for c in TYPES_API])
+def test_wrong_types_api(fn: Callable[[], Any], match: str) -> None:
+    api_error(fn, match)
+
+
+def test_numpy_numbers_are_accepted_and_stored_plain() -> None:
+    cfg = SimConfig(laps=np.int64(2), dt=np.float32(0.02), track_seed=np.uint32(3),
+                    robot=DiffDriveParams(latency_steps=np.int32(1)), lookahead_m=np.array([2.0, 2.5, 3.0]))
+    assert type(cfg.laps) is int and cfg.laps == 2 and type(cfg.dt) is float
+    assert type(cfg.robot.latency_steps) is int and type(cfg.track_seed) is int
+    assert cfg.lookahead_m == (2.0, 2.5, 3.0) and all(type(x) is float for x in cfg.lookahead_m)
+    assert agents.make("mpc", horizon=np.int64(10)) is not None
+    assert random_track(1, n_control=np.int64(8)).name == "random:1"
+
+
+TYPES_CLI: list[tuple[str, list[str], str]] = [
+    ("dt str", ["--set", "dt=abc"], "SimConfig.dt"),
+    ("laps bool", ["--set", "laps=true"], "SimConfig.laps"),
+    ("robot number", ["--set", "robot=3"], "SimConfig.robot"),
+    ("reward list", ["--set", "reward=[1]"], "SimConfig.reward"),
+    ("track number", ["--set", "track=5"], "SimConfig.track"),
+    ("lookahead number", ["--set", "lookahead_m=5"], "SimConfig.lookahead_m"),
+    ("lookahead short", ["--set", "lookahead_m=[1,2]"], "SimConfig.lookahead_m"),
+    ("mode null", ["--set", "mode=null"], "SimConfig.mode"),
+    ("robot field str", ["--set", 'robot.tread_m="x"'], "DiffDriveParams.tread_m"),
+    ("robot unknown field", ["--set", "robot.tread=1"], "tread_m"),
+    ("reward null", ["--set", "reward.progress=null"], "RewardWeights.progress"),
+    ("unknown key", ["--set", "dtt=0.01"], "did you mean dt"),
+    ("no equals", ["--set", "dt"], "--set expects KEY=VALUE"),
+    ("track option unknown", ["--track-option", "wobble=1"], "wobble"),
+    ("track option type", ["--track", "random", "--track-option", "jitter=true"], "jitter"),
+    ("speed str", ["--speed", "fast"], "--speed"),
+    ("laps float", ["--laps", "1.5"], "--laps"),
+    ("seed str", ["--seed", "x"], "--seed"),
+    ("mode choice", ["--mode", "lidar"], "--mode"),
+]
+
+
+@pytest.mark.parametrize("extra, match", [c[1:] for c in TYPES_CLI], ids=[c[0] for c in TYPES_CLI])
+def test_wrong_types_cli(extra: list[str], match: str, capsys, tmp_path: Path) -> None:
+    line = cli_error(["evaluate", *extra], capsys, tmp_path)
+    assert match in line, line
+
+
+# ====================================================================== class 2: finite but absurd values
+ABSURD_API: list[tuple[str, Callable[[], Any], str]] = [
+    ("dt 5 s", lambda: SimConfig(dt=5.0), "SimConfig.dt"),
+    ("dt 1 ns", lambda: SimConfig(dt=1e-9), "SimConfig.dt"),
+    ("physics dt 1 us", lambda: DiffDriveParams(physics_dt_s=1e-6), "physics_dt_s"),
+    ("2000 substeps", lambda: SimConfig(dt=1.0, robot=DiffDriveParams(physics_dt_s=0.0005)), "substeps"),
+    ("1e8 steps per episode", lambda: SimConfig(max_time_s=1e5, dt=0.001), "control steps"),
+    ("time limit 1e9 s", lambda: SimConfig(max_time_s=1e9), "SimConfig.max_time_s"),
+    ("time limit 0", lambda: SimConfig(max_time_s=0.0), "SimConfig.max_time_s"),
+    ("laps 1e6", lambda: SimConfig(laps=10**6), "SimConfig.laps"),
+    ("latency 1e6", lambda: DiffDriveParams(latency_steps=10**6), "latency_steps"),
+    ("speed 1e6", lambda: SimConfig(target_speed=1e6), "SimConfig.target_speed"),
+    ("speed negative", lambda: SimConfig(target_speed=-1.0), "SimConfig.target_speed"),
+    ("accel 1e300", lambda: DiffDriveParams(max_linear_accel_mps2=1e300), "max_linear_accel_mps2"),
+    ("offset 1 km", lambda: SimConfig(start_offset_m=1000.0), "start_offset_m"),
+    ("lookahead 1 km", lambda: SimConfig(lookahead_m=(2.0, 3.0, 1000.0)), "lookahead_m[2]"),
+    ("gain 1e300", lambda: agents.make("thesis", lambda_a=1e300), "lambda_a"),
+    ("gain negative", lambda: agents.make("thesis", lambda_a=-1.0), "lambda_a"),
+    ("gain negative array", lambda: agents.make("thesis", lambda_a=np.array([0.2, -0.1])), "lambda_a[1]"),
+    ("policy dt 1 h", lambda: agents.make("thesis", dt=3600.0), "dt"),
+    ("mpc horizon 1e6", lambda: agents.make("mpc", horizon=10**6), "horizon"),
+    ("batch of 1e9 robots", lambda: _batch(10**9), "num"),
+    ("random track 1e6 m", lambda: random_track(1, length_m=1e6), "length_m"),
+    ("random tries 1e9", lambda: random_track(1, max_tries=10**9), "max_tries"),
+    ("track ds 1 um", lambda: tracks.load("random", ds=1e-6), "ds"),
+    ("lane width 100 m", lambda: tracks.load("random", lane_width=100.0), "lane_width"),
+]
+
+
+def _batch(n: int):
+    from lanenav_gym.sim.core import BatchSim
+
+    return BatchSim(SimConfig(), n)
+
+
+@pytest.mark.parametrize("fn, match", [c[1:] for c in ABSURD_API], ids=[c[0] for c in ABSURD_API])
+def test_absurd_values_api(fn: Callable[[], Any], match: str) -> None:
+    api_error(fn, match)
+
+
+ABSURD_CLI: list[tuple[str, list[str], str]] = [
+    ("speed 1e9", ["evaluate", "--speed", "1e9"], "--speed"),
+    ("speed inf", ["evaluate", "--speed", "inf"], "--speed"),
+    ("speed nan", ["evaluate", "--speed", "nan"], "--speed"),
+    ("laps 1000", ["evaluate", "--laps", "1000"], "--laps"),
+    ("seed negative", ["evaluate", "--seed", "-1"], "--seed"),
+    ("seed 2^70", ["evaluate", "--seed", str(2**70)], "--seed"),
+    ("set dt 1e9", ["evaluate", "--set", "dt=1e9"], "SimConfig.dt"),
+    ("set time limit", ["evaluate", "--set", "max_time_s=1e12"], "max_time_s"),
+    ("set latency", ["evaluate", "--set", "robot.latency_steps=100000000"], "latency_steps"),
+    ("tune budget", ["tune", "--out", "run", "--budget", "1000000000"], "--budget"),
+    ("tune popsize", ["tune", "--out", "run", "--popsize", "1000000"], "--popsize"),
+    ("tune workers", ["tune", "--out", "run", "--workers", "100000"], "--workers"),
+    ("tune workers 0", ["tune", "--out", "run", "--workers", "0"], "--workers"),
+    ("tune seeds", ["tune", "--out", "run", "--seeds", "100000"], "--seeds"),
+    ("tune lap fraction", ["tune", "--out", "run", "--lap-fraction", "50"], "--lap-fraction"),
+    ("tune scheduler timeout", ["tune", "--out", "run", "--scheduler-timeout", "-1"], "--scheduler-timeout"),
+    ("tune-bench budget", ["tune-bench", "--budget", "1000000000"], "--budget"),
+    ("bench seconds", ["bench", "--seconds", "1e9"], "--seconds"),
+    ("bench seconds 0", ["bench", "--seconds", "0"], "--seconds"),
+    ("bench sizes", ["bench", "--sizes", "1000000000"], "--sizes"),
+    ("compare seeds", ["compare", "--out", "cmp", "--seeds", "100000000"], "--seeds"),
+    ("compare workers", ["compare", "--out", "cmp", "--workers", "0"], "--workers"),
+    ("compare laps", ["compare", "--out", "cmp", "--laps", "0"], "--laps"),
+    ("train timesteps", ["train", "--out", "tr", "--timesteps", "1000000000000"], "--timesteps"),
+    ("train n-envs", ["train", "--out", "tr", "--n-envs", "10000000"], "--n-envs"),
+    ("train threads", ["train", "--out", "tr", "--threads", "0"], "--threads"),
+    ("train episode time", ["train", "--out", "tr", "--episode-time", "1e9"], "--episode-time"),
+    ("reproduce workers", ["reproduce", "--out", "rep", "--workers", "0"], "--workers"),
+    ("perception frames", ["perception", "eval", "--frames", "1000000000"], "--frames"),
+    ("perception frames 0", ["perception", "eval", "--frames", "0"], "--frames"),
+    ("perception threads", ["perception", "train", "--out", "x.pt", "--threads", "0"], "--threads"),
+    ("perception lr", ["perception", "train", "--out", "x.pt", "--lr", "-1"], "--lr"),
+    ("perception input", ["perception", "train", "--out", "x.pt", "--input", "big"], "--input"),
+]
+
+
+@pytest.mark.parametrize("argv, match", [c[1:] for c in ABSURD_CLI], ids=[c[0] for c in ABSURD_CLI])
+def test_absurd_values_cli(argv: list[str], match: str, capsys, tmp_path: Path) -> None:
+    line = cli_error(argv, capsys, tmp_path)
+    assert match in line, line
+
+
+# ================================================================== class 3: geometry the robot cannot drive
+def _circle_track(radius: float, lane_width: float = 3.5) -> Track:
+    n = int(2 * math.pi * radius / 0.1)
+    t = np.arange(n) * 2 * math.pi / n
+    xy = radius * np.column_stack([np.cos(t), np.sin(t)])
+    return Track("circle", xy, t + math.pi / 2, np.full(n, 1.0 / radius), lane_width=lane_width)
+
+
+GEOMETRY_API: list[tuple[str, Callable[[dict[str, Path]], Any], str]] = [
+    ("lane line folds", lambda f: _circle_track(1.5), "lane folds"),
+    ("wide lane folds", lambda f: _circle_track(2.5, lane_width=6.0), "lane folds"),
+    ("road edge folds", lambda f: tracks.load(f["tight"]), "road edge folds"),
+    ("open polyline", lambda f: tracks.load(f["open"]), "not closed"),
+    ("self intersection", lambda f: tracks.load(f["eight"]), "intersects itself"),
+    ("turning radius", lambda f: _batch_cfg(SimConfig(omega_max=0.02)), "turning radius"),
+    ("turning radius v_min", lambda f: _batch_cfg(SimConfig(v_min=1.2, omega_max=0.05, target_speed=2.0)),
+     "turning radius"),
+    ("random min radius below 3 m", lambda f: random_track(1, min_radius_m=1.0), "min_radius_m"),
+    ("road half-width below half lane", lambda f: tracks.load(f["oval"], road_half_width_m=1.0),
+     "road_half_width_m"),
+]
+
+
+def _batch_cfg(cfg: SimConfig):
+    from lanenav_gym.sim.core import BatchSim
+
+    return BatchSim(cfg, 1)
+
+
+@pytest.mark.parametrize("fn, match", [c[1:] for c in GEOMETRY_API], ids=[c[0] for c in GEOMETRY_API])
+def test_undrivable_geometry_api(fn, match: str, files: dict[str, Path]) -> None:
+    msg = api_error(lambda: fn(files), match)
+    if "not closed" in match:
+        assert " m, allowed at most " in msg          # says the gap and the allowed maximum in metres
+    if "radius" in match or "folds" in match:
+        assert "radius" in msg and " m" in msg
+
+
+def test_open_polyline_gap_in_metres(files: dict[str, Path]) -> None:
+    pts = _ellipse()[:40]
+    gap = float(np.hypot(*(pts[0] - pts[-1])))
+    msg = api_error(lambda: tracks.load(files["open"]), "not closed")
+    assert f"is {gap:.2f} m" in msg
+
+
+def test_utf8_bom_without_header_keeps_every_point(tmp_path: Path) -> None:
+    pts = _ellipse()
+    plain = _write_xy(tmp_path / "plain.csv", pts)
+    bom = _write_xy(tmp_path / "bom.csv", pts, encoding="utf-8-sig")
+    assert bom.read_bytes().startswith(b"\xef\xbb\xbf")
+    a, _ = track_io.read_points(plain)
+    b, lines = track_io.read_points(bom)
+    assert len(b) == len(pts) and lines[0] == 1
+    np.testing.assert_array_equal(a, b)
+    bom_hdr = _write_xy(tmp_path / "bom_hdr.csv", pts, header="x,y", encoding="utf-8-sig")
+    assert len(track_io.read_points(bom_hdr)[0]) == len(pts)
+
+
+def test_allow_self_intersection_from_the_cli(files: dict[str, Path], capsys, tmp_path: Path) -> None:
+    line = cli_error(["evaluate", "--track", str(files["eight"])], capsys, tmp_path)
+    assert "intersects itself" in line and "allow_self_intersection" in line
+    line = cli_error(["evaluate", "--track", str(files["eight"]), "--track-option",
+                      "allow_self_intersection=yes"], capsys, tmp_path)
+    assert "allow_self_intersection must be true or false" in line
+    rc = main(["evaluate", "--track", str(files["eight"]), "--track-option", "allow_self_intersection=true",
+               "--set", "max_time_s=1", "--json", str(tmp_path / "m.json")])
+    assert rc == 0 and json.loads((tmp_path / "m.json").read_text())["config"]["track"] == "eight"
+
+
+GEOMETRY_CLI: list[tuple[str, Callable[[dict[str, Path]], list[str]], str]] = [
+    ("turning radius", lambda f: ["evaluate", "--set", "omega_max=0.02"], "turning radius"),
+    ("open polyline", lambda f: ["evaluate", "--track", str(f["open"])], "not closed"),
+    ("road edge folds", lambda f: ["evaluate", "--track", str(f["tight"])], "road edge folds"),
+    ("self intersection", lambda f: ["evaluate", "--track", str(f["eight"])], "intersects itself"),
+]
+
+
+@pytest.mark.parametrize("argv, match", [c[1:] for c in GEOMETRY_CLI], ids=[c[0] for c in GEOMETRY_CLI])
+def test_undrivable_geometry_cli(argv, match: str, files: dict[str, Path], capsys, tmp_path: Path) -> None:
+    assert match in cli_error(argv(files), capsys, tmp_path)
+
+
+def test_builtin_tracks_are_drivable_with_the_defaults() -> None:
+    from lanenav_gym.track.core import check_drivable
+
+    cfg = SimConfig()
+    for name in tracks.names() + ["random", "random:1"]:
+        check_drivable(tracks.load(name), cfg.v_min, cfg.omega_max)
+
+
+# ============================================================== class 4: corrupt files or files of the wrong kind
+def _model_copy(tmp_path: Path) -> Path:
+    d = tmp_path / "model"
+    d.mkdir()
+    for f in MODELS.glob("ppo_lanenav*"):
+        shutil.copy(f, d / f.name)
+    return d / "ppo_lanenav.zip"
+
+
+def _corrupt_zip(tmp_path: Path) -> str:
+    z = _model_copy(tmp_path)
+    z.write_bytes(b"PK\x03\x04 this is not a zip")
+    return f"ppo:{z}"
+
+
+def _foreign_zip(tmp_path: Path) -> str:
+    import zipfile
+
+    z = _model_copy(tmp_path)
+    z.unlink()
+    with zipfile.ZipFile(z, "w") as zf:
+        zf.writestr("hello.txt", "not a model")
+    return f"ppo:{z}"
+
+
+def _corrupt_pkl(tmp_path: Path) -> str:
+    z = _model_copy(tmp_path)
+    z.with_name("ppo_lanenav_vecnormalize.pkl").write_bytes(b"\x80\x05garbage")
+    return f"ppo:{z}"
+
+
+def _foreign_pkl(tmp_path: Path) -> str:
+    import pickle
+
+    z = _model_copy(tmp_path)
+    z.with_name("ppo_lanenav_vecnormalize.pkl").write_bytes(pickle.dumps({"obs_rms": 1}))
+    return f"ppo:{z}"
+
+
+def _bad_meta(tmp_path: Path) -> str:
+    z = _model_copy(tmp_path)
+    z.with_suffix(".json").write_text("[1, 2")
+    return f"ppo:{z}"
+
+
+def _not_a_zip(tmp_path: Path) -> str:
+    p = tmp_path / "model.txt"
+    p.write_text("hello")
+    return f"ppo:{p}"
+
+
+FILES_API: list[tuple[str, Callable[[dict[str, Path], Path], Any], str]] = [
+    ("track binary", lambda f, t: tracks.load(f["binary"]), "binary.csv"),
+    ("track empty", lambda f, t: tracks.load(f["empty"]), "at least 4"),
+    ("track header only", lambda f, t: tracks.load(f["header_only"]), "at least 4"),
+    ("track directory", lambda f, t: tracks.load(f["folder"]), "is a directory"),
+    ("track missing", lambda f, t: tracks.load(t / "nope.csv"), "not found"),
+    ("schedule broken JSON", lambda f, t: agents.make("thesis", schedule=str(f["sched_broken"])), "not valid JSON"),
+    ("schedule not UTF-8", lambda f, t: agents.make("thesis", schedule=str(f["sched_latin1"])), "UTF-8"),
+    ("schedule a list", lambda f, t: agents.make("thesis", schedule=str(f["sched_list"])), "JSON object"),
+    ("schedule speeds str", lambda f, t: agents.make("thesis", schedule=str(f["sched_speeds_str"])),
+     "Schedule.speeds"),
+    ("schedule speeds bool", lambda f, t: agents.make("thesis", schedule=str(f["sched_speeds_bool"])),
+     "Schedule.speeds[0]"),
+    ("schedule gains str", lambda f, t: agents.make("thesis", schedule=str(f["sched_gains_str"])),
+     "Schedule.gains['lambda_a'][0]"),
+    ("schedule gains list", lambda f, t: agents.make("thesis", schedule=str(f["sched_gains_list"])),
+     "Schedule.gains"),
+    ("schedule negative speed", lambda f, t: agents.make("thesis", schedule=str(f["sched_neg_speed"])),
+     "Schedule.speeds[0]"),
+    ("schedule directory", lambda f, t: agents.make("thesis", schedule=str(f["folder"])), "directory"),
+    ("model not a zip", lambda f, t: agents.make(_not_a_zip(t)), "not a model zip"),
+    ("model corrupt zip", lambda f, t: agents.make(_corrupt_zip(t)), "cannot be loaded"),
+    ("model foreign zip", lambda f, t: agents.make(_foreign_zip(t)), "cannot be loaded"),
+    ("vecnormalize corrupt", lambda f, t: agents.make(_corrupt_pkl(t)), "VecNormalize statistics"),
+    ("vecnormalize foreign", lambda f, t: agents.make(_foreign_pkl(t)), "not a VecNormalize"),
+    ("model metadata broken", lambda f, t: agents.make(_bad_meta(t)), "not valid JSON"),
+    ("lane-net garbage", lambda f, t: _lane_net(t, b"garbage"), "cannot be read"),
+    ("lane-net foreign", lambda f, t: _lane_net(t, None), "do not hold a lanenav lane network"),
+    ("tune state garbage", lambda f, t: _tune_state(t), "tuning state"),
+    ("tune journal non-object", lambda f, t: _journal(t), "corrupt journal line"),
+]
+
+
+def _lane_net(tmp_path: Path, data: bytes | None):
+    torch = pytest.importorskip("torch")
+    from lanenav_gym.perception import net
+
+    p = tmp_path / "w.pt"
+    if data is None:
+        torch.save({"state_dict": {"x": torch.zeros(2)}, "config": {"widths": [1]}}, p)
+    else:
+        p.write_bytes(data)
+    return net.load(p)
+
+
+def _tune_state(tmp_path: Path):
+    from tuning.journal import load_state
+
+    p = tmp_path / "state.pkl"
+    p.write_bytes(b"\x80\x05\x95garbage")
+    return load_state(p)
+
+
+def _journal(tmp_path: Path):
+    from tuning.journal import read_journal
+
+    p = tmp_path / "journal.jsonl"
+    p.write_text('{"type": "eval"}\n[1, 2]\n{"type": "eval"}\n')
+    return read_journal(p)
+
+
+@pytest.mark.parametrize("fn, match", [c[1:] for c in FILES_API], ids=[c[0] for c in FILES_API])
+def test_corrupt_files_api(fn, match: str, files: dict[str, Path], tmp_path: Path) -> None:
+    api_error(lambda: fn(files, tmp_path), match)
+
+
+FILES_CLI: list[tuple[str, Callable[[dict[str, Path], Path], list[str]], str]] = [
+    ("track binary", lambda f, t: ["evaluate", "--track", str(f["binary"])], "binary.csv"),
+    ("track directory", lambda f, t: ["evaluate", "--track", str(f["folder"])], "is a directory"),
+    ("schedule broken", lambda f, t: ["evaluate", "--schedule", str(f["sched_broken"])], "not valid JSON"),
+    ("schedule a list", lambda f, t: ["evaluate", "--schedule", str(f["sched_list"])], "JSON object"),
+    ("schedule directory", lambda f, t: ["evaluate", "--schedule", str(f["folder"])], "--schedule"),
+    ("schedule missing", lambda f, t: ["evaluate", "--schedule", str(t / "nope.json")], "--schedule"),
+    ("model corrupt", lambda f, t: ["evaluate", "--controller", _corrupt_zip(t)], "cannot be loaded"),
+    ("model missing", lambda f, t: ["evaluate", "--controller", f"ppo:{t / 'nope.zip'}"], "does not exist"),
+    ("resume not a run", lambda f, t: ["tune", "--resume", str(f["nonempty"])], "nothing to resume"),
+    ("resume corrupt config", lambda f, t: ["tune", "--resume", str(_tune_run(t, "{broken"))], "not valid JSON"),
+    ("resume config list", lambda f, t: ["tune", "--resume", str(_tune_run(t, "[1]"))], "JSON object"),
+    ("train resume missing", lambda f, t: ["train", "--resume", str(t / "nope")], "--resume"),
+    ("tune-report not a run", lambda f, t: ["tune-report", str(t / "nope")], "not a run directory"),
+]
+
+
+def _tune_run(tmp_path: Path, config_text: str) -> Path:
+    d = tmp_path / "in" / "oldrun"
+    d.mkdir()
+    (d / "config.json").write_text(config_text)
+    return d
+
+
+@pytest.mark.parametrize("argv, match", [c[1:] for c in FILES_CLI], ids=[c[0] for c in FILES_CLI])
+def test_corrupt_files_cli(argv, match: str, files: dict[str, Path], capsys, tmp_path: Path) -> None:
+    args = argv(files, tmp_path)       # builds its inputs first: the snapshot is taken after
+    assert match in cli_error(args, capsys, tmp_path)
+
+
+# ======================================================================== class 5: output paths
+OUTPUT_CLI: list[tuple[str, Callable[[dict[str, Path], Path], list[str]], str]] = [
+    ("json is a directory", lambda f, t: ["evaluate", "--json", str(f["nonempty"])], "is a directory"),
+    ("json trailing slash", lambda f, t: ["evaluate", "--json", str(t / "new") + "/"], "is a directory"),
+    ("json under a file", lambda f, t: ["evaluate", "--json", str(f["afile"] / "m.json")], "is a file"),
+    ("json is the track", lambda f, t: ["evaluate", "--track", str(f["oval"]), "--json", str(f["oval"])],
+     "input file"),
+    ("json is the schedule", lambda f, t: ["evaluate", "--schedule", str(f["sched_good"]), "--json",
+                                           str(f["sched_good"])], "input file"),
+    ("json is the model", lambda f, t: ["evaluate", "--controller", f"ppo:{_model_copy(t)}", "--json",
+                                        str(t / "model" / "ppo_lanenav.zip")], "input file"),
+    ("json empty", lambda f, t: ["evaluate", "--json", ""], "--json"),
+    ("out is a file", lambda f, t: ["evaluate", "--out", str(f["afile"])], "is a file"),
+    ("out is the track", lambda f, t: ["evaluate", "--track", str(f["oval"]), "--out", str(f["oval"])],
+     "is a file"),
+    ("out non-empty", lambda f, t: ["evaluate", "--out", str(f["nonempty"])], "--overwrite"),
+    ("out under a file", lambda f, t: ["evaluate", "--out", str(f["afile"] / "sub")], "is a file"),
+    ("video not mp4", lambda f, t: ["evaluate", "--video", str(t / "lap.avi")], ".mp4"),
+    ("video is a directory", lambda f, t: ["evaluate", "--video", str(f["nonempty"])], "is a directory"),
+    ("compare out non-empty", lambda f, t: ["compare", "--out", str(f["nonempty"]), "--controllers", "thesis"],
+     "--overwrite"),
+    ("compare out is a file", lambda f, t: ["compare", "--out", str(f["afile"])], "is a file"),
+    ("reproduce out non-empty", lambda f, t: ["reproduce", "--out", str(f["nonempty"])], "--overwrite"),
+    ("reproduce out is a file", lambda f, t: ["reproduce", "--out", str(f["afile"])], "is a file"),
+    ("tune out non-empty", lambda f, t: ["tune", "--out", str(f["nonempty"])], "--resume"),
+    ("tune out is a file", lambda f, t: ["tune", "--out", str(f["afile"])], "is a file"),
+    ("tune-bench out non-empty", lambda f, t: ["tune-bench", "--out", str(f["nonempty"])], "--resume"),
+    ("tune-report out is a file", lambda f, t: ["tune-report", str(f["nonempty"]), "--out", str(f["afile"])],
+     "is a file"),
+    ("train out non-empty", lambda f, t: ["train", "--out", str(f["nonempty"])], "--resume"),
+    ("train out is a file", lambda f, t: ["train", "--out", str(f["afile"])], "is a file"),
+    ("train export is a directory", lambda f, t: ["train", "--out", str(t / "tr"), "--export",
+                                                  str(f["nonempty"])], "is a directory"),
+    ("train export not zip", lambda f, t: ["train", "--out", str(t / "tr"), "--export", str(t / "m.pt")], ".zip"),
+    ("bench json is a directory", lambda f, t: ["bench", "--json", str(f["nonempty"])], "is a directory"),
+    ("perception eval json dir", lambda f, t: ["perception", "eval", "--json", str(f["nonempty"])],
+     "is a directory"),
+    ("perception train out not .pt", lambda f, t: ["perception", "train", "--out", str(f["afile"])], ".pt"),
+    ("perception train out is a dir", lambda f, t: ["perception", "train", "--out", str(f["nonempty"])],
+     "is a directory"),
+]
+
+
+@pytest.mark.parametrize("argv, match", [c[1:] for c in OUTPUT_CLI], ids=[c[0] for c in OUTPUT_CLI])
+def test_output_paths_cli(argv, match: str, files: dict[str, Path], capsys, tmp_path: Path) -> None:
+    args = argv(files, tmp_path)
+    line = cli_error(args, capsys, tmp_path)
+    assert match in line, line
+    assert (files["nonempty"] / "keep.txt").read_text() == "do not lose me\n"
+    assert files["oval"].read_text().count("\n") == 60
+
+
+@pytest.mark.skipif(os.geteuid() == 0, reason="root can write anywhere")
+def test_unwritable_output_directory(tmp_path: Path, capsys) -> None:
+    ro = tmp_path / "ro"
+    ro.mkdir()
+    ro.chmod(0o500)
+    try:
+        line = cli_error(["evaluate", "--json", str(ro / "m.json")], capsys, tmp_path)
+        assert "not writable" in line
+    finally:
+        ro.chmod(0o700)
+
+
+def test_existing_output_directory_rule_is_the_same_everywhere(files: dict[str, Path], capsys,
+                                                                tmp_path: Path) -> None:
+    """An existing non-empty --out is refused by every command unless --overwrite (or --resume for
+    commands that continue runs); an empty one is fine; --overwrite writes beside the old files."""
+    from lanenav_gym.commands.common import check_output_dir
+
+    empty = tmp_path / "empty"
+    empty.mkdir()
+    assert check_output_dir(empty) == empty
+    assert check_output_dir(files["nonempty"], overwrite=True) == files["nonempty"]
+    rc = main(["evaluate", "--set", "max_time_s=1", "--out", str(files["nonempty"]), "--overwrite"])
+    assert rc == 0 and (files["nonempty"] / "trace.csv").is_file()
+    assert (files["nonempty"] / "keep.txt").read_text() == "do not lose me\n"
+
+
+# ======================================================================= class 6: NaN/inf in observations
+OBS0 = np.array([2.0, 0.1, 2.5, 0.15, 3.0, 0.2, 1.5, 0.02, 1.5, 1.0, 1.0])
+
+
+def _policy_names() -> list[str]:
+    names = list(agents.names())
+    if importlib_util_has("stable_baselines3") and (MODELS / "ppo_lanenav.zip").is_file():
+        names.append("ppo")
+    return names
+
+
+def importlib_util_has(mod: str) -> bool:
+    import importlib.util
+
+    return importlib.util.find_spec(mod) is not None
+
+
+@pytest.mark.parametrize("name", _policy_names())
+def test_nonfinite_observations_give_nan_actions(name: str) -> None:
+    cases = [(i, v) for i in range(len(OBS0)) for v in (np.nan, np.inf, -np.inf)]
+    for i, v in cases:
+        pol = agents.make(name, dt=0.02)
+        o = OBS0.copy()
+        o[i] = v
+        a = pol.act(o)
+        assert a.shape == (2,) and np.all(np.isnan(a)), (name, i, v, a)
+    # in a batch only the bad rows are NaN, the others equal their single-row actions
+    batch = np.tile(OBS0, (4, 1))
+    batch[1, 3] = np.nan
+    batch[2, 8] = np.inf
+    pol = agents.make(name, dt=0.02)
+    a = pol.act(batch)
+    assert np.all(np.isnan(a[1])) and np.all(np.isnan(a[2])) and np.all(np.isfinite(a[[0, 3]]))
+    single = agents.make(name, dt=0.02).act(OBS0)
+    np.testing.assert_allclose(a[0], single, rtol=0, atol=1e-6)
+
+
+def test_mpc_batch_and_single_calls_agree() -> None:
+    rng = np.random.default_rng(3)
+    obs = np.tile(OBS0, (6, 1))
+    obs[:, :6] += rng.normal(0.0, 0.3, (6, 6))
+    obs[:, 6] = rng.uniform(0.8, 2.2, 6)
+    obs[:, 7] = rng.normal(0.0, 0.2, 6)
+    obs[:, 8] = [1.5, 2.0, 2.5, 1.5, 2.0, 2.5]
+    obs[4, 1] = np.nan
+    batch = agents.make("mpc", dt=0.02).act(obs)
+    single = np.array([agents.make("mpc", dt=0.02).act(o) for o in obs])
+    assert np.array_equal(np.isnan(batch), np.isnan(single)) and np.isnan(batch[4]).all()
+    ok = ~np.isnan(batch)
+    # the QP solver's tolerance, not the arithmetic's, bounds the difference
+    np.testing.assert_allclose(batch[ok], single[ok], rtol=0, atol=1e-5)
+
+
+# ============================================================================ class 7: processes
+def test_failed_commands_leave_no_run_directory(capsys, tmp_path: Path) -> None:
+    cases = [
+        (["tune", "--out", "run1", "--tracks", "nope"], "run1"),
+        (["tune", "--out", "run2", "--controller", "nope"], "run2"),
+        (["tune", "--out", "run3", "--method", "nope"], "run3"),
+        (["reproduce", "--out", "rep", "--controllers", "nope"], "rep"),
+        (["reproduce", "--out", "rep2", "--track", "nope"], "rep2"),
+        (["compare", "--out", "cmp", "--controllers", "nope"], "cmp"),
+        (["compare", "--out", "cmp2", "--tracks", "nope"], "cmp2"),
+        (["train", "--out", "tr", "--algo", "nope"], "tr"),
+        (["train", "--out", "tr2", "--hp", "nope=1"], "tr2"),
+        (["evaluate", "--out", "ev", "--controller", "nope"], "ev"),
+    ]
+    for argv, made in cases:
+        cli_error(argv, capsys, tmp_path)
+        assert not (tmp_path / made).exists(), argv
+
+
+def _descendants_after_kill(argv: list[str], tmp_path: Path, want: int) -> list[Any]:
+    psutil = pytest.importorskip("psutil")
+    env = dict(os.environ, PYTHONPATH=str(ROOT) + os.pathsep + os.environ.get("PYTHONPATH", ""))
+    p = subprocess.Popen([sys.executable, "-c", "import sys; from lanenav_gym.cli import main; "
+                          "sys.exit(main(sys.argv[1:]))", *argv], cwd=tmp_path, env=env,
+                         stdout=subprocess.DEVNULL, stderr=subprocess.PIPE)
+    parent = psutil.Process(p.pid)
+    deadline = time.monotonic() + 240
+    kids: list[Any] = []
+    while time.monotonic() < deadline:
+        assert p.poll() is None, p.stderr.read().decode()[-2000:]
+        kids = parent.children(recursive=True)
+        if len(kids) >= want:
+            break
+        time.sleep(0.2)
+    assert len(kids) >= want, "the worker pool did not start"
+    time.sleep(1.0)
+    kids = parent.children(recursive=True)
+    os.kill(p.pid, signal.SIGKILL)
+    p.wait()
+    deadline = time.monotonic() + 30
+    alive = kids
+    while alive and time.monotonic() < deadline:
+        alive = [k for k in alive if k.is_running() and k.status() != psutil.STATUS_ZOMBIE]
+        time.sleep(0.2)
+    for k in alive:  # do not leak them into the rest of the session
+        k.kill()
+    return alive
+
+
+@pytest.mark.slow
+def test_kill_9_of_tune_leaves_no_worker(tmp_path: Path) -> None:
+    alive = _descendants_after_kill(["tune", "--workers", "2", "--budget", "400", "--speeds", "1.5",
+                                     "--out", "run", "--no-report", "--no-progress"], tmp_path, want=3)
+    assert alive == []
+
+
+@pytest.mark.slow
+def test_kill_9_of_compare_leaves_no_worker(tmp_path: Path) -> None:
+    alive = _descendants_after_kill(["compare", "--workers", "2", "--controllers", "thesis", "huang2009",
+                                     "--speeds", "1.5", "2.0", "--out", "cmp"], tmp_path, want=2)
+    assert alive == []
+
+
+# ======================================================================= part 5: help texts and names
+def _parsers():
+    import argparse
+
+    from lanenav_gym.cli import build_parser
+    from lanenav_gym.perception import evaluate, train
+
+    for a in build_parser()._actions:
+        if isinstance(a, argparse._SubParsersAction):
+            for name, p in a.choices.items():
+                if name != "perception":
+                    yield name, p
+    yield "perception train", train.build_parser()
+    yield "perception eval", evaluate.build_parser()
+
+
+def test_every_option_has_help_with_its_default_and_no_markup() -> None:
+    import argparse
+
+    from lanenav_gym.cli import Bounded
+
+    seen = 0
+    for name, p in _parsers():
+        text = p.format_help()
+        assert "``" not in text and ":func:" not in text, name
+        for a in p._actions:
+            if not a.option_strings or a.dest == "help":
+                continue
+            seen += 1
+            assert a.help, f"{name} {a.option_strings[0]} has no help text"
+            shown = p._get_formatter()._expand_help(a) if a.help is not argparse.SUPPRESS else ""
+            assert "default" in shown.lower(), f"{name} {a.option_strings[0]}: no default in {shown!r}"
+            if a.type in (int, float):
+                raise AssertionError(f"{name} {a.option_strings[0]}: numeric option without a range")
+            if isinstance(a.type, Bounded):
+                assert "range:" in shown or "range" in a.help, f"{name} {a.option_strings[0]}"
+    assert seen > 100
+
+
+def test_did_you_mean_lists_every_name_and_never_the_typed_one(capsys, tmp_path: Path) -> None:
+    with pytest.raises(ValueError) as ei:
+        agents.make("thesiss")
+    msg = str(ei.value)
+    assert "Did you mean 'thesis'" in msg
+    for n in agents.names():
+        assert n in msg
+    assert "ppo:PATH" in msg and "sac:PATH" in msg and "td3:PATH" in msg
+    with pytest.raises(ValueError) as ei:
+        agents.make("ppo-x")
+    assert "'ppo-x'?" not in str(ei.value)
+    line = cli_error(["evaluate", "--controller", "pure_persuit"], capsys, tmp_path)
+    assert "pure-pursuit" in line and "ppo:PATH" in line
+
+
+def test_vision_without_torch_names_the_extra(tmp_path: Path) -> None:
+    code = ("import sys; sys.modules['torch'] = None; from lanenav_gym.cli import main; "
+            "sys.exit(main(['evaluate', '--mode', 'vision', '--set', 'max_time_s=0.1']))")
+    env = dict(os.environ, PYTHONPATH=str(ROOT) + os.pathsep + os.environ.get("PYTHONPATH", ""))
+    r = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, env=env, cwd=tmp_path,
+                       timeout=300)
+    assert r.returncode == 2, r.stderr
+    assert "pip install 'lanenav-gym[vision]'" in r.stderr and "Traceback" not in r.stderr
+    with pytest.raises(LanenavError):
+        from lanenav_gym.errors import require_extra
+
+        with require_extra("vision", "x"):
+            raise ModuleNotFoundError("No module named 'torch'", name="torch")
+
+
+def test_library_errors_are_value_errors() -> None:
+    from lanenav_gym.errors import TrackError, UsageError
+
+    for cls in (ConfigError, TrackError, UsageError):
+        assert issubclass(cls, ValueError) and issubclass(cls, LanenavError)
