@@ -20,9 +20,9 @@ install: $(STAMP)
 # controllers, tables 5.2/5.3 analogues), one vision lap of the proposed controller (camera + lane net +
 # pipeline) with its figures and an H.264 MP4 of its first 20 s, and a summary of where everything is
 run: $(STAMP)
-	$(VENV)/bin/lanenav reproduce --mode preset --out $(OUT)/preset
+	$(VENV)/bin/lanenav reproduce --mode preset --overwrite --out $(OUT)/preset
 	$(VENV)/bin/lanenav evaluate --mode vision --controller thesis --speed 2.0 \
-		--video $(OUT)/vision-lap/lap.mp4 --video-seconds 20 --out $(OUT)/vision-lap --json $(OUT)/vision-lap/lap.json
+		--video $(OUT)/vision-lap/lap.mp4 --video-seconds 20 --overwrite --out $(OUT)/vision-lap --json $(OUT)/vision-lap/lap.json
 	@echo
 	@echo "== outputs =="
 	@echo "preset reproduction (tables 5.2/5.3): $(OUT)/preset/table.md, results.csv, trajectory_v*.png, timeseries_v*.png, mae_lateral.png"
@@ -32,8 +32,8 @@ run: $(STAMP)
 
 # the full reproduction: preset and vision mode, all four controllers at both speeds
 reproduce: $(STAMP)
-	$(VENV)/bin/lanenav reproduce --mode preset --out $(OUT)/preset
-	$(VENV)/bin/lanenav reproduce --mode vision --out $(OUT)/vision
+	$(VENV)/bin/lanenav reproduce --mode preset --overwrite --out $(OUT)/preset
+	$(VENV)/bin/lanenav reproduce --mode vision --overwrite --out $(OUT)/vision
 
 test: $(STAMP)
 	$(PY) -m pytest -q

@@ -33,6 +33,8 @@ def _field(name: str, value: Any, *, positive: bool) -> float | NDArray[np.float
         raise ConfigError(f"Saturation.{name} must be a number or a 1-D array, got {value!r}") from None
     if arr.ndim > 1:
         raise ConfigError(f"Saturation.{name} must be a scalar or a 1-D array (N,), got shape {arr.shape}")
+    if isinstance(value, str):
+        raise ConfigError(f"Saturation.{name} must be a number or a 1-D array, got {value!r}")
     with np.errstate(invalid="ignore"):
         bad = ~np.isfinite(arr) | ((arr <= 0) if positive else np.zeros(arr.shape, bool))
     if np.any(bad):

@@ -6,7 +6,7 @@ import argparse
 import csv
 from pathlib import Path
 
-from lanenav_gym.cli import positive_float
+from lanenav_gym.cli import SEED, SPEED, Bounded
 
 CONTROLLERS = ("thesis", "thesis-as-printed", "huang2009", "huang2009-as-printed")
 SPEEDS = (1.5, 2.0)
@@ -14,14 +14,21 @@ SPEEDS = (1.5, 2.0)
 
 def register(sub) -> None:
     p = sub.add_parser("reproduce", help="the thesis's lap experiments side by side with its tables")
-    p.add_argument("--mode", choices=("preset", "vision"), default="preset")
-    p.add_argument("--perception", choices=("net", "classical", "oracle"), default="net")
-    p.add_argument("--track", default="ai-formula")
-    p.add_argument("--controllers", nargs="+", default=list(CONTROLLERS))
-    p.add_argument("--speeds", nargs="+", type=positive_float, default=list(SPEEDS))
-    p.add_argument("--seed", type=int, default=0)
-    p.add_argument("--out", default="runs/reproduce")
-    p.add_argument("--workers", type=int, default=2, help="laps run in parallel processes (default 2)")
+    p.add_argument("--mode", choices=("preset", "vision"), default="preset",
+        help="preset: ground-truth look-ahead points; vision: camera and lane pipeline")
+    p.add_argument("--perception", choices=("net", "classical", "oracle"), default="net",
+        help="lane segmentation in vision mode")
+    p.add_argument("--track", default="ai-formula",
+        help="built-in track name or CSV path")
+    p.add_argument("--controllers", nargs="+", default=list(CONTROLLERS),
+        help="controllers to run (names of agents.names())")
+    p.add_argument("--speeds", nargs="+", type=SPEED, default=list(SPEEDS), help="target speeds v_t [m/s]")
+    p.add_argument("--seed", type=SEED, default=0, help="episode seed")
+    p.add_argument("--out", default="runs/reproduce",
+                   help="output folder (an existing one must be empty unless --overwrite)")
+    p.add_argument("--overwrite", action="store_true",
+                   help="write into an existing non-empty --out folder (default: refuse)")
+    p.add_argument("--workers", type=Bounded(int, 1, 256, "processes"), default=2, help="laps run in parallel processes (default 2)")
     p.set_defaults(func=run)
 
 
@@ -93,9 +100,16 @@ def run(args: argparse.Namespace) -> int:
     from lanenav_gym.commands.common import load_track, metrics_table, write_trace_csv
     from lanenav_gym.plots import bar_figure, timeseries_figure, trajectory_figure
 
-    out = Path(args.out)
-    out.mkdir(parents=True, exist_ok=True)
+    from lanenav_gym.commands.common import check_output_dir, check_workers, input_paths, make_policy
+
+    out = check_output_dir(args.out, "--out", input_paths(args), overwrite=args.overwrite)
+    check_workers(args.workers)
     track = load_track(args.track)
+    from lanenav_gym.sim import SimConfig
+
+    for c in args.controllers:  # bad controller names fail before the output folder exists
+        make_policy(c, SimConfig(track=track, mode=args.mode, perception=args.perception))
+    out.mkdir(parents=True, exist_ok=True)
     results = []
     jobs = [(v, c) for v in args.speeds for c in args.controllers]
     traces: dict[float, dict[str, dict]] = {}

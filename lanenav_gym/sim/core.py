@@ -29,10 +29,12 @@ from numpy.typing import NDArray
 
 from numba import njit
 
+from lanenav_gym.errors import ConfigError
 from lanenav_gym.geometry import wrap_angle
 from lanenav_gym.perception.base import GroundTruthPerception, PerceptionResult, PerceptionStage
 from lanenav_gym.robot import DriveState
 from lanenav_gym.robot.drive import drive_row
+from lanenav_gym.track.core import check_drivable
 from lanenav_gym.track.kernels import lookahead_row, project_row
 from lanenav_gym.sim.config import SimConfig
 from lanenav_gym.sim.obs import OBS_SIZE
@@ -69,9 +71,12 @@ def make_perception(cfg: SimConfig) -> PerceptionStage:
     """The perception stage a config asks for (vision stages are imported lazily)."""
     if cfg.mode == "preset":
         return GroundTruthPerception(cfg.lookahead_m)
-    from lanenav_gym.perception.vision import VisionPerception  # lazy: torch/cv2
+    from lanenav_gym.errors import require_extra
 
-    return VisionPerception(perception=cfg.perception, distances=cfg.lookahead_m, render_images=True)
+    with require_extra("vision", f"mode='vision' (perception={cfg.perception!r})"):
+        from lanenav_gym.perception.vision import VisionPerception  # lazy: torch/cv2
+
+        return VisionPerception(perception=cfg.perception, distances=cfg.lookahead_m, render_images=True)
 
 
 def resolve_track(cfg: SimConfig):
@@ -85,16 +90,21 @@ def resolve_track(cfg: SimConfig):
     return cfg.track
 
 
+#: robots in one batch at most (2^18: a few hundred MB of state and traces, not gigabytes)
+MAX_ROBOTS = 1 << 18
+
+
 class BatchSim:
     """N robots on one track. Arrays are (N, ...) numpy, world frame, SI units."""
 
     def __init__(self, config: SimConfig | None = None, num: int = 1,
                  perception: PerceptionStage | None = None, track=None) -> None:
-        if not isinstance(num, (int, np.integer)) or num < 1:
-            raise ValueError(f"num must be an integer >= 1, got {num!r}")
+        if isinstance(num, bool) or not isinstance(num, (int, np.integer)) or not 1 <= num <= MAX_ROBOTS:
+            raise ConfigError(f"num (robots in the batch) must be an integer in [1, {MAX_ROBOTS}], got {num!r}")
         self.cfg = cfg = config if config is not None else SimConfig()
         self.num = n = int(num)
         self.track = track if track is not None else resolve_track(cfg)
+        check_drivable(self.track, cfg.v_min, cfg.omega_max)   # TrackError: corner tighter than v_min/omega_max
         self.perception = perception if perception is not None else make_perception(cfg)
         self.dt = cfg.dt
         self.length = float(self.track.length)
