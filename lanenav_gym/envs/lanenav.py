@@ -64,15 +64,54 @@ POINT_BOUND = 100.0
 
 
 def make_config(config: SimConfig | dict | None = None, **kwargs: Any) -> SimConfig:
-    """A SimConfig from a config object or mapping plus keyword overrides (unknown keys raise)."""
+    """A SimConfig from a config object or mapping plus keyword overrides (unknown keys raise).
+
+    Nested sections merge: a mapping given for ``robot``/``timing``/``sensors``/``reward`` updates only
+    the keys it names (``make_config(SimConfig(robot=DiffDriveParams(tread_m=0.5)), robot={"latency_steps":
+    2})`` keeps the tread). A new ``profile`` keeps the values the config set differently from its old
+    profile and takes the rest from the new one.
+    """
+    import dataclasses
+
     if isinstance(config, SimConfig):
-        base = config.to_dict()
-        base["track"] = config.track
-        base["robot"], base["reward"] = config.robot, config.reward
+        base: dict[str, Any] = {f.name: getattr(config, f.name) for f in dataclasses.fields(config)}
+        if "profile" in kwargs:
+            base = _rebase(config, kwargs["profile"])
     else:
         base = dict(config or {})
-    base.update(kwargs)
+    for key, value in kwargs.items():
+        old = base.get(key)
+        if key in _NESTED and isinstance(value, dict) and old is not None:
+            if dataclasses.is_dataclass(old):
+                from lanenav_gym.errors import check_known_keys
+
+                check_known_keys(f"{type(old).__name__} option", value, [f.name for f in dataclasses.fields(old)])
+                value = dataclasses.replace(old, **value)
+            elif isinstance(old, dict):
+                value = {**old, **value}
+        base[key] = value
     return SimConfig.from_dict(base)
+
+
+_NESTED = ("robot", "timing", "sensors", "reward")
+
+
+def _rebase(config: SimConfig, profile: Any) -> dict[str, Any]:
+    """Fields of ``config`` with the profile-layer values it did not change replaced by None/deltas."""
+    import dataclasses
+
+    from lanenav_gym import profiles
+
+    old = profiles.load(config.profile).overrides()
+    out: dict[str, Any] = {f.name: getattr(config, f.name) for f in dataclasses.fields(config)}
+    for key in profiles.SIM_KEYS:
+        if out[key] == old["sim"][key]:
+            out[key] = None
+    for sec in ("robot", "timing", "sensors"):
+        obj = out[sec]
+        out[sec] = {k: v for k, v in dataclasses.asdict(obj).items() if old[sec].get(k) != v}
+    out["profile"] = profile
+    return out
 
 
 def observation_spaces(cfg: SimConfig, image_shape: tuple[int, int, int] | None) -> spaces.Space:

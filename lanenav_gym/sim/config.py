@@ -4,11 +4,13 @@ from __future__ import annotations
 
 import dataclasses
 import math
+import os
 from dataclasses import dataclass, field
 from typing import Any, Mapping
 
 from lanenav_gym.errors import ConfigError, check_known_keys
 from lanenav_gym.robot import DiffDriveParams
+from lanenav_gym.sim.timing import SensorParams, TimingParams
 from lanenav_gym.spec import param, validate
 
 MODES = ("preset", "vision")
@@ -51,13 +53,20 @@ class SimConfig:
         perception: lane segmentation in vision mode: ``"net"``, ``"classical"`` or ``"oracle"``.
         obs: observation kind: ``"vector"`` (11 floats), ``"image"`` (camera, vision mode) or ``"dict"``.
         target_speed: v_t [m/s], also the observation's v_t.
-        dt: control period [s].
+        profile: the robot profile, the base layer of ``robot``, ``timing``, ``sensors``, ``dt``, ``v_min``
+            and ``omega_max``: a built-in name (``lanenav_gym.profiles.names()``: ``"ideal"``, ``"field"``),
+            a path to a profile TOML file, or a ``Profile``. Those fields default to None = the profile's
+            values; a mapping given for a section (``robot={"tread_m": 0.5}``) is merged onto the
+            profile's section; a dataclass object is used as is.
+        dt: control period [s]: the policy is called once per period, its command held in between.
         lookahead_m: distances [m] of the target points A, B, C ahead of the robot along robot x.
         laps: laps until truncation (lap completion).
         max_time_s: episode time limit [s]; None = ``laps * length / (0.3 v_t) + 30``.
         v_min, omega_max: action bounds: v in [v_min, v_t + v_max_offset] [m/s], |omega| <= omega_max [rad/s].
         v_max_offset: see v_min.
-        robot: differential-drive parameters.
+        robot: differential-drive and actuation parameters (``DiffDriveParams``).
+        timing: perception period and latency, command latency (``TimingParams``).
+        sensors: gyro, GNSS/INS and camera errors (``SensorParams``).
         reward: reward weights.
         start_offset_m: start lateral offset drawn uniformly in [-start_offset_m, start_offset_m] [m].
         start_heading_rad: start heading error drawn uniformly in [-start_heading_rad, start_heading_rad].
@@ -71,15 +80,20 @@ class SimConfig:
     perception: str = "net"
     obs: str = "vector"
     target_speed: float = param(1.5, lo=0.0, hi=10.0, lo_open=True, unit="m/s", doc="target speed v_t")
-    dt: float = param(0.02, lo=0.001, hi=1.0, unit="s", doc="control period")
+    profile: Any = "ideal"
+    dt: float = param(None, kind="float", lo=0.001, hi=1.0, optional=True, unit="s", doc="control period")
     lookahead_m: tuple[float, ...] = (2.0, 2.5, 3.0)
     laps: int = param(1, lo=1, hi=100, doc="laps until truncation")
     max_time_s: float | None = param(None, kind="float", lo=0.0, hi=1e5, lo_open=True, optional=True,
                                      unit="s", doc="episode time limit (None: from the lap length)")
-    v_min: float = param(0.6, lo=0.0, hi=10.0, unit="m/s", doc="lower speed bound of the action")
+    v_min: float = param(None, kind="float", lo=0.0, hi=10.0, optional=True, unit="m/s",
+                         doc="lower speed bound of the action")
     v_max_offset: float = param(0.25, lo=0.0, hi=10.0, unit="m/s", doc="v_max = v_t + v_max_offset")
-    omega_max: float = param(0.4, lo=0.0, hi=10.0, lo_open=True, unit="rad/s", doc="yaw-rate bound")
-    robot: DiffDriveParams = field(default_factory=DiffDriveParams)
+    omega_max: float = param(None, kind="float", lo=0.0, hi=10.0, lo_open=True, optional=True, unit="rad/s",
+                             doc="yaw-rate bound")
+    robot: DiffDriveParams = None  # type: ignore[assignment]  # None = the profile's
+    timing: TimingParams = None  # type: ignore[assignment]
+    sensors: SensorParams = None  # type: ignore[assignment]
     reward: RewardWeights = field(default_factory=RewardWeights)
     start_offset_m: float = param(0.0, lo=0.0, hi=10.0, unit="m", doc="max start lateral offset")
     start_heading_rad: float = param(0.0, lo=0.0, hi=math.pi, unit="rad", doc="max start heading error")
@@ -89,6 +103,7 @@ class SimConfig:
                                    doc="seed of a procedural track when track == 'random'")
 
     def __post_init__(self) -> None:
+        self._resolve_profile()
         if self.mode not in MODES:
             raise ConfigError(f"mode must be one of {MODES}, got {self.mode!r}")
         if self.perception not in PERCEPTIONS:
@@ -111,6 +126,49 @@ class SimConfig:
         if self.initial_speed > self.v_max:
             raise ConfigError(f"initial_speed {self.initial_speed} exceeds v_max {self.v_max}")
 
+    def _resolve_profile(self) -> None:
+        """Fill the None fields from the profile and merge section mappings onto its sections."""
+        from lanenav_gym import profiles
+
+        prof = profiles.load(self.profile)
+        if isinstance(self.profile, os.PathLike):
+            object.__setattr__(self, "profile", os.fspath(self.profile))
+        base = prof.overrides()
+        for key in profiles.SIM_KEYS:
+            if getattr(self, key) is None:
+                object.__setattr__(self, key, base["sim"][key])
+        for sec, cls in _SECTIONS.items():
+            given = getattr(self, sec)
+            if given is None:
+                object.__setattr__(self, sec, cls(**base[sec]))
+            elif isinstance(given, Mapping):
+                check_known_keys(f"{cls.__name__} option", given, [f.name for f in dataclasses.fields(cls)])
+                object.__setattr__(self, sec, cls(**{**base[sec], **given}))
+            elif not isinstance(given, cls):
+                raise ConfigError(f"{sec} must be a {cls.__name__} or a mapping of its fields, got {given!r}")
+
+    @property
+    def profile_obj(self):
+        """The ``Profile`` this config was built on (``lanenav_gym.profiles.load(self.profile)``)."""
+        from lanenav_gym import profiles
+
+        return profiles.load(self.profile)
+
+    @property
+    def profile_name(self) -> str:
+        """The profile's name or path, as given."""
+        return self.profile if isinstance(self.profile, str) else self.profile.name
+
+    def profile_values(self) -> dict[str, float]:
+        """Every profile parameter (``"robot.yaw_time_constant_s"``...) as this config has it."""
+        from lanenav_gym import profiles
+
+        out = {}
+        for name in profiles.parameters():
+            sec, key = name.split(".", 1)
+            out[name] = getattr(self if sec == "sim" else getattr(self, sec), key)
+        return out
+
     @property
     def v_max(self) -> float:
         """Upper speed bound [m/s] = target_speed + v_max_offset."""
@@ -121,8 +179,6 @@ class SimConfig:
         """Build from a mapping, rejecting unknown keys (with close-match suggestions)."""
         kwargs = dict(data)
         check_known_keys("option", kwargs, [f.name for f in dataclasses.fields(cls)])
-        if isinstance(kwargs.get("robot"), Mapping):
-            kwargs["robot"] = _strict(DiffDriveParams, kwargs["robot"])
         if isinstance(kwargs.get("reward"), Mapping):
             kwargs["reward"] = _strict(RewardWeights, kwargs["reward"])
         if "lookahead_m" in kwargs:
@@ -132,6 +188,7 @@ class SimConfig:
     def to_dict(self) -> dict[str, Any]:
         """JSON-friendly dict (a Track object is replaced by its name)."""
         d = dataclasses.asdict(self)
+        d["profile"] = self.profile_name
         if not isinstance(self.track, str):
             d["track"] = getattr(self.track, "name", str(self.track))
         d["lookahead_m"] = list(self.lookahead_m)
@@ -141,3 +198,6 @@ class SimConfig:
 def _strict(cls, data: Mapping[str, Any]):
     check_known_keys(f"{cls.__name__} option", data, [f.name for f in dataclasses.fields(cls)])
     return cls(**data)
+
+
+_SECTIONS = {"robot": DiffDriveParams, "timing": TimingParams, "sensors": SensorParams}

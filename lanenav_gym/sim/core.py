@@ -7,11 +7,18 @@ lives anywhere else.
 Per control period ``step(actions)``:
 
 1. validate the commands (NaN/inf raise ``ValueError``), clip them to the action bounds and count hits;
-2. advance the differential drive (``lanenav_gym.robot.drive_step``: acceleration limits, wheel limits,
-   motor lag, substeps, optional noise and latency);
-3. project onto the track (Frenet s, e_y left positive, e_psi), accumulate progress and laps;
-4. perceive (ground truth in preset mode, camera + lane pipeline in vision mode) and build observations;
-5. reward, termination (robot centre beyond the road edge) and truncation (laps done or time limit).
+2. hold the command for the period and advance the physics substeps: the command delay line and the
+   actuation model (``lanenav_gym.robot.drive.drive_row``: rate limits, body lags, gains and bias, wheel
+   limits, motor lag, optional wheel noise, exact arcs);
+3. capture frames / localisation poses at the perception period's instants inside the period; each
+   capture's targets enter a per-row FIFO and are released ``perception_latency_s`` later (timing model:
+   ``lanenav_gym.sim.timing``); preset mode perceives from the GNSS/INS estimate in the compiled kernel,
+   vision mode renders all captured frames of all rows as one batch in Python after the kernel;
+4. project onto the track (Frenet s, e_y left positive, e_psi), accumulate progress and laps;
+5. build the observation from the newest released targets (measured omega with gyro noise);
+6. reward, termination (robot centre beyond the road edge) and truncation (laps done or time limit).
+
+Parameters are a per-row matrix (``set_row_params``): row i of a batch may model a different robot.
 
 Rows are independent: each has its own ``numpy.random.Generator`` (row i of a batch seeded ``seed + i``
 behaves exactly like a batch of one seeded ``seed + i``). There is no autoreset here; front ends call
@@ -22,7 +29,7 @@ from __future__ import annotations
 
 import math
 from dataclasses import dataclass
-from typing import Any
+from typing import Any, Mapping
 
 import numpy as np
 from numpy.typing import NDArray
@@ -32,7 +39,7 @@ from numba import njit
 from lanenav_gym.geometry import wrap_angle
 from lanenav_gym.perception.base import GroundTruthPerception, PerceptionResult, PerceptionStage
 from lanenav_gym.robot import DriveState
-from lanenav_gym.robot.drive import drive_row
+from lanenav_gym.robot.drive import drive_row, lag_coefficient
 from lanenav_gym.track.kernels import lookahead_row, project_row
 from lanenav_gym.sim.config import SimConfig
 from lanenav_gym.sim.obs import OBS_SIZE
@@ -85,6 +92,14 @@ def resolve_track(cfg: SimConfig):
     return cfg.track
 
 
+# dotted names of the per-row parameters (every profile parameter except the sim section)
+def row_param_names() -> tuple[str, ...]:
+    """Names accepted by ``BatchSim.set_row_params`` (robot.*, timing.*, sensors.*)."""
+    from lanenav_gym import profiles
+
+    return tuple(k for k in profiles.parameters() if not k.startswith("sim."))
+
+
 class BatchSim:
     """N robots on one track. Arrays are (N, ...) numpy, world frame, SI units."""
 
@@ -107,9 +122,6 @@ class BatchSim:
         # one state matrix; the attributes below are views of its columns
         self.state = np.zeros((n, _NS))
         st = self.state
-        lat = cfg.robot.latency_steps
-        self.queue = np.zeros((lat + 1, n, 2))          # actuation delay line (ring buffer per row)
-        self.qpos = np.zeros(n, dtype=np.int64)
         self.drive = DriveState(st[:, _X:_X + 3], st[:, _VREF:_VREF + 2], st[:, _VL:_VL + 2],
                                 np.zeros((0, n, 2)))
         self.s = st[:, _S]
@@ -125,18 +137,12 @@ class BatchSim:
         self._cmd = np.zeros((n, 2))
         self._lim = np.zeros((n, 3), dtype=np.bool_)
         self._noise = np.zeros((n, 2))
-        rb = cfg.robot
-        n_sub = rb.substeps(cfg.dt)
-        h = cfg.dt / n_sub
-        lag = 1.0 - math.exp(-h / rb.motor_time_constant_s) if rb.motor_time_constant_s > 0 else 1.0
-        rw = cfg.reward
-        self._params = np.array([
-            n_sub, h, rb.max_linear_accel_mps2 * h, rb.max_angular_accel_radps2 * h, rb.half_tread_m,
-            rb.max_wheel_speed_mps, lag, cfg.dt, cfg.target_speed, cfg.omega_max, cfg.laps * self.length,
-            self.max_time, rw.progress, rw.lateral, rw.heading, rw.smoothness, rw.departure,
-            0.5 * float(self.track.lane_width), cfg.v_min, cfg.v_max, max(1, int(round(2.0 / self.track.ds))),
-            rw.speed,
-        ])
+        self.qpos = np.zeros(n, dtype=np.int64)            # command delay line position per row
+        self.substep = np.zeros(n, dtype=np.int64)         # physics substeps since reset
+        self._rng = np.zeros(n, dtype=np.uint64)           # per-row kernel generator state (splitmix64)
+        self._fifo_head = np.zeros(n, dtype=np.int64)
+        self._fifo_cnt = np.zeros(n, dtype=np.int64)
+        self._cap_n = np.zeros(n, dtype=np.int64)
         from lanenav_gym.track.kernels import LOOKAHEAD_STRIDE, kernel_arrays, lookahead_steps
 
         self._geo = kernel_arrays(self.track)
@@ -147,11 +153,13 @@ class BatchSim:
         # Track method the perception stage calls)
         self._fused = (type(self.perception) is GroundTruthPerception
                        and tuple(self.perception.distances) == tuple(self._dist))
+        vals = cfg.profile_values()
+        self._raw = {k: np.full(n, float(vals[k])) for k in row_param_names()}
+        self._build_params()
         self.done = np.zeros(n, dtype=bool)
         self.rngs: list[np.random.Generator] = [np.random.default_rng() for _ in range(n)]
         self.last: PerceptionResult | None = None
         self.obs = np.zeros((n, OBS_SIZE), dtype=np.float32)
-        self._noise_std = cfg.robot.wheel_noise_std_mps
         self.targets = np.zeros((n, 3, 2))
         self.left_seen = np.ones(n, dtype=bool)
         self.right_seen = np.ones(n, dtype=bool)
@@ -159,6 +167,111 @@ class BatchSim:
         self.hit_counts = np.zeros((n, 3), dtype=np.int64)  # v, omega, accel limit hits since reset
         self._m = len(self.track.s)
         self._inv_ds = 1.0 / float(self.track.ds)
+
+    # ------------------------------------------------------------------ per-row parameters
+    def _build_params(self) -> None:
+        """The (N, P) parameter matrix and buffer sizes from the per-row raw values."""
+        cfg, raw, n = self.cfg, self._raw, self.num
+        rw = cfg.reward
+        dt = cfg.dt
+        n_sub = np.maximum(1, np.round(dt / raw["robot.physics_dt_s"])).astype(np.int64)
+        h = dt / n_sub
+        P = np.zeros((n, _NP))
+        P[:, _P_NSUB] = n_sub
+        P[:, _P_H] = h
+        P[:, _P_ACCV] = raw["robot.max_linear_accel_mps2"] * h
+        P[:, _P_ACCDOWN] = raw["robot.max_linear_decel_mps2"] * h
+        P[:, _P_ACCW] = raw["robot.max_angular_accel_radps2"] * h
+        P[:, _P_HALFTREAD] = 0.5 * raw["robot.tread_m"]
+        P[:, _P_VMAX] = raw["robot.max_wheel_speed_mps"]
+        for col, key in ((_P_LAG, "robot.motor_time_constant_s"), (_P_AV, "robot.speed_time_constant_s"),
+                         (_P_AW, "robot.yaw_time_constant_s")):
+            P[:, col] = [lag_coefficient(float(tau), float(hh)) for tau, hh in zip(raw[key], h)]
+        P[:, _P_VGAIN] = raw["robot.speed_gain"]
+        P[:, _P_WGAIN] = raw["robot.yaw_rate_gain"]
+        P[:, _P_WBIAS] = raw["robot.yaw_rate_bias_radps"]
+        P[:, _P_DT] = dt
+        P[:, _P_VT] = cfg.target_speed
+        P[:, _P_WMAX] = cfg.omega_max
+        P[:, _P_GOAL] = cfg.laps * self.length
+        P[:, _P_TMAX] = self.max_time
+        P[:, _P_WPROG], P[:, _P_WLAT], P[:, _P_WHEAD] = rw.progress, rw.lateral, rw.heading
+        P[:, _P_WSMOOTH], P[:, _P_WDEP], P[:, _P_WSPEED] = rw.smoothness, rw.departure, rw.speed
+        P[:, _P_HALFLANE] = 0.5 * float(self.track.lane_width)
+        P[:, _P_VMIN], P[:, _P_VMAXCMD] = cfg.v_min, cfg.v_max
+        P[:, _P_WINDOW] = max(1, int(round(2.0 / self.track.ds)))
+        qlen = (raw["robot.latency_steps"].astype(np.int64) * n_sub
+                + np.round(raw["timing.command_latency_s"] / h).astype(np.int64) + 1)
+        period = raw["timing.perception_period_s"]
+        pc = np.where(period > 0, np.maximum(1, np.round(period / h)), n_sub).astype(np.int64)
+        ls = np.round(raw["timing.perception_latency_s"] / h).astype(np.int64)
+        P[:, _P_QLEN], P[:, _P_PC], P[:, _P_LS] = qlen, pc, ls
+        P[:, _P_GYRO] = raw["sensors.gyro_noise_std_radps"]
+        P[:, _P_GNSS] = raw["sensors.gnss_noise_std_m"]
+        P[:, _P_GBIAS] = raw["sensors.gnss_bias_std_m"]
+        decay = np.exp(-pc * h / raw["sensors.gnss_bias_time_constant_s"])
+        P[:, _P_GDECAY] = decay
+        P[:, _P_GSQ] = np.sqrt(1.0 - decay * decay) * raw["sensors.gnss_bias_std_m"]
+        P[:, _P_HNOISE] = raw["sensors.heading_noise_std_rad"]
+        P[:, _P_HBIAS] = raw["sensors.heading_bias_rad"]
+        P[:, _P_TNOISE] = raw["sensors.target_noise_std_m"]
+        P[:, _P_PDROP] = raw["sensors.frame_drop_prob"]
+        P[:, _P_CAMYAW] = raw["sensors.camera_yaw_offset_rad"]
+        P[:, _P_CAMPITCH] = raw["sensors.camera_pitch_offset_rad"]
+        noisy = np.zeros(n, dtype=bool)
+        for col in (_P_GYRO, _P_GNSS, _P_GBIAS, _P_HNOISE, _P_TNOISE, _P_PDROP):
+            noisy |= P[:, col] > 0
+        P[:, _P_NOISE_ON] = noisy
+        self._params = P
+        self._wheel_std = raw["robot.wheel_noise_std_mps"].copy()
+        self._noise[self._wheel_std <= 0] = 0.0
+        # buffers sized for the largest row
+        qmax = int(qlen.max())
+        if getattr(self, "cq", None) is None or self.cq.shape[1] != qmax:
+            self.cq = np.zeros((n, qmax, 2))             # command delay lines (substep resolution)
+            self.qpos[:] = 0
+        fmax = int((ls // pc).max()) + 3
+        cmax = int((n_sub // pc).max()) + 2
+        if getattr(self, "_fifo_rel", None) is None or self._fifo_rel.shape[1] != fmax:
+            self._fifo_rel = np.zeros((n, fmax), dtype=np.int64)
+            self._fifo_tg = np.zeros((n, fmax, len(self._dist), 2))
+            self._fifo_seen = np.zeros((n, fmax, 2), dtype=np.bool_)
+            self._fifo_head[:] = 0
+            self._fifo_cnt[:] = 0
+        if getattr(self, "_cap", None) is None or self._cap.shape[1] != cmax:
+            self._cap = np.zeros((n, cmax, 5))
+            self._cap_n[:] = 0
+        self._cam_offsets = bool((P[:, _P_CAMYAW] != 0).any() or (P[:, _P_CAMPITCH] != 0).any())
+
+    def set_row_params(self, values: Mapping[str, Any]) -> None:
+        """Give rows their own parameters: ``{"robot.yaw_time_constant_s": (N,) or scalar, ...}``.
+
+        Names are those of ``row_param_names()`` (dotted, as in profiles); each value is validated against
+        the parameter's declared range. Delay buffers are resized as the latencies require: call it
+        before ``reset()`` (a resize clears the delay lines and FIFOs).
+        """
+        from lanenav_gym import profiles
+        from lanenav_gym.errors import check_known_keys
+        from lanenav_gym.spec import check_value
+
+        allowed = row_param_names()
+        check_known_keys("row parameter", values, allowed)
+        decl = profiles.parameters()
+        for name, val in values.items():
+            arr = np.broadcast_to(np.asarray(val, dtype=np.float64), (self.num,))
+            spec = decl[name][1]
+            for v in arr:
+                check_value(name, float(v) if spec.kind != "int" else v, spec)
+            self._raw[name] = np.array(arr, dtype=np.float64)
+        self._build_params()
+
+    def row_params(self, name: str) -> NDArray[np.float64]:
+        """(N,) values of one per-row parameter (a dotted name of ``row_param_names()``)."""
+        if name not in self._raw:
+            from lanenav_gym.errors import check_known_keys
+
+            check_known_keys("row parameter", [name], row_param_names())
+        return self._raw[name].copy()
 
     # ------------------------------------------------------------------ reset
     def seed(self, seeds: list[int | None] | int | None) -> None:
@@ -174,13 +287,15 @@ class BatchSim:
         """Reset the rows in ``mask`` (all when None) to their start pose; returns the observation (N, 11).
 
         ``seeds`` (one per row of the mask, or None) re-seed those rows' generators first.
-        No physics is stepped.
+        No physics is stepped. The observation is perceived at the start pose without delay or sensor
+        noise; it stays the observation until the first capture after the reset is released.
         """
         cfg, tr = self.cfg, self.track
         idx = np.arange(self.num) if mask is None else np.flatnonzero(mask)
         if seeds is not None:
             for i, sd in zip(idx, seeds):
                 self.rngs[i] = np.random.default_rng(sd)
+        noisy = self._params[:, _P_NOISE_ON] > 0
         for i in idx:
             rng = self.rngs[i]
             s0 = rng.uniform(0.0, self.length) if cfg.random_start else float(tr.start_s)
@@ -189,11 +304,13 @@ class BatchSim:
             x, y, h = tr.pose_at(np.array([s0]), np.array([off]))
             self.drive.pose[i] = (float(x[0]), float(y[0]), float(h[0]) + dpsi)
             self.s[i] = s0
+            if noisy[i]:
+                self._rng[i] = np.uint64(rng.integers(2**63))
         v0 = cfg.initial_speed
         self.drive.ref[idx] = (v0, 0.0)
         self.drive.wheels[idx] = v0
-        self.queue[:, idx] = (v0, 0.0)
-        self.qpos[idx] = 0
+        _reset_kernel(idx.astype(np.int64), self.state, self._params, self.cq, self.qpos, self.substep, self._rng,
+                      self._fifo_head, self._fifo_cnt, self._cap_n, v0)
         self.prev_cmd[idx] = (v0, 0.0)
         self.progress[idx] = 0.0
         self.t[idx] = 0.0
@@ -240,21 +357,26 @@ class BatchSim:
     def _step_rows(self, a: NDArray, idx: NDArray | None):
         rows = self._rows if idx is None else idx
         noise = self._noise
-        has_noise = self._noise_std > 0
+        std = self._wheel_std
+        has_noise = bool((std > 0).any())
         if has_noise:
             for i in rows:
-                noise[i] = self.rngs[i].normal(0.0, self._noise_std, 2)
+                if std[i] > 0:
+                    noise[i] = self.rngs[i].normal(0.0, std[i], 2)
         fused = self._fused
         f, b = self._f, self._b
         xs, ys, hd, kp, ch, sh = self._geo
-        _step_kernel(rows, self.state, a, self.act_low, self.act_high, self._tol, self.queue, self.qpos, noise,
-                     has_noise, self._params, xs, ys, hd, kp, ch, sh, self.track.ds, self.length, self._road[0],
-                     self._road[1], self._dist, self._la[0], self._la[1], fused, self.targets, self._cmd,
+        fifo = (self._fifo_rel, self._fifo_tg, self._fifo_seen, self._fifo_head, self._fifo_cnt)
+        _step_kernel(rows, self.state, a, self.act_low, self.act_high, self._tol, self._params, self.cq,
+                     self.qpos, self.substep, self._rng, noise, has_noise, xs, ys, hd, kp, ch, sh, self.track.ds,
+                     self.length, self._road[0], self._road[1], self._dist, self._la[0], self._la[1], fused,
+                     self.targets, self.left_seen, self.right_seen, *fifo, self._cap, self._cap_n, self._cmd,
                      self._lim, self.hit_counts, self.obs, f, b)
         if not fused:
-            self._observe(idx)
-            _post_kernel(rows, self.state, self._params, self.length, self.track.ds, self._road[0],
-                         self._road[1], self.targets, self._cmd, self.left_seen, self.right_seen, self.obs, f, b)
+            self._perceive_captures(rows)
+            _post_kernel(rows, self.state, self._params, self.substep, self._rng, self.length, self.track.ds,
+                         self._road[0], self._road[1], self.targets, self.left_seen, self.right_seen, *fifo,
+                         self._cmd, self.obs, f, b)
         self.steps[rows] += 1
         if idx is not None:
             inactive = np.ones(self.num, dtype=bool)
@@ -281,8 +403,40 @@ class BatchSim:
         return self.obs, f[:, _REWARD], terminated, truncated, info
 
     # ------------------------------------------------------------------ observe
+    def _perceive_captures(self, rows: NDArray) -> None:
+        """Run the perception stage on every frame captured this period (all rows in one batch) and push
+        the results into the rows' FIFOs."""
+        counts = self._cap_n[rows]
+        total = int(counts.sum())
+        if total == 0:
+            return
+        if total == len(rows):            # one capture per row (the ideal timing): no gather needed
+            crow = np.asarray(rows, dtype=np.int64)
+            ck = np.zeros(total, dtype=np.int64)
+        else:
+            crow = np.repeat(np.asarray(rows, dtype=np.int64), counts)
+            ck = np.concatenate([np.arange(c) for c in counts]).astype(np.int64)
+        poses = self._cap[crow, ck, :3]
+        ss = self._cap[crow, ck, 3]
+        rngs = [self.rngs[i] for i in crow]
+        if self._cam_offsets:
+            off = self._params[crow][:, [_P_CAMYAW, _P_CAMPITCH]]
+            res = self.perception.observe(self.track, poses, ss, rngs, camera_offsets=off)
+        else:
+            res = self.perception.observe(self.track, poses, ss, rngs)
+        self.last = res
+        _push_kernel(crow, ck, np.ascontiguousarray(res.targets, dtype=np.float64),
+                     np.asarray(res.left_seen, dtype=np.bool_), np.asarray(res.right_seen, dtype=np.bool_),
+                     self._cap, self._params, self._rng, self._fifo_rel, self._fifo_tg, self._fifo_seen,
+                     self._fifo_head, self._fifo_cnt)
+        if res.image is not None:
+            if self.images is None:
+                self.images = np.zeros((self.num,) + res.image.shape[1:], dtype=np.uint8)
+            self.images[crow] = res.image   # the newest capture of each row wins (rows ascend)
+
     def _observe(self, idx: NDArray | None = None) -> None:
-        """Run the perception stage on all rows (idx None) or some rows, and fill the observations."""
+        """Perceive at the current poses of all rows (idx None) or some rows and fill the observations
+        (the reset observation: no delay, no sensor noise)."""
         if idx is None:
             res = self.perception.observe(self.track, self.drive.pose, self.s, self.rngs)
             sel = slice(None)
@@ -309,50 +463,192 @@ class BatchSim:
 
 
 # columns of the state matrix
-(_X, _Y, _PHI, _VREF, _WREF, _VL, _VR, _S, _PROG, _T, _EY, _EPSI, _PV, _PW) = range(14)
-_NS = 14
+(_X, _Y, _PHI, _VREF, _WREF, _VL, _VR, _S, _PROG, _T, _EY, _EPSI, _PV, _PW, _VB, _WB, _BX, _BY,
+ _GYRO) = range(19)
+_NS = 19
 # columns of the float / bool step outputs
 (_REWARD, _R_PROG, _R_LAT, _R_HEAD, _R_SMOOTH, _R_DEP, _RHO, _ALPHA, _BETA, _V, _OMEGA, _R_SPEED) = range(12)
 _NF = 12
 _TERM, _TRUNC, _IN_LANE, _WHEEL = range(4)
 _NB = 4
-# entries of the parameter vector
+# columns of the per-row parameter matrix
 (_P_NSUB, _P_H, _P_ACCV, _P_ACCW, _P_HALFTREAD, _P_VMAX, _P_LAG, _P_DT, _P_VT, _P_WMAX, _P_GOAL, _P_TMAX,
  _P_WPROG, _P_WLAT, _P_WHEAD, _P_WSMOOTH, _P_WDEP, _P_HALFLANE, _P_VMIN, _P_VMAXCMD, _P_WINDOW,
- _P_WSPEED) = range(22)
+ _P_WSPEED, _P_ACCDOWN, _P_AV, _P_AW, _P_VGAIN, _P_WGAIN, _P_WBIAS, _P_QLEN, _P_PC, _P_LS, _P_GYRO, _P_GNSS,
+ _P_GBIAS, _P_GDECAY, _P_GSQ, _P_HNOISE, _P_HBIAS, _P_TNOISE, _P_PDROP, _P_CAMYAW, _P_CAMPITCH,
+ _P_NOISE_ON) = range(43)
+_NP = 43
+
+
+# ---------------------------------------------------------------------- per-row generator (splitmix64)
+@njit(cache=True, nogil=True, inline="always")
+def _next_u64(state, i):  # pragma: no cover - compiled
+    z = state[i] + np.uint64(0x9E3779B97F4A7C15)
+    state[i] = z
+    z = (z ^ (z >> np.uint64(30))) * np.uint64(0xBF58476D1CE4E5B9)
+    z = (z ^ (z >> np.uint64(27))) * np.uint64(0x94D049BB133111EB)
+    return z ^ (z >> np.uint64(31))
+
+
+@njit(cache=True, nogil=True, inline="always")
+def _uniform(state, i):  # pragma: no cover - compiled
+    """Uniform in (0, 1]."""
+    return (float(_next_u64(state, i) >> np.uint64(11)) + 1.0) * (1.0 / 9007199254740992.0)
+
+
+@njit(cache=True, nogil=True, inline="always")
+def _normal(state, i):  # pragma: no cover - compiled
+    """Standard normal (Box-Muller, one value per call)."""
+    u1 = _uniform(state, i)
+    u2 = _uniform(state, i)
+    return math.sqrt(-2.0 * math.log(u1)) * math.cos(2.0 * math.pi * u2)
 
 
 @njit(cache=True, nogil=True, error_model="numpy")
-def _step_kernel(rows, st, a, low, high, tol, queue, qpos, noise, has_noise, p, xs, ys, hd, kp, ch, sh, ds, length,
-                 road_l, road_r, dist, la_stride, la_steps, fused, targets, cmd, lim, hit_counts, obs, f,
-                 b):  # pragma: no cover - compiled
-    """One control period for the given rows: clip, delay line, drive, project (and, when ``fused``, the
-    ground-truth look-ahead points, rewards and observations). Rows are independent."""
-    n_sub = int(p[_P_NSUB])
-    lat1 = queue.shape[0]
-    window = int(p[_P_WINDOW])
+def _reset_kernel(rows, st, P, cq, qpos, substep, rng, fifo_head, fifo_cnt, cap_n, v0):  # pragma: no cover
+    """Clear the delay lines and FIFOs of the rows; draw the initial GNSS/INS offset."""
     for r in range(rows.shape[0]):
         i = rows[r]
+        cq[i, :, 0] = v0
+        cq[i, :, 1] = 0.0
+        qpos[i] = 0
+        substep[i] = 0
+        fifo_head[i] = 0
+        fifo_cnt[i] = 0
+        cap_n[i] = 0
+        st[i, _VB] = v0
+        st[i, _WB] = 0.0
+        st[i, _GYRO] = 0.0
+        st[i, _BX] = 0.0
+        st[i, _BY] = 0.0
+        if P[i, _P_GBIAS] > 0:
+            st[i, _BX] = P[i, _P_GBIAS] * _normal(rng, i)
+            st[i, _BY] = P[i, _P_GBIAS] * _normal(rng, i)
+
+
+@njit(cache=True, nogil=True, error_model="numpy", inline="always")
+def _fifo_slot(i, release, fifo_rel, fifo_head, fifo_cnt):  # pragma: no cover - compiled
+    """Append an entry (dropping the oldest when full); returns its slot."""
+    cap = fifo_rel.shape[1]
+    if fifo_cnt[i] >= cap:
+        fifo_head[i] = (fifo_head[i] + 1) % cap
+        fifo_cnt[i] -= 1
+    slot = (fifo_head[i] + fifo_cnt[i]) % cap
+    fifo_rel[i, slot] = release
+    fifo_cnt[i] += 1
+    return slot
+
+
+@njit(cache=True, nogil=True, error_model="numpy", inline="always")
+def _capture(i, x, y, phi, s, m, p, fused, st, rng, dist, xs, ys, hd, kp, ch, sh, ds, length, la_stride, la_steps,
+             fifo_rel, fifo_tg, fifo_seen, fifo_head, fifo_cnt, cap, cap_n):  # pragma: no cover - compiled
+    """A capture at substep m: preset mode perceives now (from the GNSS/INS estimate) into the FIFO;
+    otherwise the pose is recorded for the perception stage (unless the frame is dropped)."""
+    if fused:
+        xe, ye, pe = x, y, phi
+        if p[_P_GBIAS] > 0:
+            st[i, _BX] = st[i, _BX] * p[_P_GDECAY] + p[_P_GSQ] * _normal(rng, i)
+            st[i, _BY] = st[i, _BY] * p[_P_GDECAY] + p[_P_GSQ] * _normal(rng, i)
+            xe += st[i, _BX]
+            ye += st[i, _BY]
+        if p[_P_GNSS] > 0:
+            xe += p[_P_GNSS] * _normal(rng, i)
+            ye += p[_P_GNSS] * _normal(rng, i)
+        if p[_P_HBIAS] != 0.0:
+            pe += p[_P_HBIAS]
+        if p[_P_HNOISE] > 0:
+            pe += p[_P_HNOISE] * _normal(rng, i)
+        slot = _fifo_slot(i, m + int(p[_P_LS]), fifo_rel, fifo_head, fifo_cnt)
+        lookahead_row(xe, ye, pe, s, dist, xs, ys, hd, kp, ch, sh, ds, length, la_stride, la_steps,
+                      fifo_tg[i, slot])
+        fifo_seen[i, slot, 0] = True
+        fifo_seen[i, slot, 1] = True
+    else:
+        if p[_P_PDROP] > 0 and _uniform(rng, i) <= p[_P_PDROP]:
+            return
+        k = cap_n[i]
+        cap[i, k, 0] = x
+        cap[i, k, 1] = y
+        cap[i, k, 2] = phi
+        cap[i, k, 3] = s
+        cap[i, k, 4] = m
+        cap_n[i] = k + 1
+
+
+@njit(cache=True, nogil=True, error_model="numpy", inline="always")
+def _release(i, m, targets, left_seen, right_seen, fifo_rel, fifo_tg, fifo_seen, fifo_head,
+             fifo_cnt):  # pragma: no cover - compiled
+    """Pop every FIFO entry released by substep m; the newest becomes the row's targets."""
+    cap = fifo_rel.shape[1]
+    nk = targets.shape[1]
+    while fifo_cnt[i] > 0 and fifo_rel[i, fifo_head[i]] <= m:
+        slot = fifo_head[i]
+        for k in range(nk):
+            targets[i, k, 0] = fifo_tg[i, slot, k, 0]
+            targets[i, k, 1] = fifo_tg[i, slot, k, 1]
+        left_seen[i] = fifo_seen[i, slot, 0]
+        right_seen[i] = fifo_seen[i, slot, 1]
+        fifo_head[i] = (slot + 1) % cap
+        fifo_cnt[i] -= 1
+
+
+@njit(cache=True, nogil=True, error_model="numpy")
+def _step_kernel(rows, st, a, low, high, tol, P, cq, qpos, substep, rng, noise, has_noise, xs, ys, hd, kp, ch, sh,
+                 ds, length, road_l, road_r, dist, la_stride, la_steps, fused, targets, left_seen, right_seen,
+                 fifo_rel, fifo_tg, fifo_seen, fifo_head, fifo_cnt, cap, cap_n, cmd, lim, hit_counts, obs, f,
+                 b):  # pragma: no cover - compiled
+    """One control period for the given rows: clip, hold, physics substeps (delay line and ``drive_row``)
+    with captures at the perception instants, project (and, when ``fused``, release the targets, rewards
+    and observations). Rows are independent."""
+    for r in range(rows.shape[0]):
+        i = rows[r]
+        p = P[i]
+        n_sub = int(p[_P_NSUB])
+        window = int(p[_P_WINDOW])
+        pc = int(p[_P_PC])
+        qlen = int(p[_P_QLEN])
         v, w = a[i, 0], a[i, 1]
         lim[i, 0] = v <= low[0] + tol[0] or v >= high[0] - tol[0]
         lim[i, 1] = abs(w) >= high[1] - tol[1]
         v = min(max(v, low[0]), high[0])
         w = min(max(w, low[1]), high[1])
         cmd[i, 0], cmd[i, 1] = v, w
-        q = qpos[i]
-        queue[q, i, 0], queue[q, i, 1] = v, w
-        q = (q + 1) % lat1            # the oldest entry: the command of latency_steps periods ago
-        qpos[i] = q
-        vd, wd = queue[q, i, 0], queue[q, i, 1]
         nl = noise[i, 0] if has_noise else 0.0
         nr = noise[i, 1] if has_noise else 0.0
-        (st[i, _X], st[i, _Y], st[i, _PHI], st[i, _VREF], st[i, _WREF], st[i, _VL], st[i, _VR], ah,
-         wh) = drive_row(st[i, _X], st[i, _Y], st[i, _PHI], st[i, _VREF], st[i, _WREF], st[i, _VL], st[i, _VR],
-                         vd, wd, nl, nr, n_sub, p[_P_H], p[_P_ACCV], p[_P_ACCW], p[_P_HALFTREAD], p[_P_VMAX],
-                         p[_P_LAG])
+        s_old = st[i, _S]
+        m = substep[i]
+        remaining = n_sub
+        q = qpos[i]
+        ah = False
+        wh = False
+        end_capture = False
+        cap_n[i] = 0
+        while remaining > 0:
+            n = pc - m % pc
+            if n > remaining:
+                n = remaining
+            (st[i, _X], st[i, _Y], st[i, _PHI], st[i, _VREF], st[i, _WREF], st[i, _VB], st[i, _WB], st[i, _VL],
+             st[i, _VR], q, ah1, wh1) = drive_row(
+                st[i, _X], st[i, _Y], st[i, _PHI], st[i, _VREF], st[i, _WREF], st[i, _VB], st[i, _WB], st[i, _VL],
+                st[i, _VR], cq[i], q, qlen, v, w, nl, nr, n, p[_P_H], p[_P_ACCV], p[_P_ACCDOWN], p[_P_ACCW],
+                p[_P_AV], p[_P_AW], p[_P_VGAIN], p[_P_WGAIN], p[_P_WBIAS], p[_P_HALFTREAD], p[_P_VMAX], p[_P_LAG])
+            ah = ah or ah1
+            wh = wh or wh1
+            m += n
+            remaining -= n
+            if m % pc == 0:
+                if remaining == 0:
+                    end_capture = True
+                else:
+                    s_c, _e, _h = project_row(st[i, _X], st[i, _Y], s_old, xs, ys, hd, kp, ch, sh, ds, length,
+                                              window)
+                    _capture(i, st[i, _X], st[i, _Y], st[i, _PHI], s_c, m, p, fused, st, rng, dist, xs, ys, hd,
+                             kp, ch, sh, ds, length, la_stride, la_steps, fifo_rel, fifo_tg, fifo_seen,
+                             fifo_head, fifo_cnt, cap, cap_n)
+        qpos[i] = q
+        substep[i] = m
         lim[i, 2] = ah
         b[i, _WHEEL] = wh
-        s_old = st[i, _S]
         s_new, e_y, href = project_row(st[i, _X], st[i, _Y], s_old, xs, ys, hd, kp, ch, sh, ds, length, window)
         ds_ = (s_new - s_old + 0.5 * length) % length - 0.5 * length
         st[i, _S] = s_new
@@ -364,18 +660,50 @@ def _step_kernel(rows, st, a, low, high, tol, queue, qpos, noise, has_noise, p, 
         hit_counts[i, 0] += lim[i, 0]
         hit_counts[i, 1] += lim[i, 1]
         hit_counts[i, 2] += ah
+        if end_capture:
+            _capture(i, st[i, _X], st[i, _Y], st[i, _PHI], s_new, m, p, fused, st, rng, dist, xs, ys, hd, kp,
+                     ch, sh, ds, length, la_stride, la_steps, fifo_rel, fifo_tg, fifo_seen, fifo_head, fifo_cnt,
+                     cap, cap_n)
         if fused:
-            lookahead_row(st[i, _X], st[i, _Y], st[i, _PHI], s_new, dist, xs, ys, hd, kp, ch, sh, ds, length, la_stride,
-                          la_steps, targets[i])
-            _post_row(i, st, p, length, ds, road_l, road_r, targets, cmd, True, True, obs, f, b)
+            _release(i, m, targets, left_seen, right_seen, fifo_rel, fifo_tg, fifo_seen, fifo_head, fifo_cnt)
+            if p[_P_GYRO] > 0:
+                st[i, _GYRO] = p[_P_GYRO] * _normal(rng, i)
+            _post_row(i, st, p, length, ds, road_l, road_r, targets, cmd, left_seen[i], right_seen[i], obs, f, b)
 
 
 @njit(cache=True, nogil=True, error_model="numpy")
-def _post_kernel(rows, st, p, length, ds, road_l, road_r, targets, cmd, left_seen, right_seen, obs, f,
-                 b):  # pragma: no cover - compiled
-    """Rewards, termination and observations after a separate perception stage."""
+def _push_kernel(crow, ck, res_targets, res_left, res_right, cap, P, rng, fifo_rel, fifo_tg, fifo_seen, fifo_head,
+                 fifo_cnt):  # pragma: no cover - compiled
+    """Push the perception stage's results of the captured frames into the rows' FIFOs (target noise)."""
+    nk = res_targets.shape[1]
+    for j in range(crow.shape[0]):
+        i = crow[j]
+        p = P[i]
+        m = int(cap[i, ck[j], 4])
+        slot = _fifo_slot(i, m + int(p[_P_LS]), fifo_rel, fifo_head, fifo_cnt)
+        sd = p[_P_TNOISE]
+        for k in range(nk):
+            tx = res_targets[j, k, 0]
+            ty = res_targets[j, k, 1]
+            if sd > 0:
+                tx += sd * _normal(rng, i)
+                ty += sd * _normal(rng, i)
+            fifo_tg[i, slot, k, 0] = tx
+            fifo_tg[i, slot, k, 1] = ty
+        fifo_seen[i, slot, 0] = res_left[j]
+        fifo_seen[i, slot, 1] = res_right[j]
+
+
+@njit(cache=True, nogil=True, error_model="numpy")
+def _post_kernel(rows, st, P, substep, rng, length, ds, road_l, road_r, targets, left_seen, right_seen, fifo_rel,
+                 fifo_tg, fifo_seen, fifo_head, fifo_cnt, cmd, obs, f, b):  # pragma: no cover - compiled
+    """Release targets, rewards, termination and observations after a separate perception stage."""
     for r in range(rows.shape[0]):
         i = rows[r]
+        p = P[i]
+        _release(i, substep[i], targets, left_seen, right_seen, fifo_rel, fifo_tg, fifo_seen, fifo_head, fifo_cnt)
+        if p[_P_GYRO] > 0:
+            st[i, _GYRO] = p[_P_GYRO] * _normal(rng, i)
         _post_row(i, st, p, length, ds, road_l, road_r, targets, cmd, left_seen[i], right_seen[i], obs, f, b)
 
 
@@ -425,14 +753,17 @@ def _obs_row(i, st, p, targets, left, right, obs):  # pragma: no cover - compile
         obs[i, 2 * k] = targets[i, k, 0]
         obs[i, 2 * k + 1] = targets[i, k, 1]
     obs[i, 2 * nk] = 0.5 * (st[i, _VL] + st[i, _VR])
-    obs[i, 2 * nk + 1] = (st[i, _VR] - st[i, _VL]) / (2.0 * p[_P_HALFTREAD])
+    om = (st[i, _VR] - st[i, _VL]) / (2.0 * p[_P_HALFTREAD])
+    if st[i, _GYRO] != 0.0:
+        om += st[i, _GYRO]  # gyro noise of this period (measured omega)
+    obs[i, 2 * nk + 1] = om
     obs[i, 2 * nk + 2] = p[_P_VT]
     obs[i, 2 * nk + 3] = 1.0 if left else 0.0
     obs[i, 2 * nk + 4] = 1.0 if right else 0.0
 
 
 @njit(cache=True, nogil=True, error_model="numpy")
-def _obs_kernel(rows, st, p, targets, left_seen, right_seen, obs):  # pragma: no cover - compiled
+def _obs_kernel(rows, st, P, targets, left_seen, right_seen, obs):  # pragma: no cover - compiled
     for r in range(rows.shape[0]):
         i = rows[r]
-        _obs_row(i, st, p, targets, left_seen[i], right_seen[i], obs)
+        _obs_row(i, st, P[i], targets, left_seen[i], right_seen[i], obs)

@@ -1,0 +1,84 @@
+"""Timing and sensor parameters of the simulation core (frozen, validated; defaults = the ``ideal`` profile).
+
+Timing model (one env ``step()`` = one control period ``SimConfig.dt``, split into physics substeps of
+``DiffDriveParams.physics_dt_s``; every delay and period below is rounded to whole substeps):
+
+- The policy is called once per control period; its command is held for the period and reaches the
+  wheels through a per-row delay line of ``command_latency_s`` (plus ``robot.latency_steps`` control
+  periods, the older way of saying the same thing).
+- Frames (vision mode) or localisation poses (preset mode) are captured every ``perception_period_s``
+  (None or 0: once per control period, at its end, which is the ideal behaviour) on substep boundaries;
+  capture times count from the reset. Each capture's targets are released to the controller
+  ``perception_latency_s`` after the capture; the observation after a step holds the newest result
+  released by the end of the period. Until the first release after a reset it holds the reset
+  observation (ground truth perceived at the start pose).
+
+Sensor model: preset mode perceives from the GNSS/INS estimate of the pose (true pose + white noise +
+an Ornstein-Uhlenbeck offset + a constant heading bias); vision mode renders the camera at the true
+capture pose with a misaligned camera (yaw/pitch offsets, the pipeline back-projects with the nominal
+one), drops frames with a probability and adds Gaussian noise to the targets; the measured yaw rate
+in the observation carries gyro noise (drawn once per control period) in both modes. All noise comes from
+a per-row generator in the compiled core seeded from the row's numpy generator at reset (only when a
+noise source of the row is on, so the ideal profile draws nothing extra).
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+from lanenav_gym.spec import param, validate
+
+
+@dataclass(frozen=True, kw_only=True)
+class TimingParams:
+    """Perception and command timing [s] (the control period is ``SimConfig.dt``).
+
+    Attributes:
+        perception_period_s: time between captures [s]; None or 0 = once per control period (at its end).
+        perception_latency_s: capture to targets-at-the-controller delay [s].
+        command_latency_s: policy output to wheel-command delay [s] (added to ``robot.latency_steps``).
+    """
+
+    perception_period_s: float | None = param(0.0, kind="float", lo=0.0, hi=10.0, optional=True, unit="s",
+                                              doc="time between captures (0 or None: every control period)")
+    perception_latency_s: float = param(0.0, lo=0.0, hi=5.0, unit="s",
+                                        doc="capture to targets-at-the-controller delay")
+    command_latency_s: float = param(0.0, lo=0.0, hi=5.0, unit="s", doc="policy output to wheel command delay")
+
+    def __post_init__(self) -> None:
+        validate(self)
+        if self.perception_period_s is None:
+            object.__setattr__(self, "perception_period_s", 0.0)
+
+
+@dataclass(frozen=True, kw_only=True)
+class SensorParams:
+    """Sensor errors (all 0 = ideal sensors).
+
+    Attributes:
+        gyro_noise_std_radps: white noise on the measured yaw rate of the observation [rad/s].
+        gnss_noise_std_m: preset mode: white noise per axis on the localised position, per capture [m].
+        gnss_bias_std_m: preset mode: stationary std per axis of the slowly wandering position offset [m].
+        gnss_bias_time_constant_s: correlation time of that offset (Ornstein-Uhlenbeck) [s].
+        heading_noise_std_rad: preset mode: white noise on the localised heading, per capture [rad].
+        heading_bias_rad: preset mode: constant heading (IMU yaw) bias of the localisation [rad].
+        camera_yaw_offset_rad: vision mode: camera yaw misalignment (positive looks left) [rad].
+        camera_pitch_offset_rad: vision mode: camera pitch misalignment (positive looks down) [rad].
+        target_noise_std_m: vision mode: white noise on each target coordinate, per frame [m].
+        frame_drop_prob: vision mode: probability that a captured frame yields no result.
+    """
+
+    gyro_noise_std_radps: float = param(0.0, lo=0.0, hi=1.0, unit="rad/s", doc="gyro white noise")
+    gnss_noise_std_m: float = param(0.0, lo=0.0, hi=2.0, unit="m", doc="GNSS/INS white position noise")
+    gnss_bias_std_m: float = param(0.0, lo=0.0, hi=5.0, unit="m", doc="GNSS/INS wandering offset std")
+    gnss_bias_time_constant_s: float = param(30.0, lo=0.1, hi=1e4, unit="s",
+                                             doc="GNSS/INS offset correlation time")
+    heading_noise_std_rad: float = param(0.0, lo=0.0, hi=0.5, unit="rad", doc="INS heading white noise")
+    heading_bias_rad: float = param(0.0, lo=-0.5, hi=0.5, unit="rad", doc="INS heading bias")
+    camera_yaw_offset_rad: float = param(0.0, lo=-0.3, hi=0.3, unit="rad", doc="camera yaw misalignment")
+    camera_pitch_offset_rad: float = param(0.0, lo=-0.3, hi=0.3, unit="rad", doc="camera pitch misalignment")
+    target_noise_std_m: float = param(0.0, lo=0.0, hi=2.0, unit="m", doc="vision target white noise")
+    frame_drop_prob: float = param(0.0, lo=0.0, hi=0.95, unit="-", doc="probability of a dropped frame")
+
+    def __post_init__(self) -> None:
+        validate(self)
