@@ -94,6 +94,9 @@ def register(sub) -> None:
     c.add_argument("--laps", type=int, default=1)
     c.add_argument("--set", action="append", default=[], metavar="KEY=VALUE",
                    help="extra SimConfig option, e.g. --set start_offset_m=0.5")
+    from lanenav_gym.commands.common import add_profile_arg
+
+    add_profile_arg(c)
     c.add_argument("--workers", type=int, default=2, help="parallel processes (default 2)")
     c.add_argument("--out", required=True, help="output folder")
     c.set_defaults(func=run_compare)
@@ -370,5 +373,6 @@ def run_compare(args: argparse.Namespace) -> int:
     if args.laps < 1:
         raise UsageError(f"--laps must be >= 1, got {args.laps}")
     compare(args.controllers, args.speeds, args.tracks, seeds=args.seeds, out=args.out, mode=args.mode,
-            perception=args.perception, laps=args.laps, sets=parse_sets(args.set), workers=args.workers)
+            perception=args.perception, laps=args.laps, sets={"profile": args.profile, **parse_sets(args.set)},
+            workers=args.workers)
     return 0

@@ -9,6 +9,9 @@ import time
 def register(sub) -> None:
     p = sub.add_parser("bench", help="print steps/s of the env, the batched core and the controllers")
     p.add_argument("--track", default="ai-formula")
+    from lanenav_gym.commands.common import add_profile_arg
+
+    add_profile_arg(p)
     p.add_argument("--seconds", type=float, default=1.0, help="time per measurement [s]")
     p.add_argument("--sizes", type=int, nargs="+", default=[1, 4, 16, 64, 256, 1024, 4096])
     p.add_argument("--vision", action="store_true", help="also benchmark vision mode stages")
@@ -74,7 +77,7 @@ def batch_rate(n: int, seconds: float, policy=None, **kw) -> float:
     return _rate(f, seconds, 10 * n)
 
 
-def vision_rates(track: str, seconds: float, con) -> dict:
+def vision_rates(track: str, seconds: float, con, profile: str | None = None) -> dict:
     """Vision-mode env steps/s (single env, thesis controller) and per-stage ms, per segmentation."""
     import numpy as np
     from rich.table import Table
@@ -87,8 +90,9 @@ def vision_rates(track: str, seconds: float, con) -> dict:
         t.add_column(col, justify="right")
     out = {}
     for name in ("classical", "net", "oracle"):
-        env = LaneNavEnv(track=track, mode="vision", perception=name, target_speed=2.0)
-        pol = agents.make("thesis")
+        env = LaneNavEnv(track=track, mode="vision", perception=name, target_speed=2.0,
+                         **({"profile": profile} if profile else {}))
+        pol = agents.make("thesis", dt=env.cfg.dt)
         obs, _ = env.reset(seed=0)
         state = {"obs": obs}
 
@@ -137,9 +141,10 @@ def run(args: argparse.Namespace) -> int:
     from lanenav_gym.sim import SimConfig
 
     con = Console()
-    res: dict = {}
+    res: dict = {"profile": args.profile}
+    con.print(f"profile {args.profile} (one env step = one control period of {SimConfig(profile=args.profile).dt} s)")
     s = args.seconds
-    wrapped, bare = single_env_rate(s, track=args.track)
+    wrapped, bare = single_env_rate(s, track=args.track, profile=args.profile)
     res["single_env_steps_per_s"] = {"gym.make": wrapped, "unwrapped": bare}
     t = Table(title="single env (preset mode, one core)")
     t.add_column("env")
@@ -155,9 +160,10 @@ def run(args: argparse.Namespace) -> int:
     t.add_column("BatchSim + thesis controller", justify="right")
     res["batch_robot_steps_per_s"] = {}
     for n in args.sizes:
-        r0 = batch_rate(n, s, track=args.track)
-        rv = vector_env_rate(n, s, track=args.track)
-        r1 = batch_rate(n, s, policy=agents.make("thesis"), track=args.track)
+        r0 = batch_rate(n, s, track=args.track, profile=args.profile)
+        rv = vector_env_rate(n, s, track=args.track, profile=args.profile)
+        r1 = batch_rate(n, s, policy=agents.make("thesis", dt=SimConfig(profile=args.profile).dt), track=args.track,
+                        profile=args.profile)
         res["batch_robot_steps_per_s"][n] = {"constant": r0, "vector_env": rv, "thesis": r1}
         t.add_row(str(n), f"{r0:,.0f}", f"{rv:,.0f}", f"{r1:,.0f}")
     con.print(t)
@@ -180,7 +186,7 @@ def run(args: argparse.Namespace) -> int:
         t.add_row(name, f"{r1:,.0f}", f"{rn:,.0f}" + (" (N=1)" if slow else ""))
     con.print(t)
 
-    cfg = SimConfig(track=args.track, target_speed=2.0)
+    cfg = SimConfig(track=args.track, target_speed=2.0, profile=args.profile)
     t0 = time.perf_counter()
     roll = evaluate("thesis", cfg, record=False)
     lap = time.perf_counter() - t0
@@ -188,7 +194,7 @@ def run(args: argparse.Namespace) -> int:
     con.print(f"full preset lap of {args.track} with thesis at 2.0 m/s: {lap:.3f} s wall "
               f"({roll.robot_steps} steps, lap completed: {roll.metrics[0]['lap_completed']})")
     if args.vision:
-        res["vision"] = vision_rates(args.track, max(s, 2.0), con)
+        res["vision"] = vision_rates(args.track, max(s, 2.0), con, args.profile)
     if args.json:
         write_json(args.json, res)
     return 0

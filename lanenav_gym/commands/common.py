@@ -15,6 +15,7 @@ from lanenav_gym.cli import UsageError, positive_float
 def add_sim_args(p: argparse.ArgumentParser, speed: bool = True) -> None:
     """--track --mode --perception --laps --seed --set (and --speed)."""
     p.add_argument("--track", default="ai-formula", help="built-in track name or CSV path (default ai-formula)")
+    add_profile_arg(p)
     p.add_argument("--mode", choices=("preset", "vision"), default="preset")
     p.add_argument("--perception", choices=("net", "classical", "oracle"), default="net",
                    help="lane segmentation in vision mode (default net)")
@@ -24,6 +25,19 @@ def add_sim_args(p: argparse.ArgumentParser, speed: bool = True) -> None:
     p.add_argument("--seed", type=int, default=0)
     p.add_argument("--set", action="append", default=[], metavar="KEY=VALUE",
                    help="extra SimConfig option, e.g. --set start_offset_m=0.5 --set robot.latency_steps=2")
+
+
+def add_profile_arg(p: argparse.ArgumentParser) -> None:
+    """--profile NAME|PATH (the robot profile; lanenav_gym.profiles)."""
+    from lanenav_gym.profiles import DEFAULT, names
+
+    p.add_argument("--profile", default=DEFAULT, metavar="NAME|PATH",
+                   help=f"robot profile: {', '.join(names())} or a profile TOML file (default {DEFAULT})")
+
+
+def profile_record(cfg) -> dict[str, Any]:
+    """The ``"profile"`` entry of a results file: name (or path) and every parameter value."""
+    return {"name": cfg.profile_name, "values": cfg.profile_values()}
 
 
 def parse_sets(items: list[str], flag: str = "--set") -> dict[str, Any]:
@@ -54,10 +68,17 @@ def sim_config(args: argparse.Namespace, speed: float | None = None, **over: Any
     if args.laps < 1:
         raise UsageError(f"--laps must be >= 1, got {args.laps}")
     data: dict[str, Any] = {"track": load_track(args.track), "mode": args.mode, "perception": args.perception,
-                            "target_speed": speed if speed is not None else args.speed, "laps": args.laps}
+                            "target_speed": speed if speed is not None else args.speed, "laps": args.laps,
+                            "profile": getattr(args, "profile", None) or _default_profile()}
     data.update(parse_sets(getattr(args, "set", [])))
     data.update(over)
     return SimConfig.from_dict(data)
+
+
+def _default_profile() -> str:
+    from lanenav_gym.profiles import DEFAULT
+
+    return DEFAULT
 
 
 def load_track(name: str):

@@ -5,7 +5,8 @@ from __future__ import annotations
 import argparse
 from pathlib import Path
 
-from lanenav_gym.commands.common import add_sim_args, make_policy, metrics_table, sim_config, write_trace_csv
+from lanenav_gym.commands.common import (add_sim_args, make_policy, metrics_table, profile_record, sim_config,
+                                         write_trace_csv)
 
 
 def register(sub) -> None:
@@ -83,15 +84,15 @@ def run(args: argparse.Namespace) -> int:
     roll = evaluate(args.controller, cfg, seed=args.seed, schedule=args.schedule, video=args.video)
     m = roll.metrics[0]
     metrics_table([(args.controller, m)], title=f"{cfg.mode} mode, {getattr(cfg.track, 'name', cfg.track)}, "
-                                                 f"v_t = {cfg.target_speed} m/s")
+                                                 f"v_t = {cfg.target_speed} m/s, profile {cfg.profile_name}")
     conf = cfg.to_dict() | {"controller": args.controller, "seed": args.seed, "schedule": args.schedule}
     if args.json:
-        write_json(args.json, {"metrics": m, "config": conf})
+        write_json(args.json, {"metrics": m, "config": conf, "profile": profile_record(cfg)})
     if args.out:
         out = Path(args.out)
         tr = roll.traces[0]
         write_trace_csv(out / "trace.csv", tr)
-        write_json(out / "metrics.json", {"metrics": m, "config": conf})
+        write_json(out / "metrics.json", {"metrics": m, "config": conf, "profile": profile_record(cfg)})
         label = f"{args.controller} v_t={cfg.target_speed}"
         trajectory_figure(cfg.track, {label: tr}, out / "trajectory.png", title=label)
         timeseries_figure({label: tr}, out / "timeseries.png", title=label, target_speed=cfg.target_speed)

@@ -17,6 +17,9 @@ def register(sub) -> None:
     p.add_argument("--mode", choices=("preset", "vision"), default="preset")
     p.add_argument("--perception", choices=("net", "classical", "oracle"), default="net")
     p.add_argument("--track", default="ai-formula")
+    from lanenav_gym.commands.common import add_profile_arg
+
+    add_profile_arg(p)
     p.add_argument("--controllers", nargs="+", default=list(CONTROLLERS))
     p.add_argument("--speeds", nargs="+", type=positive_float, default=list(SPEEDS))
     p.add_argument("--seed", type=int, default=0)
@@ -31,8 +34,8 @@ def _lap(job: tuple) -> tuple:
     from lanenav_gym.commands.evaluate import evaluate
     from lanenav_gym.sim import SimConfig
 
-    v, c, track, mode, perception, seed = job
-    cfg = SimConfig(track=load_track(track), mode=mode, perception=perception, target_speed=v)
+    v, c, track, mode, perception, seed, profile = job
+    cfg = SimConfig(track=load_track(track), mode=mode, perception=perception, target_speed=v, profile=profile)
     roll = evaluate(c, cfg, seed=seed)
     return v, c, roll.metrics[0], roll.traces[0]
 
@@ -101,7 +104,10 @@ def run(args: argparse.Namespace) -> int:
     traces: dict[float, dict[str, dict]] = {}
     if args.workers < 1:
         raise UsageError(f"--workers must be >= 1, got {args.workers}")
-    payload = [(v, c, args.track, args.mode, args.perception, args.seed) for v, c in jobs]
+    from lanenav_gym.sim import SimConfig
+
+    prof_cfg = SimConfig(profile=args.profile)  # validates --profile before any worker starts
+    payload = [(v, c, args.track, args.mode, args.perception, args.seed, args.profile) for v, c in jobs]
     if args.workers == 1 or len(jobs) == 1:
         done = map(_lap, payload)
     else:
@@ -130,8 +136,12 @@ def run(args: argparse.Namespace) -> int:
             for r in results]
     bar_figure(flat, "mae_lateral_m", out / "mae_lateral.png")
     table = markdown_table(results, args.mode) + "\n" + zone_table(track, traces)
-    (out / "table.md").write_text(f"# Reproduction, {args.mode} mode, {track.name}\n\n" + table)
-    write_json(out / "results.json", {"mode": args.mode, "track": track.name, "results": results})
+    (out / "table.md").write_text(f"# Reproduction, {args.mode} mode, {track.name}, profile {args.profile}\n\n"
+                                  + table)
+    from lanenav_gym.commands.common import profile_record
+
+    write_json(out / "results.json", {"mode": args.mode, "track": track.name, "profile": profile_record(prof_cfg),
+                                      "results": results})
     with (out / "results.csv").open("w", newline="") as fh:
         w = csv.DictWriter(fh, fieldnames=list(flat[0]))
         w.writeheader()

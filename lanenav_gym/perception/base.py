@@ -51,7 +51,13 @@ class PerceptionStage(Protocol):
         s: NDArray[np.float64],
         rngs: list[np.random.Generator],
     ) -> PerceptionResult:
-        """Perceive from world poses (N, 3) = (x, y, phi) at stations s (N,)."""
+        """Perceive from world poses (M, 3) = (x, y, phi) at stations s (M,), one generator per pose.
+
+        The core calls it once per control period with every frame captured in the period by every row
+        (M may differ from the number of rows; rows in ascending order, each row's captures in time
+        order). Stages that model a misaligned camera also accept ``camera_offsets`` (M, 2) = (yaw, pitch)
+        [rad]; it is passed only when the sensors make it non-zero.
+        """
 
 
 class GroundTruthPerception:

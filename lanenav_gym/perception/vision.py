@@ -146,15 +146,22 @@ class VisionPerception:
         return r
 
     def observe(self, track, pose: NDArray[np.float64], s: NDArray[np.float64],
-                rngs: list[np.random.Generator]) -> PerceptionResult:
-        """Render, segment and fit for every robot of the batch (poses (N, 3) world, stations (N,))."""
+                rngs: list[np.random.Generator], camera_offsets: NDArray[np.float64] | None = None
+                ) -> PerceptionResult:
+        """Render, segment and fit a batch of M frames (poses (M, 3) world, stations (M,), one generator each).
+
+        ``camera_offsets`` (M, 2) = (yaw, pitch) [rad] misalign the camera that renders each frame (positive
+        yaw looks left, positive pitch down); the pipeline back-projects with the nominal camera.
+        """
         pose = np.asarray(pose, dtype=float).reshape(-1, 3)
         n = pose.shape[0]
         rd = self._renderer(track)
         cfg = self._pipe_cfg[id(track)]
         t0 = time.thread_time()
         need_label = self.perception == "oracle" or self.keep_labels
-        frames = [rd.render(pose[i], rngs[i] if rngs is not None else None, label=need_label) for i in range(n)]
+        cams = [None] * n if camera_offsets is None else [self._misaligned(*o) for o in np.asarray(camera_offsets)]
+        frames = [rd.render(pose[i], rngs[i] if rngs is not None else None, label=need_label, camera=cams[i])
+                  for i in range(n)]
         images = np.stack([f.image for f in frames])
         t1 = time.thread_time()
         masks = self.segment(images, [f.label for f in frames])
@@ -181,6 +188,21 @@ class VisionPerception:
                 extras["labels"] = np.stack([f.label for f in frames])
         return PerceptionResult(targets=targets, left_seen=left, right_seen=right,
                                 image=images if self.render_images else None, extras=extras)
+
+    def _misaligned(self, yaw: float, pitch: float) -> Camera | None:
+        """The camera rotated by (yaw, pitch) [rad] (None when both are 0; cached)."""
+        if yaw == 0.0 and pitch == 0.0:
+            return None
+        key = (float(yaw), float(pitch))
+        cams = self.__dict__.setdefault("_mis_cams", {})
+        cam = cams.get(key)
+        if cam is None:
+            c = self.camera.config
+            cam = Camera(c.replace(yaw=c.yaw + key[0], pitch=c.pitch + key[1]))
+            if len(cams) > 64:
+                cams.clear()
+            cams[key] = cam
+        return cam
 
     def segment(self, images: NDArray[np.uint8], labels: list[NDArray[np.uint8]] | None = None
                 ) -> NDArray[np.bool_]:

@@ -35,7 +35,9 @@ if sys.version_info >= (3, 11):
 else:  # pragma: no cover - Python 3.10
     import tomli as tomllib
 
-__all__ = ["Profile", "SECTIONS", "SIM_KEYS", "load", "names", "parameters"]
+__all__ = ["DEFAULT", "Profile", "SECTIONS", "SIM_KEYS", "load", "names", "parameters"]
+
+DEFAULT = "ideal"   # the profile of SimConfig() and of the CLI's --profile
 
 _DIR = Path(__file__).resolve().parent
 SECTIONS = ("sim", "robot", "timing", "sensors")

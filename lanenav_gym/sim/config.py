@@ -80,7 +80,7 @@ class SimConfig:
     perception: str = "net"
     obs: str = "vector"
     target_speed: float = param(1.5, lo=0.0, hi=10.0, lo_open=True, unit="m/s", doc="target speed v_t")
-    profile: Any = "ideal"
+    profile: Any = field(default_factory=lambda: _default_profile())
     dt: float = param(None, kind="float", lo=0.001, hi=1.0, optional=True, unit="s", doc="control period")
     lookahead_m: tuple[float, ...] = (2.0, 2.5, 3.0)
     laps: int = param(1, lo=1, hi=100, doc="laps until truncation")
@@ -198,6 +198,12 @@ class SimConfig:
 def _strict(cls, data: Mapping[str, Any]):
     check_known_keys(f"{cls.__name__} option", data, [f.name for f in dataclasses.fields(cls)])
     return cls(**data)
+
+
+def _default_profile() -> str:
+    from lanenav_gym.profiles import DEFAULT
+
+    return DEFAULT
 
 
 _SECTIONS = {"robot": DiffDriveParams, "timing": TimingParams, "sensors": SensorParams}
