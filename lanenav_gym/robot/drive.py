@@ -199,14 +199,17 @@ def drive_row(x, y, phi, v_ref, w_ref, v_b, w_b, v_l, v_r, cq, qpos, qlen, vc, w
     inv_tread = 0.5 / half_tread
     ah = False
     wh = False
+    vd = vc
+    wd = wc
     for _ in range(n_sub):
-        cq[qpos, 0] = vc
-        cq[qpos, 1] = wc
-        qpos += 1
-        if qpos >= qlen:
-            qpos = 0
-        vd = cq[qpos, 0]            # the oldest entry (the one just written when qlen == 1)
-        wd = cq[qpos, 1]
+        if qlen > 1:
+            cq[qpos, 0] = vc
+            cq[qpos, 1] = wc
+            qpos += 1
+            if qpos >= qlen:
+                qpos = 0
+            vd = cq[qpos, 0]        # the oldest entry: the command of qlen - 1 substeps ago
+            wd = cq[qpos, 1]
         d = vd - v_ref
         if d > acc_up:
             d = acc_up
