@@ -38,7 +38,10 @@ Terminated when the robot centre leaves the road (beyond the road edge at that s
 
 ## Arguments
 Every ``SimConfig`` field as a keyword (``track``, ``mode``, ``perception``, ``obs``, ``target_speed``,
-``dt``, ``laps``, ...), or ``config=SimConfig(...)``; ``render_mode="rgb_array"``.
+``dt``, ``laps``, ...), or ``config=SimConfig(...)``; ``render_mode="rgb_array"``. ``profile=`` names the
+robot (``"ideal"``, ``"field"`` or a profile TOML path, ``lanenav_gym.profiles``): its robot, timing and
+sensor parameters and control period ``dt`` are the base that the other keywords override (section
+mappings such as ``robot={"tread_m": 0.5}`` merge onto it). One ``step()`` is one control period.
 
 ## Vectorized environment
 ``gym.make_vec("LaneNav-v0", num_envs=N)`` runs one batched core (autoreset ``NEXT_STEP``); element i
