@@ -230,12 +230,13 @@ def sim_config(tc: TrainConfig, *, train: bool, speed: float | None = None, trac
     from lanenav_gym.sim import SimConfig
 
     if train:
-        return SimConfig(track=track if track is not None else tc.train_tracks[0], mode=tc.mode,
+        # profile "ideal": the RL baseline is trained on the pre-issue-9 robot (a field profile is later work)
+        return SimConfig(profile="ideal", track=track if track is not None else tc.train_tracks[0], mode=tc.mode,
                          perception=tc.perception, obs=tc.obs, target_speed=speed if speed is not None else tc.speed,
                          max_time_s=tc.episode_time_s, random_start=True,
                          start_offset_m=tc.start_offset_m, start_heading_rad=tc.start_heading_rad,
                          robot=DiffDriveParams(wheel_noise_std_mps=tc.wheel_noise_std_mps))
-    return SimConfig(track=track if track is not None else tc.eval_track, mode=tc.mode,
+    return SimConfig(profile="ideal", track=track if track is not None else tc.eval_track, mode=tc.mode,
                      perception=tc.perception, obs=tc.obs, target_speed=speed if speed is not None else tc.eval_speeds[0], laps=1)
 
 

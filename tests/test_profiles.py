@@ -152,3 +152,9 @@ def test_cli_profile(tmp_path, capsys):
     assert main(["evaluate", "--profile", "fild"]) == 2
     err = capsys.readouterr().err
     assert err.startswith("lanenav: error:") and "fild" in err and "Traceback" not in err
+
+
+def test_default_profile_is_field():
+    cfg = SimConfig()
+    assert profiles.DEFAULT == "field" and cfg.profile == "field"
+    assert cfg.robot.yaw_time_constant_s == 0.525 and cfg.dt == 0.1

@@ -42,7 +42,7 @@ def test_reward_terms_sum_to_reward():
 def test_optional_speed_term_penalises_speeding():
     from lanenav_gym.sim import RewardWeights
 
-    env = LaneNavEnv(target_speed=1.5, reward=RewardWeights(speed=2.0), initial_speed=1.5)
+    env = LaneNavEnv(profile="ideal", target_speed=1.5, reward=RewardWeights(speed=2.0), initial_speed=1.5)
     env.reset(seed=0)
     _, _, _, _, info = env.step(np.array([1.5, 0.0]))
     assert abs(info["reward_terms"]["speed"]) < 1e-3

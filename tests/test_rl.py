@@ -131,7 +131,7 @@ def test_adapter_seeding_is_reproducible(track):
 
 
 def test_domain_randomization_speeds_and_switch(track):
-    cfg = SimConfig(track=track, random_start=True, max_time_s=100.0)
+    cfg = SimConfig(profile="ideal", track=track, random_start=True, max_time_s=100.0)  # dt 0.02 s
     dr = DomainRandomization(tracks=(track,), speed_range=(1.0, 2.0), switch_every_s=0.5)
     env = LaneNavSB3VecEnv(cfg, 4, n_groups=4, randomization=dr, seed=1)
     obs = env.reset()
@@ -171,7 +171,8 @@ def _episode_returns(policy_fn, track, seeds=(0, 1, 2)) -> float:
         def reset(self, mask=None):
             return None
 
-    cfg = SimConfig(track=track, target_speed=1.5, max_time_s=15.0, random_start=True, start_offset_m=0.3)
+    cfg = SimConfig(profile="ideal", track=track, target_speed=1.5, max_time_s=15.0, random_start=True,
+                    start_offset_m=0.3)   # the training robot (agents.train uses the ideal profile)
     roll = run_episodes(P(), cfg, num=len(seeds), seed=seeds[0], record=True)
     return float(np.mean([tr["reward"].sum() for tr in roll.traces]))
 

@@ -59,7 +59,7 @@ def sim_config(scenarios: Scenarios, track, pert: Perturbation, speed: float):
                                 wheel_noise_std_mps=pert.wheel_noise_std_mps, latency_steps=pert.latency_steps)
     distance = episode_distance(scenarios, float(track.length))
     return SimConfig.from_dict({
-        **data,
+        "profile": "ideal", **data,   # tuning's robot is DiffDriveParams' defaults: keep its timing (issue 9, 7)
         "track": track, "mode": scenarios.mode, "target_speed": float(speed), "dt": scenarios.dt,
         "laps": scenarios.laps if scenarios.lap_fraction >= 1.0 else 1,
         "max_time_s": distance / (0.3 * float(speed)) + 30.0,

@@ -37,7 +37,7 @@ else:  # pragma: no cover - Python 3.10
 
 __all__ = ["DEFAULT", "Profile", "SECTIONS", "SIM_KEYS", "load", "names", "parameters"]
 
-DEFAULT = "ideal"   # the profile of SimConfig() and of the CLI's --profile
+DEFAULT = "field"   # the profile of SimConfig() and of the CLI's --profile
 
 _DIR = Path(__file__).resolve().parent
 SECTIONS = ("sim", "robot", "timing", "sensors")

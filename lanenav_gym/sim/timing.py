@@ -11,7 +11,8 @@ Timing model (one env ``step()`` = one control period ``SimConfig.dt``, split in
   capture times count from the reset. Each capture's targets are released to the controller
   ``perception_latency_s`` after the capture; the observation after a step holds the newest result
   released by the end of the period. Until the first release after a reset it holds the reset
-  observation (ground truth perceived at the start pose).
+  observation (ground truth perceived at the start pose). Camera images (``obs="image"``, videos) are
+  the newest captured frame, without the perception latency (only the targets are delayed).
 
 Sensor model: preset mode perceives from the GNSS/INS estimate of the pose (true pose + white noise +
 an Ornstein-Uhlenbeck offset + a constant heading bias); vision mode renders the camera at the true
