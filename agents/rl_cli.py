@@ -97,6 +97,9 @@ def register(sub) -> None:
     c.add_argument("--laps", type=Bounded(int, 1, 100, "laps"), default=1, help="laps per run")
     c.add_argument("--set", action="append", default=[], metavar="KEY=VALUE",
                    help="extra SimConfig option, e.g. --set start_offset_m=0.5")
+    from lanenav_gym.commands.common import add_profile_arg
+
+    add_profile_arg(c)
     c.add_argument("--workers", type=Bounded(int, 1, 256, "processes"), default=2, help="parallel processes (default 2)")
     c.add_argument("--out", required=True,
                    help="output folder (an existing one must be empty unless --overwrite) (default: none, required)")
@@ -386,5 +389,6 @@ def run_compare(args: argparse.Namespace) -> int:
     check_workers(args.workers)
     check_output_dir(args.out, "--out", input_paths(args), overwrite=args.overwrite)
     compare(args.controllers, args.speeds, args.tracks, seeds=args.seeds, out=args.out, mode=args.mode,
-            perception=args.perception, laps=args.laps, sets=parse_sets(args.set), workers=args.workers)
+            perception=args.perception, laps=args.laps, sets={"profile": args.profile, **parse_sets(args.set)},
+            workers=args.workers)
     return 0

@@ -46,7 +46,7 @@ def sim_config(scenarios: Scenarios, track, pert: Perturbation, speed: float):
                                 wheel_noise_std_mps=pert.wheel_noise_std_mps, latency_steps=pert.latency_steps)
     distance = episode_distance(scenarios, float(track.length))
     return SimConfig.from_dict({
-        **data,
+        "profile": "ideal", **data,   # tuning's robot is DiffDriveParams' defaults: keep its timing (issue 9, 7)
         "track": track, "mode": scenarios.mode, "target_speed": float(speed), "dt": scenarios.dt,
         "laps": scenarios.laps if scenarios.lap_fraction >= 1.0 else 1,
         "max_time_s": default_time_limit_s(distance, speed),

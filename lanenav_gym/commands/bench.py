@@ -14,6 +14,9 @@ def register(sub) -> None:
     p = sub.add_parser("bench", help="print steps/s of the env, the batched core and the controllers")
     p.add_argument("--track", default="ai-formula",
         help="built-in track name or CSV path")
+    from lanenav_gym.commands.common import add_profile_arg
+
+    add_profile_arg(p)
     p.add_argument("--seconds", type=Bounded(float, 0.01, 60.0, "s"), default=1.0, help="time per measurement [s]")
     p.add_argument("--sizes", type=Bounded(int, 1, 65536, "robots"), nargs="+", default=[1, 4, 16, 64, 256, 1024, 4096], help="batch sizes of the batched-core measurement")
     p.add_argument("--vision", action="store_true", help="also benchmark vision mode stages")
@@ -115,7 +118,7 @@ def track_times(track: str, seconds: float) -> dict:
     return out
 
 
-def vision_rates(track: str, seconds: float, con, step=lambda desc: None) -> dict:
+def vision_rates(track: str, seconds: float, con, step=lambda desc: None, profile: str | None = None) -> dict:
     """Vision-mode env steps/s (single env, thesis controller) and per-stage ms, per segmentation."""
     import numpy as np
     from rich.table import Table
@@ -129,8 +132,9 @@ def vision_rates(track: str, seconds: float, con, step=lambda desc: None) -> dic
     out = {}
     for name in ("classical", "net", "oracle"):
         step(f"vision, {name}")
-        env = LaneNavEnv(track=track, mode="vision", perception=name, target_speed=2.0)
-        pol = agents.make("thesis")
+        env = LaneNavEnv(track=track, mode="vision", perception=name, target_speed=2.0,
+                         **({"profile": profile} if profile else {}))
+        pol = agents.make("thesis", dt=env.cfg.dt)
         obs, _ = env.reset(seed=0)
         state = {"obs": obs}
 
@@ -196,11 +200,13 @@ def run(args: argparse.Namespace) -> int:
         started[0] = True
         bar.set_description(f"bench: {desc}")
 
-    res: dict = {}
+    res: dict = {"profile": args.profile}
+    dt = SimConfig(profile=args.profile).dt
+    con.print(f"profile {args.profile} (one env step = one control period of {dt} s)")
     s = args.seconds
     try:
         step("single env")
-        wrapped, bare = single_env_rate(s, track=args.track)
+        wrapped, bare = single_env_rate(s, track=args.track, profile=args.profile)
         res["single_env_steps_per_s"] = {"gym.make": wrapped, "unwrapped": bare}
         t = Table(title="single env (preset mode, one core)")
         t.add_column("env")
@@ -217,11 +223,12 @@ def run(args: argparse.Namespace) -> int:
         res["batch_robot_steps_per_s"] = {}
         for n in args.sizes:
             step(f"BatchSim N={n}")
-            r0 = batch_rate(n, s, track=args.track)
+            r0 = batch_rate(n, s, track=args.track, profile=args.profile)
             step(f"gym.make_vec N={n}")
-            rv = vector_env_rate(n, s, track=args.track)
+            rv = vector_env_rate(n, s, track=args.track, profile=args.profile)
             step(f"BatchSim + thesis N={n}")
-            r1 = batch_rate(n, s, policy=agents.make("thesis"), track=args.track)
+            r1 = batch_rate(n, s, policy=agents.make("thesis", dt=dt), track=args.track,
+                            profile=args.profile)
             res["batch_robot_steps_per_s"][n] = {"constant": r0, "vector_env": rv, "thesis": r1}
             t.add_row(str(n), f"{r0:,.0f}", f"{rv:,.0f}", f"{r1:,.0f}")
         con.print(t)
@@ -258,7 +265,7 @@ def run(args: argparse.Namespace) -> int:
         con.print(t)
 
         step("full preset lap")
-        cfg = SimConfig(track=args.track, target_speed=2.0)
+        cfg = SimConfig(track=args.track, target_speed=2.0, profile=args.profile)
         t0 = time.perf_counter()
         roll = evaluate("thesis", cfg, record=False)
         lap = time.perf_counter() - t0
@@ -266,7 +273,7 @@ def run(args: argparse.Namespace) -> int:
         con.print(f"full preset lap of {args.track} with thesis at 2.0 m/s: {lap:.3f} s wall "
                   f"({roll.robot_steps} steps, lap completed: {roll.metrics[0]['lap_completed']})")
         if args.vision:
-            res["vision"] = vision_rates(args.track, max(s, 2.0), con, step)
+            res["vision"] = vision_rates(args.track, max(s, 2.0), con, step, args.profile)
     finally:
         bar.close()
     if args.json:

@@ -17,6 +17,7 @@ from lanenav_gym.cli import SEED, SPEED, Bounded, UsageError
 def add_sim_args(p: argparse.ArgumentParser, speed: bool = True) -> None:
     """--track --mode --perception --laps --seed --set (and --speed)."""
     p.add_argument("--track", default="ai-formula", help="built-in track name or CSV path (default ai-formula)")
+    add_profile_arg(p)
     p.add_argument("--mode", choices=("preset", "vision"), default="preset",
         help="preset: ground-truth look-ahead points; vision: camera and lane pipeline")
     p.add_argument("--perception", choices=("net", "classical", "oracle"), default="net",
@@ -31,6 +32,19 @@ def add_sim_args(p: argparse.ArgumentParser, speed: bool = True) -> None:
                    help="option of the track loader (lanenav_gym.tracks.load), e.g. --track-option "
                         "allow_self_intersection=true for a CSV whose centre line crosses itself (a bridge), "
                         "--track-option lane_width=3.0 (default: none)")
+
+
+def add_profile_arg(p: argparse.ArgumentParser) -> None:
+    """--profile NAME|PATH (the robot profile; lanenav_gym.profiles)."""
+    from lanenav_gym.profiles import DEFAULT, names
+
+    p.add_argument("--profile", default=DEFAULT, metavar="NAME|PATH",
+                   help=f"robot profile: {', '.join(names())} or a profile TOML file (default {DEFAULT})")
+
+
+def profile_record(cfg) -> dict[str, Any]:
+    """The ``"profile"`` entry of a results file: name (or path) and every parameter value."""
+    return {"name": cfg.profile_name, "values": cfg.profile_values()}
 
 
 def parse_sets(items: list[str], flag: str = "--set") -> dict[str, Any]:
@@ -62,10 +76,17 @@ def sim_config(args: argparse.Namespace, speed: float | None = None, **over: Any
         raise UsageError(f"--laps must be an integer in [1, 100], got {args.laps}")
     track = load_track(args.track, **parse_sets(getattr(args, "track_option", []), "--track-option"))
     data: dict[str, Any] = {"track": track, "mode": args.mode, "perception": args.perception,
-                            "target_speed": speed if speed is not None else args.speed, "laps": args.laps}
+                            "target_speed": speed if speed is not None else args.speed, "laps": args.laps,
+                            "profile": getattr(args, "profile", None) or _default_profile()}
     data.update(parse_sets(getattr(args, "set", [])))
     data.update(over)
     return SimConfig.from_dict(data)
+
+
+def _default_profile() -> str:
+    from lanenav_gym.profiles import DEFAULT
+
+    return DEFAULT
 
 
 def load_track(name: str, **opts: Any):

@@ -20,6 +20,9 @@ def register(sub) -> None:
         help="lane segmentation in vision mode")
     p.add_argument("--track", default="ai-formula",
         help="built-in track name or CSV path")
+    from lanenav_gym.commands.common import add_profile_arg
+
+    add_profile_arg(p)
     p.add_argument("--controllers", nargs="+", default=list(CONTROLLERS),
         help="controllers to run (names of agents.names())")
     p.add_argument("--speeds", nargs="+", type=SPEED, default=list(SPEEDS), help="target speeds v_t [m/s]")
@@ -38,8 +41,8 @@ def _lap(job: tuple) -> tuple:
     from lanenav_gym.commands.evaluate import evaluate
     from lanenav_gym.sim import SimConfig
 
-    v, c, track, mode, perception, seed = job
-    cfg = SimConfig(track=load_track(track), mode=mode, perception=perception, target_speed=v)
+    v, c, track, mode, perception, seed, profile = job
+    cfg = SimConfig(track=load_track(track), mode=mode, perception=perception, target_speed=v, profile=profile)
     roll = evaluate(c, cfg, seed=seed)
     return v, c, roll.metrics[0], roll.traces[0]
 
@@ -115,7 +118,10 @@ def run(args: argparse.Namespace) -> int:
     traces: dict[float, dict[str, dict]] = {}
     if args.workers < 1:
         raise UsageError(f"--workers must be >= 1, got {args.workers}")
-    payload = [(v, c, args.track, args.mode, args.perception, args.seed) for v, c in jobs]
+    from lanenav_gym.sim import SimConfig
+
+    prof_cfg = SimConfig(profile=args.profile)  # validates --profile before any worker starts
+    payload = [(v, c, args.track, args.mode, args.perception, args.seed, args.profile) for v, c in jobs]
     by_job = {}
 
     def collect(done) -> None:
@@ -155,8 +161,12 @@ def run(args: argparse.Namespace) -> int:
             for r in results]
     bar_figure(flat, "mae_lateral_m", out / "mae_lateral.png")
     table = markdown_table(results, args.mode) + "\n" + zone_table(track, traces)
-    (out / "table.md").write_text(f"# Reproduction, {args.mode} mode, {track.name}\n\n" + table)
-    write_json(out / "results.json", {"mode": args.mode, "track": track.name, "results": results})
+    (out / "table.md").write_text(f"# Reproduction, {args.mode} mode, {track.name}, profile {args.profile}\n\n"
+                                  + table)
+    from lanenav_gym.commands.common import profile_record
+
+    write_json(out / "results.json", {"mode": args.mode, "track": track.name, "profile": profile_record(prof_cfg),
+                                      "results": results})
     with (out / "results.csv").open("w", newline="") as fh:
         w = csv.DictWriter(fh, fieldnames=list(flat[0]))
         w.writeheader()
