@@ -2,8 +2,9 @@
 
 Names (case-insensitive; spaces, ``-`` and ``_`` ignored):
 
-- ``"ai-formula"``: the built-in default course (options: lane_width, line_width, junctions,
-  opposite_lane_markings, direction "ccw"|"cw", centre_line "mixed"|"solid", ds);
+- ``"ai-formula"``: the built-in default course, the real loop (options: lane_width, line_width,
+  junctions, opposite_lane_markings, direction "ccw"|"cw", centre_line "mixed"|"solid", ds);
+- ``"ai-formula-v1"``: its first version, 265 m (course.md section 2; same options);
 - the 20 TUM racetrack-database circuits, e.g. ``"suzuka"``, ``"Monza"`` (options: lane_width,
   line_width, centre_line, smoothing_m, ds);
 - ``"random"`` (seed 0) or ``"random:<seed>"``: a procedural track (options of
@@ -30,6 +31,7 @@ from lanenav_gym.track import Track
 __all__ = ["load", "names", "TrackError", "DEFAULT"]
 
 DEFAULT = "ai-formula"
+V1 = "ai-formula-v1"
 _RANDOM = re.compile(r"^\s*random\s*(?::\s*(\S*))?\s*$", re.IGNORECASE)
 
 
@@ -38,11 +40,11 @@ def _norm(name: str) -> str:
 
 
 def names() -> list[str]:
-    """Built-in track names: "ai-formula" then the 20 TUM circuits (lowercase). Also accepted by
-    ``load``: "random" / "random:<seed>" and CSV file paths."""
+    """Built-in track names: "ai-formula", "ai-formula-v1", then the 20 TUM circuits (lowercase). Also
+    accepted by ``load``: "random" / "random:<seed>" and CSV file paths."""
     from lanenav_gym.track import tum
 
-    return [DEFAULT, *tum.builtin_names()]
+    return [DEFAULT, V1, *tum.builtin_names()]
 
 
 def _builder(kind: str) -> Callable[..., Track]:
@@ -50,6 +52,10 @@ def _builder(kind: str) -> Callable[..., Track]:
         from lanenav_gym.track import ai_formula
 
         return ai_formula.build
+    if kind == V1:
+        from lanenav_gym.track import ai_formula
+
+        return ai_formula.build_v1
     if kind == "tum":
         from lanenav_gym.track import tum
 
@@ -87,7 +93,7 @@ def _freeze(v: Any) -> Any:
 def _cached(kind: str, key: Any, frozen: tuple[tuple[str, Any], ...]) -> Track:
     opts = dict(frozen)
     fn = _builder(kind)
-    if kind == "ai-formula":
+    if kind in ("ai-formula", V1):
         return fn(**opts)
     if kind == "tum":
         return fn(key, **opts)
@@ -117,7 +123,7 @@ def load(name_or_path: str | os.PathLike[str] | Track, **opts: Any) -> Track:
         target = name_or_path
         m = _RANDOM.match(target)
         norm = _norm(target)
-        tum_names = names()[1:]
+        tum_names = names()[2:]
         if m:
             raw = m.group(1)
             if raw is None or raw == "":
@@ -133,6 +139,8 @@ def load(name_or_path: str | os.PathLike[str] | Track, **opts: Any) -> Track:
             kind, key = "random", seed
         elif norm == _norm(DEFAULT):
             kind, key = "ai-formula", DEFAULT
+        elif norm == _norm(V1):
+            kind, key = V1, V1
         elif norm in {_norm(n): n for n in tum_names}:
             kind, key = "tum", {_norm(n): n for n in tum_names}[norm]
         elif _looks_like_path(target):

@@ -40,6 +40,11 @@ def af() -> Track:
 
 
 @pytest.fixture(scope="module")
+def v1() -> Track:
+    return tracks.load("ai-formula-v1")
+
+
+@pytest.fixture(scope="module")
 def suzuka() -> Track:
     return tracks.load("suzuka")
 
@@ -47,9 +52,9 @@ def suzuka() -> Track:
 # ---------------------------------------------------------------- names and facade
 def test_names_lists_ai_formula_and_20_circuits() -> None:
     n = tracks.names()
-    assert n[0] == "ai-formula"
-    assert len(n) == 21 and len(set(n)) == 21
-    assert set(n[1:]) == set(README_LENGTHS)
+    assert n[:2] == ["ai-formula", "ai-formula-v1"]
+    assert len(n) == 22 and len(set(n)) == 22
+    assert set(n[2:]) == set(README_LENGTHS)
     assert all(x == x.lower() for x in n)
 
 
@@ -60,6 +65,7 @@ def test_load_is_case_insensitive_and_cached() -> None:
     assert a is b is c
     assert a.name == "suzuka"
     assert tracks.load("AI_Formula") is tracks.load("ai-formula")
+    assert tracks.load("AI_Formula_V1") is tracks.load("ai-formula-v1") is not tracks.load("ai-formula")
     assert tracks.load("ai-formula", lane_width=3.3) is not tracks.load("ai-formula")
 
 
@@ -133,7 +139,7 @@ def test_track_rejects_bad_arrays() -> None:
 
 
 def test_pose_at_wraps_and_broadcasts(af: Track) -> None:
-    s = np.array([0.0, 10.3, 100.0, 264.93])  # not a midpoint between samples (model seam, see below)
+    s = np.array([0.0, 10.3, 100.0, af.length - 0.07])  # not a midpoint between samples (model seam, see below)
     x, y, h = af.pose_at(s)
     x2, y2, h2 = af.pose_at(s + af.length)
     # (at a midpoint between samples of different curvature the two osculating circles meet with a
@@ -155,7 +161,7 @@ def test_pose_at_wraps_and_broadcasts(af: Track) -> None:
 
 def test_sample_and_polyline(af: Track) -> None:
     s, x, y, h = af.sample(1.0, offset=1.75)
-    assert len(s) == 265 and s[1] == pytest.approx(1.0)
+    assert len(s) == round(af.length) and s[1] == pytest.approx(1.0, abs=0.002)
     x0, y0, _ = af.pose_at(s, 1.75)
     np.testing.assert_allclose([x, y], [x0, y0])
     p = af.polyline(-1.75)
@@ -167,62 +173,178 @@ def test_sample_and_polyline(af: Track) -> None:
 
 
 # ---------------------------------------------------------------- ai-formula geometry
+def _real_loop_road_centre(h: float, step: float = 0.01) -> np.ndarray:
+    """course.md section 1, chained with plain numpy from its rounded numbers (no lanenav code): road
+    centre from (-h, 0) heading south, W 21.0 -> R 18.5 68 deg -> diagonal 49.26 m at 22 deg below east
+    -> R 18.5 112 deg -> E 39.5 -> R 18.5 90 deg -> N 45.65 -> R 18.5 90 deg."""
+    segs = [(21.0, 0.0), (18.5 * math.radians(68), 1 / 18.5), (49.26, 0.0), (18.5 * math.radians(112), 1 / 18.5),
+            (39.5, 0.0), (18.5 * math.pi / 2, 1 / 18.5), (45.65, 0.0), (18.5 * math.pi / 2, 1 / 18.5)]
+    k = np.concatenate([np.full(int(round(ln / step)), c) for ln, c in segs])
+    psi = -math.pi / 2 + np.concatenate([[0.0], np.cumsum(k[:-1] * step)]) + 0.5 * k * step   # midpoint rule
+    return np.column_stack([-h + np.concatenate([[0.0], np.cumsum(np.cos(psi) * step)]),
+                            np.concatenate([[0.0], np.cumsum(np.sin(psi) * step)])])
+
+
+def _distances(a: np.ndarray, b: np.ndarray) -> np.ndarray:
+    """Distance [m] from each point of a to the nearest point of the dense polyline b (brute force)."""
+    out = np.empty(len(a))
+    for i in range(0, len(a), 500):
+        d = np.hypot(a[i:i + 500, None, 0] - b[None, :, 0], a[i:i + 500, None, 1] - b[None, :, 1])
+        out[i:i + 500] = d.min(axis=1)
+    return out
+
+
+@pytest.mark.parametrize("lane_width", [3.5, 3.3])
+def test_ai_formula_road_centre_matches_the_real_loop(lane_width: float) -> None:
+    tr = tracks.load("ai-formula", lane_width=lane_width)
+    h = lane_width / 2
+    ref = _real_loop_road_centre(h)
+    assert math.hypot(*(ref[-1] - ref[0])) < 0.1                  # the rounded description nearly closes
+    road = tr.polyline(-h)                                         # centre line = road centre
+    err = _distances(road[::5], ref)
+    assert err.mean() < 0.05 and err.max() < 0.15                  # target: < 0.5 m mean
+    assert _distances(ref[::50], road).max() < 0.15                # and no part of the real loop is missed
+    assert polyline_length(tr.polyline(-h)) == pytest.approx(271.6, abs=0.06)
+    assert polyline_length(tr.polyline(0.0)) == pytest.approx(271.645 - 2 * math.pi * h, abs=0.01)
+    box = road.max(axis=0) - road.min(axis=0)
+    np.testing.assert_allclose(box, [82.7, 76.5], atol=0.06)
+    # the first version is the shape that was superseded: metres off the real loop
+    old = tracks.load("ai-formula-v1", lane_width=lane_width).polyline(-h)
+    assert _distances(old[::5], ref).max() > 2.0
+
+
+def test_ai_formula_lap_lengths_of_the_real_course() -> None:
+    """course.md section 1: road centre 271.6 m, lane centres 261.2 m (inner) and 282.0 m (outer), 3.3 m."""
+    tr = tracks.load("ai-formula", lane_width=3.3)
+    assert tr.length == pytest.approx(261.2, abs=0.1)
+    assert polyline_length(tr.polyline(-3.3)) == pytest.approx(282.0, abs=0.05)
+    assert tracks.load("ai-formula", lane_width=3.3, direction="cw").length == pytest.approx(282.0, abs=0.05)
+
+
 def test_ai_formula_geometry(af: Track) -> None:
-    assert af.length == pytest.approx(265.0, abs=1e-9)
-    assert af.ds == pytest.approx(0.1)
-    assert ai_formula._ccw_path().closure_error() < 1e-9
+    th = math.atan(18.5 / 45.65)
+    assert math.degrees(th) == pytest.approx(22.06, abs=0.005)
+    assert af.length == pytest.approx(45.65 + 21.0 + math.hypot(45.65, 18.5) + 39.5 + 2 * math.pi * 16.75, abs=1e-9)
+    assert af.ds == pytest.approx(0.1, abs=1e-3)
+    assert ai_formula.line_path().closure_error() < 1e-9
+    assert ai_formula.line_path(offset=-1.75).closure_error() < 1e-9
     assert af.xy[0] == pytest.approx([0.0, 0.0], abs=1e-12)
     assert af.heading[0] == pytest.approx(-math.pi / 2)
     assert af.heading[-1] - af.heading[0] == pytest.approx(2 * math.pi, abs=0.01)   # CCW, net 2 pi
-    tab = ai_formula.element_table()
+    road = {t[0]: t[1] for t in ai_formula.element_table(offset=-1.75)}
+    np.testing.assert_allclose([road[k] for k in ai_formula.IDS],
+                               [21.0, 18.5 * (math.pi / 2 - th), 49.256, 18.5 * (math.pi / 2 + th), 39.5,
+                                18.5 * math.pi / 2, 45.65, 18.5 * math.pi / 2], atol=1e-3)
+    assert road["A1"] == pytest.approx(21.9, abs=0.05) and road["A2"] == pytest.approx(36.2, abs=0.05)
+    lane = ai_formula.element_table()
+    assert {round(c, 9) for _, _, c in lane} == {0.0, round(1 / 16.75, 9)}
+    assert af.road_left[0] == pytest.approx(3.0) and af.road_right[0] == pytest.approx(6.5)
+    assert af.lane_width == 3.5 and af.start_s == 0.0
+    # the road centre is lane_width / 2 to the right (west) of the start
+    np.testing.assert_allclose(af.pose_at(0.0, -1.75)[:2], [-1.75, 0.0], atol=1e-12)
+
+
+def test_ai_formula_v1_geometry(v1: Track) -> None:
+    assert v1.length == pytest.approx(265.0, abs=1e-9)
+    assert v1.ds == pytest.approx(0.1)
+    assert ai_formula.line_path("ai-formula-v1").closure_error() < 1e-9
+    assert v1.xy[0] == pytest.approx([0.0, 0.0], abs=1e-12) and v1.heading[0] == pytest.approx(-math.pi / 2)
+    tab = ai_formula.element_table("ai-formula-v1")
     starts = np.cumsum([0.0] + [t[1] for t in tab])
     np.testing.assert_allclose(starts, [0.0, 24.0, 44.77, 93.06, 125.70, 166.21, 192.92, 238.30, 265.0],
                                atol=0.006)
     assert dict((t[0], t[1]) for t in tab)["S_D"] == pytest.approx(48.291, abs=1e-3)
-    assert set(np.round(np.unique(np.round(af.curvature, 9)), 6)) == {0.0, round(1 / 17, 6)}
-    box = af.xy.max(axis=0) - af.xy.min(axis=0)
+    assert set(np.round(np.unique(np.round(v1.curvature, 9)), 6)) == {0.0, round(1 / 17, 6)}
+    box = v1.xy.max(axis=0) - v1.xy.min(axis=0)
     np.testing.assert_allclose(box, [79.4, 74.5], atol=0.05)
-    assert af.road_left[0] == pytest.approx(3.0) and af.road_right[0] == pytest.approx(6.5)
-    assert af.lane_width == 3.5 and af.start_s == 0.0
+    assert tracks.load("ai-formula-v1", lane_width=3.3).length == pytest.approx(265.0)
 
 
-def test_ai_formula_matches_1m_export(af: Track) -> None:
+def test_ai_formula_v1_matches_1m_export(v1: Track) -> None:
+    """shared/data/ai-formula/lane_centre_1m.csv samples the first version (course.md section 2)."""
     d = np.loadtxt(CSV_1M, delimiter=",", comments="#")
     assert d.shape == (265, 3)
-    x, y, _ = af.pose_at(d[:, 0])
+    x, y, _ = v1.pose_at(d[:, 0])
     err = np.hypot(x - d[:, 1], y - d[:, 2])
     assert err.max() < 0.01
+    x, y, _ = tracks.load("ai-formula").pose_at(d[:, 0])      # and the new loop is not that shape
+    assert np.hypot(x - d[:, 1], y - d[:, 2]).max() > 2.0
 
 
-@pytest.mark.parametrize("offset, expected", [(1.75, 254.0), (-1.75, 276.0), (0.0, 265.0)])
-def test_offset_loop_lengths(af: Track, offset: float, expected: float) -> None:
-    assert polyline_length(af.polyline(offset)) == pytest.approx(expected, abs=0.01)
+@pytest.mark.parametrize("offset", [1.75, 0.0, -1.75, -3.5, -5.25])
+def test_offset_loop_lengths(af: Track, v1: Track, offset: float) -> None:
+    """Offsetting a chain of straights and left arcs turning 2 pi shortens it by 2 pi offset."""
+    assert polyline_length(af.polyline(offset)) == pytest.approx(af.length - 2 * math.pi * offset, abs=0.01)
+    assert polyline_length(v1.polyline(offset)) == pytest.approx(265.0 - 2 * math.pi * offset, abs=0.01)
 
 
-def test_ai_formula_markings(af: Track) -> None:
-    m = af.markings
+def _starts(variant: str = "ai-formula", lane_width: float = 3.5) -> dict[str, float]:
+    tab = ai_formula.element_table(variant, lane_width)
+    return dict(zip([t[0] for t in tab], np.cumsum([0.0] + [t[1] for t in tab])))
+
+
+@pytest.mark.parametrize("lane_width", [3.5, 3.3])
+def test_ai_formula_markings(lane_width: float) -> None:
+    """course.md section 1's markings, as distances into the straights (the same on every line)."""
+    tr = tracks.load("ai-formula", lane_width=lane_width, line_width=0.2)
+    st, h, m = _starts("ai-formula", lane_width), lane_width / 2, tr.markings
+    inner = [ln for ln in m.lines if ln.offset_m == pytest.approx(h)]
+    dotted = sorted((ln.s_start, ln.s_end) for ln in inner if ln.pattern == "dotted")
+    expect = [(st["S_W"] + 5.5, st["S_W"] + 15.5), (st["S_D"] + 12.73, st["S_D"] + 22.73),
+              (st["S_E"] + 24.0, st["S_E"] + 34.0), (st["S_N"] + 2.0, st["S_N"] + 12.0),
+              (st["S_N"] + 29.0, st["S_N"] + 39.0)]
+    np.testing.assert_allclose(dotted, expect, atol=1e-9)
+    assert 21.0 / 2 == pytest.approx((dotted[0][0] + dotted[0][1]) / 2)          # J1 in the middle of S_W
+    assert all(ln.on_m == 1.0 and ln.off_m == 0.5 and ln.width_m == 0.30 for ln in inner if ln.pattern == "dotted")
+    assert sum((ln.s_end - ln.s_start) % tr.length for ln in inner) == pytest.approx(tr.length)
+    outer = [ln for ln in m.lines if ln.offset_m == pytest.approx(-3 * h)]
+    assert len(outer) == 1 and outer[0].pattern == "solid" and outer[0].s_start == outer[0].s_end
+    centre = [ln for ln in m.lines if ln.offset_m == pytest.approx(-h)]
+    solid = next(ln for ln in centre if ln.pattern == "solid")
+    dash = next(ln for ln in centre if ln.pattern == "dashed")
+    assert solid.s_start == pytest.approx(st["A4"]) and solid.s_end == pytest.approx(st["S_E"] + 8.5)
+    assert dash.s_start == pytest.approx(st["S_E"] + 12.5) and dash.s_end == pytest.approx(st["S_N"] + 36.0)
+    assert st["A4"] - dash.s_end == pytest.approx(9.65)                         # "then none for about 9.7 m"
+    dp = tr.line_pieces(dash)
+    sig = tr.line_arclength(-h)
+    on = np.interp(dp[:, 1], tr.s, sig[:-1]) - np.interp(dp[:, 0], tr.s, sig[:-1])
+    off = np.interp(dp[1:, 0], tr.s, sig[:-1]) - np.interp(dp[:-1, 1], tr.s, sig[:-1])
+    # 92.06 m of centre line (27.0 + 29.06 on the R 18.5 corner + 36.0): 10 dashes of 5 m and a 2.06 m one
+    assert len(dp) == 11 and dp[0, 0] == pytest.approx(dash.s_start)
+    np.testing.assert_allclose(on[:10], 5.0, atol=0.005)
+    assert on[10] == pytest.approx(27.0 + 18.5 * math.pi / 2 + 36.0 - 90.0, abs=0.01)
+    np.testing.assert_allclose(off, 4.0, atol=0.005)
+    (z,) = m.zebras
+    assert z.s_start == pytest.approx(st["S_N"] + 41.0) and z.s_end == pytest.approx(st["S_N"] + 45.25)
+    assert st["A4"] - z.s_end == pytest.approx(0.4)
+    assert z.n_bars == 8 and z.d_min == pytest.approx(-3 * h + 0.125) and z.d_max == pytest.approx(h - 0.125)
+    assert z.bars()[-1][1] == pytest.approx(h - 0.125)
+    own, opp = sorted(m.stop_lines, key=lambda x: x.d_max, reverse=True)
+    assert own.s == pytest.approx(st["S_N"] + 27.5) and (own.d_min, own.d_max) == (-h, h)
+    assert opp.s == pytest.approx(z.s_end + 1.7) and (opp.d_min, opp.d_max) == (-3 * h, -h)
+
+
+def test_ai_formula_v1_markings(v1: Track) -> None:
+    m = v1.markings
     inner = [ln for ln in m.lines if ln.offset_m == pytest.approx(1.75)]
     dotted = [ln for ln in inner if ln.pattern == "dotted"]
-    assert len(dotted) == 5 and {(ln.s_start, ln.s_end) for ln in dotted} == set(ai_formula.JUNCTIONS)
-    assert all(ln.on_m == 1.0 and ln.off_m == 0.5 and ln.width_m == 0.30 for ln in dotted)
-    # the inner edge line covers the whole lap exactly once
-    assert sum((ln.s_end - ln.s_start) % af.length for ln in inner) == pytest.approx(af.length)
-    outer = [ln for ln in m.lines if ln.offset_m == pytest.approx(-5.25)]
-    assert len(outer) == 1 and outer[0].pattern == "solid" and outer[0].s_start == outer[0].s_end
+    assert {(ln.s_start, ln.s_end) for ln in dotted} == {(7.0, 17.0), (57.5, 67.5), (149.7, 159.7),
+                                                          (194.9, 204.9), (221.9, 231.9)}
+    assert sum((ln.s_end - ln.s_start) % v1.length for ln in inner) == pytest.approx(v1.length)
     centre = [ln for ln in m.lines if ln.offset_m == pytest.approx(-1.75)]
     solid = next(ln for ln in centre if ln.pattern == "solid")
     dash = next(ln for ln in centre if ln.pattern == "dashed")
     assert solid.s_start == pytest.approx(238.30, abs=0.005) and solid.s_end == 132.0
-    pieces = af.line_pieces(solid)
+    pieces = v1.line_pieces(solid)
     assert pieces.shape == (1, 2) and pieces[0, 1] == pytest.approx(265.0 + 132.0)
     assert dash.s_start == 136.0 and dash.s_end == pytest.approx(228.27, abs=0.03)
-    dp = af.line_pieces(dash)
+    dp = v1.line_pieces(dash)
     assert len(dp) == 11 and dp[0, 0] == pytest.approx(136.0)
     # 5 m dashes / 4 m gaps measured along the line itself (longer than s on the A3 arc)
-    sig = af.line_arclength(-1.75)
-    on = np.interp(dp[:, 1], af.s, sig[:-1]) - np.interp(dp[:, 0], af.s, sig[:-1])
+    sig = v1.line_arclength(-1.75)
+    on = np.interp(dp[:, 1], v1.s, sig[:-1]) - np.interp(dp[:, 0], v1.s, sig[:-1])
     np.testing.assert_allclose(on, 5.0, atol=0.005)
-    off = np.interp(dp[1:, 0], af.s, sig[:-1]) - np.interp(dp[:-1, 1], af.s, sig[:-1])
+    off = np.interp(dp[1:, 0], v1.s, sig[:-1]) - np.interp(dp[:-1, 1], v1.s, sig[:-1])
     np.testing.assert_allclose(off, 4.0, atol=0.005)
     on_arc = (dp[:, 0] > 166.3) & (dp[:, 1] < 192.9)
     assert on_arc.any() and np.all(dp[on_arc, 1] - dp[on_arc, 0] < 4.6)
@@ -234,8 +356,7 @@ def test_ai_formula_markings(af: Track) -> None:
     assert set(sl) == {220.42, 239.52}
     assert (sl[220.42].d_min, sl[220.42].d_max) == (-1.75, 1.75)
     assert (sl[239.52].d_min, sl[239.52].d_max) == (-5.25, -1.75)
-    # SL1 lies between dashes 10 and 11
-    assert dp[9, 1] < 220.42 < dp[10, 0]
+    assert dp[9, 1] < 220.42 < dp[10, 0]                       # SL1 lies between dashes 10 and 11
 
 
 def test_ai_formula_options() -> None:
@@ -246,14 +367,21 @@ def test_ai_formula_options() -> None:
     offs = sorted({ln.offset_m for ln in b.markings.lines})
     np.testing.assert_allclose(offs, [-4.95, -1.65, 1.65])
     assert b.lane_width == 3.3 and b.road_left[0] == pytest.approx(2.9) and b.road_right[0] == pytest.approx(6.2)
-    assert b.length == pytest.approx(265.0)
+    assert b.length == pytest.approx(271.645 - math.pi * 3.3, abs=1e-3)
     with pytest.raises(ConfigError, match="centre_line"):
         ai_formula.build(centre_line="dotted")  # type: ignore[arg-type]
+    with pytest.raises(ConfigError, match="ai-formula-v1 lane_width"):
+        ai_formula.build_v1(lane_width=1.0)
+    with pytest.raises(ConfigError, match="lane_wdth"):
+        tracks.load("ai-formula-v1", lane_wdth=3.3)
 
 
-def test_ai_formula_cw_maps_markings_onto_the_same_paint(af: Track) -> None:
-    cw = tracks.load("ai-formula", direction="cw")
-    assert cw.length == pytest.approx(265.0 + 2 * math.pi * 3.5, abs=1e-9)     # 287.0 m (rounded)
+@pytest.mark.parametrize("name", ["ai-formula", "ai-formula-v1"])
+def test_ai_formula_cw_maps_markings_onto_the_same_paint(name: str) -> None:
+    af = tracks.load(name)
+    cw = tracks.load(name, direction="cw")
+    assert cw.name == name + "-cw"
+    assert cw.length == pytest.approx(af.length + 2 * math.pi * 3.5, abs=1e-9)  # v1: 287.0 m (rounded)
     assert cw.xy[0] == pytest.approx([-3.5, 0.0], abs=1e-12)
     assert cw.heading[0] == pytest.approx(math.pi / 2)
     assert cw.heading[-1] - cw.heading[0] == pytest.approx(-2 * math.pi, abs=0.01)
@@ -272,7 +400,10 @@ def test_ai_formula_cw_maps_markings_onto_the_same_paint(af: Track) -> None:
     p1 = af.line_pieces(dash_ccw)
     p2 = cw.line_pieces(dash_cw)
     assert len(p1) == len(p2) == 11
-    np.testing.assert_allclose(af.pose_at(p1[:, 0], -1.75)[:2], cw.pose_at(p2[::-1, 1], -1.75)[:2], atol=1e-4)
+    # (a dash end within half a sample of a straight/arc joint sees the osculating-circle seam of
+    # pose_at: kappa ds / 2 |d| = 5.2 mm at d = -1.75 m; the new loop's 4th dash starts 3 mm before A3)
+    err = np.hypot(*(np.array(af.pose_at(p1[:, 0], -1.75)[:2]) - np.array(cw.pose_at(p2[::-1, 1], -1.75)[:2])))
+    assert np.median(err) < 1e-4 and err.max() < 6e-3
     outer = [ln for ln in cw.markings.lines if ln.offset_m == pytest.approx(1.75)]
     assert len(outer) == 1 and outer[0].s_start == outer[0].s_end                  # old outer edge, unbroken
 
@@ -303,32 +434,37 @@ def test_project_round_trip(name: str) -> None:
     np.testing.assert_allclose(e3, d[:3], atol=1e-4)
 
 
-def test_project_exact_on_r17_arc(af: Track) -> None:
-    """Points on the true circles of arc A1 (centre (17, -24), s 24..44.77): sub-millimetre."""
+@pytest.mark.parametrize("name", ["ai-formula", "ai-formula-v1"])
+def test_project_exact_on_the_sw_arc(name: str) -> None:
+    """Points on the true circles of arc A1 (lane radius R, centre (R, -S_W)): sub-millimetre."""
+    tr = tracks.load(name)
+    (_, s_w, _), (_, a1, k) = ai_formula.element_table(name)[:2]
+    rad = 1.0 / k
     rng = np.random.default_rng(3)
-    phi = math.pi + rng.uniform(0.01, math.radians(70) - 0.01, 3000)
-    r = 17.0 + rng.uniform(-3.0, 3.0, 3000)
-    q = np.column_stack([17 + r * np.cos(phi), -24 + r * np.sin(phi)])
-    s_true = 24.0 + (phi - math.pi) * 17.0
+    phi = math.pi + rng.uniform(0.01, a1 * k - 0.01, 3000)
+    r = rad + rng.uniform(-3.0, 3.0, 3000)
+    q = np.column_stack([rad + r * np.cos(phi), -s_w + r * np.sin(phi)])
+    s_true = s_w + (phi - math.pi) * rad
     for guess in (s_true + rng.uniform(-4, 4, 3000), None):
-        s, e, h = af.project(q, guess)
+        s, e, h = tr.project(q, guess)
         assert np.abs(s - s_true).max() < 1e-3
-        assert np.abs(e - (17.0 - r)).max() < 1e-3
+        assert np.abs(e - (rad - r)).max() < 1e-3
         assert np.abs(h - (phi + math.pi / 2 - 2 * math.pi)).max() < 1e-4
 
 
 def test_project_wraps_at_seam(af: Track) -> None:
-    x, y, _ = af.pose_at(np.array([0.2, 264.9]), 0.5)
-    s, e, _ = af.project(np.column_stack([x, y]), np.array([264.8, 0.3]))
-    np.testing.assert_allclose(s, [0.2, 264.9], atol=1e-6)
+    end = af.length - 0.1
+    x, y, _ = af.pose_at(np.array([0.2, end]), 0.5)
+    s, e, _ = af.project(np.column_stack([x, y]), np.array([end - 0.1, 0.3]))
+    np.testing.assert_allclose(s, [0.2, end], atol=1e-6)
     np.testing.assert_allclose(e, 0.5, atol=1e-6)
     # a window wider than the internal padding still works
-    s, e, _ = af.project(np.column_stack([x, y]), np.array([250.0, 20.0]), window_m=40.0)
-    np.testing.assert_allclose(s, [0.2, 264.9], atol=1e-6)
+    s, e, _ = af.project(np.column_stack([x, y]), np.array([end - 15.0, 20.0]), window_m=40.0)
+    np.testing.assert_allclose(s, [0.2, end], atol=1e-6)
     s1, e1, _ = af.project([x[0], y[0]], [0.0])
     assert s1.shape == (1,) and s1[0] == pytest.approx(0.2, abs=1e-6)
     s2, _, _ = af.project(np.column_stack([x, y]), 0.0)          # a scalar guess broadcasts
-    np.testing.assert_allclose(s2, [0.2, 264.9], atol=1e-6)
+    np.testing.assert_allclose(s2, [0.2, end], atol=1e-6)
     with pytest.raises(TrackError, match="s_guess"):
         af.project(np.column_stack([x, y]), np.zeros(3))
     with pytest.raises(TrackError, match="s_guess"):
@@ -464,7 +600,7 @@ def test_hot_path_is_fast(af: Track) -> None:
 
 # ---------------------------------------------------------------- TUM circuits
 def test_all_tum_circuits_load_smooth() -> None:
-    for name in tracks.names()[1:]:
+    for name in tracks.names()[2:]:
         tr = tracks.load(name)
         assert tr.name == name
         assert tr.length == pytest.approx(README_LENGTHS[name], rel=0.01)
