@@ -139,7 +139,7 @@ def test_track_rejects_bad_arrays() -> None:
 
 
 def test_pose_at_wraps_and_broadcasts(af: Track) -> None:
-    s = np.array([0.0, 10.3, 100.0, af.length - 0.07])  # not a midpoint between samples (model seam, see below)
+    s = np.array([0.0, 10.3, 100.0, af.length - 0.07])  # not a midpoint between samples (model seam below)
     x, y, h = af.pose_at(s)
     x2, y2, h2 = af.pose_at(s + af.length)
     # (at a midpoint between samples of different curvature the two osculating circles meet with a
@@ -177,8 +177,8 @@ def _real_loop_road_centre(h: float, step: float = 0.01) -> np.ndarray:
     """course.md section 1, chained with plain numpy from its rounded numbers (no lanenav code): road
     centre from (-h, 0) heading south, W 21.0 -> R 18.5 68 deg -> diagonal 49.26 m at 22 deg below east
     -> R 18.5 112 deg -> E 39.5 -> R 18.5 90 deg -> N 45.65 -> R 18.5 90 deg."""
-    segs = [(21.0, 0.0), (18.5 * math.radians(68), 1 / 18.5), (49.26, 0.0), (18.5 * math.radians(112), 1 / 18.5),
-            (39.5, 0.0), (18.5 * math.pi / 2, 1 / 18.5), (45.65, 0.0), (18.5 * math.pi / 2, 1 / 18.5)]
+    segs = [(21.0, 0.0), (18.5 * math.radians(68), 1 / 18.5), (49.26, 0.0),
+            (18.5 * math.radians(112), 1 / 18.5), (39.5, 0.0), (18.5 * math.pi / 2, 1 / 18.5), (45.65, 0.0), (18.5 * math.pi / 2, 1 / 18.5)]
     k = np.concatenate([np.full(int(round(ln / step)), c) for ln, c in segs])
     psi = -math.pi / 2 + np.concatenate([[0.0], np.cumsum(k[:-1] * step)]) + 0.5 * k * step   # midpoint rule
     return np.column_stack([-h + np.concatenate([[0.0], np.cumsum(np.cos(psi) * step)]),
@@ -224,7 +224,8 @@ def test_ai_formula_lap_lengths_of_the_real_course() -> None:
 def test_ai_formula_geometry(af: Track) -> None:
     th = math.atan(18.5 / 45.65)
     assert math.degrees(th) == pytest.approx(22.06, abs=0.005)
-    assert af.length == pytest.approx(45.65 + 21.0 + math.hypot(45.65, 18.5) + 39.5 + 2 * math.pi * 16.75, abs=1e-9)
+    straights = 45.65 + 21.0 + math.hypot(45.65, 18.5) + 39.5
+    assert af.length == pytest.approx(straights + 2 * math.pi * 16.75, abs=1e-9)
     assert af.ds == pytest.approx(0.1, abs=1e-3)
     assert ai_formula.line_path().closure_error() < 1e-9
     assert ai_formula.line_path(offset=-1.75).closure_error() < 1e-9
@@ -295,7 +296,8 @@ def test_ai_formula_markings(lane_width: float) -> None:
               (st["S_N"] + 29.0, st["S_N"] + 39.0)]
     np.testing.assert_allclose(dotted, expect, atol=1e-9)
     assert 21.0 / 2 == pytest.approx((dotted[0][0] + dotted[0][1]) / 2)          # J1 in the middle of S_W
-    assert all(ln.on_m == 1.0 and ln.off_m == 0.5 and ln.width_m == 0.30 for ln in inner if ln.pattern == "dotted")
+    assert all(ln.on_m == 1.0 and ln.off_m == 0.5 and ln.width_m == 0.30
+               for ln in inner if ln.pattern == "dotted")
     assert sum((ln.s_end - ln.s_start) % tr.length for ln in inner) == pytest.approx(tr.length)
     outer = [ln for ln in m.lines if ln.offset_m == pytest.approx(-3 * h)]
     assert len(outer) == 1 and outer[0].pattern == "solid" and outer[0].s_start == outer[0].s_end
@@ -402,7 +404,8 @@ def test_ai_formula_cw_maps_markings_onto_the_same_paint(name: str) -> None:
     assert len(p1) == len(p2) == 11
     # (a dash end within half a sample of a straight/arc joint sees the osculating-circle seam of
     # pose_at: kappa ds / 2 |d| = 5.2 mm at d = -1.75 m; the new loop's 4th dash starts 3 mm before A3)
-    err = np.hypot(*(np.array(af.pose_at(p1[:, 0], -1.75)[:2]) - np.array(cw.pose_at(p2[::-1, 1], -1.75)[:2])))
+    ends_ccw = np.array(af.pose_at(p1[:, 0], -1.75)[:2])
+    err = np.hypot(*(ends_ccw - np.array(cw.pose_at(p2[::-1, 1], -1.75)[:2])))
     assert np.median(err) < 1e-4 and err.max() < 6e-3
     outer = [ln for ln in cw.markings.lines if ln.offset_m == pytest.approx(1.75)]
     assert len(outer) == 1 and outer[0].s_start == outer[0].s_end                  # old outer edge, unbroken

@@ -14,7 +14,8 @@ def _stations(tr):
     jun = sorted((ln.s_start, ln.s_end) for ln in tr.markings.lines
                  if ln.pattern == "dotted" and ln.offset_m == pytest.approx(half))
     (z,) = tr.markings.zebras
-    solid = next(ln for ln in tr.markings.lines if ln.pattern == "solid" and ln.offset_m == pytest.approx(-half))
+    solid = next(ln for ln in tr.markings.lines
+                 if ln.pattern == "solid" and ln.offset_m == pytest.approx(-half))
     return dash, jun, z, solid
 
 
@@ -26,7 +27,7 @@ def test_ai_formula_zones(name):
     assert zone(dash.s_start + 0.3 * (dash.s_end - dash.s_start)) == "dashed"
     assert zone(z.s_start + 1.0) == "zebra" and zone(z.s_start - ZEBRA_LEAD_M + 0.5) == "zebra"
     assert zone(0.5 * (jun[0][0] + jun[0][1])) == "junction"            # J1, dotted inner edge on S_W
-    assert zone(solid.s_end - 1.0) == "solid"                          # the solid centre line before S_E's gap
+    assert zone(solid.s_end - 1.0) == "solid"              # the solid centre line before S_E's gap
     assert zone(0.5 * (solid.s_end + dash.s_start)) == "no line"        # the 4 m gap between solid and dashed
 
 

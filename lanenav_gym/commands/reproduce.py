@@ -65,7 +65,7 @@ def markdown_table(results: list[dict], mode: str) -> str:
     lines.append("")
     lines.append("Ours first, the thesis's value in parentheses (tables 5.2/5.3 preset, 5.4/5.5 vision; "
                  "'proposed' beside thesis*, 'comparative' beside huang2009*). 'std v' is the thesis's "
-                 "'RMSE v' (see lanenav_gym.metrics).")
+                 "'RMSE v', taken after the launch (from the first v >= 0.9 v_t; see lanenav_gym.metrics).")
     return "\n".join(lines) + "\n"
 
 

@@ -1,21 +1,74 @@
 """Lap metrics: the thesis's eight metrics (method.md section 4) plus what the thesis lacks.
 
-Definitions (per robot, over the steps until the episode ended):
+Every definition lives here. Per robot, over the control steps k = 1..n until the episode ended (or the
+laps were completed); dt is the control period [s], t_k the time since reset [s], v_k and omega_k the
+*measured* speed [m/s] and yaw rate [rad/s] (``StepInfo.v``, ``StepInfo.omega``: what the robot's
+sensors report), phi_k the true heading [rad], e_y,k / e_psi,k the lateral [m] / heading [rad] errors to
+the reference, v_t the target speed [m/s]:
 
-- ``completion_time_s``: time to complete the laps [s] (None if not completed).
-- ``mean_speed_mps``: distance driven / time [m/s].
-- ``mean_abs_yaw_rate_radps``: mean |omega| [rad/s].
-- ``mae_lateral_m``: mean |signed distance to the reference path| [m]; ``max_abs_lateral_m`` its maximum.
-- ``mae_heading_rad``: mean |wrap(phi - path heading)| [rad].
-- ``speed_std_mps``: standard deviation of v (the thesis's "RMSE v": its values are below |v_t - mean v|).
-- ``speed_rmse_to_target_mps``: sqrt(mean (v - v_t)^2), reported separately.
-- ``speed_deviation_pct``: (v_t - mean v) / v_t x 100.
-- ``accumulated_heading_rad``: sum |delta phi| over the control steps.
-- ``lane_departures``: times the robot centre left the driving lane (|e_y| > lane width / 2).
-- ``v_limit_hits``, ``omega_limit_hits``, ``accel_limit_hits``: control steps at a speed / yaw-rate bound
-  or with an acceleration limit acting.
-- ``lines_seen_fraction``: fraction of frames with 2, 1 and 0 lane lines found.
+- ``lap_completed``: progress >= laps x lap length; ``completion_time_s``: the first t_k at which that
+  holds [s] (None if never). Includes the launch from rest, as the thesis's times do.
+- ``launch_time_s``: end of the launch transient, t_L = t_k of the first k with v_k >= 0.9 v_t
+  (``LAUNCH_FRACTION``) [s]; None if v never gets there (see the launch rule below).
+- ``mean_speed_mps``: distance / time = sum_k |v_k| dt / t_n [m/s] (whole run, launch included: the
+  thesis's mean v and speed deviation are lap length / completion time).
+- ``mean_abs_yaw_rate_radps``: (1/n) sum_k |omega_k| [rad/s].
+- ``mae_lateral_m``: (1/n) sum_k |e_y,k| [m]; ``max_abs_lateral_m``: max_k |e_y,k| [m].
+- ``mae_heading_rad``: (1/n) sum_k |wrap(phi_k - path heading)| [rad].
+- ``speed_std_mps``: the thesis's "RMSE v" = sqrt(mean_F v^2 - (mean_F v)^2), the standard deviation of
+  v over the *flying* samples F = {k >= k_L} [m/s] (its values are below |v_t - mean v|, so it is not the
+  error to v_t).
+- ``speed_rmse_to_target_mps``: sqrt(mean_F (v_k - v_t)^2) over the same samples [m/s].
+- ``speed_deviation_pct``: (v_t - mean_speed_mps) / v_t x 100 (matches all eight thesis rows).
+- ``accumulated_heading_rad``: sum_k |phi_k - phi_{k-1}| of the true heading at the control rate [rad]
+  (phi_0 the heading at reset). For a loop without oscillation this is ~2 pi.
+- ``accumulated_heading_measured_rad``: sum_k |omega_k| dt, the sum of |increments| of the heading the
+  robot would integrate from its measured yaw rate at the control rate [rad] (= mean_abs_yaw_rate x n dt
+  by construction; it grows with gyro noise, see below).
+- ``lane_departures``: entries into |e_y| > lane width / 2 (robot centre leaves the driving lane).
+- ``v_limit_hits``, ``omega_limit_hits``, ``accel_limit_hits``: control steps with the v command at a
+  bound, the omega command at its bound, or an acceleration limit acting.
+- ``lines_seen_fraction``: fraction of steps with 2, 1 and 0 lane lines found.
 - ``step_time_ms``: wall time per control step and robot (perception + control + simulation) [ms].
+Also returned (not in ``METRIC_KEYS``): ``off_road`` (robot centre beyond a road edge) and ``time_s`` (t_n).
+
+**Launch rule.** The thesis's robot started from rest, yet its "RMSE v" is 0.013-0.015 m/s: a launch from
+0 to v_t cannot be in it (in this simulator the 1.4-1.9 s ramp is ~99 % of the whole-run variance of v:
+std 0.099 -> 0.011 m/s at 1.5 m/s, 0.167 -> 0.015 m/s at 2.0 m/s, thesis gains on ai-formula). So the
+speed-dispersion statistics (``speed_std_mps``, ``speed_rmse_to_target_mps``) count from the first step
+k_L with v_k >= 0.9 v_t, that step included. Fallback: if v never reaches 0.9 v_t (a stalled or capped
+robot), they use every step, and ``launch_time_s`` is None. With ``SimConfig.initial_speed >= 0.9 v_t``
+(a flying start) k_L = 1. Everything else (time, mean v, MAE lateral / heading, |omega|, accumulated
+heading, hits) is over the whole run: the thesis's completion times include the launch, its mean v and
+speed deviation are consistent with lap / time, and the robot starts on the reference, so the launch
+adds nothing to the tracking errors that would need excluding.
+
+**Accumulated heading against the thesis (7.43-31.61 rad).** The true-heading sum is ~2 pi (6.24 rad
+for the thesis gains at 1.5 and 2.0 m/s here: no oscillation). Candidates, quantified on the thesis
+gains' own omega profile stretched to the thesis's lap times (preset 1.5 / 2.0 m/s, vision 1.5 / 2.0):
+
+1. sum |omega_meas| dt with white gyro noise of std sigma per sample: each term has the folded-normal mean
+   E|mu + n| = sigma sqrt(2/pi) exp(-mu^2 / 2 sigma^2) + mu erf(mu / (sigma sqrt 2))
+   (``folded_normal_mean``), i.e. ~ T sigma sqrt(2/pi) on the straights. Reproducing 7.43 / 7.83 /
+   20.36 / 28.64 rad needs sigma = 0.015 / 0.027 / 0.115 / 0.209 rad/s; sampled at 100 Hz that is a noise
+   density of 0.13-1.7 deg/s/sqrt(Hz), roughly 10-300x the 0.005-0.01 deg/s/sqrt(Hz) typical of
+   MEMS gyros (datasheet order of magnitude, not from the shared docs). The field fit's
+   yaw-rate residual (0.112 rad/s RMS, field.md) as white noise would give 14-20 rad in *every* row.
+2. sum |delta psi_meas| of a separately measured heading (GNSS/INS) with white noise sigma_psi per sample
+   at rate f: ~ f T 2 sigma_psi / sqrt(pi) extra. Needs sigma_psi = 1.1e-4 / 1.9e-4 / 8.1e-4 / 1.5e-3 rad
+   at 100 Hz (scale 1/f for other rates).
+3. real yaw oscillation (slow yaw response + latency, field.md section 6): a heading wobble of amplitude A
+   at frequency f_o adds 4 A f_o per second, e.g. A = 0.3 rad at 0.1 Hz for the vision rows.
+
+None of them explains the table as a whole. Any definition that sums |omega| of the same signal whose mean
+the thesis reports as "mean omega" equals mean omega x time, but the thesis's accumulated heading is 1.26 /
+2.94 / 1.36 / 0.89 / 2.66 / 3.31 / 3.77 / 4.61 times its mean omega x time (tables 5.2-5.5 in row order),
+below 1 in one row (the comparative controller at 2.0 m/s, which did not complete the loop); and a
+sensor-noise explanation needs ~8x more noise in vision mode than in preset
+mode from the same IMU, which a sensor cannot do. The preset rows are consistent with a small extra
+(sigma ~0.02 rad/s gyro-like noise or wobble), the vision rows only with real oscillation that the
+thesis's mean omega (0.037-0.046 rad/s) does not show. We therefore keep the true-heading sum as the
+reproduction metric and report the measured one beside it; neither is expected to match the thesis.
 """
 
 from __future__ import annotations
@@ -25,13 +78,16 @@ from typing import Any
 
 import numpy as np
 from numba import njit
-from numpy.typing import NDArray
+from numpy.typing import ArrayLike, NDArray
+
+__all__ = ["METRIC_KEYS", "THESIS_COLUMNS", "LAUNCH_FRACTION", "LapAccumulator", "mean_metrics",
+           "folded_normal_mean"]
 
 METRIC_KEYS = (
-    "lap_completed", "completion_time_s", "mean_speed_mps", "mean_abs_yaw_rate_radps", "mae_lateral_m",
-    "max_abs_lateral_m", "mae_heading_rad", "speed_std_mps", "speed_rmse_to_target_mps",
-    "speed_deviation_pct", "accumulated_heading_rad", "lane_departures", "v_limit_hits",
-    "omega_limit_hits", "accel_limit_hits", "lines_seen_fraction", "step_time_ms",
+    "lap_completed", "completion_time_s", "launch_time_s", "mean_speed_mps", "mean_abs_yaw_rate_radps",
+    "mae_lateral_m", "max_abs_lateral_m", "mae_heading_rad", "speed_std_mps", "speed_rmse_to_target_mps",
+    "speed_deviation_pct", "accumulated_heading_rad", "accumulated_heading_measured_rad", "lane_departures",
+    "v_limit_hits", "omega_limit_hits", "accel_limit_hits", "lines_seen_fraction", "step_time_ms",
 )
 
 #: The thesis's metric names (tables 5.2-5.5) mapped to ours.
@@ -41,10 +97,27 @@ THESIS_COLUMNS = {
     "v dev %": "speed_deviation_pct", "accum. heading rad": "accumulated_heading_rad",
 }
 
+#: the launch transient ends at the first step with v >= LAUNCH_FRACTION * v_t (see the launch rule)
+LAUNCH_FRACTION = 0.9
 
 # columns of LapAccumulator.sums (floats) and .counts (ints)
-_SV, _SV2, _SDV2, _SW, _SE, _ME, _SPSI, _SDPHI, _PPHI, _T, _TDONE = range(11)
-_NSTEP, _DEP, _INLANE, _HV, _HW, _HA, _L0, _L1, _L2, _DONE, _OFF = range(11)
+(_SV, _SV2, _SDV2, _SW, _SE, _ME, _SPSI, _SDPHI, _PPHI, _T, _TDONE,
+ _FV, _FV2, _FDV2, _TLAUNCH) = range(15)
+_NSTEP, _DEP, _INLANE, _HV, _HW, _HA, _L0, _L1, _L2, _DONE, _OFF, _NFLY, _FLY = range(13)
+
+
+def folded_normal_mean(mu: ArrayLike, sigma: float) -> NDArray[np.float64]:
+    """E|mu + n| for n ~ N(0, sigma^2): sigma sqrt(2/pi) exp(-mu^2 / (2 sigma^2)) + mu erf(mu / sigma sqrt 2).
+
+    The expected |measured yaw rate| [rad/s] of a true rate mu under white noise of std sigma (the
+    accumulated-heading analysis in the module docstring); sigma = 0 gives |mu|.
+    """
+    m = np.asarray(mu, dtype=np.float64)
+    if sigma <= 0.0:
+        return np.abs(m)
+    erf = np.vectorize(math.erf, otypes=[np.float64])
+    gauss = sigma * math.sqrt(2.0 / math.pi) * np.exp(-m * m / (2.0 * sigma * sigma))
+    return gauss + m * erf(m / (sigma * math.sqrt(2.0)))
 
 
 class LapAccumulator:
@@ -60,17 +133,18 @@ class LapAccumulator:
         n = pose.shape[0]
         self.n, self.dt = n, dt
         self.v_t = np.broadcast_to(np.asarray(target_speed, dtype=float), (n,)).copy()
-        self.sums = np.zeros((n, 11))
+        self.sums = np.zeros((n, 15))
         self.sums[:, _PPHI] = pose[:, 2]
         self.sums[:, _TDONE] = np.nan
-        self.counts = np.zeros((n, 11), dtype=np.int64)
+        self.sums[:, _TLAUNCH] = np.nan
+        self.counts = np.zeros((n, 13), dtype=np.int64)
         self.counts[:, _INLANE] = 1
 
     def update(self, info, pose: NDArray, active: NDArray[np.bool_], laps_length: float) -> None:
         """Add one step of ``info`` (a StepInfo) for the rows in ``active``."""
         _update_kernel(self.sums, self.counts, self.v_t, active, info.v, info.omega, info.e_y, info.e_psi,
                        pose[:, 2], info.in_lane, info.v_limit, info.omega_limit, info.accel_limit,
-                       info.lines_seen, info.progress, info.t, info.off_road, laps_length)
+                       info.lines_seen, info.progress, info.t, info.off_road, laps_length, LAUNCH_FRACTION)
 
     @property
     def completed(self) -> NDArray[np.bool_]:
@@ -78,29 +152,34 @@ class LapAccumulator:
         return self.counts[:, _DONE].astype(bool)
 
     def results(self, step_time_ms: float = math.nan) -> list[dict[str, Any]]:
-        """One metrics dict per robot with the keys of ``METRIC_KEYS``."""
+        """One metrics dict per robot with the keys of ``METRIC_KEYS`` (definitions: module docstring)."""
         out = []
         for i in range(self.n):
             sm, ct = self.sums[i], self.counts[i]
             k = max(int(ct[_NSTEP]), 1)
             t = max(float(sm[_T]), 1e-12)
-            mean_v_time = sm[_SV] / k  # time-averaged speed = distance / time
-            var = max(sm[_SV2] / k - mean_v_time ** 2, 0.0)
+            if ct[_FLY]:                                   # flying samples (launch rule)
+                kf, s1, s2, sd = max(int(ct[_NFLY]), 1), sm[_FV], sm[_FV2], sm[_FDV2]
+            else:                                          # fallback: the launch never ended
+                kf, s1, s2, sd = k, sm[_SV], sm[_SV2], sm[_SDV2]
+            var = max(s2 / kf - (s1 / kf) ** 2, 0.0)
             vt = float(self.v_t[i])
             mean_v = float(sm[_SV] * self.dt / t)
-            done_t = float(sm[_TDONE])
+            done_t, launch_t = float(sm[_TDONE]), float(sm[_TLAUNCH])
             out.append({
                 "lap_completed": bool(ct[_DONE]),
                 "completion_time_s": None if math.isnan(done_t) else done_t,
+                "launch_time_s": None if math.isnan(launch_t) else launch_t,
                 "mean_speed_mps": mean_v,
                 "mean_abs_yaw_rate_radps": float(sm[_SW] / k),
                 "mae_lateral_m": float(sm[_SE] / k),
                 "max_abs_lateral_m": float(sm[_ME]),
                 "mae_heading_rad": float(sm[_SPSI] / k),
                 "speed_std_mps": float(math.sqrt(var)),
-                "speed_rmse_to_target_mps": float(math.sqrt(sm[_SDV2] / k)),
+                "speed_rmse_to_target_mps": float(math.sqrt(sd / kf)),
                 "speed_deviation_pct": float((vt - mean_v) / vt * 100.0),
                 "accumulated_heading_rad": float(sm[_SDPHI]),
+                "accumulated_heading_measured_rad": float(sm[_SW] * self.dt),
                 "lane_departures": int(ct[_DEP]),
                 "v_limit_hits": int(ct[_HV]),
                 "omega_limit_hits": int(ct[_HW]),
@@ -115,7 +194,7 @@ class LapAccumulator:
 
 @njit(cache=True, nogil=True, error_model="numpy")
 def _update_kernel(sums, counts, v_t, active, v, omega, e_y, e_psi, phi, in_lane, v_lim, w_lim, a_lim, lines,
-                   progress, t, off_road, goal):  # pragma: no cover - compiled
+                   progress, t, off_road, goal, launch_fraction):  # pragma: no cover - compiled
     for i in range(sums.shape[0]):
         if not active[i]:
             continue
@@ -125,6 +204,14 @@ def _update_kernel(sums, counts, v_t, active, v, omega, e_y, e_psi, phi, in_lane
         sm[_SV] += abs(v[i])
         sm[_SV2] += v[i] * v[i]
         sm[_SDV2] += (v[i] - v_t[i]) ** 2
+        if ct[_FLY] == 0 and v[i] >= launch_fraction * v_t[i]:
+            ct[_FLY] = 1
+            sm[_TLAUNCH] = t[i]
+        if ct[_FLY] == 1:
+            ct[_NFLY] += 1
+            sm[_FV] += abs(v[i])
+            sm[_FV2] += v[i] * v[i]
+            sm[_FDV2] += (v[i] - v_t[i]) ** 2
         sm[_SW] += abs(omega[i])
         ae = abs(e_y[i])
         sm[_SE] += ae

@@ -139,7 +139,8 @@ def _real_loop() -> Layout:
         stop_own=("S_N", 27.5),
         stop_opposite=("S_N", zebra_end + 1.7),
         junctions=((("S_W", 5.5), ("S_W", 15.5)), (("S_D", 12.73), ("S_D", 22.73)),
-                   (("S_E", 24.0), ("S_E", 34.0)), (("S_N", 2.0), ("S_N", 12.0)), (("S_N", 29.0), ("S_N", 39.0))),
+                   (("S_E", 24.0), ("S_E", 34.0)), (("S_N", 2.0), ("S_N", 12.0)),
+                   (("S_N", 29.0), ("S_N", 39.0))),
         source="built-in parametric course, the real loop (docs/course.md section 1)")
 
 
