@@ -272,6 +272,14 @@ def test_ai_formula_v1_matches_1m_export(v1: Track) -> None:
     assert np.hypot(x - d[:, 1], y - d[:, 2]).max() > 2.0
 
 
+def test_ai_formula_matches_its_1m_export(af: Track) -> None:
+    """tests/data/ai_formula_lane_centre_1m.csv: the new loop's lane centre (regression guard, 1 mm)."""
+    d = np.loadtxt(Path(__file__).parent / "data" / "ai_formula_lane_centre_1m.csv", delimiter=",", comments="#")
+    assert d.shape == (261, 3) and d[-1, 0] == 260.0
+    x, y, _ = af.pose_at(d[:, 0])
+    assert np.hypot(x - d[:, 1], y - d[:, 2]).max() < 2e-3
+
+
 @pytest.mark.parametrize("offset", [1.75, 0.0, -1.75, -3.5, -5.25])
 def test_offset_loop_lengths(af: Track, v1: Track, offset: float) -> None:
     """Offsetting a chain of straights and left arcs turning 2 pi shortens it by 2 pi offset."""
