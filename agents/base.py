@@ -14,6 +14,7 @@ Actions are ``(v [m/s], omega [rad/s])`` rows, float64, always inside the policy
 from __future__ import annotations
 
 import difflib
+import time
 from dataclasses import fields
 from pathlib import Path
 from typing import Any, ClassVar, Mapping
@@ -48,12 +49,8 @@ def unknown_parameter(kind: str, bad: str, allowed: list[str] | tuple[str, ...])
     )
 
 
-def as_obs_batch(obs: ArrayLike) -> tuple[NDArray[np.float64], bool]:
-    """Return ``(obs as a sanitised (N, 11) float64 array, was_single)``.
-
-    Raises TypeError for an ``(obs, info)`` tuple or a dict, ValueError for a wrong shape.
-    Non-finite entries are passed through (NaN in gives NaN out for that row).
-    """
+def raw_obs_batch(obs: ArrayLike) -> tuple[NDArray[np.float64], bool]:
+    """Return ``(obs as an (N, 11) float64 array, not sanitised, was_single)`` (checks as :func:`as_obs_batch`)."""
     if isinstance(obs, dict):
         raise TypeError("policies take the vector observation array, got a dict (use obs='vector')")
     if isinstance(obs, tuple) and len(obs) == 2 and not np.isscalar(obs[0]):
@@ -63,17 +60,33 @@ def as_obs_batch(obs: ArrayLike) -> tuple[NDArray[np.float64], bool]:
         )
     a = np.asarray(obs, dtype=np.float64)
     if a.ndim == 1 and a.shape[0] == OBS_SIZE:
-        single = True
-        a = a[None, :]
-    elif a.ndim == 2 and a.shape[1] == OBS_SIZE:
-        single = False
-    else:
-        raise ValueError(f"observation must have shape ({OBS_SIZE},) or (N, {OBS_SIZE}), got {a.shape}")
+        return a[None, :], True
+    if a.ndim == 2 and a.shape[1] == OBS_SIZE:
+        return a, False
+    raise ValueError(f"observation must have shape ({OBS_SIZE},) or (N, {OBS_SIZE}), got {a.shape}")
+
+
+def _sanitise(a: NDArray[np.float64]) -> NDArray[np.float64]:
     a = a.copy()
     a[:, :6] = np.clip(a[:, :6], -POS_LIMIT, POS_LIMIT)
     a[:, OBS_V : OBS_OMEGA + 1] = np.clip(a[:, OBS_V : OBS_OMEGA + 1], -SPEED_LIMIT, SPEED_LIMIT)
     a[:, OBS_VT] = np.clip(a[:, OBS_VT], 0.0, SPEED_LIMIT)
-    return a, single
+    return a
+
+
+def as_obs_batch(obs: ArrayLike) -> tuple[NDArray[np.float64], bool]:
+    """Return ``(obs as a sanitised (N, 11) float64 array, was_single)``.
+
+    Raises TypeError for an ``(obs, info)`` tuple or a dict, ValueError for a wrong shape.
+    Non-finite entries are passed through (NaN in gives NaN out for that row).
+    """
+    a, single = raw_obs_batch(obs)
+    return _sanitise(a), single
+
+
+#: batches of at most this many rows with scalar gains (no schedule) use the compiled per-row kernel
+#: (``agents.fastpath``) instead of the numpy laws; larger batches and gain populations use numpy.
+FAST_MAX_ROWS = 32
 
 
 class Policy:
@@ -157,6 +170,7 @@ class Policy:
         self._dt = dt_f
         self._schedule = schedule
         self._blind_fallback = bool(blind_fallback)
+        self._setup_fast()
 
     # ------------------------------------------------------------------ properties
     @property
@@ -203,15 +217,68 @@ class Policy:
         base.update(sched)
         return self.gains_cls.from_kwargs(**base)
 
-    def act(self, obs: ArrayLike) -> NDArray[np.float64]:
-        """Actions ``(v [m/s], omega [rad/s])`` for ``obs`` (11,) -> (2,) or (N, 11) -> (N, 2)."""
-        o, single = as_obs_batch(obs)
-        n = o.shape[0]
-        v_t = o[:, OBS_VT]
-        g = self.gains_for(v_t)
+    # ------------------------------------------------------------------ compiled path (agents.fastpath)
+    #: law id of ``agents.fastpath`` (None: numpy only); ``FAST_ALWAYS``: every batch size uses it
+    FAST_LAW: ClassVar[int | None] = None
+    FAST_ALWAYS: ClassVar[bool] = False
+    #: non-finite observation entries give a NaN action row (raw values, before sanitisation)
+    NAN_ROWS: ClassVar[bool] = False
+
+    def _fast_law(self) -> int | None:
+        return self.FAST_LAW
+
+    def _fast_extra(self) -> tuple[float, ...]:
+        """Parameters appended after the gains (subclass options such as the MPC horizon)."""
+        return ()
+
+    def _setup_fast(self) -> None:
+        self._law_id = self._fast_law()
+        self._fast_prm = None
+        scalar = self._gains.batch_size is None and self._saturation.batch_size is None
+        if self._law_id is not None and scalar and self._schedule is None:
+            self._fast_prm = self._param_rows(self._gains, 1)
+
+    def _param_rows(self, g: Any, n: int) -> NDArray[np.float64]:
+        """(1, P) or (n, P) parameter rows of ``agents.fastpath.act_rows`` for gains ``g``."""
+        sat = self._saturation
+        cols = [sat.v_min, sat.v_max_offset, sat.omega_max, float(self._blind_fallback), self._dt,
+                float(self.NAN_ROWS)]
+        cols += [getattr(g, f.name) for f in fields(g)]
+        cols += list(self._fast_extra())
+        if not any(isinstance(c, np.ndarray) for c in cols):
+            return np.array([cols], dtype=np.float64)
+        return np.ascontiguousarray(np.stack([np.broadcast_to(np.asarray(c, np.float64), (n,)) for c in cols], 1))
+
+    def _check_batch(self, g: Any, n: int) -> None:
         for what, bs in (("gains", g.batch_size), ("saturation", self._saturation.batch_size)):
             if bs is not None and bs != n:
                 raise ValueError(f"{what} arrays have batch size {bs} but the observation batch is {n}")
+
+    def _fast_done(self, n: int, fails: int, seconds: float) -> None:
+        """Hook after a compiled evaluation of ``n`` rows (solver statistics)."""
+
+    def act(self, obs: ArrayLike) -> NDArray[np.float64]:
+        """Actions ``(v [m/s], omega [rad/s])`` for ``obs`` (11,) -> (2,) or (N, 11) -> (N, 2)."""
+        a, single = raw_obs_batch(obs)
+        n = a.shape[0]
+        law = self._law_id
+        if law is not None and (self.FAST_ALWAYS or (n <= FAST_MAX_ROWS and self._fast_prm is not None)):
+            from agents.fastpath import act_rows
+
+            prm = self._fast_prm
+            if prm is None:
+                g = self.gains_for(np.clip(a[:, OBS_VT], 0.0, SPEED_LIMIT))
+                self._check_batch(g, n)
+                prm = self._param_rows(g, n)
+            out = np.empty((n, ACT_SIZE), dtype=np.float64)
+            t0 = time.perf_counter()
+            fails = act_rows(np.ascontiguousarray(a), prm, law, out)
+            self._fast_done(n, fails, time.perf_counter() - t0)
+            return out[0] if single else out
+        o = _sanitise(a)
+        v_t = o[:, OBS_VT]
+        g = self.gains_for(v_t)
+        self._check_batch(g, n)
         sat = self._saturation
         v, w = self._control(o, g, sat)
         v, w = sat.apply(np.asarray(v, dtype=np.float64), np.asarray(w, dtype=np.float64), v_t)

@@ -24,6 +24,7 @@ import numpy as np
 from numpy.typing import NDArray
 
 from agents.base import OBS_A_X, OBS_A_Y, OBS_B_X, OBS_B_Y, OBS_C_X, OBS_C_Y, OBS_VT, Policy
+from agents import fastpath
 from agents.gains import PurePursuitGains, SamsonGains, StanleyGains
 from agents.geometry import PathEstimate, path_estimate, point_on_estimate, wrap
 
@@ -74,6 +75,7 @@ class PurePursuitPolicy(Policy):
 
     name: ClassVar[str] = "pure-pursuit"
     gains_cls: ClassVar[type] = PurePursuitGains
+    FAST_LAW = fastpath.LAW_PURE_PURSUIT
     TUNABLE = {"lookahead_offset": (-1.0, 1.0, "linear"), "a_lat_max": (0.2, 5.0, "log")}
 
     def _control(self, obs, gains, sat):
@@ -90,6 +92,7 @@ class StanleyPolicy(Policy):
 
     name: ClassVar[str] = "stanley"
     gains_cls: ClassVar[type] = StanleyGains
+    FAST_LAW = fastpath.LAW_STANLEY
     TUNABLE = {"k": (0.1, 10.0, "log"), "k_h": (0.2, 10.0, "log"), "k_s": (0.05, 5.0, "log")}
 
     def _control(self, obs, gains, sat):
@@ -104,6 +107,7 @@ class SamsonPolicy(Policy):
 
     name: ClassVar[str] = "samson"
     gains_cls: ClassVar[type] = SamsonGains
+    FAST_LAW = fastpath.LAW_SAMSON
     TUNABLE = {"k_e": (0.02, 5.0, "log"), "k_psi": (0.1, 10.0, "log")}
 
     def _control(self, obs, gains, sat):

@@ -37,6 +37,7 @@ from numpy.typing import NDArray
 from lanenav_gym.errors import ConfigError
 
 from agents.base import OBS_A_X, OBS_A_Y, OBS_B_X, OBS_B_Y, OBS_C_X, OBS_C_Y, OBS_VT, Policy
+from agents import fastpath
 from agents.gains import HuangGains, HuangPrintedGains, ThesisGains, ThesisPrintedGains
 from agents.geometry import (
     chord_heading,
@@ -153,6 +154,11 @@ class _PolarPolicy(Policy):
         self.target_heading = target_heading
         super().__init__(**kwargs)
 
+    def _fast_law(self) -> int | None:
+        if self.FAST_LAW == fastpath.LAW_THESIS and self.target_heading == "tangent":
+            return fastpath.LAW_THESIS_TANGENT
+        return self.FAST_LAW
+
     @staticmethod
     def _law(rho, alpha, beta, v, v_t, omega_t, gains):  # pragma: no cover - overridden
         raise NotImplementedError
@@ -179,6 +185,7 @@ class ThesisPolicy(_PolarPolicy):
         "lambda_a": (0.02, 30.0, "log"),
         "k_ratio": (1e-5, 1.0, "log"),
     }
+    FAST_LAW = fastpath.LAW_THESIS
     _law = staticmethod(thesis_omega)
 
 
@@ -194,6 +201,7 @@ class ThesisPrintedPolicy(_PolarPolicy):
         "k1": (0.05, 10.0, "log"),
         "k2": (1.0, 500.0, "log"),
     }
+    FAST_LAW = fastpath.LAW_THESIS_PRINTED
     _law = staticmethod(thesis_printed_omega)
 
 
@@ -203,6 +211,7 @@ class HuangPolicy(_PolarPolicy):
     name: ClassVar[str] = "huang2009"
     gains_cls: ClassVar[type] = HuangGains
     TUNABLE = {"lambda_v": (0.005, 0.5, "log"), "lambda_a": (0.02, 3.0, "log")}
+    FAST_LAW = fastpath.LAW_HUANG
     _law = staticmethod(huang_omega)
 
 
@@ -213,4 +222,5 @@ class HuangPrintedPolicy(_PolarPolicy):
     gains_cls: ClassVar[type] = HuangPrintedGains
     printed = True
     TUNABLE = {"lambda_v": (0.005, 0.5, "log"), "lambda_a": (0.02, 3.0, "log")}
+    FAST_LAW = fastpath.LAW_HUANG_PRINTED
     _law = staticmethod(huang_printed_omega)

@@ -1,0 +1,456 @@
+"""Compiled (numba) per-row evaluation of the controllers: the small-N fast path and the QP solvers.
+
+One kernel, :func:`act_rows`, evaluates a batch of raw observation rows ``(N, 11)`` for one control law
+(``law`` = one of the ``LAW_*`` ids) with a parameter matrix ``prm`` of shape ``(1, P)`` (the same
+parameters for every row) or ``(N, P)`` (one parameter set per row, e.g. a tuning population). Layout of
+a parameter row: ``[v_min, v_max_offset, omega_max, blind_fallback (0/1), dt, nan_rows (0/1), gains...]``
+with the gains in the gain dataclass's field order (MPC: then ``horizon``, ``dt_model``).
+
+Each row goes through the same steps as :meth:`agents.base.Policy.act` on the numpy path: observation
+sanitisation (:func:`agents.base.as_obs_batch`), the law (the formulas of ``agents.lyapunov``,
+``agents.classical`` and ``agents.geometry`` written out per row in the same order of operations, with
+numpy's NaN semantics for max/min/clip), the saturation and the blind fallback. The numpy functions stay
+the readable reference; ``tests/test_fast_control.py`` checks that both paths agree.
+
+QPs (``agents.convex``):
+
+* ``clf-qp``: the slack is eliminated (``d = max(0, a.z - rhs)``); the clipped reference is optimal if it
+  satisfies the CLF constraint, else the optimum is the minimiser over the box of the strictly convex
+  quadratic ``w_v (v - v_ref)^2 + w_omega (omega - omega_ref)^2 + p (a.z - rhs)^2`` (interior point or
+  the best of the four edge minimisers): exact, no iterations.
+* ``mpc``: condensed to ``min 1/2 u'Pu + c'u, lo <= u <= hi`` in ``u_k = omega_k - kappa v`` (H x H,
+  P from v, dt_model and the weights; c from the state), solved by a projected Newton / active-set method
+  (Cholesky of the free block, projected Armijo search) to a projected-gradient tolerance ~1e-11 of the
+  problem scale; cold-started from the clipped unconstrained optimum (stateless, like the cvxpy version).
+"""
+
+from __future__ import annotations
+
+import math
+
+import numpy as np
+from numba import njit
+
+# parameter row layout (shared head)
+P_VMIN, P_VOFF, P_WMAX, P_BLIND, P_DT, P_NANROWS, P_GAINS = range(7)
+
+LAW_THESIS, LAW_THESIS_TANGENT, LAW_THESIS_PRINTED, LAW_HUANG, LAW_HUANG_PRINTED = range(5)
+LAW_PURE_PURSUIT, LAW_STANLEY, LAW_SAMSON, LAW_CLF_QP, LAW_MPC = range(5, 10)
+
+POS_LIMIT = 1.0e6  # = agents.base.POS_LIMIT (checked by a test)
+SPEED_LIMIT = 1.0e6
+_TINY = 1e-12
+_GUARD = 1e-12
+KAPPA_MAX = 100.0
+FEEDFORWARD_FLOOR = 0.1
+MPC_MAX_ITER = 100
+_PI = np.pi
+_NAN = np.nan
+
+_JIT = dict(cache=True, nogil=True, error_model="numpy")
+
+
+# ------------------------------------------------------------------------------- numpy-semantics helpers
+@njit(inline="always", **_JIT)
+def _max(a, b):  # np.maximum: NaN if either is NaN
+    if a >= b:
+        return a
+    if a < b:
+        return b
+    return a + b
+
+
+@njit(inline="always", **_JIT)
+def _min(a, b):  # np.minimum
+    if a <= b:
+        return a
+    if a > b:
+        return b
+    return a + b
+
+
+@njit(inline="always", **_JIT)
+def _clip(x, lo, hi):  # np.clip = minimum(maximum(x, lo), hi)
+    return _min(_max(x, lo), hi)
+
+
+@njit(inline="always", **_JIT)
+def _wrap(a):
+    return (a + _PI) % (2.0 * _PI) - _PI
+
+
+@njit(inline="always", **_JIT)
+def _guard(x, tiny):  # agents.geometry.tiny_guard
+    if abs(x) < tiny:
+        return -tiny if x < 0 else tiny
+    return x
+
+
+@njit(inline="always", **_JIT)
+def _sinc(x):  # np.sinc
+    y = _PI * (1.0e-20 if x == 0 else x)
+    return math.sin(y) / y
+
+
+@njit(inline="always", **_JIT)
+def _printed_heading(px, py, qx, qy):
+    return math.atan((qy - py) / _guard(qx - px, _TINY))
+
+
+@njit(**_JIT)
+def path_estimate_row(ax, ay, bx, by, cx, cy):
+    """(e_y, e_psi, kappa, psi_a) of agents.geometry.path_estimate for one row."""
+    abx, aby = bx - ax, by - ay
+    bcx, bcy = cx - bx, cy - by
+    cross = abx * bcy - aby * bcx
+    den = math.hypot(abx, aby) * math.hypot(bcx, bcy) * math.hypot(cx - ax, cy - ay)
+    k = 2.0 * cross / _max(den, _TINY) if den > _TINY else 0.0
+    k = _clip(k, -KAPPA_MAX, KAPPA_MAX)
+    ab = math.hypot(bx - ax, by - ay)
+    phi_ab = math.atan2(by - ay, bx - ax) if ab > _TINY else math.atan2(cy - ay, cx - ax)
+    psi_a = phi_ab - math.asin(_clip(0.5 * k * ab, -1.0, 1.0))
+    ct, st = math.cos(psi_a), math.sin(psi_a)
+    dx, dy = -ax, -ay
+    u = dx * ct + dy * st
+    w = -dx * st + dy * ct
+    r2 = u * u + w * w
+    q = (1.0 - k * w) ** 2 + (k * u) ** 2
+    e_y = (2.0 * w - k * r2) / (1.0 + math.sqrt(q))
+    e_psi = _wrap(-psi_a - math.atan2(k * u, 1.0 - k * w))
+    return e_y, e_psi, k, _wrap(psi_a)
+
+
+@njit(inline="always", **_JIT)
+def _feedforward(v, kappa, e_y, e_psi):
+    return v * kappa * math.cos(e_psi) / _max(1.0 - kappa * e_y, FEEDFORWARD_FLOOR)
+
+
+# ------------------------------------------------------------------------------------------- box QP
+@njit(**_JIT)
+def _chol_solve_free(P, free, g, d, L):
+    """d[free] = -P[free, free]^-1 g[free], d[~free] = 0 (Cholesky in L); False if not positive definite."""
+    n = P.shape[0]
+    idx = np.empty(n, np.int64)
+    m = 0
+    for i in range(n):
+        d[i] = 0.0
+        if free[i]:
+            idx[m] = i
+            m += 1
+    for a in range(m):
+        for b in range(a + 1):
+            s = P[idx[a], idx[b]]
+            for c in range(b):
+                s -= L[a, c] * L[b, c]
+            if a == b:
+                if not s > 0.0:
+                    return False
+                L[a, a] = math.sqrt(s)
+            else:
+                L[a, b] = s / L[b, b]
+    y = np.empty(m)
+    for a in range(m):
+        s = -g[idx[a]]
+        for c in range(a):
+            s -= L[a, c] * y[c]
+        y[a] = s / L[a, a]
+    for a in range(m - 1, -1, -1):
+        s = y[a]
+        for c in range(a + 1, m):
+            s -= L[c, a] * y[c]
+        y[a] = s / L[a, a]
+    for a in range(m):
+        d[idx[a]] = y[a]
+    return True
+
+
+@njit(**_JIT)
+def box_qp(P, c, lo, hi, x):
+    """Minimise ``1/2 x'Px + c'x`` s.t. ``lo <= x <= hi`` (P symmetric positive definite) in place.
+
+    Projected Newton: start at the clipped unconstrained optimum; per iteration the free set (bounds
+    not held by the gradient), a Newton step on it and a projected backtracking (Armijo) search. Stops
+    when the projected gradient is below ``1e-11 (1 + max|P| max|x| + max|c|)``. Returns the number of
+    iterations, or -1 if not converged (x is then the last, feasible iterate).
+    """
+    n = P.shape[0]
+    free = np.ones(n, np.bool_)
+    d = np.empty(n)
+    g = np.empty(n)
+    xn = np.empty(n)
+    L = np.empty((n, n))
+    _chol_solve_free(P, free, c, d, L)  # unconstrained optimum (d = -P^-1 c)
+    pmax, cmax = 0.0, 0.0
+    for i in range(n):
+        x[i] = _clip(d[i], lo[i], hi[i])
+        cmax = max(cmax, abs(c[i]))
+        for j in range(n):
+            pmax = max(pmax, abs(P[i, j]))
+    for it in range(MPC_MAX_ITER):
+        xmax = 0.0
+        for i in range(n):
+            s = c[i]
+            for j in range(n):
+                s += P[i, j] * x[j]
+            g[i] = s
+            xmax = max(xmax, abs(x[i]))
+        tol = 1e-11 * (1.0 + pmax * xmax + cmax)
+        pg = 0.0
+        for i in range(n):
+            pg = max(pg, abs(x[i] - _clip(x[i] - g[i], lo[i], hi[i])))
+            free[i] = not ((x[i] <= lo[i] and g[i] > 0.0) or (x[i] >= hi[i] and g[i] < 0.0))
+        if pg <= tol:
+            return it
+        if not _chol_solve_free(P, free, g, d, L):
+            return -1
+        f0 = 0.0
+        for i in range(n):
+            s = 0.0
+            for j in range(n):
+                s += P[i, j] * x[j]
+            f0 += x[i] * (0.5 * s + c[i])
+        t = 1.0
+        accepted = False
+        for _ in range(40):
+            df, f1 = 0.0, 0.0
+            for i in range(n):
+                xn[i] = _clip(x[i] + t * d[i], lo[i], hi[i])
+                df += g[i] * (xn[i] - x[i])
+            for i in range(n):
+                s = 0.0
+                for j in range(n):
+                    s += P[i, j] * xn[j]
+                f1 += xn[i] * (0.5 * s + c[i])
+            if f1 <= f0 + 1e-4 * df:
+                accepted = True
+                break
+            t *= 0.5
+        if not accepted:
+            return -1
+        for i in range(n):
+            x[i] = xn[i]
+    return -1
+
+
+@njit(**_JIT)
+def mpc_omega(e_y, e_psi, v, kv, w_prev, w_max, q_y, q_psi, r_w, r_dw, terminal, H, dt):
+    """First input omega_0 [rad/s] of the condensed Frenet MPC (agents.convex); (omega_0, iterations)."""
+    P = np.zeros((H, H))
+    c = np.zeros(H)
+    vdt = v * dt
+    for k in range(1, H + 1):
+        wy = q_y * terminal if k == H else q_y
+        wp = q_psi * terminal if k == H else q_psi
+        fy = e_y + k * vdt * e_psi  # free response of e_y, e_psi at step k
+        fp = e_psi
+        for i in range(k):
+            gi = vdt * dt * (0.5 + (k - 1 - i))
+            c[i] += wy * gi * fy + wp * dt * fp
+            for j in range(k):
+                gj = vdt * dt * (0.5 + (k - 1 - j))
+                P[i, j] += wy * gi * gj + wp * dt * dt
+    for i in range(H):
+        P[i, i] += r_w + (2.0 * r_dw if i < H - 1 else r_dw)
+        if i > 0:
+            P[i, i - 1] -= r_dw
+            P[i - 1, i] -= r_dw
+    c[0] += r_dw * (kv - w_prev)
+    lo = np.full(H, -w_max - kv)
+    hi = np.full(H, w_max - kv)
+    u = np.empty(H)
+    it = box_qp(P, c, lo, hi, u)
+    return u[0] + kv, it
+
+
+@njit(inline="always", **_JIT)
+def _q2(z1, z2, wa, wb, r1, r2, p, a1, a2, rhs):
+    e = a1 * z1 + a2 * z2 - rhs
+    return wa * (z1 - r1) ** 2 + wb * (z2 - r2) ** 2 + p * e * e
+
+
+@njit(**_JIT)
+def clf_qp_solution(v_ref, w_ref, a_v, a_w, rhs, v_lo, v_hi, w_max, w_v, w_w, p):
+    """(v, omega) of the CLF-QP (agents.convex) in closed form (see module docstring)."""
+    v0 = _clip(v_ref, v_lo, v_hi)
+    w0 = _clip(w_ref, -w_max, w_max)
+    if a_v * v0 + a_w * w0 <= rhs:
+        return v0, w0
+    # unconstrained minimiser of q(z) = w_v (v-v_ref)^2 + w_w (w-w_ref)^2 + p (a.z - rhs)^2
+    h11 = w_v + p * a_v * a_v
+    h22 = w_w + p * a_w * a_w
+    h12 = p * a_v * a_w
+    b1 = w_v * v_ref + p * a_v * rhs
+    b2 = w_w * w_ref + p * a_w * rhs
+    det = h11 * h22 - h12 * h12
+    vs = (h22 * b1 - h12 * b2) / det
+    ws = (h11 * b2 - h12 * b1) / det
+    if v_lo <= vs <= v_hi and -w_max <= ws <= w_max:
+        return vs, ws
+    best_f, best_v, best_w = np.inf, v0, w0
+    for e in range(4):
+        if e < 2:  # v fixed at a bound, minimise over omega
+            vv = v_lo if e == 0 else v_hi
+            ww = _clip((b2 - h12 * vv) / h22, -w_max, w_max)
+        else:  # omega fixed at a bound
+            ww = -w_max if e == 2 else w_max
+            vv = _clip((b1 - h12 * ww) / h11, v_lo, v_hi)
+        f = _q2(vv, ww, w_v, w_w, v_ref, w_ref, p, a_v, a_w, rhs)
+        if f < best_f:
+            best_f, best_v, best_w = f, vv, ww
+    return best_v, best_w
+
+
+# ------------------------------------------------------------------------------------------- the laws
+@njit(**_JIT)
+def _row(o, p, law):
+    """(v, omega, qp_iterations) of one sanitised observation row; v, omega saturated."""
+    ax, ay, bx, by, cx, cy = o[0], o[1], o[2], o[3], o[4], o[5]
+    v_t = o[8]
+    v_lo = p[P_VMIN]
+    v_hi = _max(v_t + p[P_VOFF], p[P_VMIN])
+    w_max = p[P_WMAX]
+    g = P_GAINS
+    it = 0
+    if law <= LAW_HUANG_PRINTED:
+        rho = math.hypot(ax, ay)
+        alpha = math.atan2(ay, ax)
+        printed = law == LAW_THESIS_PRINTED or law == LAW_HUANG_PRINTED
+        if printed:
+            phi_t = _printed_heading(ax, ay, bx, by)
+            omega_t = (_printed_heading(bx, by, cx, cy) - phi_t) / p[P_DT]
+        else:
+            if law == LAW_THESIS_TANGENT:
+                phi_t = path_estimate_row(ax, ay, bx, by, cx, cy)[3]
+            else:
+                phi_t = math.atan2(by - ay, bx - ax)
+            d_phi = _wrap(math.atan2(cy - by, cx - bx) - math.atan2(by - ay, bx - ax))
+            half = 0.5 * (math.hypot(bx - ax, by - ay) + math.hypot(cx - bx, cy - by))
+            omega_t = v_t * d_phi / _max(half, _TINY)
+        beta = _wrap(alpha - phi_t)
+        lambda_v, lambda_a = p[g], p[g + 1]
+        v = (v_t * math.cos(beta) + lambda_v * rho) * math.cos(alpha)
+        v = _min(_max(v, v_lo), v_hi)
+        sa, sb = math.sin(alpha), math.sin(beta)
+        if law == LAW_THESIS or law == LAW_THESIS_TANGENT:
+            k1, k2, eps, rho_min = p[g + 2], p[g + 3], p[g + 4], p[g + 5]
+            t = (v * math.sin(alpha) - v_t * math.sin(beta)) / _max(rho, rho_min)
+            gg = sa / (sa * sa + eps * eps)
+            w = t + lambda_a * sa + (k1 / k2) * sb * gg * (t - omega_t)
+        elif law == LAW_HUANG:
+            eps, rho_min = p[g + 2], p[g + 3]
+            t = (v * math.sin(alpha) - v_t * math.sin(beta)) / _max(rho, rho_min)
+            r = alpha / (alpha * alpha + eps * eps)
+            w = t + lambda_a * alpha + beta * r * (t - omega_t)
+        elif law == LAW_THESIS_PRINTED:
+            k1, k2 = p[g + 2], p[g + 3]
+            cb = math.cos(beta)
+            sa_g = _guard(sa, _GUARD)
+            rho_g = _max(rho, _GUARD)
+            s = sa / k1 + sb / k2
+            c2 = k1 * math.sin(2.0 * alpha) / (2.0 * sa_g)
+            bracket = (c2 * cb - k1 * sb / sa_g) * v_t - omega_t * k1 * sb / (k2 * sa_g) + c2 * lambda_v * s
+            w = lambda_a * sa + (s / rho_g) * bracket
+        else:  # LAW_HUANG_PRINTED
+            a, b = alpha, beta
+            a_g = _guard(a, _GUARD)
+            rho_g = _max(rho, _GUARD)
+            c2 = math.sin(2.0 * a) / (2.0 * a_g)
+            w = (
+                lambda_a * a
+                + (a + b) / rho_g * (c2 * math.cos(b) - math.sin(b) / a_g) * v_t
+                - (b / a_g) * omega_t
+                + c2 * lambda_v * (a + b)
+            )
+    elif law == LAW_CLF_QP:
+        lambda_v, k1, k2, gamma = p[g], p[g + 1], p[g + 2], p[g + 3]
+        w_v, w_w, pp, rho_min = p[g + 4], p[g + 5], p[g + 6], p[g + 7]
+        rho = math.hypot(ax, ay)
+        a = math.atan2(ay, ax)
+        phi_t = math.atan2(by - ay, bx - ax)
+        d_phi = _wrap(math.atan2(cy - by, cx - bx) - phi_t)
+        half = 0.5 * (math.hypot(bx - ax, by - ay) + math.hypot(cx - bx, cy - by))
+        w_t = v_t * d_phi / _max(half, _TINY)
+        b = _wrap(a - phi_t)
+        v_ref = _min(_max((v_t * math.cos(b) + lambda_v * rho) * math.cos(a), v_lo), v_hi)
+        rho_s = _max(rho, rho_min)
+        sa, sb = math.sin(a), math.sin(b)
+        s = sa / k1 + sb / k2
+        w_ref = (v_ref * sa - v_t * sb) / rho_s
+        V = (1.0 - math.cos(a)) / k1 + (1.0 - math.cos(b)) / k2
+        a0 = -(v_t * sb / rho_s) * s - w_t * sb / k2
+        rhs = -gamma * V - a0
+        v, w = clf_qp_solution(v_ref, w_ref, (sa / rho_s) * s, -sa / k1, rhs, v_lo, v_hi, w_max, w_v, w_w, pp)
+        v = _min(_max(v, v_lo), v_hi)
+    else:
+        e_y, e_psi, kappa, psi_a = path_estimate_row(ax, ay, bx, by, cx, cy)
+        if law == LAW_PURE_PURSUIT:
+            s_la, a_lat = p[g], p[g + 1]
+            lt = s_la * _sinc(kappa * s_la / _PI)
+            ln = 0.5 * kappa * s_la * s_la * _sinc(kappa * s_la / (2.0 * _PI)) ** 2
+            ct, st = math.cos(psi_a), math.sin(psi_a)
+            gx = ax + lt * ct - ln * st
+            gy = ay + lt * st + ln * ct
+            l2 = gx * gx + gy * gy
+            kpp = 2.0 * gy / _max(l2, 1e-12) if l2 > 1e-12 else 0.0
+            ak = abs(kpp)
+            safe = _max(ak, 1e-12)
+            cap = _min(w_max / safe, math.sqrt(a_lat / safe)) if ak > 1e-12 else np.inf
+            v = _min(_max(_min(v_t, cap), v_lo), v_hi)
+            w = v * kpp
+        else:
+            v = _min(_max(v_t, v_lo), v_hi)
+            if law == LAW_STANLEY:
+                k, k_h, k_s = p[g], p[g + 1], p[g + 2]
+                psi_d = -math.atan(k * e_y / (k_s + abs(v)))
+                w = _feedforward(v, kappa, e_y, e_psi) + k_h * _wrap(psi_d - e_psi)
+            elif law == LAW_SAMSON:
+                k_e, k_psi = p[g], p[g + 1]
+                w = (
+                    _feedforward(v, kappa, e_y, e_psi)
+                    - k_e * v * e_y * _sinc(e_psi / _PI)
+                    - k_psi * abs(v) * e_psi
+                )
+            else:  # LAW_MPC
+                kv = kappa * v
+                w_prev = _clip(o[7], -w_max, w_max)
+                w, it = mpc_omega(e_y, e_psi, v, kv, w_prev, w_max, p[g], p[g + 1], p[g + 2], p[g + 3],
+                                  p[g + 4], int(p[g + 5]), p[g + 6])
+    return v, _clip(w, -w_max, w_max), it
+
+
+@njit(**_JIT)
+def act_rows(obs, prm, law, out):
+    """Evaluate ``law`` on raw observation rows ``obs`` (N, 11) float64 into ``out`` (N, 2).
+
+    ``prm``: (1, P) or (N, P) parameter rows (layout in the module docstring). Returns the number of
+    QP rows that did not converge (MPC; 0 otherwise).
+    """
+    n = obs.shape[0]
+    per_row = prm.shape[0] > 1
+    o = np.empty(11)
+    fails = 0
+    for r in range(n):
+        p = prm[r] if per_row else prm[0]
+        finite = True
+        for j in range(11):
+            x = obs[r, j]
+            finite = finite and math.isfinite(x)
+            if j < 6:
+                o[j] = _clip(x, -POS_LIMIT, POS_LIMIT)
+            elif j < 8:
+                o[j] = _clip(x, -SPEED_LIMIT, SPEED_LIMIT)
+            elif j == 8:
+                o[j] = _clip(x, 0.0, SPEED_LIMIT)
+            else:
+                o[j] = x
+        v, w, it = _row(o, p, law)
+        if it < 0:
+            fails += 1
+        v_lo = p[P_VMIN]
+        if p[P_BLIND] > 0.5 and o[9] < 0.5 and o[10] < 0.5:
+            v, w = v_lo, 0.0
+        if p[P_NANROWS] > 0.5 and not finite:
+            v, w = _NAN, _NAN
+        out[r, 0] = v
+        out[r, 1] = w
+    return fails
