@@ -1,9 +1,16 @@
-"""Optimisation-based controllers with cvxpy (imported lazily, when a policy is built).
+"""Optimisation-based controllers: ``clf-qp`` and ``mpc``.
 
-Each policy builds ONE parametrised (DPP) problem at construction and solves it per batch element in a
-Python loop (warm-started OSQP; on failure one retry with Clarabel, then a documented fallback). They are
-slow: about 1-5 ms per solve through cvxpy, i.e. seconds per act() for N = 1024; use them for evaluation,
-not for population tuning. ``solve_stats()`` reports solve counts, failures and times.
+Two solvers for the same problems (option ``solver``):
+
+* ``"fast"`` (default): the compiled solvers of :mod:`agents.fastpath` for all rows at once (the CLF-QP
+  in closed form, the MPC condensed to an H x H box-constrained QP solved by projected Newton); no cvxpy.
+* ``"cvxpy"`` (= ``"OSQP"``) or another installed cvxpy solver name (``"CLARABEL"``, ...): the reference
+  implementation. It builds ONE parametrised (DPP) problem at construction and solves it per batch
+  element in a Python loop (warm-started OSQP; on failure one retry with Clarabel, then a documented
+  fallback); about 1-5 ms per solve (imported lazily, only for this option).
+
+``solve_stats()`` reports solve counts, failures and times [ms per row]. An observation row with a
+non-finite entry gives a NaN action row (both solvers).
 
 * ``clf-qp`` (controllers.md 6.1): CLF-QP on the thesis's ``V2 = (1 - cos a)/k1 + (1 - cos b)/k2``::
 
@@ -37,7 +44,8 @@ from numpy.typing import NDArray
 
 from lanenav_gym.errors import ConfigError
 
-from agents.base import OBS_OMEGA, OBS_VT, Policy
+from agents import fastpath
+from agents.base import OBS_OMEGA, OBS_VT, Policy, raw_obs_batch
 from agents.classical import estimate_from_obs
 from agents.gains import ClfQpGains, MpcGains
 from agents.lyapunov import polar_state, speed_law
@@ -59,21 +67,56 @@ class _ConvexPolicy(Policy):
 
     OPTIONS: ClassVar[tuple[str, ...]] = ("solver",)
     FALLBACK_SOLVER: ClassVar[str] = "CLARABEL"
+    FAST_ALWAYS = True
+    NAN_ROWS = True
 
-    def __init__(self, *, solver: str = "OSQP", **kwargs: Any) -> None:
+    def __init__(self, *, solver: str = "fast", **kwargs: Any) -> None:
+        if not isinstance(solver, str):
+            raise ConfigError(f"solver must be 'fast', 'cvxpy' or a cvxpy solver name, got {solver!r}")
+        solver = "OSQP" if solver.lower() == "cvxpy" else solver
+        self._fast = solver.lower() == "fast"
+        self._times: deque[float] = deque(maxlen=10000)
+        self._n_solves = 0
+        self._n_failures = 0
         super().__init__(**kwargs)
+        if self._fast:
+            self._solver = "fast"
+            return
         cp = import_cvxpy()
-        solver = str(solver).upper()
+        solver = solver.upper()
         if solver not in cp.installed_solvers():
             raise ConfigError(f"solver {solver!r} is not installed; available: {cp.installed_solvers()}")
         self._cp = cp
         self._solver = solver
-        self._times: deque[float] = deque(maxlen=10000)
-        self._n_solves = 0
-        self._n_failures = 0
         self._build()
         if not self._problem.is_dpp():  # pragma: no cover - guards against edits breaking DPP
             raise RuntimeError(f"{self.name}: problem is not DPP (would recompile every solve)")
+
+    @property
+    def solver(self) -> str:
+        """``"fast"`` or the cvxpy solver name."""
+        return self._solver
+
+    def _fast_law(self) -> int | None:
+        return self.FAST_LAW if self._fast else None
+
+    def _fast_done(self, n: int, fails: int, seconds: float) -> None:
+        if n:
+            self._times.extend([seconds / n] * min(n, 10000))
+        self._n_solves += n
+        self._n_failures += fails
+
+    def act(self, obs: Any) -> NDArray[np.float64]:
+        out = super().act(obs)
+        if not self._fast:  # NaN rows (the compiled path does this itself)
+            a, _ = raw_obs_batch(obs)
+            bad = ~np.all(np.isfinite(a), axis=1)
+            if bad.any():
+                out = out.copy()
+                (out.reshape(-1, 2))[bad] = np.nan
+        return out
+
+    __call__ = act
 
     def _build(self) -> None:
         raise NotImplementedError
@@ -111,7 +154,8 @@ class _ConvexPolicy(Policy):
         return all(v.value is not None and np.all(np.isfinite(v.value)) for v in self._problem.variables())
 
     def solve_stats(self) -> dict[str, float]:
-        """Number of solves and failures, and mean / median / max solve time [ms] (last 10000 solves)."""
+        """Number of solves (rows) and failures, and mean / median / max solve time [ms] per row (last
+        10000; the compiled solver records each call's time divided by its rows)."""
         t = np.asarray(self._times) * 1e3
         return {
             "solves": float(self._n_solves),
@@ -131,6 +175,7 @@ class ClfQpPolicy(_ConvexPolicy):
 
     name: ClassVar[str] = "clf-qp"
     gains_cls: ClassVar[type] = ClfQpGains
+    FAST_LAW = fastpath.LAW_CLF_QP
     TUNABLE = {"gamma": (0.05, 5.0, "log"), "p": (10.0, 1e5, "log"), "lambda_v": (0.005, 0.5, "log")}
 
     def _build(self) -> None:
@@ -203,11 +248,12 @@ class ClfQpPolicy(_ConvexPolicy):
 class MpcPolicy(_ConvexPolicy):
     """``mpc``: linear Frenet MPC on the estimated path (see module docstring).
 
-    Options: ``horizon`` (steps, default 20), ``dt_model`` [s] (default 0.1), ``solver``.
+    Options: ``horizon`` (steps, default 20), ``dt_model`` [s] (default 0.1), ``solver`` ("fast" or cvxpy).
     """
 
     name: ClassVar[str] = "mpc"
     gains_cls: ClassVar[type] = MpcGains
+    FAST_LAW = fastpath.LAW_MPC
     OPTIONS: ClassVar[tuple[str, ...]] = ("solver", "horizon", "dt_model")
     TUNABLE = {"q_y": (0.5, 100.0, "log"), "q_psi": (0.1, 50.0, "log"), "r_dw": (0.1, 50.0, "log")}
 
@@ -224,6 +270,9 @@ class MpcPolicy(_ConvexPolicy):
         self.horizon = int(horizon)
         self.dt_model = dtm
         super().__init__(**kwargs)
+
+    def _fast_extra(self) -> tuple[float, ...]:
+        return (float(self.horizon), self.dt_model)
 
     def _build(self) -> None:
         cp = self._cp
