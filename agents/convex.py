@@ -51,6 +51,8 @@ from agents.gains import ClfQpGains, MpcGains
 from agents.lyapunov import polar_state, speed_law
 
 _OK = ("optimal", "optimal_inaccurate")
+#: on the lane, straight ahead at 1 m/s (stands in for a non-finite row in the cvxpy path)
+_NEUTRAL_OBS = np.array([2.0, 0.0, 2.5, 0.0, 3.0, 0.0, 1.0, 0.0, 1.0, 1.0, 1.0])
 
 
 def import_cvxpy() -> Any:
@@ -83,9 +85,10 @@ class _ConvexPolicy(Policy):
             self._solver = "fast"
             return
         cp = import_cvxpy()
+        if solver.upper() not in cp.installed_solvers():
+            raise ConfigError(f"solver {solver!r} is not available; allowed: 'fast', 'cvxpy' or an installed "
+                              f"cvxpy solver: {', '.join(cp.installed_solvers())}")
         solver = solver.upper()
-        if solver not in cp.installed_solvers():
-            raise ConfigError(f"solver {solver!r} is not installed; available: {cp.installed_solvers()}")
         self._cp = cp
         self._solver = solver
         self._build()
@@ -107,14 +110,17 @@ class _ConvexPolicy(Policy):
         self._n_failures += fails
 
     def act(self, obs: Any) -> NDArray[np.float64]:
-        out = super().act(obs)
-        if not self._fast:  # NaN rows (the compiled path does this itself)
-            a, _ = raw_obs_batch(obs)
-            bad = ~np.all(np.isfinite(a), axis=1)
-            if bad.any():
-                out = out.copy()
-                (out.reshape(-1, 2))[bad] = np.nan
-        return out
+        if self._fast:  # the compiled path gives NaN rows itself
+            return super().act(obs)
+        a, single = raw_obs_batch(obs)
+        bad = ~np.all(np.isfinite(a), axis=1)
+        if not bad.any():
+            return super().act(obs)
+        a = a.copy()
+        a[bad] = _NEUTRAL_OBS  # solved and then overwritten: cvxpy rejects non-finite parameters
+        out = super().act(a)
+        out[bad] = np.nan
+        return out[0] if single else out
 
     __call__ = act
 

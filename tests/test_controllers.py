@@ -510,7 +510,8 @@ def test_convex_solve_stats_and_dpp(convex_policies):
         st_ = pol.solve_stats()
         assert st_["solves"] == before["solves"] + 4 and st_["failures"] == before["failures"]
         assert st_["median_ms"] > 0
-        assert pol._problem.is_dpp()
+    for name in CONVEX:  # the cvxpy reference builds one parametrised problem
+        assert agents.make(name, solver="cvxpy")._problem.is_dpp()
 
 
 def test_clf_qp_keeps_v2_decreasing_when_feasible(convex_policies):
