@@ -334,6 +334,10 @@ def tune(cfg: TuneConfig, out: str | Path, *, evaluator: Evaluator | None = None
             save_state(state_path, state)
             elapsed = max(time.perf_counter() - t_start, 1e-9)
             bar.update(n_ev)
+            if evals_this_session == res.evaluations > 0:  # first simulated generation: ETA
+                gens_left = math.ceil((bar.total - bar.n) / max(n_ev, 1))
+                bar.write(f"tune: first generation {summary['seconds']:.1f} s; about {gens_left} more "
+                          f"generation(s) of {n_ev} evaluations: ETA ~{summary['seconds'] * gens_left / 60:.1f} min")
             bar.set_postfix_str(f"v={speed:g} gen={gen} best={opt.best_f:.4g} "
                                 f"{evals_this_session / elapsed:.0f} ev/s")
             if on_generation is not None:

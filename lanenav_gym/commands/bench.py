@@ -51,6 +51,26 @@ def single_env_rate(seconds: float, **kw) -> tuple[float, float]:
     return rates[0], rates[1]
 
 
+def policy_loop_rate(seconds: float, controller: str = "thesis", **kw) -> float:
+    """Steps/s of a researcher's loop: ``obs = env.step(policy.act(obs))`` on the unwrapped single env."""
+    import agents
+    from lanenav_gym.envs import LaneNavEnv
+
+    env = LaneNavEnv(**kw)
+    pol = agents.make(controller)
+    state = {"obs": env.reset(seed=0)[0]}
+
+    def f():
+        obs = state["obs"]
+        for _ in range(100):
+            obs, _, term, trunc, _ = env.step(pol.act(obs))
+            if term or trunc:
+                obs = env.reset()[0]
+        state["obs"] = obs
+
+    return _rate(f, seconds, 100)
+
+
 def batch_rate(n: int, seconds: float, policy=None, **kw) -> float:
     """Robot-steps/s of BatchSim with N rows (constant action, or a policy's actions)."""
     import numpy as np
@@ -162,23 +182,29 @@ def run(args: argparse.Namespace) -> int:
         t.add_row(str(n), f"{r0:,.0f}", f"{rv:,.0f}", f"{r1:,.0f}")
     con.print(t)
 
-    t = Table(title="controllers: act() calls/s")
+    t = Table(title="controllers: act() calls/s (compiled path for N <= 32, numpy laws above)")
     t.add_column("controller")
     t.add_column("N=1 [calls/s]", justify="right")
     t.add_column("N=1024 [robot-steps/s]", justify="right")
+    t.add_column("BatchSim N=256 + controller", justify="right")
     res["controllers"] = {}
     rng = np.random.default_rng(0)
     for name in agents.names():
         pol = agents.make(name)
-        slow = name in ("clf-qp", "mpc")
+        qp = name in ("clf-qp", "mpc")
         obs1 = np.array([2.0, 0.1, 2.5, 0.15, 3.0, 0.22, 1.5, 0.0, 1.5, 1, 1], dtype=np.float32)
-        obsn = np.tile(obs1, (1 if slow else 1024, 1))
+        obsn = np.tile(obs1, (256 if qp else 1024, 1))
         obsn[:, 1:6:2] += rng.normal(0, 0.1, (obsn.shape[0], 3)).astype(np.float32)
         r1 = _rate(lambda: pol.act(obs1), min(s, 0.5))
         rn = _rate(lambda: pol.act(obsn), min(s, 0.5), obsn.shape[0])
-        res["controllers"][name] = {"n1_calls_per_s": r1, "batch_robot_steps_per_s": rn}
-        t.add_row(name, f"{r1:,.0f}", f"{rn:,.0f}" + (" (N=1)" if slow else ""))
+        rs = batch_rate(256, min(s, 0.5), policy=pol, track=args.track)
+        res["controllers"][name] = {"n1_calls_per_s": r1, "batch_robot_steps_per_s": rn, "batch_n": obsn.shape[0],
+                                    "sim256_robot_steps_per_s": rs}
+        t.add_row(name, f"{r1:,.0f}", f"{rn:,.0f}" + (" (N=256)" if qp else ""), f"{rs:,.0f}")
     con.print(t)
+    loop = policy_loop_rate(s, track=args.track)
+    res["single_env_thesis_loop_steps_per_s"] = loop
+    con.print(f"single env driven by thesis in a Python loop (env.step(policy.act(obs))): {loop:,.0f} steps/s")
 
     cfg = SimConfig(track=args.track, target_speed=2.0)
     t0 = time.perf_counter()
