@@ -233,6 +233,10 @@ class Policy:
 
     def _setup_fast(self) -> None:
         self._law_id = self._fast_law()
+        owner = next((c for c in type(self).__mro__ if "FAST_LAW" in c.__dict__), None)
+        if owner is not None and any(getattr(type(self), m, None) is not getattr(owner, m, None)
+                                     for m in ("_control", "_law")):
+            self._law_id = None  # a subclass changed the law: the compiled one would not be it
         self._fast_prm = None
         scalar = self._gains.batch_size is None and self._saturation.batch_size is None
         if self._law_id is not None and scalar and self._schedule is None:

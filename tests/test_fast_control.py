@@ -169,3 +169,16 @@ def test_solver_option_and_stats(cvxpy):
     assert agents.make("clf-qp", solver="clarabel").solver == "CLARABEL"
     with pytest.raises(ConfigError, match="no-such-solver"):
         agents.make("mpc", solver="no-such-solver")
+
+
+def test_a_subclass_that_changes_the_law_is_not_compiled():
+    from agents.lyapunov import ThesisPolicy
+
+    class Doubled(ThesisPolicy):
+        def _control(self, obs, gains, sat):
+            v, w = super()._control(obs, gains, sat)
+            return v, 2.0 * w
+
+    o = np.array([2.0, 0.1, 2.5, 0.15, 3.0, 0.22, 1.5, 0.0, 1.5, 1, 1])
+    w = agents.make("thesis", omega_max=5.0).act(o)[1]
+    assert Doubled(omega_max=5.0).act(o)[1] == pytest.approx(2.0 * w, rel=1e-12)
