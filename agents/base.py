@@ -49,6 +49,10 @@ def unknown_parameter(kind: str, bad: str, allowed: list[str] | tuple[str, ...])
     )
 
 
+#: a lane-centred observation at 1.5 m/s, substituted for rows with NaN/inf before the control law runs
+NOMINAL_OBS = np.array([2.0, 0.0, 2.5, 0.0, 3.0, 0.0, 1.5, 0.0, 1.5, 1.0, 1.0])
+
+
 def raw_obs_batch(obs: ArrayLike) -> tuple[NDArray[np.float64], bool]:
     """Return ``(obs as an (N, 11) float64 array, not sanitised, was_single)`` (checks as :func:`as_obs_batch`)."""
     if isinstance(obs, dict):
@@ -68,6 +72,7 @@ def raw_obs_batch(obs: ArrayLike) -> tuple[NDArray[np.float64], bool]:
 
 def _sanitise(a: NDArray[np.float64]) -> NDArray[np.float64]:
     a = a.copy()
+    a[~np.isfinite(a)] = np.nan  # +-inf is as invalid as NaN: never clipped into a finite observation
     a[:, :6] = np.clip(a[:, :6], -POS_LIMIT, POS_LIMIT)
     a[:, OBS_V : OBS_OMEGA + 1] = np.clip(a[:, OBS_V : OBS_OMEGA + 1], -SPEED_LIMIT, SPEED_LIMIT)
     a[:, OBS_VT] = np.clip(a[:, OBS_VT], 0.0, SPEED_LIMIT)
@@ -78,7 +83,7 @@ def as_obs_batch(obs: ArrayLike) -> tuple[NDArray[np.float64], bool]:
     """Return ``(obs as a sanitised (N, 11) float64 array, was_single)``.
 
     Raises TypeError for an ``(obs, info)`` tuple or a dict, ValueError for a wrong shape.
-    Non-finite entries are passed through (NaN in gives NaN out for that row).
+    Non-finite entries (NaN, +-inf) become NaN (every policy returns NaN actions for that row).
     """
     a, single = raw_obs_batch(obs)
     return _sanitise(a), single
@@ -221,8 +226,6 @@ class Policy:
     #: law id of ``agents.fastpath`` (None: numpy only); ``FAST_ALWAYS``: every batch size uses it
     FAST_LAW: ClassVar[int | None] = None
     FAST_ALWAYS: ClassVar[bool] = False
-    #: non-finite observation entries give a NaN action row (raw values, before sanitisation)
-    NAN_ROWS: ClassVar[bool] = False
 
     def _fast_law(self) -> int | None:
         return self.FAST_LAW
@@ -245,8 +248,7 @@ class Policy:
     def _param_rows(self, g: Any, n: int) -> NDArray[np.float64]:
         """(1, P) or (n, P) parameter rows of ``agents.fastpath.act_rows`` for gains ``g``."""
         sat = self._saturation
-        cols = [sat.v_min, sat.v_max_offset, sat.omega_max, float(self._blind_fallback), self._dt,
-                float(self.NAN_ROWS)]
+        cols = [sat.v_min, sat.v_max_offset, sat.omega_max, float(self._blind_fallback), self._dt]
         cols += [getattr(g, f.name) for f in fields(g)]
         cols += list(self._fast_extra())
         if not any(isinstance(c, np.ndarray) for c in cols):
@@ -280,6 +282,11 @@ class Policy:
             self._fast_done(n, fails, time.perf_counter() - t0)
             return out[0] if single else out
         o = _sanitise(a)
+        bad = np.isnan(o).any(axis=1)
+        if bad.any():
+            # NaN in, NaN out: the control law runs on a nominal observation for those rows (solvers
+            # reject NaN parameters, and a clip or a max() could turn NaN into a finite action)
+            o[bad] = NOMINAL_OBS
         v_t = o[:, OBS_VT]
         g = self.gains_for(v_t)
         self._check_batch(g, n)
@@ -295,6 +302,7 @@ class Policy:
         out = np.empty((n, ACT_SIZE), dtype=np.float64)
         out[:, 0] = v
         out[:, 1] = w
+        out[bad] = np.nan
         return out[0] if single else out
 
     __call__ = act

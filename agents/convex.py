@@ -10,7 +10,7 @@ Two solvers for the same problems (option ``solver``):
   fallback); about 1-5 ms per solve (imported lazily, only for this option).
 
 ``solve_stats()`` reports solve counts, failures and times [ms per row]. An observation row with a
-non-finite entry gives a NaN action row (both solvers).
+non-finite entry gives a NaN action row (as for every policy, ``Policy.act``).
 
 * ``clf-qp`` (controllers.md 6.1): CLF-QP on the thesis's ``V2 = (1 - cos a)/k1 + (1 - cos b)/k2``::
 
@@ -45,14 +45,12 @@ from numpy.typing import NDArray
 from lanenav_gym.errors import ConfigError
 
 from agents import fastpath
-from agents.base import OBS_OMEGA, OBS_VT, Policy, raw_obs_batch
+from agents.base import OBS_OMEGA, OBS_VT, Policy
 from agents.classical import estimate_from_obs
 from agents.gains import ClfQpGains, MpcGains
 from agents.lyapunov import polar_state, speed_law
 
 _OK = ("optimal", "optimal_inaccurate")
-#: on the lane, straight ahead at 1 m/s (stands in for a non-finite row in the cvxpy path)
-_NEUTRAL_OBS = np.array([2.0, 0.0, 2.5, 0.0, 3.0, 0.0, 1.0, 0.0, 1.0, 1.0, 1.0])
 
 
 def import_cvxpy() -> Any:
@@ -70,7 +68,6 @@ class _ConvexPolicy(Policy):
     OPTIONS: ClassVar[tuple[str, ...]] = ("solver",)
     FALLBACK_SOLVER: ClassVar[str] = "CLARABEL"
     FAST_ALWAYS = True
-    NAN_ROWS = True
 
     def __init__(self, *, solver: str = "fast", **kwargs: Any) -> None:
         if not isinstance(solver, str):
@@ -108,21 +105,6 @@ class _ConvexPolicy(Policy):
             self._times.extend([seconds / n] * min(n, 10000))
         self._n_solves += n
         self._n_failures += fails
-
-    def act(self, obs: Any) -> NDArray[np.float64]:
-        if self._fast:  # the compiled path gives NaN rows itself
-            return super().act(obs)
-        a, single = raw_obs_batch(obs)
-        bad = ~np.all(np.isfinite(a), axis=1)
-        if not bad.any():
-            return super().act(obs)
-        a = a.copy()
-        a[bad] = _NEUTRAL_OBS  # solved and then overwritten: cvxpy rejects non-finite parameters
-        out = super().act(a)
-        out[bad] = np.nan
-        return out[0] if single else out
-
-    __call__ = act
 
     def _build(self) -> None:
         raise NotImplementedError

@@ -7,7 +7,7 @@ a parameter row: ``[v_min, v_max_offset, omega_max, blind_fallback (0/1), dt, na
 with the gains in the gain dataclass's field order (MPC: then ``horizon``, ``dt_model``).
 
 Each row goes through the same steps as :meth:`agents.base.Policy.act` on the numpy path: observation
-sanitisation (:func:`agents.base.as_obs_batch`), the law (the formulas of ``agents.lyapunov``,
+sanitisation (:func:`agents.base.as_obs_batch`; a row with a non-finite entry gives a NaN action), the law (the formulas of ``agents.lyapunov``,
 ``agents.classical`` and ``agents.geometry`` written out per row in the same order of operations, with
 numpy's NaN semantics for max/min/clip), the saturation and the blind fallback. The numpy functions stay
 the readable reference; ``tests/test_fast_control.py`` checks that both paths agree.
@@ -32,7 +32,7 @@ import numpy as np
 from numba import njit
 
 # parameter row layout (shared head)
-P_VMIN, P_VOFF, P_WMAX, P_BLIND, P_DT, P_NANROWS, P_GAINS = range(7)
+P_VMIN, P_VOFF, P_WMAX, P_BLIND, P_DT, P_GAINS = range(6)
 
 LAW_THESIS, LAW_THESIS_TANGENT, LAW_THESIS_PRINTED, LAW_HUANG, LAW_HUANG_PRINTED = range(5)
 LAW_PURE_PURSUIT, LAW_STANLEY, LAW_SAMSON, LAW_CLF_QP, LAW_MPC = range(5, 10)
@@ -449,7 +449,7 @@ def act_rows(obs, prm, law, out):
         v_lo = p[P_VMIN]
         if p[P_BLIND] > 0.5 and o[9] < 0.5 and o[10] < 0.5:
             v, w = v_lo, 0.0
-        if p[P_NANROWS] > 0.5 and not finite:
+        if not finite:  # NaN or +-inf anywhere in the row: NaN action (as Policy.act)
             v, w = _NAN, _NAN
         out[r, 0] = v
         out[r, 1] = w

@@ -60,6 +60,7 @@ def test_single_row_fast_path_equals_numpy_path(name, kw):
     rows = np.stack([pol.act(o) for o in obs])
     rows32 = np.concatenate([pol.act(obs[i : i + 20]) for i in range(0, 200, 20)])  # small batches
     finite = np.isfinite(batch)
+    assert np.isnan(batch[6:9]).all() and np.isnan(rows[6:9]).all()  # NaN or inf in: NaN out
     assert finite[9:].all()
     np.testing.assert_array_equal(np.isnan(rows), np.isnan(batch))
     np.testing.assert_array_max_ulp(rows[finite], batch[finite], maxulp=1)
