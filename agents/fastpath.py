@@ -235,20 +235,36 @@ def box_qp(P, c, lo, hi, x):
 @njit(**_JIT)
 def mpc_omega(e_y, e_psi, v, kv, w_prev, w_max, q_y, q_psi, r_w, r_dw, terminal, H, dt):
     """First input omega_0 [rad/s] of the condensed Frenet MPC (agents.convex); (omega_0, iterations)."""
-    P = np.zeros((H, H))
-    c = np.zeros(H)
+    # e_y,k = e_y + k vdt e_psi + a sum_{i<k} (k - i - 1/2) u_i (a = v dt^2), e_psi,k = e_psi + dt sum_{i<k} u_i:
+    # P_ij = sum_{k > max(i,j)} wy_k a^2 (k - c_i)(k - c_j) + wp_k dt^2, c_i = i + 1/2, from suffix sums of
+    # wy_k k^m (m = 0, 1, 2) and wp_k; likewise c_i. O(H^2) instead of O(H^3).
     vdt = v * dt
-    for k in range(1, H + 1):
+    a = vdt * dt
+    b = vdt * e_psi
+    s0 = np.zeros(H + 2)
+    s1 = np.zeros(H + 2)
+    s2 = np.zeros(H + 2)
+    sp = np.zeros(H + 2)
+    for k in range(H, 0, -1):  # suffix sums over k' >= k
         wy = q_y * terminal if k == H else q_y
         wp = q_psi * terminal if k == H else q_psi
-        fy = e_y + k * vdt * e_psi  # free response of e_y, e_psi at step k
-        fp = e_psi
-        for i in range(k):
-            gi = vdt * dt * (0.5 + (k - 1 - i))
-            c[i] += wy * gi * fy + wp * dt * fp
-            for j in range(k):
-                gj = vdt * dt * (0.5 + (k - 1 - j))
-                P[i, j] += wy * gi * gj + wp * dt * dt
+        s0[k] = s0[k + 1] + wy
+        s1[k] = s1[k + 1] + wy * k
+        s2[k] = s2[k + 1] + wy * k * k
+        sp[k] = sp[k + 1] + wp
+    P = np.empty((H, H))
+    c = np.empty(H)
+    for i in range(H):
+        ci = i + 0.5
+        for j in range(i + 1):
+            cj = j + 0.5
+            m = i + 1  # k > max(i, j) = i
+            pij = a * a * (s2[m] - (ci + cj) * s1[m] + ci * cj * s0[m]) + dt * dt * sp[m]
+            P[i, j] = pij
+            P[j, i] = pij
+        m = i + 1
+        # sum_k wy_k a (k - c_i)(e_y + k b) + wp_k dt e_psi
+        c[i] = a * (b * s2[m] + (e_y - ci * b) * s1[m] - ci * e_y * s0[m]) + dt * e_psi * sp[m]
     for i in range(H):
         P[i, i] += r_w + (2.0 * r_dw if i < H - 1 else r_dw)
         if i > 0:
