@@ -269,8 +269,9 @@ class Policy:
         n = a.shape[0]
         law = self._law_id
         if law is not None and (self.FAST_ALWAYS or (n <= FAST_MAX_ROWS and self._fast_prm is not None)):
-            from agents.fastpath import act_rows
+            from agents import fastpath
 
+            kernel = fastpath.qp_rows if law >= fastpath.LAW_CLF_QP else fastpath.act_rows
             prm = self._fast_prm
             if prm is None:
                 g = self.gains_for(np.clip(a[:, OBS_VT], 0.0, SPEED_LIMIT))
@@ -278,7 +279,7 @@ class Policy:
                 prm = self._param_rows(g, n)
             out = np.empty((n, ACT_SIZE), dtype=np.float64)
             t0 = time.perf_counter()
-            fails = act_rows(np.ascontiguousarray(a), prm, law, out)
+            fails = kernel(np.ascontiguousarray(a), prm, law, out)
             self._fast_done(n, fails, time.perf_counter() - t0)
             return out[0] if single else out
         o = _sanitise(a)

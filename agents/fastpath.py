@@ -1,7 +1,7 @@
 """Compiled (numba) per-row evaluation of the controllers: the small-N fast path and the QP solvers.
 
-One kernel, :func:`act_rows`, evaluates a batch of raw observation rows ``(N, 11)`` for one control law
-(``law`` = one of the ``LAW_*`` ids) with a parameter matrix ``prm`` of shape ``(1, P)`` (the same
+One kernel, :func:`act_rows` (:func:`qp_rows` for the two QP laws, compiled separately), evaluates a
+batch of raw observation rows ``(N, 11)`` for one control law (``law`` = one of the ``LAW_*`` ids) with a parameter matrix ``prm`` of shape ``(1, P)`` (the same
 parameters for every row) or ``(N, P)`` (one parameter set per row, e.g. a tuning population). Layout of
 a parameter row: ``[v_min, v_max_offset, omega_max, blind_fallback (0/1), dt, nan_rows (0/1), gains...]``
 with the gains in the gain dataclass's field order (MPC: then ``horizon``, ``dt_model``).
@@ -377,26 +377,6 @@ def _row(o, p, law):
                 - (b / a_g) * omega_t
                 + c2 * lambda_v * (a + b)
             )
-    elif law == LAW_CLF_QP:
-        lambda_v, k1, k2, gamma = p[g], p[g + 1], p[g + 2], p[g + 3]
-        w_v, w_w, pp, rho_min = p[g + 4], p[g + 5], p[g + 6], p[g + 7]
-        rho = math.hypot(ax, ay)
-        a = math.atan2(ay, ax)
-        phi_t = math.atan2(by - ay, bx - ax)
-        d_phi = _wrap(math.atan2(cy - by, cx - bx) - phi_t)
-        half = 0.5 * (math.hypot(bx - ax, by - ay) + math.hypot(cx - bx, cy - by))
-        w_t = v_t * d_phi / _max(half, _TINY)
-        b = _wrap(a - phi_t)
-        v_ref = _min(_max((v_t * math.cos(b) + lambda_v * rho) * math.cos(a), v_lo), v_hi)
-        rho_s = _max(rho, rho_min)
-        sa, sb = math.sin(a), math.sin(b)
-        s = sa / k1 + sb / k2
-        w_ref = (v_ref * sa - v_t * sb) / rho_s
-        V = (1.0 - math.cos(a)) / k1 + (1.0 - math.cos(b)) / k2
-        a0 = -(v_t * sb / rho_s) * s - w_t * sb / k2
-        rhs = -gamma * V - a0
-        v, w = clf_qp_solution(v_ref, w_ref, (sa / rho_s) * s, -sa / k1, rhs, v_lo, v_hi, w_max, w_v, w_w, pp)
-        v = _min(_max(v, v_lo), v_hi)
     else:
         e_y, e_psi, kappa, psi_a = path_estimate_row(ax, ay, bx, by, cx, cy)
         if law == LAW_PURE_PURSUIT:
@@ -419,19 +399,84 @@ def _row(o, p, law):
                 k, k_h, k_s = p[g], p[g + 1], p[g + 2]
                 psi_d = -math.atan(k * e_y / (k_s + abs(v)))
                 w = _feedforward(v, kappa, e_y, e_psi) + k_h * _wrap(psi_d - e_psi)
-            elif law == LAW_SAMSON:
+            else:  # LAW_SAMSON
                 k_e, k_psi = p[g], p[g + 1]
                 w = (
                     _feedforward(v, kappa, e_y, e_psi)
                     - k_e * v * e_y * _sinc(e_psi / _PI)
                     - k_psi * abs(v) * e_psi
                 )
-            else:  # LAW_MPC
-                kv = kappa * v
-                w_prev = _clip(o[7], -w_max, w_max)
-                w, it = mpc_omega(e_y, e_psi, v, kv, w_prev, w_max, p[g], p[g + 1], p[g + 2], p[g + 3],
-                                  p[g + 4], int(p[g + 5]), p[g + 6])
+    return v, _clip(w, -w_max, w_max), 0
+
+
+@njit(**_JIT)
+def _row_qp(o, p, law):
+    """As :func:`_row` for the QP laws (clf-qp, mpc): a separate kernel so that the analytic laws compile
+    without the QP solvers."""
+    ax, ay, bx, by, cx, cy = o[0], o[1], o[2], o[3], o[4], o[5]
+    v_t = o[8]
+    v_lo = p[P_VMIN]
+    v_hi = _max(v_t + p[P_VOFF], p[P_VMIN])
+    w_max = p[P_WMAX]
+    g = P_GAINS
+    it = 0
+    if law == LAW_CLF_QP:
+        lambda_v, k1, k2, gamma = p[g], p[g + 1], p[g + 2], p[g + 3]
+        w_v, w_w, pp, rho_min = p[g + 4], p[g + 5], p[g + 6], p[g + 7]
+        rho = math.hypot(ax, ay)
+        a = math.atan2(ay, ax)
+        phi_t = math.atan2(by - ay, bx - ax)
+        d_phi = _wrap(math.atan2(cy - by, cx - bx) - phi_t)
+        half = 0.5 * (math.hypot(bx - ax, by - ay) + math.hypot(cx - bx, cy - by))
+        w_t = v_t * d_phi / _max(half, _TINY)
+        b = _wrap(a - phi_t)
+        v_ref = _min(_max((v_t * math.cos(b) + lambda_v * rho) * math.cos(a), v_lo), v_hi)
+        rho_s = _max(rho, rho_min)
+        sa, sb = math.sin(a), math.sin(b)
+        s = sa / k1 + sb / k2
+        w_ref = (v_ref * sa - v_t * sb) / rho_s
+        V = (1.0 - math.cos(a)) / k1 + (1.0 - math.cos(b)) / k2
+        a0 = -(v_t * sb / rho_s) * s - w_t * sb / k2
+        rhs = -gamma * V - a0
+        v, w = clf_qp_solution(v_ref, w_ref, (sa / rho_s) * s, -sa / k1, rhs, v_lo, v_hi, w_max, w_v, w_w, pp)
+        v = _min(_max(v, v_lo), v_hi)
+    else:  # LAW_MPC
+        e_y, e_psi, kappa, psi_a = path_estimate_row(ax, ay, bx, by, cx, cy)
+        v = _min(_max(v_t, v_lo), v_hi)
+        kv = kappa * v
+        w_prev = _clip(o[7], -w_max, w_max)
+        w, it = mpc_omega(e_y, e_psi, v, kv, w_prev, w_max, p[g], p[g + 1], p[g + 2], p[g + 3],
+                          p[g + 4], int(p[g + 5]), p[g + 6])
     return v, _clip(w, -w_max, w_max), it
+
+
+@njit(inline="always", **_JIT)
+def _load_row(obs, r, o):
+    """Sanitise raw row ``r`` into ``o`` (agents.base.as_obs_batch); True if all 11 entries are finite."""
+    finite = True
+    for j in range(11):
+        x = obs[r, j]
+        finite = finite and math.isfinite(x)
+        if j < 6:
+            o[j] = _clip(x, -POS_LIMIT, POS_LIMIT)
+        elif j < 8:
+            o[j] = _clip(x, -SPEED_LIMIT, SPEED_LIMIT)
+        elif j == 8:
+            o[j] = _clip(x, 0.0, SPEED_LIMIT)
+        else:
+            o[j] = x
+    return finite
+
+
+@njit(inline="always", **_JIT)
+def _store_row(v, w, o, p, finite, out, r):
+    """Blind fallback, NaN for a non-finite row (as Policy.act), write the action."""
+    if p[P_BLIND] > 0.5 and o[9] < 0.5 and o[10] < 0.5:
+        v, w = p[P_VMIN], 0.0
+    if not finite:
+        v, w = _NAN, _NAN
+    out[r, 0] = v
+    out[r, 1] = w
 
 
 @njit(**_JIT)
@@ -439,34 +484,28 @@ def act_rows(obs, prm, law, out):
     """Evaluate ``law`` on raw observation rows ``obs`` (N, 11) float64 into ``out`` (N, 2).
 
     ``prm``: (1, P) or (N, P) parameter rows (layout in the module docstring). Returns the number of
-    QP rows that did not converge (MPC; 0 otherwise).
+    QP rows that did not converge (always 0 here; see :func:`qp_rows`).
     """
-    n = obs.shape[0]
+    per_row = prm.shape[0] > 1
+    o = np.empty(11)
+    for r in range(obs.shape[0]):
+        p = prm[r] if per_row else prm[0]
+        finite = _load_row(obs, r, o)
+        v, w, _ = _row(o, p, law)
+        _store_row(v, w, o, p, finite, out, r)
+    return 0
+
+
+@njit(**_JIT)
+def qp_rows(obs, prm, law, out):
+    """As :func:`act_rows` for ``LAW_CLF_QP`` and ``LAW_MPC``; returns the number of unconverged QPs."""
     per_row = prm.shape[0] > 1
     o = np.empty(11)
     fails = 0
-    for r in range(n):
+    for r in range(obs.shape[0]):
         p = prm[r] if per_row else prm[0]
-        finite = True
-        for j in range(11):
-            x = obs[r, j]
-            finite = finite and math.isfinite(x)
-            if j < 6:
-                o[j] = _clip(x, -POS_LIMIT, POS_LIMIT)
-            elif j < 8:
-                o[j] = _clip(x, -SPEED_LIMIT, SPEED_LIMIT)
-            elif j == 8:
-                o[j] = _clip(x, 0.0, SPEED_LIMIT)
-            else:
-                o[j] = x
-        v, w, it = _row(o, p, law)
-        if it < 0:
-            fails += 1
-        v_lo = p[P_VMIN]
-        if p[P_BLIND] > 0.5 and o[9] < 0.5 and o[10] < 0.5:
-            v, w = v_lo, 0.0
-        if not finite:  # NaN or +-inf anywhere in the row: NaN action (as Policy.act)
-            v, w = _NAN, _NAN
-        out[r, 0] = v
-        out[r, 1] = w
+        finite = _load_row(obs, r, o)
+        v, w, it = _row_qp(o, p, law)
+        fails += it < 0
+        _store_row(v, w, o, p, finite, out, r)
     return fails
