@@ -273,8 +273,10 @@ class Policy:
 
             kernel = fastpath.qp_rows if law >= fastpath.LAW_CLF_QP else fastpath.act_rows
             prm = self._fast_prm
-            if prm is None:
-                g = self.gains_for(np.clip(a[:, OBS_VT], 0.0, SPEED_LIMIT))
+            if prm is None:  # gain arrays or a schedule: one parameter row per observation row
+                v_t = np.clip(a[:, OBS_VT], 0.0, SPEED_LIMIT)
+                v_t[~np.isfinite(a).all(axis=1)] = NOMINAL_OBS[OBS_VT]  # as the numpy path (a NaN row)
+                g = self.gains_for(v_t)
                 self._check_batch(g, n)
                 prm = self._param_rows(g, n)
             out = np.empty((n, ACT_SIZE), dtype=np.float64)

@@ -183,3 +183,16 @@ def test_a_subclass_that_changes_the_law_is_not_compiled():
     o = np.array([2.0, 0.1, 2.5, 0.15, 3.0, 0.22, 1.5, 0.0, 1.5, 1, 1])
     w = agents.make("thesis", omega_max=5.0).act(o)[1]
     assert Doubled(omega_max=5.0).act(o)[1] == pytest.approx(2.0 * w, rel=1e-12)
+
+
+def test_qp_with_a_gain_schedule_matches_cvxpy_and_tolerates_nan_rows(cvxpy):
+    from agents.schedule import Schedule
+
+    sched = Schedule(speeds=(1.0, 2.5), gains={"q_y": (2.0, 40.0), "r_dw": (1.0, 20.0)})
+    obs = _random_obs(np.random.default_rng(12), 30)
+    fast = agents.make("mpc", schedule=sched)
+    np.testing.assert_allclose(fast.act(obs), agents.make("mpc", schedule=sched, solver="cvxpy").act(obs),
+                               rtol=0, atol=1e-4)
+    obs[3, 8] = np.nan  # no target speed to schedule on: NaN action, no error
+    out = fast.act(obs)
+    assert np.isnan(out[3]).all() and np.isfinite(np.delete(out, 3, 0)).all()
