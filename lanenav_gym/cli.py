@@ -15,7 +15,7 @@ from typing import Any, Sequence
 
 # modules that add subcommands: each has register(subparsers) and must import nothing heavy at import time
 PLUGINS = ("lanenav_gym.commands.evaluate", "lanenav_gym.commands.reproduce", "lanenav_gym.commands.bench",
-           "lanenav_gym.perception.cli", "tuning.cli", "agents.rl_cli")
+           "lanenav_gym.perception.cli", "tuning.cli", "tuning.calibrate_cli", "agents.rl_cli")
 
 
 class UsageError(Exception):
