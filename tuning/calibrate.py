@@ -52,6 +52,20 @@ METRIC_LABELS = {"mae_lateral_m": "MAE lat [m]", "mae_heading_rad": "MAE head [r
 DEFAULT_WEIGHTS = {"mae_lateral_m": 3.0, "mae_heading_rad": 1.0, "mean_abs_yaw_rate_radps": 1.0,
                    "mean_speed_mps": 1.0, "speed_std_mps": 0.5, "completion_time_s": 1.0}
 MAX_PARAMS = 8
+#: what is fitted when --params is not given (at most 8): timing, yaw lag, speed gain and localisation
+#: errors for the preset rows; with vision rows, the camera's misalignment and perception noise replace
+#: the slower-acting localisation terms
+DEFAULT_PARAMS = {
+    ("preset",): ("robot.yaw_time_constant_s", "robot.speed_gain", "timing.perception_latency_s",
+                  "timing.perception_period_s", "sensors.gnss_bias_std_m", "sensors.gnss_bias_time_constant_s",
+                  "sensors.heading_bias_rad", "sensors.gnss_noise_std_m"),
+    ("vision",): ("robot.yaw_time_constant_s", "robot.speed_gain", "timing.perception_latency_s",
+                  "timing.perception_period_s", "sensors.camera_yaw_offset_rad", "sensors.camera_pitch_offset_rad",
+                  "sensors.target_noise_std_m", "sensors.frame_drop_prob"),
+    ("preset", "vision"): ("robot.yaw_time_constant_s", "robot.speed_gain", "timing.perception_latency_s",
+                           "sensors.gnss_bias_std_m", "sensors.heading_bias_rad", "sensors.camera_yaw_offset_rad",
+                           "sensors.target_noise_std_m", "sensors.frame_drop_prob"),
+}
 CONTROLLERS = ("thesis", "huang2009")
 
 
@@ -101,6 +115,8 @@ class CalibrateConfig:
         bad = [m for m in self.modes if m not in ("preset", "vision")]
         if bad or not self.modes:
             raise ConfigError(f"modes must be a non-empty subset of ('preset', 'vision'), got {self.modes!r}")
+        if not self.params:
+            object.__setattr__(self, "params", DEFAULT_PARAMS[tuple(m for m in ("preset", "vision") if m in self.modes)])
         if len(self.params) > MAX_PARAMS:
             raise ConfigError(f"at most {MAX_PARAMS} parameters can be fitted at once, got {len(self.params)}: "
                               f"{', '.join(self.params)}")
@@ -192,7 +208,7 @@ def evaluate_rows(cfg: CalibrateConfig, profile: Any, values: NDArray[np.float64
     import agents
     from lanenav_gym.metrics import mean_metrics
     from lanenav_gym.sim import BatchSim, SimConfig
-    from lanenav_gym.sim.rollout import run_episodes
+    from tuning.evaluate import run_rows
 
     values = np.atleast_2d(values)
     p_count, k = values.shape[0], cfg.seeds
@@ -205,9 +221,9 @@ def evaluate_rows(cfg: CalibrateConfig, profile: Any, values: NDArray[np.float64
             sim.set_row_params({nm: np.repeat(values[:, j], k) for j, nm in enumerate(names)})
         policy = agents.make(controller, dt=sim_cfg.dt, v_min=sim_cfg.v_min, v_max_offset=sim_cfg.v_max_offset,
                              omega_max=sim_cfg.omega_max)
-        distance = cfg.lap_fraction * sim.length if cfg.lap_fraction < 1.0 else None
-        ro = run_episodes(policy, sim_cfg, num=n, seed=seed, sim=sim, distance=distance)
-        per = [mean_metrics(ro.metrics[p * k:(p + 1) * k]) for p in range(p_count)]
+        sim.seed([seed + j % k for j in range(n)])  # candidate p, seed k: row p*k + k (common random numbers)
+        metrics = run_rows(sim, policy, cfg.lap_fraction * sim.length)[0]
+        per = [mean_metrics(metrics[p * k:(p + 1) * k]) for p in range(p_count)]
         out.append(per)
     return out
 
@@ -319,13 +335,9 @@ def calibrate(cfg: CalibrateConfig, out: str | Path, *, resume: bool = False,
                 progress(evals, cfg.budget, float(opt.best_f))
         best_u = opt.best_x if opt.best_x is not None else space.x0
         best = space.as_dict(space.values(best_u[None])[0])
-        fitted = profile.with_values(best)
+        fitted = fitted_profile(profile, best, cfg)
         fitted_path = out / "profile.toml"
-        fitted.to_toml(fitted_path, description=(
-            f"{profile.name} with {len(best)} parameters fitted by `lanenav calibrate` to the thesis's rows at "
-            f"{', '.join(f'{v:g}' for v in cfg.fit_speeds)} m/s ({', '.join(cfg.modes)}); "
-            f"predicted: {', '.join(f'{v:g}' for v in cfg.predict_speeds)} m/s"),
-            fitted=tuple(best))
+        fitted.to_toml(fitted_path)
         table = comparison_table(cfg, fitted_path, seed=10_000 + cfg.seed)
         loss = float(opt.best_f) if math.isfinite(opt.best_f) else math.nan
         journal.write({"type": "final", "values": best, "loss": loss})
@@ -336,6 +348,16 @@ def calibrate(cfg: CalibrateConfig, out: str | Path, *, resume: bool = False,
             close()
     write_outputs(cfg, out, best, table, read_journal(out / JOURNAL_NAME))
     return CalibrationResult(best, loss, table, out, evals, time.perf_counter() - t0)
+
+
+def fitted_profile(profile: Any, values: Mapping[str, float], cfg: CalibrateConfig) -> Any:
+    """``profile`` with the fitted values, each source saying how it was fitted."""
+    how = (f"fit: lanenav calibrate to the thesis's {'/'.join(cfg.modes)} rows at "
+           f"{', '.join(f'{v:g}' for v in cfg.fit_speeds)} m/s (controllers {', '.join(cfg.controllers)})")
+    sources = {**profile.sources, **{k: how for k in values}}
+    desc = (f"{profile.description} -- {len(values)} parameters fitted by lanenav calibrate; "
+            f"{', '.join(f'{v:g}' for v in cfg.predict_speeds)} m/s predicted")
+    return dataclasses.replace(profile.with_values(values), sources=sources, description=desc, path="")
 
 
 def comparison_table(cfg: CalibrateConfig, profile: Any, seed: int) -> list[dict[str, Any]]:
