@@ -16,9 +16,10 @@ $(STAMP): pyproject.toml
 
 install: $(STAMP)
 
-# a quick, complete first look (about 2 minutes on 2 busy cores): the thesis's preset experiment (all four
-# controllers, tables 5.2/5.3 analogues), one vision lap of the proposed controller (camera + lane net +
-# pipeline) with its figures and an H.264 MP4 of its first 20 s, and a summary of where everything is
+# a quick, complete first look: the thesis's preset experiment (all four controllers, tables 5.2/5.3
+# analogues, ~20 s), one vision lap of the proposed controller (camera + lane net + pipeline, ~6200 control
+# steps at ~8 ms each on a free core) with its figures and an H.264 MP4 of its first 20 s, and a summary
+# of where everything is. The vision lap dominates and scales with the machine's load.
 run: $(STAMP)
 	$(VENV)/bin/lanenav reproduce --mode preset --out $(OUT)/preset
 	$(VENV)/bin/lanenav evaluate --mode vision --controller thesis --speed 2.0 \

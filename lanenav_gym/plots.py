@@ -42,7 +42,8 @@ def controller_colour(label: str) -> str:
     text = str(label)
     best = ""
     for name in CONTROLLER_COLOURS:
-        if text.startswith(name) and (len(text) == len(name) or text[len(name)] in " :(,_") and len(name) > len(best):
+        whole = text.startswith(name) and (len(text) == len(name) or text[len(name)] in " :(,_")
+        if whole and len(name) > len(best):
             best = name
     if best:
         return CONTROLLER_COLOURS[best]
@@ -58,7 +59,8 @@ def _legend_outside(ax, where: str = "right", **kw) -> None:
         ax.legend(handles, labels, loc="upper center", bbox_to_anchor=(0.5, -0.12), ncol=min(3, len(labels)),
                   fontsize=8, frameon=False, **kw)
     else:
-        ax.legend(handles, labels, loc="upper left", bbox_to_anchor=(1.01, 1.0), fontsize=8, frameon=False, **kw)
+        ax.legend(handles, labels, loc="upper left", bbox_to_anchor=(1.01, 1.0), fontsize=8, frameon=False,
+                  **kw)
 
 
 def _save(fig, path: str | Path, dpi: int) -> Path:

@@ -99,4 +99,5 @@ def probe(path: str | Path) -> str:
     import subprocess
 
     res = subprocess.run([ffmpeg_exe(), "-hide_banner", "-i", str(path)], capture_output=True, text=True)
-    return "\n".join(line.strip() for line in res.stderr.splitlines() if "Stream #" in line or "Duration" in line)
+    keep = ("Stream #", "Duration")
+    return "\n".join(line.strip() for line in res.stderr.splitlines() if any(k in line for k in keep))

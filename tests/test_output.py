@@ -156,7 +156,7 @@ def test_py_typed_and_one_version():
 # ------------------------------------------------------------------ clean exit
 @pytest.mark.slow  # ~20-50 s: two spawned workers import the stack (make test-all runs it)
 def test_reproduce_with_a_process_pool_exits_cleanly(tmp_path):
-    """The pool is shut down by the command: no 'Exception ignored' / OSError traceback at interpreter exit."""
+    """The command shuts its pool down: no 'Exception ignored' / OSError traceback at interpreter exit."""
     env = {**os.environ, "PYTHONPATH": str(ROOT)}
     out = subprocess.run([sys.executable, "-m", "lanenav_gym.cli", "reproduce", "--mode", "preset",
                           "--controllers", "thesis", "pure-pursuit", "--speeds", "2.0", "--workers", "2",

@@ -16,8 +16,8 @@ def register(sub) -> None:
     p.add_argument("--schedule", default=None, help="gain schedule JSON from `lanenav tune`")
     p.add_argument("--json", default=None, help="write {'metrics': ..., 'config': ...} here")
     p.add_argument("--out", default=None, help="folder for trace.csv and figures")
-    p.add_argument("--video", default=None, help="write an H.264 MP4 of the lap at the control rate (top-down "
-                   "view; camera with the lane overlay in vision mode); needs the 'video' extra")
+    p.add_argument("--video", default=None, help="write an H.264 MP4 of the lap at the control rate "
+                   "(top-down view; camera with the lane overlay in vision mode); needs the 'video' extra")
     p.add_argument("--video-seconds", type=positive_float, default=None,
                    help="only the first this many seconds of the lap go into the MP4 (default: all)")
     p.set_defaults(func=run)
@@ -44,8 +44,9 @@ def evaluate(controller: str, cfg, seed: int = 0, schedule: str | None = None, r
         from tqdm import tqdm
 
         total = float(cfg.laps) * sim.length
-        bar = tqdm(total=round(total), unit="m", desc=f"{controller} {cfg.mode} lap", disable=None, leave=False,
-                   mininterval=0.5, bar_format="{desc}: {percentage:3.0f}% of the course [{elapsed}<{remaining}]")
+        bar = tqdm(total=round(total), unit="m", desc=f"{controller} {cfg.mode} lap", disable=None,
+                   leave=False, mininterval=0.5,
+                   bar_format="{desc}: {percentage:3.0f}% of the course [{elapsed}<{remaining}]")
         every = max(1, int(round(0.5 / sim.dt)))
 
         def tick(k: int, sim) -> None:

@@ -118,7 +118,8 @@ def run(args: argparse.Namespace) -> int:
         # the pool is shut down here, not by the interpreter's exit hooks (which raised
         # "OSError: [Errno 9] Bad file descriptor" after the run); on an error or Ctrl-C the queued laps
         # are cancelled
-        pool = ProcessPoolExecutor(max_workers=min(args.workers, len(jobs)), mp_context=mp.get_context("spawn"))
+        pool = ProcessPoolExecutor(max_workers=min(args.workers, len(jobs)),
+                                   mp_context=mp.get_context("spawn"))
         try:
             collect(pool.map(_lap, payload))
         except BaseException:

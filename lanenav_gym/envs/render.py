@@ -50,7 +50,8 @@ class TopDownRenderer:
             x = np.asarray(camera.ground_distance_map())
             g = np.isfinite(x) & (x <= PipelineConfig().roi_x[1])
             if g.shape != tuple(shape[:2]):
-                raise ValueError(f"segmentation mask shape {tuple(shape[:2])} differs from the camera's {g.shape}")
+                raise ValueError(f"segmentation mask shape {tuple(shape[:2])} differs from the camera's "
+                                 f"{g.shape}")
             self._ground = cached = (key, g)
         return cached[1]
 
