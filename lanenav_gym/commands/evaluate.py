@@ -60,8 +60,9 @@ def evaluate(controller: str, cfg, seed: int = 0, schedule: str | None = None, r
         from tqdm import tqdm
 
         total = float(cfg.laps) * sim.length
-        bar = tqdm(total=round(total), unit="m", desc=f"{controller} {cfg.mode} lap", disable=None, leave=False,
-                   mininterval=0.5, bar_format="{desc}: {percentage:3.0f}% of the course [{elapsed}<{remaining}]")
+        bar = tqdm(total=round(total), unit="m", desc=f"{controller} {cfg.mode} lap", disable=None,
+                   leave=False, mininterval=0.5,
+                   bar_format="{desc}: {percentage:3.0f}% of the course [{elapsed}<{remaining}]")
         every = max(1, int(round(0.5 / sim.dt)))
 
         def tick(k: int, sim) -> None:
