@@ -261,3 +261,34 @@ def test_vision_mode_runs_with_the_field_profile():
         assert np.isfinite(obs).all() and not term.any()
         changed |= not np.array_equal(obs[:, :6], obs0[:, :6])
     assert changed and sim.images is not None
+
+
+class _PythonGroundTruth:
+    """The preset perception as a separate (Python) stage: exercises the vision-mode capture path."""
+
+    def __init__(self):
+        from lanenav_gym.perception.base import GroundTruthPerception
+
+        self.inner = GroundTruthPerception()
+        self.distances = self.inner.distances
+
+    def reset(self, mask):
+        return None
+
+    def observe(self, track, pose, s, rngs):
+        return self.inner.observe(track, pose, s, rngs)
+
+
+def test_python_perception_path_batches_captures_like_the_compiled_one():
+    timing = {"perception_period_s": [0.0, 0.06, 0.3], "perception_latency_s": [0.0, 0.3, 0.14]}
+    quiet = {f"sensors.{k}": 0.0 for k in ("gyro_noise_std_radps", "gnss_noise_std_m", "gnss_bias_std_m",
+                                           "heading_noise_std_rad", "target_noise_std_m", "frame_drop_prob")}
+    values = {**quiet, **{f"timing.{k}": v for k, v in timing.items()}}
+    cfg = SimConfig(profile="field", track="monza")
+    runs = []
+    for stage in (None, _PythonGroundTruth()):
+        sim = BatchSim(cfg, 3, perception=stage)
+        assert sim._fused == (stage is None)
+        sim.set_row_params(values)
+        runs.append(_rollout(sim, 2, steps=60))
+    np.testing.assert_array_equal(runs[0], runs[1])

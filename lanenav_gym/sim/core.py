@@ -410,7 +410,7 @@ class BatchSim:
         total = int(counts.sum())
         if total == 0:
             return
-        if total == len(rows):            # one capture per row (the ideal timing): no gather needed
+        if total == len(rows) and (counts == 1).all():   # one capture per row (ideal timing): no gather
             crow = np.asarray(rows, dtype=np.int64)
             ck = np.zeros(total, dtype=np.int64)
         else:
