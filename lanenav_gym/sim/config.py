@@ -156,8 +156,8 @@ class SimConfig:
 
     @property
     def profile_name(self) -> str:
-        """The profile's name or path, as given."""
-        return self.profile if isinstance(self.profile, str) else self.profile.name
+        """The profile's name or path, as given (a Profile object: its file path, else its name)."""
+        return self.profile if isinstance(self.profile, str) else (self.profile.path or self.profile.name)
 
     def profile_values(self) -> dict[str, float]:
         """Every profile parameter (``"robot.yaw_time_constant_s"``...) as this config has it."""

@@ -57,8 +57,8 @@ class StepInfo:
     rho: NDArray            # distance to target A [m]
     alpha: NDArray          # bearing of A relative to the heading [rad]
     beta: NDArray           # bearing of A relative to the path heading at A [rad]
-    v: NDArray              # measured speed [m/s]
-    omega: NDArray          # measured yaw rate [rad/s]
+    v: NDArray              # speed from the wheel speeds [m/s]
+    omega: NDArray          # yaw rate from the wheel speeds [rad/s] (the observation adds gyro noise)
     v_cmd: NDArray          # commanded speed after clipping [m/s]
     omega_cmd: NDArray      # commanded yaw rate after clipping [rad/s]
     v_limit: NDArray        # bool: v command at/over its bounds
