@@ -75,6 +75,9 @@ def register(sub) -> None:
                    help="SB3 hyperparameter override, e.g. --hp learning_rate=1e-4 --hp n_steps=512")
     p.add_argument("--export", default=None, metavar="ZIP",
                    help="copy the best model (+ statistics, metadata) here at the end, e.g. agents/models/ppo_lanenav.zip")
+    p.add_argument("--profile", default=None, metavar="NAME|PATH",
+                   help="robot profile of the training envs (default ideal: the RL hyperparameters and shipped "
+                        "models belong to its 0.02 s control period; field or a profile TOML file)")
     p.add_argument("--no-progress", action="store_true", help="no progress bar")
     p.add_argument("--benchmark", action="store_true",
                    help="only measure training throughput (env steps/s) for --timesteps steps (default 16384)")
@@ -140,6 +143,8 @@ def run_train(args: argparse.Namespace) -> int:
             raise UsageError("--image-downscale and --grayscale need --obs image")
         if args.perception is not None:
             opts["perception"] = args.perception
+        if args.profile is not None:
+            opts["profile"] = args.profile
         if args.image_downscale is not None:
             opts["image_downscale"] = args.image_downscale
         if args.grayscale:

@@ -86,6 +86,8 @@ class TrainConfig:
         eval_speeds: v_t of the evaluation laps [m/s]; default ``(speed,)`` or the ends of speed_range.
         episode_time_s: training episode time limit [s]; switch_every_s: a group's track/speed block [s].
         start_offset_m, start_heading_rad, wheel_noise_std_mps: start and actuator randomisation.
+        profile: robot profile of the training and evaluation envs (default ``"ideal"``: the hyperparameters
+            and the shipped models belong to the 0.02 s control period; ``"field"`` or a TOML path).
         eval_freq, checkpoint_freq: in env steps. n_eval_episodes: default one lap per eval speed.
         hyperparams: SB3 keyword overrides (e.g. ``{"learning_rate": 1e-4}``).
         progress_bar: SB3's tqdm/rich bar.
@@ -112,6 +114,7 @@ class TrainConfig:
     start_offset_m: float = 0.5
     start_heading_rad: float = 0.2
     wheel_noise_std_mps: float = 0.02
+    profile: str = "ideal"
     eval_freq: int = 50_000
     checkpoint_freq: int = 50_000
     n_eval_episodes: int | None = None
@@ -129,6 +132,9 @@ class TrainConfig:
             raise ConfigError(f"mode must be 'preset' or 'vision', got {self.mode!r}")
         if self.obs not in OBS_KINDS:
             raise ConfigError(f"obs must be one of {OBS_KINDS}, got {self.obs!r}")
+        from lanenav_gym import profiles
+
+        profiles.load(self.profile)   # ConfigError for an unknown profile
         if self.perception is None:
             object.__setattr__(self, "perception", "oracle" if self.obs == "image" else "net")
         if self.perception not in PERCEPTIONS:
@@ -226,17 +232,15 @@ def _allowed_hyperparams(algo: str) -> set[str]:
 # ---------------------------------------------------------------------------------------------- envs
 def sim_config(tc: TrainConfig, *, train: bool, speed: float | None = None, track: Any = None):
     """The SimConfig of the training (``train=True``) or evaluation envs."""
-    from lanenav_gym.robot import DiffDriveParams
     from lanenav_gym.sim import SimConfig
 
     if train:
-        # profile "ideal": the RL baseline is trained on the pre-issue-9 robot (a field profile is later work)
-        return SimConfig(profile="ideal", track=track if track is not None else tc.train_tracks[0], mode=tc.mode,
+        return SimConfig(profile=tc.profile, track=track if track is not None else tc.train_tracks[0], mode=tc.mode,
                          perception=tc.perception, obs=tc.obs, target_speed=speed if speed is not None else tc.speed,
                          max_time_s=tc.episode_time_s, random_start=True,
                          start_offset_m=tc.start_offset_m, start_heading_rad=tc.start_heading_rad,
-                         robot=DiffDriveParams(wheel_noise_std_mps=tc.wheel_noise_std_mps))
-    return SimConfig(profile="ideal", track=track if track is not None else tc.eval_track, mode=tc.mode,
+                         robot={"wheel_noise_std_mps": tc.wheel_noise_std_mps})   # merged onto the profile
+    return SimConfig(profile=tc.profile, track=track if track is not None else tc.eval_track, mode=tc.mode,
                      perception=tc.perception, obs=tc.obs, target_speed=speed if speed is not None else tc.eval_speeds[0], laps=1)
 
 
