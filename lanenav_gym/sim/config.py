@@ -53,8 +53,9 @@ class SimConfig:
         perception: lane segmentation in vision mode: ``"net"``, ``"classical"`` or ``"oracle"``.
         obs: observation kind: ``"vector"`` (11 floats), ``"image"`` (camera, vision mode) or ``"dict"``.
         target_speed: v_t [m/s], also the observation's v_t.
-        profile: the robot profile, the base layer of ``robot``, ``timing``, ``sensors``, ``dt``, ``v_min``
-            and ``omega_max``: a built-in name (``lanenav_gym.profiles.names()``: ``"ideal"``, ``"field"``),
+        profile: the robot profile (default ``"field"``, ``lanenav_gym.profiles.DEFAULT``), the base layer of
+            ``robot``, ``timing``, ``sensors``, ``dt``, ``v_min`` and ``omega_max``: a built-in name
+            (``lanenav_gym.profiles.names()``: ``"ideal"`` = the simulator before issue 9, ``"field"``),
             a path to a profile TOML file, or a ``Profile``. Those fields default to None = the profile's
             values; a mapping given for a section (``robot={"tread_m": 0.5}``) is merged onto the
             profile's section; a dataclass object is used as is.
