@@ -62,8 +62,9 @@ class SimConfig:
         perception: lane segmentation in vision mode: ``"net"``, ``"classical"`` or ``"oracle"``.
         obs: observation kind: ``"vector"`` (11 floats), ``"image"`` (camera, vision mode) or ``"dict"``.
         target_speed: v_t [m/s], also the observation's v_t.
-        profile: the robot profile, the base layer of ``robot``, ``timing``, ``sensors``, ``dt``, ``v_min``
-            and ``omega_max``: a built-in name (``lanenav_gym.profiles.names()``: ``"ideal"``, ``"field"``),
+        profile: the robot profile (default ``"field"``, ``lanenav_gym.profiles.DEFAULT``), the base layer of
+            ``robot``, ``timing``, ``sensors``, ``dt``, ``v_min`` and ``omega_max``: a built-in name
+            (``lanenav_gym.profiles.names()``: ``"ideal"`` = the simulator before issue 9, ``"field"``),
             a path to a profile TOML file, or a ``Profile``. Those fields default to None = the profile's
             values; a mapping given for a section (``robot={"tread_m": 0.5}``) is merged onto the
             profile's section; a dataclass object is used as is.
@@ -182,8 +183,8 @@ class SimConfig:
 
     @property
     def profile_name(self) -> str:
-        """The profile's name or path, as given."""
-        return self.profile if isinstance(self.profile, str) else self.profile.name
+        """The profile's name or path, as given (a Profile object: its file path, else its name)."""
+        return self.profile if isinstance(self.profile, str) else (self.profile.path or self.profile.name)
 
     def profile_values(self) -> dict[str, float]:
         """Every profile parameter (``"robot.yaw_time_constant_s"``...) as this config has it."""
