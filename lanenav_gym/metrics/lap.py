@@ -32,8 +32,8 @@ the reference, v_t the target speed [m/s]:
 - ``step_time_ms``: wall time per control step and robot (perception + control + simulation) [ms].
 Also returned (not in ``METRIC_KEYS``): ``off_road`` (robot centre beyond a road edge) and ``time_s`` (t_n).
 
-**Launch rule.** The thesis's robot started from rest, yet its "RMSE v" is 0.013-0.015 m/s: a launch from
-0 to v_t cannot be in it (in this simulator the 1.4-1.9 s ramp is ~99 % of the whole-run variance of v:
+**Launch rule.** The thesis's robot started from rest, yet its proposed controller's preset "RMSE v" is
+0.013-0.014 m/s: a launch from 0 to v_t cannot be in it (in this simulator the 1.4-1.9 s ramp is ~99 % of the whole-run variance of v:
 std 0.099 -> 0.011 m/s at 1.5 m/s, 0.167 -> 0.015 m/s at 2.0 m/s, thesis gains on ai-formula). So the
 speed-dispersion statistics (``speed_std_mps``, ``speed_rmse_to_target_mps``) count from the first step
 k_L with v_k >= 0.9 v_t, that step included. Fallback: if v never reaches 0.9 v_t (a stalled or capped
@@ -58,7 +58,8 @@ gains' own omega profile stretched to the thesis's lap times (preset 1.5 / 2.0 m
    at rate f: ~ f T 2 sigma_psi / sqrt(pi) extra. Needs sigma_psi = 1.1e-4 / 1.9e-4 / 8.1e-4 / 1.5e-3 rad
    at 100 Hz (scale 1/f for other rates).
 3. real yaw oscillation (slow yaw response + latency, field.md section 6): a heading wobble of amplitude A
-   at frequency f_o adds 4 A f_o per second, e.g. A = 0.3 rad at 0.1 Hz for the vision rows.
+   at frequency f_o adds 4 A f_o per second: the vision rows' excess over 2 pi (0.068 / 0.136 rad/s) is
+   A f_o = 0.017 / 0.034 rad/s, e.g. A = 0.17-0.34 rad at 0.1 Hz (their MAE heading is 0.15-0.29 rad).
 
 None of them explains the table as a whole. Any definition that sums |omega| of the same signal whose mean
 the thesis reports as "mean omega" equals mean omega x time, but the thesis's accumulated heading is 1.26 /
