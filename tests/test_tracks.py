@@ -796,3 +796,15 @@ def test_line_pieces_dash_phase_and_wrap() -> None:
     assert q[0, 0] == pytest.approx(10.0)
     np.testing.assert_allclose(np.diff(along, axis=1).ravel(), [3.0, 5.0], atol=0.01)
     assert along[1, 0] - along[0, 1] == pytest.approx(4.0, abs=0.01)
+
+
+def test_ai_formula_layout_is_validated() -> None:
+    import dataclasses
+
+    lay = ai_formula.LAYOUTS["ai-formula"]
+    with pytest.raises(ConfigError, match="sum to 2 pi"):
+        dataclasses.replace(lay, turns=lay.turns[:-1] + (1.0,))
+    with pytest.raises(ConfigError, match="'S_X'"):
+        dataclasses.replace(lay, zebra=(("S_X", 1.0), ("S_N", 2.0)))
+    with pytest.raises(ConfigError, match="unknown ai-formula variant 'v9'"):
+        ai_formula.line_path("v9")

@@ -122,6 +122,24 @@ class Layout:
     junctions: tuple[tuple[Anchor, Anchor], ...]
     source: str
 
+    def __post_init__(self) -> None:
+        if len(self.lengths) != len(IDS) or len(self.turns) != len(IDS):
+            raise ConfigError(f"Layout {self.name!r}: need {len(IDS)} elements {IDS}, got "
+                              f"{len(self.lengths)} lengths and {len(self.turns)} turns")
+        if not all(ln > 0 and math.isfinite(ln) for ln in self.lengths):
+            raise ConfigError(f"Layout {self.name!r}: element lengths must be finite and > 0, "
+                              f"got {self.lengths}")
+        if abs(sum(self.turns) - 2 * math.pi) > 1e-9:
+            raise ConfigError(f"Layout {self.name!r}: the turns must sum to 2 pi, got {sum(self.turns)!r}")
+        anchors = [*self.centre_solid, self.centre_dashed[0], *self.zebra, self.stop_own, self.stop_opposite,
+                   *(a for j in self.junctions for a in j)]
+        if not isinstance(self.centre_dashed[1], int):
+            anchors.append(self.centre_dashed[1])
+        for el, dist in anchors:
+            if el not in IDS or not (math.isfinite(dist) and dist >= 0):
+                raise ConfigError(f"Layout {self.name!r}: anchor ({el!r}, {dist!r}) needs an element of "
+                                  f"{IDS} and a distance >= 0")
+
 
 def _real_loop() -> Layout:
     th = math.atan2(S_E_ROAD - S_W_ROAD, S_N_ROAD)
