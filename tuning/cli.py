@@ -40,7 +40,7 @@ def _bound(text: str) -> tuple[str, list[Any]]:
 
 #: flags that define the run (refused together with --resume)
 RUN_FLAGS = ("controller", "speeds", "method", "budget", "seed", "popsize", "sigma0", "tracks", "seeds",
-             "lap_fraction", "mode", "offset", "noise", "bound", "config", "top_k")
+             "lap_fraction", "mode", "offset", "noise", "bound", "config", "top_k", "profile", "randomize", "risk")
 
 
 def register(sub) -> None:
@@ -62,6 +62,14 @@ def register(sub) -> None:
     p.add_argument("--mode", choices=("preset", "vision"), default=None,
                    help="simulation mode (default preset; vision is far slower: use --workers/--scheduler)")
     p.add_argument("--noise", type=Bounded(float, 0.0, 2.0, "m/s"), default=None, help="actuator noise std of the wheel speeds [m/s] (default 0)")
+    p.add_argument("--profile", default=None, metavar="NAME|PATH",
+                   help="robot profile candidates are evaluated on: field, ideal or a profile TOML (default field)")
+    p.add_argument("--randomize", action="store_true", default=None,
+                   help="draw the profile's uncertain parameters per episode inside their ranges (robust gains; "
+                        "every candidate of a generation meets the same draws) (default off)")
+    p.add_argument("--risk", default=None, metavar="mean|cvar:A",
+                   help="combine a candidate's episode costs by their mean or by CVaR, the mean of the worst "
+                        "fraction A (default mean)")
     p.add_argument("--bound", type=_bound, action="append", default=None, metavar="NAME=LOW,HIGH[,SCALE]",
                    help="override the search bounds of a parameter")
     p.add_argument("--top-k", type=Bounded(int, 1, 1000), default=None, help="candidates re-evaluated per speed (default 4)")
@@ -139,6 +147,9 @@ def build_config(args: argparse.Namespace):
         scen["lap_fraction"] = args.lap_fraction
     if args.mode is not None:
         scen["mode"] = args.mode
+    for key in ("profile", "randomize", "risk"):
+        if getattr(args, key, None) is not None:
+            scen[key] = getattr(args, key)
     if args.offset is not None or args.noise is not None:
         perts = [dict(p) for p in scen.get("perturbations", [])] or [{"name": "offset"}]
         for p in perts:

@@ -18,7 +18,7 @@ import dataclasses
 import math
 import time
 from dataclasses import dataclass, field
-from typing import Any, Sequence
+from typing import Any, Mapping, Sequence
 
 import numpy as np
 from numpy.typing import ArrayLike, NDArray
@@ -35,25 +35,42 @@ JOURNAL_METRICS = ("lap_completed", "completion_time_s", "mean_speed_mps", "mean
 
 
 def sim_config(scenarios: Scenarios, track, pert: Perturbation, speed: float):
-    """The SimConfig of one (track, perturbation) group at target speed ``speed`` [m/s]."""
-    from lanenav_gym.robot import DiffDriveParams
+    """The SimConfig of one (track, perturbation) group at target speed ``speed`` [m/s], on the scenarios'
+    profile (the perturbation's wheel noise and latency are laid over the profile's robot)."""
     from lanenav_gym.sim import SimConfig
     from lanenav_gym.sim.config import default_time_limit_s
 
     data: dict[str, Any] = dict(scenarios.sim)
     robot = data.pop("robot", {})
-    robot = dataclasses.replace(DiffDriveParams(**robot) if isinstance(robot, dict) else robot,
-                                wheel_noise_std_mps=pert.wheel_noise_std_mps, latency_steps=pert.latency_steps)
+    if not isinstance(robot, Mapping):
+        robot = dataclasses.asdict(robot)
+    robot = {**robot, "wheel_noise_std_mps": pert.wheel_noise_std_mps, "latency_steps": pert.latency_steps}
     distance = episode_distance(scenarios, float(track.length))
+    extra = {} if scenarios.dt is None else {"dt": scenarios.dt}
     return SimConfig.from_dict({
-        "profile": "ideal", **data,   # tuning's robot is DiffDriveParams' defaults: keep its timing (issue 9, 7)
-        "track": track, "mode": scenarios.mode, "target_speed": float(speed), "dt": scenarios.dt,
+        **data, **extra, "profile": scenarios.profile,
+        "track": track, "mode": scenarios.mode, "target_speed": float(speed),
         "laps": scenarios.laps if scenarios.lap_fraction >= 1.0 else 1,
         "max_time_s": default_time_limit_s(distance, speed),
         "robot": robot, "start_offset_m": pert.start_offset_m, "start_heading_rad": pert.start_heading_rad,
         "random_start": scenarios.random_start,
         "initial_speed": float(speed) if scenarios.flying_start else 0.0,
     })
+
+
+def randomize_rows(sim, scenarios: Scenarios, row_seeds: Sequence[int]) -> None:
+    """With ``scenarios.randomize``: give row j the profile sample keyed by its seed ``row_seeds[j]``."""
+    if scenarios.randomize:
+        from tuning.robust import sample_row_params
+
+        sim.set_row_params(sample_row_params(sim.cfg.profile_obj, row_seeds))
+
+
+def member_costs(records: Sequence[Sequence[dict[str, Any]]], risk_measure: str) -> NDArray[np.float64]:
+    """Cost of each member over its episodes (``risk_measure``: mean or cvar:A)."""
+    from tuning.robust import risk
+
+    return np.array([risk([r["cost"] for r in recs], risk_measure) for recs in records])
 
 
 def episode_distance(scenarios: Scenarios, length: float) -> float:
@@ -129,7 +146,9 @@ def rollout_group(space: GainSpace, u: NDArray[np.float64], speed: float, scenar
     sim = BatchSim(cfg, n, track=track)
     policy = space.make_policy(u, repeat=k, values=values, dt=cfg.dt, v_min=cfg.v_min, v_max_offset=cfg.v_max_offset,
                                omega_max=cfg.omega_max)
-    sim.seed([int(seeds[j % k]) for j in range(n)])
+    row_seeds = [int(seeds[j % k]) for j in range(n)]
+    randomize_rows(sim, scenarios, row_seeds)
+    sim.seed(row_seeds)
     metrics, covered, steps, _ = run_rows(sim, policy, episode_distance(scenarios, sim.length))
     return metrics, covered, steps
 
@@ -177,7 +196,7 @@ def run_task(task: EvalTask) -> EvalResult:
                 "cost": terms.pop("total"), "terms": terms, "covered_m": float(covered[j]),
                 "metrics": {key: m.get(key) for key in JOURNAL_METRICS},
             })
-    costs = np.array([float(np.mean([r["cost"] for r in recs])) for recs in records])
+    costs = member_costs(records, task.scenarios.risk)
     return EvalResult(costs=costs, records=records, robot_steps=steps, wall_s=time.perf_counter() - t0)
 
 
@@ -228,7 +247,9 @@ def evaluate_members(controller: str, speed: float, scenarios: Scenarios, seeds:
         kw.update(arrays)
         policy = agents.make(controller, dt=cfg.dt, v_min=cfg.v_min, v_max_offset=cfg.v_max_offset,
                              omega_max=cfg.omega_max, **kw)
-        sim.seed([int(seeds[j % k_n]) for j in range(n)])
+        row_seeds = [int(seeds[j % k_n]) for j in range(n)]
+        randomize_rows(sim, scenarios, row_seeds)
+        sim.seed(row_seeds)
         distance = episode_distance(scenarios, sim.length)
         rec_rows = [p * k_n + j for p in range(len(members)) for j in range(min(record, k_n))]
         metrics, covered, n_steps, arr = run_rows(sim, policy, distance, rec_rows)
@@ -244,7 +265,7 @@ def evaluate_members(controller: str, speed: float, scenarios: Scenarios, seeds:
                 traces[row // k_n].append({"track": track_name, "perturbation": pert.name,
                                            "x": arr[ok, c, 0], "y": arr[ok, c, 1], "progress": arr[ok, c, 2],
                                            "e_y": arr[ok, c, 3]})
-    costs = np.array([float(np.mean([r["cost"] for r in recs])) for recs in records])
+    costs = member_costs(records, scenarios.risk)
     return EvalResult(costs, records, steps, time.perf_counter() - t0), traces
 
 

@@ -114,9 +114,16 @@ class Scenarios:
         laps: whole laps per episode when ``lap_fraction == 1``.
         random_start: start at a random station (drawn from the row's seed) instead of the track start.
         flying_start: start at the target speed instead of from rest.
-        dt: control period [s].
+        dt: control period [s]; None = the profile's.
         mode: ``"preset"`` (ground-truth targets); ``"vision"`` is accepted but very slow.
         sim: extra ``SimConfig`` options (e.g. ``{"omega_max": 0.5}``).
+        profile: the robot profile candidates are evaluated on (``lanenav_gym.profiles``: ``field``,
+            ``ideal`` or a TOML path).
+        randomize: draw the profile's uncertain parameters (those with a range) per row, uniformly in
+            their ranges: sample k is keyed by the k-th seed, so every candidate of a generation meets the
+            same robots (``tuning.robust``).
+        risk: how a candidate's per-episode costs combine: ``mean`` or ``cvar:A`` (the mean of the worst
+            fraction A: robust gains).
     """
 
     tracks: tuple[str, ...] = ("ai-formula",)
@@ -126,9 +133,12 @@ class Scenarios:
     laps: int = 1
     random_start: bool = False
     flying_start: bool = False
-    dt: float = 0.02
+    dt: float | None = None
     mode: str = "preset"
     sim: Mapping[str, Any] = field(default_factory=dict)
+    profile: str = "field"
+    randomize: bool = False
+    risk: str = "mean"
 
     def __post_init__(self) -> None:
         tr = tuple(self.tracks)
@@ -150,11 +160,24 @@ class Scenarios:
         object.__setattr__(self, "lap_fraction", lf)
         if isinstance(self.laps, bool) or not isinstance(self.laps, int) or self.laps < 1:
             raise ConfigError(f"Scenarios.laps must be an integer >= 1, got {self.laps!r}")
-        check_positive("Scenarios.dt", self.dt)
+        if self.dt is not None:
+            check_positive("Scenarios.dt", self.dt)
+        from lanenav_gym import profiles
+        from tuning.robust import parse_risk
+
+        if not isinstance(self.profile, str):
+            raise ConfigError(f"Scenarios.profile must be a profile name or TOML path, got {self.profile!r}")
+        prof = profiles.load(self.profile)   # ConfigError names an unknown profile or a bad file
+        if not isinstance(self.randomize, bool):
+            raise ConfigError(f"Scenarios.randomize must be true or false, got {self.randomize!r}")
+        if self.randomize and not prof.ranges:
+            raise ConfigError(f"Scenarios.randomize needs uncertain parameters, but profile {prof.name!r} "
+                              f"has none (no 'range' entries)")
+        parse_risk(self.risk)
         if self.mode not in ("preset", "vision"):
             raise ConfigError(f"Scenarios.mode must be 'preset' or 'vision', got {self.mode!r}")
         reserved = {"track", "target_speed", "dt", "laps", "mode", "start_offset_m", "start_heading_rad",
-                    "random_start", "initial_speed", "max_time_s"}
+                    "random_start", "initial_speed", "max_time_s", "profile"}
         bad = sorted(set(self.sim) & reserved)
         if bad:
             raise ConfigError(f"Scenarios.sim may not set {bad}: they are scenario fields")

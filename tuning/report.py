@@ -50,15 +50,18 @@ class Comparison:
         return 100.0 * (a - b) / a
 
 
-def nominal(track: str, max_distance_m: float | None, length: float, dt: float) -> Scenarios:
-    """A full nominal lap (or the first ``max_distance_m`` of it on long circuits)."""
+def nominal(track: str, max_distance_m: float | None, length: float, dt: float | None,
+            profile: str = "field") -> Scenarios:
+    """A full nominal lap (or the first ``max_distance_m`` of it on long circuits) on ``profile``'s
+    nominal robot (no randomisation)."""
     frac = 1.0 if max_distance_m is None or max_distance_m >= length else max_distance_m / length
     return Scenarios(tracks=(track,), perturbations=(Perturbation("nominal"),), seeds=1, lap_fraction=frac,
-                     dt=dt)
+                     dt=dt, profile=profile)
 
 
-def compare(controller: str, schedule: Path, track: str, speed: float, kind: str, dt: float = 0.02,
-            max_distance_m: float | None = None, fixed: dict[str, Any] | None = None) -> Comparison:
+def compare(controller: str, schedule: Path, track: str, speed: float, kind: str, dt: float | None = None,
+            max_distance_m: float | None = None, fixed: dict[str, Any] | None = None,
+            profile: str = "field") -> Comparison:
     """Drive the default gains and the tuned schedule (its gains at ``speed``) on ``track`` in one batch
     (traces keyed ``"<controller> defaults"`` and ``"tuned"``)."""
     from agents.schedule import Schedule
@@ -67,7 +70,7 @@ def compare(controller: str, schedule: Path, track: str, speed: float, kind: str
     from tuning.evaluate import episode_distance, evaluate_members
 
     tr = tracks.load(track)
-    sc = nominal(track, max_distance_m, float(tr.length), dt)
+    sc = nominal(track, max_distance_m, float(tr.length), dt, profile)
     tuned = {k: float(v[0]) for k, v in Schedule.load(schedule).evaluate([speed]).items()}
     res, traces = evaluate_members(controller, speed, sc, (0,), [{}, tuned], Weights(), fixed=fixed, record=1)
     return Comparison(track, float(speed), kind, res.records[0][0]["metrics"], res.records[1][0]["metrics"],
@@ -171,7 +174,8 @@ def write_report(run_dir: str | Path, *, out_dir: str | Path | None = None, unse
     from tqdm import tqdm
 
     for t, v, kind, cap in tqdm(jobs, desc="validate", disable=not progress, unit="lap pair"):
-        rows.append(compare(cfg.controller, schedule, t, v, kind, dt=dt, max_distance_m=cap, fixed=fixed))
+        rows.append(compare(cfg.controller, schedule, t, v, kind, dt=dt, max_distance_m=cap, fixed=fixed,
+                            profile=cfg.scenarios.profile))
     figs = _figures(out, cfg, results, rows, lap_speed)
     md = [f"# Gain tuning report: `{cfg.controller}`, {cfg.method}, budget {cfg.budget}, seed {cfg.seed}", ""]
     perts = ", ".join(f"{p.name} (offset {p.start_offset_m} m, heading {p.start_heading_rad} rad, "
@@ -180,7 +184,9 @@ def write_report(run_dir: str | Path, *, out_dir: str | Path | None = None, unse
     md += [f"Run directory `{run}`; {results['evaluations']} evaluations (search + re-evaluation). Search "
            f"scenarios: tracks {', '.join(cfg.scenarios.tracks)}, {cfg.scenarios.seeds} seeds per generation, "
            f"episodes of {cfg.scenarios.lap_fraction:g} lap, random start {cfg.scenarios.random_start}, "
-           f"flying start {cfg.scenarios.flying_start}, perturbations {perts}. Validation below: nominal "
+           f"flying start {cfg.scenarios.flying_start}, perturbations {perts}; profile "
+           f"`{cfg.scenarios.profile}`" + (f", uncertain parameters randomised per episode, risk {cfg.scenarios.risk}"
+                                           if cfg.scenarios.randomize else "") + ". Validation below: nominal "
            f"laps from the start, from rest, preset mode, one lap{cap}"
            + (f" (tuned tracks: first {tuned_max_m:g} m)" if tuned_max_m else "") + ".", ""]
     d = defaults_label(cfg.controller)

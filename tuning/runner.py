@@ -30,7 +30,7 @@ from typing import Any, Callable, Mapping
 import numpy as np
 
 from lanenav_gym.errors import ConfigError, check_known_keys
-from tuning.evaluate import EvalResult, generation_seeds
+from tuning.evaluate import EvalResult, generation_seeds, member_costs
 from tuning.journal import JOURNAL_NAME, STATE_NAME, Journal, load_state, read_journal, save_state
 from tuning.objective import Perturbation, Scenarios, Weights, weights_from_dict
 from tuning.optimizers import METHODS, AskTell, is_population_method, make_optimizer
@@ -221,7 +221,7 @@ def _update_top(top: list[tuple[float, list[float]]], x: np.ndarray, f: np.ndarr
 
 
 def _cached_generation(cache: dict[tuple[int, int], list[dict[str, Any]]], stage: int, gen: int,
-                       x: np.ndarray, per_cand: int) -> EvalResult | None:
+                       x: np.ndarray, per_cand: int, risk_measure: str = "mean") -> EvalResult | None:
     """The costs of a generation fully present in the journal with the same x (resume), else None."""
     recs = cache.get((stage, gen))
     if not recs:
@@ -239,7 +239,7 @@ def _cached_generation(cache: dict[tuple[int, int], list[dict[str, Any]]], stage
         if not np.array_equal(np.asarray(rows[0]["x"], dtype=np.float64), x[m]):
             return None
         records.append([rows[i] for i in range(per_cand)])
-    costs = np.array([float(np.mean([r["cost"] for r in recs_m])) for recs_m in records])
+    costs = member_costs(records, risk_measure)
     return EvalResult(costs=costs, records=records)
 
 
@@ -317,7 +317,7 @@ def tune(cfg: TuneConfig, out: str | Path, *, evaluator: Evaluator | None = None
             seed_gen = gen if is_population_method(cfg.method) else 0
             seeds = generation_seeds(cfg.seed, stage, seed_gen, cfg.scenarios.seeds)
             t0 = time.perf_counter()
-            res = _cached_generation(cache, stage, gen, x, per_cand) if cache else None
+            res = (_cached_generation(cache, stage, gen, x, per_cand, cfg.scenarios.risk) if cache else None)
             if res is None:
                 res = ev.evaluate(space, x, speed, cfg.scenarios, seeds, cfg.weights)
                 gains = space.as_dicts(x)
@@ -392,7 +392,7 @@ def _finish_stage(cfg: TuneConfig, space: GainSpace, state: RunState, ev: Evalua
         part = ev.evaluate(space, np.vstack([xc, space.default_unit()[None, :]]), speed, sc, seeds, cfg.weights,
                            values=values)
         parts.append((name, part))
-    both = merge_scenario_sets(parts)
+    both = merge_scenario_sets(parts, cfg.scenarios.risk)
     n_c = len(xc)
     res = EvalResult(both.costs[:n_c], both.records[:n_c])
     base = EvalResult(both.costs[n_c:], both.records[n_c:])
@@ -434,15 +434,15 @@ def _finish_stage(cfg: TuneConfig, space: GainSpace, state: RunState, ev: Evalua
     state.optimizer = None
 
 
-def merge_scenario_sets(parts: list[tuple[str, EvalResult]]) -> EvalResult:
+def merge_scenario_sets(parts: list[tuple[str, EvalResult]], risk_measure: str = "mean") -> EvalResult:
     """One result from results of the same members on several scenario sets: each member's records are
-    joined (tagged ``"scenarios": name``) and its cost is the mean over all of them."""
+    joined (tagged ``"scenarios": name``) and its cost is ``risk_measure`` (mean or cvar:A) over all of them."""
     n = len(parts[0][1].records)
     records: list[list[dict[str, Any]]] = [[] for _ in range(n)]
     for name, part in parts:
         for m, recs in enumerate(part.records):
             records[m] += [{"scenarios": name, **r} for r in recs]
-    costs = np.array([float(np.mean([r["cost"] for r in recs])) for recs in records])
+    costs = member_costs(records, risk_measure)
     return EvalResult(costs, records, sum(p.robot_steps for _, p in parts), sum(p.wall_s for _, p in parts))
 
 
@@ -462,6 +462,7 @@ def write_schedule(cfg: TuneConfig, stages: list[dict[str, Any]], path: Path) ->
                                  controller=space.controller)
     d = sched.to_dict()
     d["meta"] = {"method": cfg.method, "budget": cfg.budget, "seed": cfg.seed,
+                 "profile": cfg.scenarios.profile, "randomize": cfg.scenarios.randomize, "risk": cfg.scenarios.risk,
                  "costs": [s["cost"] for s in stages],
                  "baseline_costs": [s["baseline"]["cost"] for s in stages],
                  "mae_lateral_m": [s["metrics"].get("mae_lateral_m") for s in stages],
