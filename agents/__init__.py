@@ -133,11 +133,19 @@ def make(name: str = DEFAULT, **kwargs: Any) -> Any:
     ``kwargs``: gain fields (or aliases such as ``k_ratio``), ``gains=``, saturation fields
     (``v_min``, ``v_max_offset``, ``omega_max``) or ``saturation=``, ``dt`` [s], ``schedule=`` (JSON path
     or Schedule), controller options (``target_heading``, ``horizon``, ...). ``"agent:path"`` passes
-    ``path=`` to a registered factory. Unknown names raise ValueError (listing names()), unknown keywords
+    ``path=`` to a registered factory; ``"controller@schedule.json"`` is ``make(controller,
+    schedule="schedule.json")`` (a gain schedule from ``lanenav tune``). Unknown names raise ValueError (listing names()), unknown keywords
     UnknownParameterError (a ConfigError and TypeError), bad values ConfigError.
     """
     if not isinstance(name, str):
         raise TypeError(f"controller name must be a string, got {type(name).__name__}")
+    if "@" in name:
+        ctrl, _, sched = name.partition("@")
+        if not sched:
+            raise ValueError(f"empty schedule path in {name!r}; use '{ctrl}@path/to/schedule.json'")
+        if "schedule" in kwargs:
+            raise ValueError(f"schedule given twice: in {name!r} and as schedule={kwargs['schedule']!r}")
+        return make(ctrl, schedule=sched, **kwargs)
     base, sep, path = name.partition(":")
     key = _normalise(base)
     if key in _BUILTIN:

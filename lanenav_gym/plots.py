@@ -42,7 +42,7 @@ def controller_colour(label: str) -> str:
     text = str(label)
     best = ""
     for name in CONTROLLER_COLOURS:
-        if text.startswith(name) and (len(text) == len(name) or text[len(name)] in " :(,_") and len(name) > len(best):
+        if text.startswith(name) and (len(text) == len(name) or text[len(name)] in " :(,_@") and len(name) > len(best):
             best = name
     if best:
         return CONTROLLER_COLOURS[best]

@@ -80,3 +80,21 @@ def test_randomized_cvar_run_finishes_and_records_the_profile(tmp_path):
     assert meta["profile"] == "field" and meta["randomize"] is True and meta["risk"] == "cvar:0.5"
     stored = json.loads((tmp_path / "run" / "config.json").read_text())
     assert stored["scenarios"]["randomize"] is True and stored["scenarios"]["profile"] == "field"
+
+
+def test_controller_at_schedule_names_a_scheduled_policy(tmp_path):
+    import agents
+    from agents.schedule import Schedule
+
+    p = tmp_path / "s.json"
+    p.write_text(json.dumps(Schedule.from_points({1.0: {"lambda_a": 0.2}, 3.0: {"lambda_a": 0.6}},
+                                                 controller="thesis").to_dict()))
+    obs = np.array([[2.0, 0.3, 2.5, 0.4, 3.0, 0.5, 1.9, 0.01, 2.0, 1, 1]])
+    a = agents.make(f"thesis@{p}").act(obs)
+    b = agents.make("thesis", schedule=str(p)).act(obs)
+    c = agents.make("thesis").act(obs)
+    assert np.array_equal(a, b) and not np.array_equal(a, c)
+    with pytest.raises(ValueError, match="empty schedule path"):
+        agents.make("thesis@")
+    with pytest.raises(ConfigError, match="not found"):
+        agents.make(f"thesis@{tmp_path / 'missing.json'}")
