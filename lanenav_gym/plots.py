@@ -42,7 +42,7 @@ def controller_colour(label: str) -> str:
     text = str(label)
     best = ""
     for name in CONTROLLER_COLOURS:
-        whole = text.startswith(name) and (len(text) == len(name) or text[len(name)] in " :(,_")
+        whole = text.startswith(name) and (len(text) == len(name) or text[len(name)] in " :(,_@")
         if whole and len(name) > len(best):
             best = name
     if best:
