@@ -129,9 +129,9 @@ def test_scripted_policy_on_the_simulator() -> None:
     """An ideal drive (no lag, no acceleration limit) makes the measured v equal the command, so the
     flying speed statistics are known in closed form: std = rmse = a."""
     v_t, a, k = 1.5, 0.1, 100
-    robot = DiffDriveParams(motor_time_constant_s=0.0, max_linear_accel_mps2=1e6,
+    robot = DiffDriveParams(motor_time_constant_s=0.0, max_linear_accel_mps2=1e6, max_linear_decel_mps2=1e6,
                             max_angular_accel_radps2=1e6)
-    cfg = SimConfig(target_speed=v_t, v_min=0.0, robot=robot, max_time_s=12.0)
+    cfg = SimConfig(target_speed=v_t, v_min=0.0, robot=robot, max_time_s=12.0, profile="ideal")
     roll = run_episodes(_ScriptedSpeed(v_t, a, k), cfg, num=1, seed=0, record=True)
     m, tr = roll.metrics[0], roll.traces[0]
     np.testing.assert_allclose(tr["v"], tr["v_cmd"], atol=1e-9)                 # the ideal drive
@@ -145,6 +145,6 @@ def test_scripted_policy_on_the_simulator() -> None:
 
 
 def test_flying_start_counts_every_step() -> None:
-    cfg = SimConfig(target_speed=1.5, initial_speed=1.5, max_time_s=3.0)
+    cfg = SimConfig(target_speed=1.5, initial_speed=1.5, max_time_s=3.0, profile="ideal")
     m = run_episodes(agents.make("thesis"), cfg, num=1, seed=0).metrics[0]
     assert m["launch_time_s"] == pytest.approx(cfg.dt)

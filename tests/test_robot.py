@@ -22,7 +22,7 @@ def ideal(**kw):
 
 
 def make_sim(robot, n=1, **kw):
-    base = dict(target_speed=2.0, omega_max=1.0, max_time_s=1e4)
+    base = dict(target_speed=2.0, omega_max=1.0, max_time_s=1e4, profile="ideal")  # the 0.02 s robot
     base.update(kw)
     sim = BatchSim(SimConfig(robot=robot, **base), n)
     sim.reset()
