@@ -141,10 +141,11 @@ def test_load_image_policy_and_act(run, frames):
     # equals SB3's predict after the same preprocessing (downscale, HWC -> CHW), mapped with v_t = 1.5
     x = downscale_images(frames, 5).transpose(0, 3, 1, 2)
     a, _ = pol.model.predict(x, deterministic=True)
-    np.testing.assert_allclose(u, unit_to_physical(a, 1.5, 0.6, 0.25, 0.4), atol=1e-9)
+    # float32 network output: agreement to float32 precision (the policy maps it in float64)
+    np.testing.assert_allclose(u, unit_to_physical(a, 1.5, 0.6, 0.25, 0.4), atol=1e-6)
     # the target speed sets the speed bound: v_t = 1.0 shrinks v's range
     u1 = pol.act(frames, target_speed=1.0)
-    np.testing.assert_allclose(u1, unit_to_physical(a, 1.0, 0.6, 0.25, 0.4), atol=1e-9)
+    np.testing.assert_allclose(u1, unit_to_physical(a, 1.0, 0.6, 0.25, 0.4), atol=1e-6)
     # SB3-style predict and dict observations
     np.testing.assert_allclose(pol.predict(frames)[0], u)
     np.testing.assert_allclose(pol.act({"vector": np.zeros(11), "image": frames[0]}), u[0], atol=1e-6)
