@@ -85,6 +85,9 @@ class CalibrateConfig:
         popsize: CMA-ES population (None: pycma's default 4 + 3 ln d).
         sigma0: initial CMA-ES step in unit-box units.
         seeds: seeds per candidate (each a full lap per controller and mode).
+        table_seeds: seeds of the final comparison table (full laps, averaged).
+        table_controllers: further controllers the comparison table reports (not fitted), e.g. the other
+            variant of the comparative law.
         seed: run seed (CMA-ES and the evaluation seeds).
         lap_fraction: fraction of a lap driven per evaluation (vision mode is costly; < 1 drops the
             completion time from the comparison).
@@ -103,6 +106,8 @@ class CalibrateConfig:
     popsize: int | None = param(None, kind="int", lo=2, hi=1000, optional=True, doc="CMA-ES population")
     sigma0: float = param(0.3, lo=0.01, hi=1.0, doc="initial step (unit box)")
     seeds: int = param(1, lo=1, hi=64, doc="seeds per candidate")
+    table_seeds: int = param(3, lo=1, hi=64, doc="seeds of the final comparison table")
+    table_controllers: tuple[str, ...] = ()
     seed: int = param(1, lo=0, hi=2**31 - 1, doc="run seed")
     lap_fraction: float = param(1.0, lo=0.05, hi=1.0, doc="fraction of a lap per evaluation")
     weights: Mapping[str, float] = field(default_factory=lambda: dict(DEFAULT_WEIGHTS))
@@ -110,7 +115,7 @@ class CalibrateConfig:
 
     def __post_init__(self) -> None:
         validate(self)
-        for name in ("params", "modes", "fit_speeds", "predict_speeds", "controllers"):
+        for name in ("params", "modes", "fit_speeds", "predict_speeds", "controllers", "table_controllers"):
             object.__setattr__(self, name, tuple(getattr(self, name)))
         bad = [m for m in self.modes if m not in ("preset", "vision")]
         if bad or not self.modes:
@@ -365,11 +370,16 @@ def comparison_table(cfg: CalibrateConfig, profile: Any, seed: int) -> list[dict
     from lanenav_gym.profiles import load as load_profile
 
     prof = load_profile(profile) if isinstance(profile, (str, Path)) else profile
-    full = dataclasses.replace(cfg, lap_fraction=1.0)
+    full = dataclasses.replace(cfg, lap_fraction=1.0, seeds=cfg.table_seeds,
+                               controllers=cfg.controllers + tuple(c for c in cfg.table_controllers
+                                                                   if c not in cfg.controllers))
     rows_fit = cfg.rows(cfg.fit_speeds)
-    rows_pred = [r for r in cfg.rows(cfg.predict_speeds) if r[:3] not in {x[:3] for x in rows_fit}]
+    fit_keys = {x[:3] for x in rows_fit}
+    rows_all = full.rows(tuple(cfg.fit_speeds) + tuple(v for v in cfg.predict_speeds if v not in cfg.fit_speeds))
+    rows_pred = [r for r in rows_all if r[:3] not in fit_keys and r[2] in cfg.controllers]
+    rows_extra = [r for r in rows_all if r[2] not in cfg.controllers]
     table = []
-    for kind, rows in (("fitted", rows_fit), ("predicted", rows_pred)):
+    for kind, rows in (("fitted", rows_fit), ("predicted", rows_pred), ("not fitted", rows_extra)):
         if not rows:
             continue
         metrics = evaluate_rows(full, prof, np.zeros((1, 0)), (), rows, seed=seed)
@@ -436,7 +446,7 @@ def plot_calibration(table: list[dict[str, Any]], journal: list[dict[str, Any]],
                        and r["metric"] == m]
                 ys.append(hit[0]["ours"] / hit[0]["thesis"]
                           if hit and hit[0]["ours"] is not None and hit[0]["thesis"] else np.nan)
-            colors = ["tab:blue" if k[3] == "fitted" else "tab:orange" for k in rows]
+            colors = [{"fitted": "tab:blue", "predicted": "tab:orange"}.get(k[3], "tab:gray") for k in rows]
             ax.bar(range(len(rows)), ys, color=colors)
             ax.axhline(1.0, color="k", lw=0.8)
             ax.axhspan(0.65, 1.35, color="0.9", zorder=0)
@@ -444,7 +454,7 @@ def plot_calibration(table: list[dict[str, Any]], journal: list[dict[str, Any]],
             ax.set_xticklabels([f"{k[0][:3]} {k[1]:g}\n{k[2][:6]}" for k in rows], fontsize=7)
             ax.set_title(METRIC_LABELS[m], fontsize=9)
             ax.set_ylabel("ours / thesis [-]")
-        fig.suptitle("calibration: blue fitted, orange predicted; grey band +-35 %", fontsize=9)
+        fig.suptitle("calibration: blue fitted, orange predicted, grey not fitted; shaded band +-35 %", fontsize=9)
         fig.tight_layout()
         for ext in ("png", "pdf"):
             fig.savefig(out / f"fit.{ext}", dpi=130)

@@ -20,6 +20,11 @@ def register(sub) -> None:
                    help=f"dotted parameters to fit, at most {MAX_PARAMS} (default: the profile's uncertain ones)")
     p.add_argument("--modes", nargs="+", choices=("preset", "vision"), default=None,
                    help="modes whose thesis rows are fitted (default preset)")
+    p.add_argument("--controllers", nargs="+", default=None, metavar="NAME",
+                   help="controllers whose thesis rows are fitted: the proposed (thesis, thesis-as-printed) and "
+                        "the comparative (huang2009, huang2009-as-printed) (default thesis huang2009)")
+    p.add_argument("--table-controllers", nargs="+", default=None, metavar="NAME",
+                   help="further controllers the comparison table reports, not fitted (default none)")
     p.add_argument("--fit-speeds", nargs="+", type=float, default=None,
                    help="speeds [m/s] fitted (default 1.5: tables 5.2/5.4)")
     p.add_argument("--predict-speeds", nargs="+", type=float, default=None,
@@ -27,6 +32,8 @@ def register(sub) -> None:
     p.add_argument("--budget", type=int, default=None, help="candidate evaluations (default 160)")
     p.add_argument("--popsize", type=int, default=None, help="CMA-ES population (default 4 + 3 ln d)")
     p.add_argument("--seeds", type=int, default=None, help="seeds per candidate (default 1)")
+    p.add_argument("--table-seeds", type=int, default=None,
+                   help="seeds of the final comparison table, full laps averaged (default 3)")
     p.add_argument("--seed", type=int, default=None, help="run seed (default 1)")
     p.add_argument("--lap-fraction", type=float, default=None,
                    help="fraction of a lap per evaluation, in [0.05, 1] (default 1)")
@@ -43,18 +50,18 @@ def _run(args: argparse.Namespace) -> int:
 
     out = Path(args.out)
     if args.resume:
-        given = [n for n in ("params", "modes", "fit_speeds", "predict_speeds", "budget", "popsize", "seeds",
-                             "seed", "lap_fraction") if getattr(args, n) is not None]
+        given = [n for n in ("params", "modes", "controllers", "table_controllers", "fit_speeds", "predict_speeds", "budget", "popsize", "seeds",
+                             "table_seeds", "seed", "lap_fraction") if getattr(args, n) is not None]
         if given or args.weight:
             raise UsageError(f"--resume continues the stored run; do not give --{given[0].replace('_', '-') if given else 'weight'}")
     else:
         if out.exists() and (not out.is_dir() or any(out.iterdir())):
             raise UsageError(f"--out {out} exists and is not an empty directory (use --resume to continue a run)")
     kw: dict = {"profile": args.profile}
-    for name in ("params", "modes", "fit_speeds", "predict_speeds"):
+    for name in ("params", "modes", "controllers", "table_controllers", "fit_speeds", "predict_speeds"):
         if getattr(args, name) is not None:
             kw[name] = tuple(getattr(args, name))
-    for name in ("budget", "popsize", "seeds", "seed", "lap_fraction"):
+    for name in ("budget", "popsize", "seeds", "table_seeds", "seed", "lap_fraction"):
         if getattr(args, name) is not None:
             kw[name] = getattr(args, name)
     if args.weight:
