@@ -81,8 +81,10 @@ class HelpFormatter(argparse.HelpFormatter):
             shown = "none" if default is None or default == [] else (" ".join(map(str, default))
                                                     if isinstance(default, (list, tuple)) else default)
             text = f"{text} (default: {shown})".strip() if default is not argparse.SUPPRESS else text
-        elif action.option_strings and action.nargs == 0 and not text:
-            text = "flag (default: off)"
+        elif action.option_strings and action.nargs == 0 and action.dest != "help" \
+                and "default" not in text.lower():
+            state = {False: "off", True: "on", None: "off"}.get(action.default, action.default)
+            text = f"{text} (default: {state})".strip()
         return text.replace("%", "%%") if "%(" not in text else text
 
 

@@ -234,8 +234,8 @@ def load(path: str | Path) -> tuple[LaneNet, dict]:
         model = LaneNet(NetConfig(**cfg))
         model.load_state_dict({k: v.float() if v.is_floating_point() else v
                                for k, v in blob["state_dict"].items()})
-    except ConfigError:
-        raise
+    except ConfigError as exc:
+        raise ConfigError(f"lane-net weights {p} do not hold a lanenav lane network: {exc}") from None
     except Exception as exc:  # missing keys, wrong shapes: weights of another network
         raise ConfigError(f"lane-net weights {p} do not hold a lanenav lane network "
                           f"({type(exc).__name__}: {exc})") from None
