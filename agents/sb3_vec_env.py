@@ -44,6 +44,7 @@ from lanenav_gym.errors import ConfigError
 from lanenav_gym.sim.config import SimConfig
 from lanenav_gym.sim.core import BatchSim
 from lanenav_gym.sim.obs import OBS_SIZE, OBS_VT
+from lanenav_gym.spec import param, validate
 
 try:  # SB3 is an optional dependency; the module imports without it for docs/type use
     from stable_baselines3.common.vec_env.base_vec_env import VecEnv as _VecEnvBase
@@ -89,9 +90,10 @@ class DomainRandomization:
 
     tracks: tuple[Any, ...] = ()
     speed_range: tuple[float, float] | None = None
-    switch_every_s: float | None = None
+    switch_every_s: float | None = param(None, kind="float", lo=0.0, hi=1000000.0, unit="s", lo_open=True, optional=True)
 
     def __post_init__(self) -> None:
+        validate(self)
         if isinstance(self.tracks, (str, bytes)):
             raise ConfigError(f"tracks must be a sequence of track names, got the string {self.tracks!r}")
         object.__setattr__(self, "tracks", tuple(self.tracks))

@@ -38,6 +38,7 @@ from pathlib import Path
 from typing import Any, Mapping
 
 from lanenav_gym.errors import ConfigError, check_known_keys, check_positive
+from lanenav_gym.spec import param, validate
 
 ALGOS = ("ppo", "sac", "td3")
 
@@ -95,30 +96,31 @@ class TrainConfig:
     mode: str = "preset"
     obs: str = "vector"
     perception: str | None = None
-    image_downscale: int = 4
-    grayscale: bool = False
-    speed: float = 2.0
+    image_downscale: int = param(4, kind="int", lo=1, hi=64)
+    grayscale: bool = param(False, kind="bool")
+    speed: float = param(2.0, kind="float", lo=0.0, hi=10.0, unit="m/s", lo_open=True)
     speed_range: tuple[float, float] | None = None
-    timesteps: int = 300_000
-    n_envs: int | None = None
-    n_groups: int | None = None
-    seed: int = 0
-    threads: int = 1
+    timesteps: int = param(300_000, kind="int", lo=1, hi=1000000000, unit="env steps")
+    n_envs: int | None = param(None, kind="int", lo=1, hi=4096, unit="robots", optional=True)
+    n_groups: int | None = param(None, kind="int", lo=1, hi=256, optional=True)
+    seed: int = param(0, kind="int", lo=0, hi=4294967295)
+    threads: int = param(1, kind="int", lo=1, hi=256)
     train_tracks: tuple[str, ...] = DEFAULT_TRAIN_TRACKS
     eval_track: str = "ai-formula"
     eval_speeds: tuple[float, ...] | None = None
-    episode_time_s: float = 30.0
-    switch_every_s: float | None = 60.0
-    start_offset_m: float = 0.5
-    start_heading_rad: float = 0.2
-    wheel_noise_std_mps: float = 0.02
-    eval_freq: int = 50_000
-    checkpoint_freq: int = 50_000
-    n_eval_episodes: int | None = None
+    episode_time_s: float = param(30.0, kind="float", lo=0.0, hi=100000.0, unit="s", lo_open=True)
+    switch_every_s: float | None = param(60.0, kind="float", lo=0.0, hi=1000000.0, unit="s", lo_open=True, optional=True)
+    start_offset_m: float = param(0.5, kind="float", lo=0.0, hi=10.0, unit="m")
+    start_heading_rad: float = param(0.2, kind="float", lo=0.0, hi=3.14159, unit="rad")
+    wheel_noise_std_mps: float = param(0.02, kind="float", lo=0.0, hi=2.0, unit="m/s")
+    eval_freq: int = param(50_000, kind="int", lo=1, hi=1000000000, unit="env steps")
+    checkpoint_freq: int = param(50_000, kind="int", lo=1, hi=1000000000, unit="env steps")
+    n_eval_episodes: int | None = param(None, kind="int", lo=1, hi=1000, optional=True)
     hyperparams: Mapping[str, Any] = field(default_factory=dict)
-    progress_bar: bool = True
+    progress_bar: bool = param(True, kind="bool")
 
     def __post_init__(self) -> None:
+        validate(self)
         algo = str(self.algo).strip().lower()
         if algo not in ALGOS:
             close = difflib.get_close_matches(algo, ALGOS, n=1)

@@ -20,6 +20,7 @@ import numpy as np
 from numpy.typing import ArrayLike, NDArray
 
 from lanenav_gym.errors import ConfigError
+from lanenav_gym.spec import param, validate
 
 # Public ZED X intrinsics at SVGA (960 x 600), left camera, rectified.
 ZEDX_SVGA = {"width": 960, "height": 600, "fx": 377.374, "fy": 377.374, "cx": 495.006, "cy": 301.719}
@@ -48,22 +49,23 @@ class CameraConfig:
         yaw: rotation about the vertical axis [rad] (positive looks left), |yaw| < 0.5.
     """
 
-    width: int = 320
-    height: int = 200
-    base_width: int = ZEDX_SVGA["width"]
-    base_height: int = ZEDX_SVGA["height"]
-    fx: float = ZEDX_SVGA["fx"]
-    fy: float = ZEDX_SVGA["fy"]
-    cx: float = ZEDX_SVGA["cx"]
-    cy: float = ZEDX_SVGA["cy"]
-    mount_x: float = 0.055
-    mount_y: float = 0.0
-    mount_height: float = 0.54
-    pitch: float = 0.0
-    roll: float = 0.0
-    yaw: float = 0.0
+    width: int = param(320, kind="int", lo=8, hi=4096, unit="px")
+    height: int = param(200, kind="int", lo=8, hi=4096, unit="px")
+    base_width: int = param(ZEDX_SVGA["width"], kind="int", lo=8, hi=8192, unit="px")
+    base_height: int = param(ZEDX_SVGA["height"], kind="int", lo=8, hi=8192, unit="px")
+    fx: float = param(ZEDX_SVGA["fx"], kind="float", lo=0.0, hi=100000.0, unit="px", lo_open=True)
+    fy: float = param(ZEDX_SVGA["fy"], kind="float", lo=0.0, hi=100000.0, unit="px", lo_open=True)
+    cx: float = param(ZEDX_SVGA["cx"], kind="float", lo=-100000.0, hi=100000.0, unit="px")
+    cy: float = param(ZEDX_SVGA["cy"], kind="float", lo=-100000.0, hi=100000.0, unit="px")
+    mount_x: float = param(0.055, kind="float", lo=-5.0, hi=5.0, unit="m")
+    mount_y: float = param(0.0, kind="float", lo=-5.0, hi=5.0, unit="m")
+    mount_height: float = param(0.54, kind="float", lo=0.05, hi=5.0, unit="m")
+    pitch: float = param(0.0, kind="float", lo=-0.6, hi=0.6, unit="rad")
+    roll: float = param(0.0, kind="float", lo=-0.5, hi=0.5, unit="rad")
+    yaw: float = param(0.0, kind="float", lo=-0.5, hi=0.5, unit="rad")
 
     def __post_init__(self) -> None:
+        validate(self)
         for name in ("width", "height", "base_width", "base_height"):
             v = getattr(self, name)
             if not isinstance(v, (int, np.integer)) or isinstance(v, bool) or not 8 <= int(v) <= 8192:
@@ -94,14 +96,15 @@ class CameraRandomisation:
         principal_px: principal-point shift +- [px at the render resolution].
     """
 
-    height_m: float = 0.05
-    pitch_rad: float = math.radians(2.0)
-    roll_rad: float = math.radians(1.0)
-    yaw_rad: float = math.radians(1.0)
-    focal_rel: float = 0.05
-    principal_px: float = 3.0
+    height_m: float = param(0.05, kind="float", lo=0.0, hi=1.0, unit="m")
+    pitch_rad: float = param(math.radians(2.0), kind="float", lo=0.0, hi=0.3, unit="rad")
+    roll_rad: float = param(math.radians(1.0), kind="float", lo=0.0, hi=0.3, unit="rad")
+    yaw_rad: float = param(math.radians(1.0), kind="float", lo=0.0, hi=0.3, unit="rad")
+    focal_rel: float = param(0.05, kind="float", lo=0.0, hi=0.5)
+    principal_px: float = param(3.0, kind="float", lo=0.0, hi=500.0, unit="px")
 
     def __post_init__(self) -> None:
+        validate(self)
         for f in dataclasses.fields(self):
             v = getattr(self, f.name)
             if not isinstance(v, (int, float)) or not math.isfinite(v) or v < 0:

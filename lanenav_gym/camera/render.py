@@ -33,6 +33,7 @@ from numpy.typing import NDArray
 
 from lanenav_gym.camera.model import Camera, CameraConfig, CameraRandomisation
 from lanenav_gym.errors import ConfigError, TrackError
+from lanenav_gym.spec import param, validate
 
 if TYPE_CHECKING:
     from lanenav_gym.track import Track
@@ -80,14 +81,14 @@ class RenderConfig:
         shadow_spacing: mean distance between world-fixed shadows along the track [m].
     """
 
-    view_range: float = 45.0
-    label_range: float = 30.0
-    near_plane: float = 0.4
-    chord: float = 0.25
-    chunk: float = 5.0
-    kerb_width: float = 0.25
-    fog_start: float = 18.0
-    fog_end: float = 60.0
+    view_range: float = param(45.0, kind="float", lo=0.0, hi=500.0, unit="m", lo_open=True)
+    label_range: float = param(30.0, kind="float", lo=0.0, hi=500.0, unit="m", lo_open=True)
+    near_plane: float = param(0.4, kind="float", lo=0.0, hi=10.0, unit="m", lo_open=True)
+    chord: float = param(0.25, kind="float", lo=0.0, hi=10.0, unit="m", lo_open=True)
+    chunk: float = param(5.0, kind="float", lo=0.0, hi=100.0, unit="m", lo_open=True)
+    kerb_width: float = param(0.25, kind="float", lo=0.0, hi=2.0, unit="m")
+    fog_start: float = param(18.0, kind="float", lo=0.0, hi=1000.0, unit="m", lo_open=True)
+    fog_end: float = param(60.0, kind="float", lo=0.0, hi=1000.0, unit="m", lo_open=True)
     asphalt: tuple[int, int, int] = (78, 78, 82)
     paint: tuple[int, int, int] = (225, 225, 218)
     kerb: tuple[int, int, int] = (165, 163, 158)
@@ -95,11 +96,12 @@ class RenderConfig:
     sky_top: tuple[int, int, int] = (120, 160, 215)
     sky_horizon: tuple[int, int, int] = (200, 212, 225)
     fog: tuple[int, int, int] = (175, 180, 185)
-    texture_res: float = 0.03
-    texture_amp: float = 0.12
-    shadow_spacing: float = 12.0
+    texture_res: float = param(0.03, kind="float", lo=0.001, hi=10.0, unit="m")
+    texture_amp: float = param(0.12, kind="float", lo=0.0, hi=0.5)
+    shadow_spacing: float = param(12.0, kind="float", lo=0.5, hi=1000.0, unit="m")
 
     def __post_init__(self) -> None:
+        validate(self)
         for name in ("view_range", "label_range", "near_plane", "chord", "chunk", "fog_start", "fog_end",
                      "texture_res", "shadow_spacing"):
             v = getattr(self, name)
@@ -150,27 +152,28 @@ class Effects:
         p_wear: faded paint (paint brightness x wear range).
     """
 
-    texture: bool = True
-    fog: bool = True
-    p_shadows: float = 0.0
+    texture: bool = param(True, kind="bool")
+    fog: bool = param(True, kind="bool")
+    p_shadows: float = param(0.0, kind="float", lo=0.0, hi=1.0)
     shadow_strength: tuple[float, float] = (0.45, 0.7)
-    p_glare: float = 0.0
+    p_glare: float = param(0.0, kind="float", lo=0.0, hi=1.0)
     glare_gain: tuple[float, float] = (0.5, 1.2)
-    p_exposure: float = 0.0
+    p_exposure: float = param(0.0, kind="float", lo=0.0, hi=1.0)
     exposure_gain: tuple[float, float] = (0.7, 1.35)
     gamma: tuple[float, float] = (0.8, 1.25)
-    p_colour: float = 0.0
-    colour_jitter: float = 0.08
-    p_blur: float = 0.0
+    p_colour: float = param(0.0, kind="float", lo=0.0, hi=1.0)
+    colour_jitter: float = param(0.08, kind="float", lo=0.0, hi=0.5)
+    p_blur: float = param(0.0, kind="float", lo=0.0, hi=1.0)
     blur_px: tuple[float, float] = (2.0, 7.0)
-    p_noise: float = 0.0
+    p_noise: float = param(0.0, kind="float", lo=0.0, hi=1.0)
     noise_sigma: tuple[float, float] = (2.0, 8.0)
-    p_camera: float = 0.0
+    p_camera: float = param(0.0, kind="float", lo=0.0, hi=1.0)
     camera_randomisation: CameraRandomisation = field(default_factory=CameraRandomisation)
-    p_wear: float = 0.0
+    p_wear: float = param(0.0, kind="float", lo=0.0, hi=1.0)
     wear: tuple[float, float] = (0.6, 1.0)
 
     def __post_init__(self) -> None:
+        validate(self)
         for name in ("p_shadows", "p_glare", "p_exposure", "p_colour", "p_blur", "p_noise", "p_camera",
                      "p_wear"):
             _prob(name, getattr(self, name))

@@ -14,6 +14,7 @@ import numpy as np
 from numpy.typing import NDArray
 
 from lanenav_gym.errors import ConfigError
+from lanenav_gym.spec import param, validate
 
 
 @dataclass(frozen=True)
@@ -21,11 +22,12 @@ class ClassicalConfig:
     """Attributes: kernel_px: width of the top-hat's horizontal element [px]; min_contrast: lowest
     accepted top-hat response [grey levels]; blur_px: pre-smoothing box size (0 = none)."""
 
-    kernel_px: int = 31
-    min_contrast: int = 35
-    blur_px: int = 3
+    kernel_px: int = param(31, kind="int", lo=3, hi=201, unit="px")
+    min_contrast: int = param(35, kind="int", lo=0, hi=255, unit="grey levels")
+    blur_px: int = param(3, kind="int", lo=0, hi=15, unit="px")
 
     def __post_init__(self) -> None:
+        validate(self)
         if not isinstance(self.kernel_px, int) or not 3 <= self.kernel_px <= 201:
             raise ConfigError(f"ClassicalConfig.kernel_px must be an int in [3, 201], got {self.kernel_px!r}")
         if not isinstance(self.min_contrast, int) or not 0 <= self.min_contrast <= 255:

@@ -27,6 +27,7 @@ from numpy.typing import NDArray
 
 from lanenav_gym.camera.model import Camera
 from lanenav_gym.errors import ConfigError
+from lanenav_gym.spec import param, validate
 
 
 @dataclass(frozen=True)
@@ -53,25 +54,26 @@ class PipelineConfig:
         distances: target distances ahead [m] (A, B, C).
     """
 
-    min_component_px: int = 12
-    row_step: float = 0.08
+    min_component_px: int = param(12, kind="int", lo=0, hi=100000, unit="px")
+    row_step: float = param(0.08, kind="float", lo=0.0, hi=5.0, unit="m")
     roi_x: tuple[float, float] = (0.3, 20.0)
     roi_y: tuple[float, float] = (-12.0, 12.0)
-    max_line_width: float = 0.4
-    link_gap: float = 6.5
-    link_tol: float = 0.25
-    link_tol_slope: float = 0.06
-    min_chain_length: float = 0.6
-    resample_ds: float = 0.25
-    degree: int = 3
+    max_line_width: float = param(0.4, kind="float", lo=0.0, hi=5.0, unit="m", lo_open=True)
+    link_gap: float = param(6.5, kind="float", lo=0.0, hi=50.0, unit="m")
+    link_tol: float = param(0.25, kind="float", lo=0.0, hi=5.0, unit="m")
+    link_tol_slope: float = param(0.06, kind="float", lo=0.0, hi=1.0)
+    min_chain_length: float = param(0.6, kind="float", lo=0.0, hi=50.0, unit="m")
+    resample_ds: float = param(0.25, kind="float", lo=0.01, hi=5.0, unit="m")
+    degree: int = param(3, kind="int", lo=1, hi=3)
     degree_spans: tuple[float, float] = (3.0, 7.0)
-    lane_width: float = 3.5
-    pair_tol: float = 0.9
-    x_ref: float = 2.5
-    cover_margin: float = 1.5
+    lane_width: float = param(3.5, kind="float", lo=1.0, hi=10.0, unit="m")
+    pair_tol: float = param(0.9, kind="float", lo=0.0, hi=10.0, unit="m")
+    x_ref: float = param(2.5, kind="float", lo=0.0, hi=50.0, unit="m", lo_open=True)
+    cover_margin: float = param(1.5, kind="float", lo=0.0, hi=20.0, unit="m")
     distances: tuple[float, ...] = (2.0, 2.5, 3.0)
 
     def __post_init__(self) -> None:
+        validate(self)
         def pos(name: str, v: float, allow_zero: bool = False) -> None:
             if not isinstance(v, (int, float)) or not math.isfinite(v) or v < 0 or (v == 0 and not allow_zero):
                 raise ConfigError(f"PipelineConfig.{name} must be a finite number {'>=' if allow_zero else '>'} 0, "

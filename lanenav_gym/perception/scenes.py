@@ -16,6 +16,7 @@ import numpy as np
 from numpy.typing import NDArray
 
 from lanenav_gym.errors import ConfigError
+from lanenav_gym.spec import param, validate
 
 
 def procedural_track(seed: int, ds: float = 0.1):
@@ -103,10 +104,11 @@ class PoseSampling:
     """Random robot poses around the reference line: uniform station, lateral offset +-offset_m [m],
     heading error +-heading_rad [rad]."""
 
-    offset_m: float = 0.7
-    heading_rad: float = 0.15
+    offset_m: float = param(0.7, kind="float", lo=0.0, hi=10.0, unit="m")
+    heading_rad: float = param(0.15, kind="float", lo=0.0, hi=3.14159, unit="rad")
 
     def __post_init__(self) -> None:
+        validate(self)
         for name in ("offset_m", "heading_rad"):
             v = getattr(self, name)
             if not isinstance(v, (int, float)) or not math.isfinite(v) or v < 0:
