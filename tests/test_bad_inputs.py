@@ -162,7 +162,37 @@ TYPES_API: list[tuple[str, Callable[[], Any], str]] = [
     ("file lane_width str", lambda: tracks.load(ROOT / "missing.csv", lane_width="3"), "lane_width"),
     ("file allow bool str", lambda: tracks.load(ROOT / "missing.csv", allow_self_intersection="yes"),
      "allow_self_intersection"),
+    ("camera width str", lambda: _cfg("lanenav_gym.camera.model", "CameraConfig", width="320"), "CameraConfig.width"),
+    ("camera fx bool", lambda: _cfg("lanenav_gym.camera.model", "CameraConfig", fx=True), "CameraConfig.fx"),
+    ("camera jitter str", lambda: _cfg("lanenav_gym.camera.model", "CameraRandomisation", height_m="0.1"),
+     "CameraRandomisation.height_m"),
+    ("render range bool", lambda: _cfg("lanenav_gym.camera.render", "RenderConfig", view_range=True),
+     "RenderConfig.view_range"),
+    ("render amp str", lambda: _cfg("lanenav_gym.camera.render", "RenderConfig", texture_amp="x"),
+     "RenderConfig.texture_amp"),
+    ("effects flag str", lambda: _cfg("lanenav_gym.camera.render", "Effects", fog="no"), "Effects.fog"),
+    ("effects p bool", lambda: _cfg("lanenav_gym.camera.render", "Effects", p_glare=True), "Effects.p_glare"),
+    ("pipeline degree float", lambda: _cfg("lanenav_gym.perception.pipeline", "PipelineConfig", degree=2.5),
+     "PipelineConfig.degree"),
+    ("pipeline step bool", lambda: _cfg("lanenav_gym.perception.pipeline", "PipelineConfig", row_step=True),
+     "PipelineConfig.row_step"),
+    ("classical kernel bool", lambda: _cfg("lanenav_gym.perception.classical", "ClassicalConfig", kernel_px=True),
+     "ClassicalConfig.kernel_px"),
+    ("pose sampling str", lambda: _cfg("lanenav_gym.perception.scenes", "PoseSampling", offset_m="1"),
+     "PoseSampling.offset_m"),
+    ("train timesteps str", lambda: _cfg("agents.train", "TrainConfig", timesteps="1000"), "TrainConfig.timesteps"),
+    ("train progress str", lambda: _cfg("agents.train", "TrainConfig", progress_bar="yes"),
+     "TrainConfig.progress_bar"),
+    ("train speed bool", lambda: _cfg("agents.train", "TrainConfig", speed=True), "TrainConfig.speed"),
+    ("randomisation switch str", lambda: _cfg("agents.sb3_vec_env", "DomainRandomization", switch_every_s="60"),
+     "DomainRandomization.switch_every_s"),
 ]
+
+
+def _cfg(module: str, cls: str, **kw: Any) -> Any:
+    import importlib
+
+    return getattr(importlib.import_module(module), cls)(**kw)
 
 
 @pytest.mark.parametrize("fn, match", [c[1:] for c in TYPES_API], ids=[c[0] for c in TYPES_API])
@@ -234,6 +264,15 @@ ABSURD_API: list[tuple[str, Callable[[], Any], str]] = [
     ("random track 1e6 m", lambda: random_track(1, length_m=1e6), "length_m"),
     ("random tries 1e9", lambda: random_track(1, max_tries=10**9), "max_tries"),
     ("track ds 1 um", lambda: tracks.load("random", ds=1e-6), "ds"),
+    ("camera 100k px", lambda: _cfg("lanenav_gym.camera.model", "CameraConfig", width=100_000), "CameraConfig.width"),
+    ("render view 1e9 m", lambda: _cfg("lanenav_gym.camera.render", "RenderConfig", view_range=1e9),
+     "RenderConfig.view_range"),
+    ("pipeline resample 1 nm", lambda: _cfg("lanenav_gym.perception.pipeline", "PipelineConfig", resample_ds=1e-9),
+     "PipelineConfig.resample_ds"),
+    ("train 1e12 steps", lambda: _cfg("agents.train", "TrainConfig", timesteps=10**12), "TrainConfig.timesteps"),
+    ("train 1e6 robots", lambda: _cfg("agents.train", "TrainConfig", n_envs=10**6), "TrainConfig.n_envs"),
+    ("train episode 1e9 s", lambda: _cfg("agents.train", "TrainConfig", episode_time_s=1e9),
+     "TrainConfig.episode_time_s"),
     ("lane width 100 m", lambda: tracks.load("random", lane_width=100.0), "lane_width"),
 ]
 
