@@ -138,7 +138,10 @@ def make(name: str = DEFAULT, **kwargs: Any) -> Any:
     UnknownParameterError (a ConfigError and TypeError), bad values ConfigError.
     """
     if not isinstance(name, str):
-        raise TypeError(f"controller name must be a string, got {type(name).__name__}")
+        from agents.base import WrongTypeError
+
+        raise WrongTypeError(f"controller name must be a string such as {DEFAULT!r} or 'ppo:PATH', "
+                             f"got {name!r} ({type(name).__name__})")
     base, sep, path = name.partition(":")
     key = _normalise(base)
     if key in _BUILTIN:

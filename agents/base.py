@@ -39,6 +39,10 @@ class UnknownParameterError(ConfigError, TypeError):
     """An unknown keyword (gain, saturation field or option); names it and the allowed ones."""
 
 
+class WrongTypeError(ConfigError, TypeError):
+    """An argument of the wrong type (a ConfigError, so a ValueError, and a TypeError)."""
+
+
 def unknown_parameter(kind: str, bad: str, allowed: list[str] | tuple[str, ...]) -> UnknownParameterError:
     """Build the error for an unknown keyword ``bad`` with close matches among ``allowed``."""
     close = difflib.get_close_matches(bad, list(allowed), n=3, cutoff=0.5)

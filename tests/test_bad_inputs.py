@@ -155,6 +155,7 @@ TYPES_API: list[tuple[str, Callable[[], Any], str]] = [
     ("policy dt str", lambda: agents.make("thesis", dt="0.02"), "dt"),
     ("mpc horizon str", lambda: agents.make("mpc", horizon="x"), "horizon"),
     ("schedule int", lambda: agents.make("thesis", schedule=5), "schedule"),
+    ("controller name int", lambda: agents.make(3), "controller name must be a string"),
     ("track name float", lambda: tracks.load(3.5), "track must be"),
     ("random min_radius str", lambda: random_track(1, min_radius_m="10"), "min_radius_m"),
     ("random jitter bool", lambda: tracks.load("random", jitter=True), "jitter"),
