@@ -39,7 +39,7 @@ from numpy.typing import ArrayLike, NDArray
 import agents
 from agents.base import ACT_SIZE, OBS_NAMES, OBS_SIZE, OBS_VT, as_obs_batch, unknown_parameter
 from agents.sb3_vec_env import unit_to_physical
-from lanenav_gym.errors import ConfigError
+from lanenav_gym.errors import ConfigError, MissingFileError
 
 ALGOS = ("ppo", "sac", "td3")
 #: metadata format written by agents.train and checked here
@@ -123,7 +123,7 @@ def read_metadata(model_path: str | Path) -> tuple[dict[str, Any], Path]:
                 raise ConfigError(f"{m} is not lanenav model metadata (expected format {META_FORMAT!r}, "
                                   f"got {data.get('format') if isinstance(data, dict) else type(data).__name__!r})")
             return data, m
-    raise FileNotFoundError(f"no metadata for model {zip_path}: expected {metas[0]} (or model_meta.json in "
+    raise MissingFileError(f"no metadata for model {zip_path}: expected {metas[0]} (or model_meta.json in "
                             f"its folder), written by `lanenav train` beside each model")
 
 
@@ -420,10 +420,10 @@ def load_policy(path: str | Path | None = None, *, algo: str = "ppo", dt: float 
                           "written by `lanenav train`, e.g. ppo:runs/x/best_model.zip")
     zip_path, pkl_path, _ = companion_paths(path)
     if zip_path.is_dir():
-        raise IsADirectoryError(f"{zip_path} is a folder; pass the model zip, e.g. {zip_path / 'best_model.zip'}")
+        raise MissingFileError(f"{zip_path} is a folder; pass the model zip, e.g. {zip_path / 'best_model.zip'}")
     if not zip_path.is_file():
         hint = " (the shipped model: train it with the command in docs/rl.md)" if path in SHIPPED.values() else ""
-        raise FileNotFoundError(f"model file {zip_path} does not exist{hint}")
+        raise MissingFileError(f"model file {zip_path} does not exist{hint}")
     meta, meta_path = read_metadata(zip_path)
     if meta.get("algo") != algo:
         raise ConfigError(f"model {zip_path} is a {meta.get('algo')!r} model, not {algo!r}; "
@@ -450,7 +450,7 @@ def load_policy(path: str | Path | None = None, *, algo: str = "ppo", dt: float 
     normalizer = None
     if meta.get("vecnormalize", False):
         if not pkl_path.is_file():
-            raise FileNotFoundError(f"model {zip_path} was trained with VecNormalize but its statistics file "
+            raise MissingFileError(f"model {zip_path} was trained with VecNormalize but its statistics file "
                                     f"{pkl_path} does not exist")
         try:
             with pkl_path.open("rb") as fh:

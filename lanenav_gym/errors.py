@@ -21,6 +21,11 @@ class TrackError(LanenavError, ValueError):
     """A track that cannot be loaded or is malformed (names the file, the line and the reason)."""
 
 
+class MissingFileError(LanenavError, FileNotFoundError, ValueError):
+    """An input file or folder that does not exist or is of the wrong kind (a ValueError for the API rule
+    and a FileNotFoundError for callers that catch that)."""
+
+
 class MissingExtraError(LanenavError, ImportError):
     """An optional dependency is missing (names the feature and the ``pip install`` line)."""
 

@@ -495,6 +495,8 @@ FILES_API: list[tuple[str, Callable[[dict[str, Path], Path], Any], str]] = [
     ("schedule directory", lambda f, t: agents.make("thesis", schedule=str(f["folder"])), "directory"),
     ("model not a zip", lambda f, t: agents.make(_not_a_zip(t)), "not a model zip"),
     ("model corrupt zip", lambda f, t: agents.make(_corrupt_zip(t)), "cannot be loaded"),
+    ("model missing", lambda f, t: agents.make(f"ppo:{t / 'nope.zip'}"), "does not exist"),
+    ("model is a folder", lambda f, t: agents.make(f"ppo:{f['nonempty']}"), "is a folder"),
     ("model foreign zip", lambda f, t: agents.make(_foreign_zip(t)), "cannot be loaded"),
     ("vecnormalize corrupt", lambda f, t: agents.make(_corrupt_pkl(t)), "VecNormalize statistics"),
     ("vecnormalize foreign", lambda f, t: agents.make(_foreign_pkl(t)), "not a VecNormalize"),
