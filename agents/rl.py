@@ -415,6 +415,8 @@ def load_policy(path: str | Path | None = None, *, algo: str = "ppo", dt: float 
             raise ConfigError(f"no shipped {algo} model; pass a path: agents.make('{algo}:runs/x/best_model.zip')")
         path = SHIPPED[algo]
     given = Path(path)
+    if given.is_dir():
+        raise MissingFileError(f"{given} is a folder; pass the model zip, e.g. {given / 'best_model.zip'}")
     if given.is_file() and given.suffix != ".zip":
         raise ConfigError(f"{given} is not a model zip (a {given.suffix or 'suffix-less'} file); pass the .zip "
                           "written by `lanenav train`, e.g. ppo:runs/x/best_model.zip")

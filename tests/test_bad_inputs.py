@@ -225,6 +225,9 @@ TYPES_CLI: list[tuple[str, list[str], str]] = [
     ("reward null", ["--set", "reward.progress=null"], "RewardWeights.progress"),
     ("unknown key", ["--set", "dtt=0.01"], "did you mean dt"),
     ("no equals", ["--set", "dt"], "--set expects KEY=VALUE"),
+    ("empty key", ["--set", "=5"], "empty key"),
+    ("value then sub-key", ["--set", "robot=3", "--set", "robot.tread_m=1"], "cannot also take sub-keys"),
+    ("sub-key of a number", ["--set", "dt.x=1"], "SimConfig.dt"),
     ("track option unknown", ["--track-option", "wobble=1"], "wobble"),
     ("track option type", ["--track", "random", "--track-option", "jitter=true"], "jitter"),
     ("speed str", ["--speed", "fast"], "--speed"),
@@ -555,7 +558,19 @@ FILES_CLI: list[tuple[str, Callable[[dict[str, Path], Path], list[str]], str]] =
     ("resume config list", lambda f, t: ["tune", "--resume", str(_tune_run(t, "[1]"))], "JSON object"),
     ("train resume missing", lambda f, t: ["train", "--resume", str(t / "nope")], "--resume"),
     ("tune-report not a run", lambda f, t: ["tune-report", str(t / "nope")], "not a run directory"),
+    ("tune config not TOML", lambda f, t: _tune_toml(t, "this is = not toml ["), "not valid TOML"),
+    ("tune config budget str", lambda f, t: _tune_toml(t, '[tune]\nbudget = "lots"'), "budget"),
+    ("tune config speeds int", lambda f, t: _tune_toml(t, "[tune]\nspeeds = 5"), "speeds must be a list"),
+    ("tune config speeds str entry", lambda f, t: _tune_toml(t, '[tune]\nspeeds = [1.5, "fast"]'), "speeds[1]"),
+    ("tune config tracks int", lambda f, t: _tune_toml(t, "[scenarios]\ntracks = 3"), "scenarios.tracks"),
+    ("tune config is a folder", lambda f, t: ["tune", "--out", "run", "--config", str(f["folder"])], "folder.csv"),
 ]
+
+
+def _tune_toml(tmp_path: Path, text: str) -> list[str]:
+    p = tmp_path / "in" / "tune.toml"
+    p.write_text(text + "\n")
+    return ["tune", "--out", "run", "--config", str(p)]
 
 
 def _tune_run(tmp_path: Path, config_text: str) -> Path:

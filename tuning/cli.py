@@ -154,7 +154,35 @@ def build_config(args: argparse.Namespace):
     data["scenarios"] = scen
     if "speeds" in data and not data["speeds"]:
         raise ConfigError("the speed list is empty: give at least one target speed, e.g. --speeds 1.5 2.0")
-    return TuneConfig.from_dict(data)
+    _check_types(data, args.config)
+    try:
+        return TuneConfig.from_dict(data)
+    except TypeError as exc:  # a value of the wrong JSON/TOML type that the config classes did not name
+        where = f"{args.config}: " if args.config else ""
+        raise ConfigError(f"{where}a tuning option has the wrong type ({exc})") from None
+
+
+def _check_types(data: dict[str, Any], config: str | None) -> None:
+    """Types of the list-valued options (a TOML string or number where a list is expected)."""
+    from lanenav_gym.errors import ConfigError
+    from lanenav_gym.spec import Spec, check_numbers
+
+    where = f"{config}: " if config else ""
+    try:
+        if "speeds" in data:
+            data["speeds"] = list(check_numbers("speeds", data["speeds"],
+                                                Spec(lo=0.0, hi=10.0, lo_open=True, unit="m/s")))
+        scen = data.get("scenarios", {})
+        tr = scen.get("tracks")
+        if isinstance(tr, str):
+            tr = scen["tracks"] = [tr]          # one track name
+        if tr is not None and (not isinstance(tr, (list, tuple)) or not all(isinstance(t, str) for t in tr)):
+            raise ConfigError(f"scenarios.tracks must be a list of track names, got {tr!r}")
+        for key in ("weights", "bounds", "fixed"):
+            if key in data and not isinstance(data[key], dict):
+                raise ConfigError(f"[{key}] must be a table, got {data[key]!r}")
+    except ConfigError as exc:
+        raise ConfigError(f"{where}{exc}") from None
 
 
 def default_unseen() -> list[str]:

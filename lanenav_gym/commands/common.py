@@ -48,8 +48,15 @@ def parse_sets(items: list[str], flag: str = "--set") -> dict[str, Any]:
             value = val
         node = out
         parts = key.strip().split(".")
-        for part in parts[:-1]:
+        if not all(parts):
+            raise UsageError(f"{flag} {item!r}: empty key; expected KEY=VALUE, e.g. robot.latency_steps=2")
+        for i, part in enumerate(parts[:-1]):
             node = node.setdefault(part, {})
+            if not isinstance(node, dict):
+                raise UsageError(f"{flag} {item!r}: {'.'.join(parts[:i + 1])} was given a value, "
+                                 "it cannot also take sub-keys")
+        if isinstance(node.get(parts[-1]), dict):
+            raise UsageError(f"{flag} {item!r}: {key.strip()} already has sub-keys")
         node[parts[-1]] = value
     return out
 
