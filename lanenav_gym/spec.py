@@ -10,7 +10,7 @@ Every numeric field of a frozen config dataclass is declared with :func:`param`:
             validate(self)
 
 :func:`validate` checks each declared field: its type (a bool is not a number, numpy integers are
-accepted where ints are, numpy floats where floats are; values are stored as plain Python numbers),
+accepted where ints are, numpy floats where floats are, a float is not an int; values are stored as plain Python numbers),
 finiteness, and the documented range; it raises :class:`~lanenav_gym.errors.ConfigError` naming
 ``Class.field``, the bad value and what is allowed. :func:`describe` lists the declarations (for docs,
 ``--help`` and profile files).
@@ -91,9 +91,8 @@ def check_value(name: str, value: Any, spec: Spec) -> Any:
     if isinstance(value, (bool, np.bool_)) or not isinstance(value, (int, float, np.integer, np.floating)):
         raise ConfigError(f"{name} must be {spec.allowed()}, got {value!r} ({type(value).__name__})")
     if spec.kind == "int":
-        if isinstance(value, (float, np.floating)):
-            if not (math.isfinite(value) and float(value).is_integer()):
-                raise ConfigError(f"{name} must be {spec.allowed()}, got {value!r}")
+        if isinstance(value, (float, np.floating)):   # 2.0 is not an int field's value: say so
+            raise ConfigError(f"{name} must be {spec.allowed()}, got {value!r} (a float)")
         out: float | int = int(value)
     else:
         out = float(value)

@@ -121,6 +121,7 @@ TYPES_API: list[tuple[str, Callable[[], Any], str]] = [
     ("dt str", lambda: SimConfig(dt="0.02"), "SimConfig.dt"),
     ("dt bool", lambda: SimConfig(dt=True), "SimConfig.dt"),
     ("laps float", lambda: SimConfig(laps=1.5), "SimConfig.laps"),
+    ("laps integral float", lambda: SimConfig(laps=2.0), "(a float)"),
     ("laps bool", lambda: SimConfig(laps=True), "SimConfig.laps"),
     ("max_time str", lambda: SimConfig(max_time_s="10"), "SimConfig.max_time_s"),
     ("track int", lambda: SimConfig(track=3), "SimConfig.track"),
