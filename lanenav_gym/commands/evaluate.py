@@ -5,6 +5,7 @@ from __future__ import annotations
 import argparse
 from pathlib import Path
 
+from lanenav_gym.cli import UsageError
 from lanenav_gym.commands.common import (
     OUT_DIR_RULE,
     add_overwrite_arg,
@@ -17,6 +18,10 @@ from lanenav_gym.commands.common import (
     sim_config,
     write_trace_csv,
 )
+
+
+#: the files ``--out`` receives
+OUT_FILES = ("trace.csv", "metrics.json", "trajectory.png", "timeseries.png")
 
 
 def register(sub) -> None:
@@ -99,6 +104,16 @@ def run(args: argparse.Namespace) -> int:
     check_output_file(args.json, "--json", inputs)
     check_output_file(args.video, "--video", inputs, suffixes=(".mp4",))
     check_output_dir(args.out, "--out", inputs, overwrite=args.overwrite)
+    outs = [("--json", args.json), ("--video", args.video)]
+    if args.out:
+        outs += [(f"--out ({name})", str(Path(args.out) / name)) for name in OUT_FILES]
+    seen: dict[Path, str] = {}
+    for flag, path in outs:
+        if path:
+            key = Path(path).expanduser().resolve()
+            if key in seen:
+                raise UsageError(f"{flag} and {seen[key]} would write the same file {path}")
+            seen[key] = flag
     cfg = sim_config(args)
     roll = evaluate(args.controller, cfg, seed=args.seed, schedule=args.schedule, video=args.video)
     m = roll.metrics[0]
