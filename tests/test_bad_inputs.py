@@ -202,6 +202,13 @@ def test_wrong_types_api(fn: Callable[[], Any], match: str) -> None:
     api_error(fn, match)
 
 
+def test_a_track_path_object_is_a_track(tmp_path: Path) -> None:
+    from lanenav_gym.sim.core import BatchSim
+
+    p = _write_xy(tmp_path / "oval.csv", _ellipse())
+    assert BatchSim(SimConfig(track=p), 1).track.name == "oval"
+
+
 def test_numpy_numbers_are_accepted_and_stored_plain() -> None:
     cfg = SimConfig(laps=np.int64(2), dt=np.float32(0.02), track_seed=np.uint32(3),
                     robot=DiffDriveParams(latency_steps=np.int32(1)), lookahead_m=np.array([2.0, 2.5, 3.0]))

@@ -24,6 +24,8 @@ import math
 from dataclasses import dataclass
 from typing import Any
 
+import os
+
 import numpy as np
 from numpy.typing import NDArray
 
@@ -81,7 +83,7 @@ def make_perception(cfg: SimConfig) -> PerceptionStage:
 
 def resolve_track(cfg: SimConfig):
     """The Track object of a config (name, path or Track)."""
-    if isinstance(cfg.track, str):
+    if isinstance(cfg.track, (str, os.PathLike)):
         from lanenav_gym import tracks
 
         if cfg.track == "random" and cfg.track_seed is not None:
