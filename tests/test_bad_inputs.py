@@ -160,6 +160,8 @@ TYPES_API: list[tuple[str, Callable[[], Any], str]] = [
     ("track name float", lambda: tracks.load(3.5), "track must be"),
     ("random min_radius str", lambda: random_track(1, min_radius_m="10"), "min_radius_m"),
     ("random jitter bool", lambda: tracks.load("random", jitter=True), "jitter"),
+    ("tum smoothing bool", lambda: tracks.load("monza", smoothing_m=True), "smoothing_m"),
+    ("tum centre line int", lambda: tracks.load("monza", centre_line=1), "centre_line"),
     ("random n_control float", lambda: random_track(1, n_control=8.5), "n_control"),
     ("file lane_width str", lambda: tracks.load(ROOT / "missing.csv", lane_width="3"), "lane_width"),
     ("file allow bool str", lambda: tracks.load(ROOT / "missing.csv", allow_self_intersection="yes"),

@@ -15,9 +15,9 @@ from typing import Literal
 import numpy as np
 from numpy.typing import NDArray
 
-from lanenav_gym.errors import ConfigError, TrackError
+from lanenav_gym.errors import TrackError
 from lanenav_gym.track.core import Track
-from lanenav_gym.track.lanes import check_lane_options, lane_track, resample
+from lanenav_gym.track.lanes import check_lane_options, check_option, lane_track, resample
 
 __all__ = ["builtin_names", "load_builtin", "from_array", "DATA_DIR"]
 
@@ -50,8 +50,7 @@ def from_array(data: NDArray[np.float64], name: str, *, source: str = "", lane_w
                smoothing_m: float = 2.5, ds: float = 0.1) -> Track:
     """Build a lane track from TUM rows (n,4): x, y, w_tr_right, w_tr_left [m] (closed implicitly)."""
     check_lane_options(f"track {name!r}:", lane_width, line_width, centre_line, ds)
-    if not (isinstance(smoothing_m, (int, float)) and 0.0 <= smoothing_m <= 20.0):
-        raise ConfigError(f"track {name!r}: smoothing_m must be a number in [0, 20] m, got {smoothing_m!r}")
+    check_option(f"track {name!r}:", "smoothing_m", smoothing_m, 0.0, 20.0, "m")
     d = np.asarray(data, dtype=np.float64)
     try:
         res = resample(d[:, :2], ds, float(smoothing_m))
