@@ -65,7 +65,12 @@ class Spec:
 def param(default: Any, *, kind: str | None = None, lo: float | None = None, hi: float | None = None,
           unit: str = "", doc: str = "", source: str = "", optional: bool = False,
           lo_open: bool = False) -> Any:
-    """A dataclass field with a declared :class:`Spec` (the kind is inferred from the default)."""
+    """A dataclass field with a declared :class:`Spec` (the kind is inferred from the default; a required
+    field passes ``dataclasses.MISSING`` as the default and ``kind``)."""
+    if default is dataclasses.MISSING:
+        spec = Spec(kind=kind or "float", lo=lo, hi=hi, unit=unit, doc=doc, source=source, optional=optional,
+                    lo_open=lo_open)
+        return dataclasses.field(metadata={_KEY: spec})
     if kind is None:
         kind = ("bool" if isinstance(default, bool) else "int" if isinstance(default, int) else "float")
     spec = Spec(kind=kind, lo=lo, hi=hi, unit=unit, doc=doc, source=source, optional=optional,

@@ -188,15 +188,21 @@ TYPES_API: list[tuple[str, Callable[[], Any], str]] = [
     ("train progress str", lambda: _cfg("agents.train", "TrainConfig", progress_bar="yes"),
      "TrainConfig.progress_bar"),
     ("train speed bool", lambda: _cfg("agents.train", "TrainConfig", speed=True), "TrainConfig.speed"),
+    ("marking offset str", lambda: _cfg("lanenav_gym.track.markings", "LineMarking", "1.0"), "LineMarking.offset_m"),
+    ("marking width bool", lambda: _cfg("lanenav_gym.track.markings", "LineMarking", 1.0, width_m=True),
+     "LineMarking.width_m"),
+    ("zebra bars float", lambda: _cfg("lanenav_gym.track.markings", "ZebraCrossing", 0.0, 4.0, 0.0, 7.0, n_bars=8.0),
+     "ZebraCrossing.n_bars"),
+    ("stop line s None", lambda: _cfg("lanenav_gym.track.markings", "StopLine", None, -1.0, 1.0), "StopLine.s"),
     ("randomisation switch str", lambda: _cfg("agents.sb3_vec_env", "DomainRandomization", switch_every_s="60"),
      "DomainRandomization.switch_every_s"),
 ]
 
 
-def _cfg(module: str, cls: str, **kw: Any) -> Any:
+def _cfg(module: str, cls: str, *args: Any, **kw: Any) -> Any:
     import importlib
 
-    return getattr(importlib.import_module(module), cls)(**kw)
+    return getattr(importlib.import_module(module), cls)(*args, **kw)
 
 
 @pytest.mark.parametrize("fn, match", [c[1:] for c in TYPES_API], ids=[c[0] for c in TYPES_API])
@@ -283,6 +289,7 @@ ABSURD_API: list[tuple[str, Callable[[], Any], str]] = [
      "RenderConfig.view_range"),
     ("pipeline resample 1 nm", lambda: _cfg("lanenav_gym.perception.pipeline", "PipelineConfig", resample_ds=1e-9),
      "PipelineConfig.resample_ds"),
+    ("marking 1 km offset", lambda: _cfg("lanenav_gym.track.markings", "LineMarking", 1000.0), "LineMarking.offset_m"),
     ("train 1e12 steps", lambda: _cfg("agents.train", "TrainConfig", timesteps=10**12), "TrainConfig.timesteps"),
     ("train 1e6 robots", lambda: _cfg("agents.train", "TrainConfig", n_envs=10**6), "TrainConfig.n_envs"),
     ("train episode 1e9 s", lambda: _cfg("agents.train", "TrainConfig", episode_time_s=1e9),

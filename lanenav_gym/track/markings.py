@@ -10,10 +10,12 @@ forward from ``s_start`` to ``s_end`` and may wrap through ``s = 0`` (``s_end <=
 from __future__ import annotations
 
 import math
+import dataclasses
 from dataclasses import dataclass, field
 from typing import Literal
 
 from lanenav_gym.errors import ConfigError
+from lanenav_gym.spec import param, validate
 
 __all__ = ["LineMarking", "ZebraCrossing", "StopLine", "Markings", "span_length"]
 
@@ -59,16 +61,17 @@ class LineMarking:
             length along the line from ``s_start``; 0 = the first dash starts at ``s_start``.
     """
 
-    offset_m: float
-    width_m: float = 0.15
-    s_start: float = 0.0
-    s_end: float = 0.0
+    offset_m: float = param(dataclasses.MISSING, lo=-100.0, hi=100.0, unit="m")
+    width_m: float = param(0.15, lo=0.0, hi=5.0, lo_open=True, unit="m")
+    s_start: float = param(0.0, lo=-1e7, hi=1e7, unit="m")
+    s_end: float = param(0.0, lo=-1e7, hi=1e7, unit="m")
     pattern: Pattern = "solid"
-    on_m: float = 0.0
-    off_m: float = 0.0
-    phase_m: float = 0.0
+    on_m: float = param(0.0, lo=0.0, hi=1000.0, unit="m")
+    off_m: float = param(0.0, lo=0.0, hi=1000.0, unit="m")
+    phase_m: float = param(0.0, lo=-1e7, hi=1e7, unit="m")
 
     def __post_init__(self) -> None:
+        validate(self)
         o = "LineMarking"
         _finite(o, "offset_m", self.offset_m)
         _positive(o, "width_m", self.width_m)
@@ -97,15 +100,16 @@ class ZebraCrossing:
     Bar ``k`` covers offsets ``d_min + k*(bar_width_m + gap_m) .. + bar_width_m`` [m].
     """
 
-    s_start: float
-    s_end: float
-    d_min: float
-    d_max: float
-    n_bars: int = 8
-    bar_width_m: float = 0.45
-    gap_m: float = 0.45
+    s_start: float = param(dataclasses.MISSING, lo=-1e7, hi=1e7, unit="m")
+    s_end: float = param(dataclasses.MISSING, lo=-1e7, hi=1e7, unit="m")
+    d_min: float = param(dataclasses.MISSING, lo=-100.0, hi=100.0, unit="m")
+    d_max: float = param(dataclasses.MISSING, lo=-100.0, hi=100.0, unit="m")
+    n_bars: int = param(8, lo=1, hi=1000)
+    bar_width_m: float = param(0.45, lo=0.0, hi=10.0, lo_open=True, unit="m")
+    gap_m: float = param(0.45, lo=0.0, hi=10.0, unit="m")
 
     def __post_init__(self) -> None:
+        validate(self)
         o = "ZebraCrossing"
         _positive(o, "s_start", self.s_start, allow_zero=True)
         _positive(o, "s_end", self.s_end, allow_zero=True)
@@ -133,12 +137,13 @@ class ZebraCrossing:
 class StopLine:
     """A transverse stop line centred on station ``s`` [m], from ``d_min`` to ``d_max`` [m], ``width_m`` along s."""
 
-    s: float
-    d_min: float
-    d_max: float
-    width_m: float = 0.30
+    s: float = param(dataclasses.MISSING, lo=-1e7, hi=1e7, unit="m")
+    d_min: float = param(dataclasses.MISSING, lo=-100.0, hi=100.0, unit="m")
+    d_max: float = param(dataclasses.MISSING, lo=-100.0, hi=100.0, unit="m")
+    width_m: float = param(0.30, lo=0.0, hi=10.0, lo_open=True, unit="m")
 
     def __post_init__(self) -> None:
+        validate(self)
         o = "StopLine"
         _positive(o, "s", self.s, allow_zero=True)
         _finite(o, "d_min", self.d_min)
