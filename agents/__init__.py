@@ -108,9 +108,12 @@ def _unknown(name: str) -> ValueError:
 
 def _load_plugin(key: str) -> None:
     """Import the module expected to register ``key`` (RL agents), if it exists."""
+    from lanenav_gym.errors import require_extra
+
     for mod in _PLUGINS.get(key, ()):
         if importlib.util.find_spec(mod) is not None:
-            importlib.import_module(mod)
+            with require_extra("rl", f"the {key!r} agent"):
+                importlib.import_module(mod)
             if key in _REGISTRY:
                 return
 
@@ -164,7 +167,10 @@ def make(name: str = DEFAULT, **kwargs: Any) -> Any:
         if "path" in kwargs:
             raise ValueError(f"path given twice: in {name!r} and as path={kwargs['path']!r}")
         kwargs["path"] = path
-    return _REGISTRY[key](**kwargs)
+    from lanenav_gym.errors import require_extra
+
+    with require_extra("rl", f"the {key!r} agent"):
+        return _REGISTRY[key](**kwargs)
 
 
 __all__ = [

@@ -50,7 +50,9 @@ def import_cvxpy() -> Any:
     try:
         import cvxpy as cp
     except ImportError as exc:  # pragma: no cover - depends on the environment
-        raise ImportError("clf-qp and mpc need cvxpy: pip install 'lanenav-gym[control]'") from exc
+        from lanenav_gym.errors import MissingExtraError
+
+        raise MissingExtraError("clf-qp and mpc need cvxpy: pip install 'lanenav-gym[control]'") from exc
     return cp
 
 

@@ -31,7 +31,8 @@ class MissingExtraError(LanenavError, ImportError):
 
 
 #: optional-dependency extras of pyproject.toml and the modules that need them
-EXTRAS = {"vision": ("torch", "cv2", "imageio"), "rl": ("stable_baselines3", "torch", "tqdm", "rich"),
+EXTRAS = {"vision": ("torch", "imageio", "imageio_ffmpeg"), "rl": ("stable_baselines3", "torch"),
+          "control": ("cvxpy",),
           "tune": ("cma", "dask", "distributed")}
 
 

@@ -871,6 +871,21 @@ def test_vision_without_torch_names_the_extra(tmp_path: Path) -> None:
             raise ModuleNotFoundError("No module named 'torch'", name="torch")
 
 
+@pytest.mark.parametrize("module, argv, extra", [
+    ("torch", ["evaluate", "--mode", "vision", "--set", "max_time_s=0.1"], "vision"),
+    ("cvxpy", ["evaluate", "--controller", "mpc", "--set", "max_time_s=0.1"], "control"),
+    ("stable_baselines3", ["evaluate", "--controller", "ppo", "--set", "max_time_s=0.1"], "rl"),
+])
+def test_missing_optional_package_names_the_extra(module: str, argv: list[str], extra: str, tmp_path: Path) -> None:
+    code = (f"import sys; sys.modules[{module!r}] = None; from lanenav_gym.cli import main; "
+            f"sys.exit(main({argv!r}))")
+    env = dict(os.environ, PYTHONPATH=str(ROOT) + os.pathsep + os.environ.get("PYTHONPATH", ""))
+    r = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, env=env, cwd=tmp_path,
+                       timeout=300)
+    assert r.returncode == 2, r.stderr
+    assert f"pip install 'lanenav-gym[{extra}]'" in r.stderr and "Traceback" not in r.stderr
+
+
 def test_library_errors_are_value_errors() -> None:
     from lanenav_gym.errors import TrackError, UsageError
 
