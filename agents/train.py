@@ -38,7 +38,7 @@ from pathlib import Path
 from typing import Any, Mapping
 
 from lanenav_gym.errors import ConfigError, check_known_keys, check_positive
-from lanenav_gym.spec import param, validate
+from lanenav_gym.spec import Spec, check_value, param, validate
 
 ALGOS = ("ppo", "sac", "td3")
 
@@ -53,6 +53,31 @@ DEFAULT_HYPERPARAMS: dict[str, dict[str, Any]] = {
     "td3": {"learning_rate": 1e-3, "buffer_size": 200_000, "learning_starts": 2_000, "batch_size": 256,
             "gamma": 0.99, "tau": 0.005, "train_freq": 1, "gradient_steps": 1, "action_noise_sigma": 0.1,
             "policy_kwargs": {"net_arch": [400, 300]}},
+}
+
+#: declared types and ranges of the numeric hyperparameters (the others are passed to SB3 as given)
+HYPERPARAM_SPECS: dict[str, Spec] = {
+    "learning_rate": Spec(lo=0.0, hi=1.0, lo_open=True),
+    "n_steps": Spec(kind="int", lo=2, hi=1_000_000, unit="steps per env"),
+    "batch_size": Spec(kind="int", lo=2, hi=1_000_000, unit="samples"),
+    "n_epochs": Spec(kind="int", lo=1, hi=1000),
+    "gamma": Spec(lo=0.0, hi=1.0),
+    "gae_lambda": Spec(lo=0.0, hi=1.0),
+    "clip_range": Spec(lo=0.0, hi=10.0, lo_open=True),
+    "ent_coef": Spec(lo=0.0, hi=10.0),
+    "vf_coef": Spec(lo=0.0, hi=100.0),
+    "max_grad_norm": Spec(lo=0.0, hi=1e6, lo_open=True),
+    "buffer_size": Spec(kind="int", lo=1, hi=10_000_000, unit="transitions"),
+    "learning_starts": Spec(kind="int", lo=0, hi=10_000_000, unit="steps"),
+    "tau": Spec(lo=0.0, hi=1.0, lo_open=True),
+    "train_freq": Spec(kind="int", lo=1, hi=1_000_000, unit="steps"),
+    "gradient_steps": Spec(kind="int", lo=-1, hi=10_000),
+    "action_noise_sigma": Spec(lo=0.0, hi=10.0),
+    "policy_delay": Spec(kind="int", lo=1, hi=1000),
+    "target_policy_noise": Spec(lo=0.0, hi=10.0),
+    "target_noise_clip": Spec(lo=0.0, hi=10.0),
+    "clip_obs": Spec(lo=0.0, hi=1e6, lo_open=True),
+    "norm_reward": Spec(kind="bool"),
 }
 
 DEFAULT_TRAIN_TRACKS = tuple(f"random:{i}" for i in range(1, 17))
@@ -193,7 +218,11 @@ class TrainConfig:
             raise ConfigError(f"hyperparams must be a mapping, got {type(self.hyperparams).__name__}")
         allowed = _allowed_hyperparams(algo)
         check_known_keys(f"{algo} hyperparameter", self.hyperparams, allowed)
-        object.__setattr__(self, "hyperparams", dict(self.hyperparams))
+        hp = dict(self.hyperparams)
+        for key, value in hp.items():
+            if key in HYPERPARAM_SPECS:
+                hp[key] = check_value(f"hyperparameter {key}", value, HYPERPARAM_SPECS[key])
+        object.__setattr__(self, "hyperparams", hp)
 
     def resolved_hyperparams(self) -> dict[str, Any]:
         """The algorithm defaults with the overrides applied."""
