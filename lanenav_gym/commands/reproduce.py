@@ -122,7 +122,12 @@ def run(args: argparse.Namespace) -> int:
         import multiprocessing as mp
         from concurrent.futures import ProcessPoolExecutor
 
-        pool = ProcessPoolExecutor(max_workers=args.workers, mp_context=mp.get_context("spawn"))
+        import os
+
+        from lanenav_gym.workers import init_worker
+
+        pool = ProcessPoolExecutor(max_workers=args.workers, mp_context=mp.get_context("spawn"),
+                                   initializer=init_worker, initargs=(os.getpid(),))
         done = pool.map(_lap, payload)
     by_job = {}
     for v, c, m, tr in tqdm(done, total=len(jobs), desc=f"reproduce {args.mode}", unit="lap"):
