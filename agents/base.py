@@ -41,6 +41,10 @@ class UnknownParameterError(ConfigError, TypeError):
     """An unknown keyword (gain, saturation field or option); names it and the allowed ones."""
 
 
+class WrongTypeError(ConfigError, TypeError):
+    """An argument of the wrong type (a ConfigError, so a ValueError, and a TypeError)."""
+
+
 def unknown_parameter(kind: str, bad: str, allowed: list[str] | tuple[str, ...]) -> UnknownParameterError:
     """The error for an unknown keyword ``bad`` (``lanenav_gym.errors.unknown_key_error``: the message and
     close-match rule of every unknown-key check)."""

@@ -37,6 +37,7 @@ from pathlib import Path
 from typing import Any, Mapping
 
 from lanenav_gym.errors import ConfigError, check_known_keys, check_positive, close_matches
+from lanenav_gym.spec import Spec, check_value, param, validate
 
 ALGOS = ("ppo", "sac", "td3")
 
@@ -51,6 +52,31 @@ DEFAULT_HYPERPARAMS: dict[str, dict[str, Any]] = {
     "td3": {"learning_rate": 1e-3, "buffer_size": 200_000, "learning_starts": 2_000, "batch_size": 256,
             "gamma": 0.99, "tau": 0.005, "train_freq": 1, "gradient_steps": 1, "action_noise_sigma": 0.1,
             "policy_kwargs": {"net_arch": [400, 300]}},
+}
+
+#: declared types and ranges of the numeric hyperparameters (the others are passed to SB3 as given)
+HYPERPARAM_SPECS: dict[str, Spec] = {
+    "learning_rate": Spec(lo=0.0, hi=1.0, lo_open=True),
+    "n_steps": Spec(kind="int", lo=2, hi=1_000_000, unit="steps per env"),
+    "batch_size": Spec(kind="int", lo=2, hi=1_000_000, unit="samples"),
+    "n_epochs": Spec(kind="int", lo=1, hi=1000),
+    "gamma": Spec(lo=0.0, hi=1.0),
+    "gae_lambda": Spec(lo=0.0, hi=1.0),
+    "clip_range": Spec(lo=0.0, hi=10.0, lo_open=True),
+    "ent_coef": Spec(lo=0.0, hi=10.0),
+    "vf_coef": Spec(lo=0.0, hi=100.0),
+    "max_grad_norm": Spec(lo=0.0, hi=1e6, lo_open=True),
+    "buffer_size": Spec(kind="int", lo=1, hi=10_000_000, unit="transitions"),
+    "learning_starts": Spec(kind="int", lo=0, hi=10_000_000, unit="steps"),
+    "tau": Spec(lo=0.0, hi=1.0, lo_open=True),
+    "train_freq": Spec(kind="int", lo=1, hi=1_000_000, unit="steps"),
+    "gradient_steps": Spec(kind="int", lo=-1, hi=10_000),
+    "action_noise_sigma": Spec(lo=0.0, hi=10.0),
+    "policy_delay": Spec(kind="int", lo=1, hi=1000),
+    "target_policy_noise": Spec(lo=0.0, hi=10.0),
+    "target_noise_clip": Spec(lo=0.0, hi=10.0),
+    "clip_obs": Spec(lo=0.0, hi=1e6, lo_open=True),
+    "norm_reward": Spec(kind="bool"),
 }
 
 DEFAULT_TRAIN_TRACKS = tuple(f"random:{i}" for i in range(1, 17))
@@ -96,31 +122,32 @@ class TrainConfig:
     mode: str = "preset"
     obs: str = "vector"
     perception: str | None = None
-    image_downscale: int = 4
-    grayscale: bool = False
-    speed: float = 2.0
+    image_downscale: int = param(4, kind="int", lo=1, hi=64)
+    grayscale: bool = param(False, kind="bool")
+    speed: float = param(2.0, kind="float", lo=0.0, hi=10.0, unit="m/s", lo_open=True)
     speed_range: tuple[float, float] | None = None
-    timesteps: int = 300_000
-    n_envs: int | None = None
-    n_groups: int | None = None
-    seed: int = 0
-    threads: int = 1
+    timesteps: int = param(300_000, kind="int", lo=1, hi=1000000000, unit="env steps")
+    n_envs: int | None = param(None, kind="int", lo=1, hi=4096, unit="robots", optional=True)
+    n_groups: int | None = param(None, kind="int", lo=1, hi=256, optional=True)
+    seed: int = param(0, kind="int", lo=0, hi=4294967295)
+    threads: int = param(1, kind="int", lo=1, hi=256)
     train_tracks: tuple[str, ...] = DEFAULT_TRAIN_TRACKS
     eval_track: str = "ai-formula"
     eval_speeds: tuple[float, ...] | None = None
-    episode_time_s: float = 30.0
-    switch_every_s: float | None = 60.0
-    start_offset_m: float = 0.5
-    start_heading_rad: float = 0.2
-    wheel_noise_std_mps: float = 0.02
+    episode_time_s: float = param(30.0, kind="float", lo=0.0, hi=100000.0, unit="s", lo_open=True)
+    switch_every_s: float | None = param(60.0, kind="float", lo=0.0, hi=1000000.0, unit="s", lo_open=True, optional=True)
+    start_offset_m: float = param(0.5, kind="float", lo=0.0, hi=10.0, unit="m")
+    start_heading_rad: float = param(0.2, kind="float", lo=0.0, hi=3.14159, unit="rad")
+    wheel_noise_std_mps: float = param(0.02, kind="float", lo=0.0, hi=2.0, unit="m/s")
     profile: str = "ideal"
-    eval_freq: int = 50_000
-    checkpoint_freq: int = 50_000
-    n_eval_episodes: int | None = None
+    eval_freq: int = param(50_000, kind="int", lo=1, hi=1000000000, unit="env steps")
+    checkpoint_freq: int = param(50_000, kind="int", lo=1, hi=1000000000, unit="env steps")
+    n_eval_episodes: int | None = param(None, kind="int", lo=1, hi=1000, optional=True)
     hyperparams: Mapping[str, Any] = field(default_factory=dict)
-    progress_bar: bool = True
+    progress_bar: bool = param(True, kind="bool")
 
     def __post_init__(self) -> None:
+        validate(self)
         algo = str(self.algo).strip().lower()
         if algo not in ALGOS:
             close = close_matches(algo, ALGOS)[:1]
@@ -196,7 +223,11 @@ class TrainConfig:
             raise ConfigError(f"hyperparams must be a mapping, got {type(self.hyperparams).__name__}")
         allowed = _allowed_hyperparams(algo)
         check_known_keys(f"{algo} hyperparameter", self.hyperparams, allowed)
-        object.__setattr__(self, "hyperparams", dict(self.hyperparams))
+        hp = dict(self.hyperparams)
+        for key, value in hp.items():
+            if key in HYPERPARAM_SPECS:
+                hp[key] = check_value(f"hyperparameter {key}", value, HYPERPARAM_SPECS[key])
+        object.__setattr__(self, "hyperparams", hp)
 
     def resolved_hyperparams(self) -> dict[str, Any]:
         """The algorithm defaults with the overrides applied."""

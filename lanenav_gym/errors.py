@@ -21,12 +21,18 @@ class TrackError(LanenavError, ValueError):
     """A track that cannot be loaded or is malformed (names the file, the line and the reason)."""
 
 
+class MissingFileError(LanenavError, FileNotFoundError, ValueError):
+    """An input file or folder that does not exist or is of the wrong kind (a ValueError for the API rule
+    and a FileNotFoundError for callers that catch that)."""
+
+
 class MissingExtraError(LanenavError, ImportError):
     """An optional dependency is missing (names the feature and the ``pip install`` line)."""
 
 
 #: optional-dependency extras of pyproject.toml and the modules that need them
-EXTRAS = {"vision": ("torch", "cv2", "imageio"), "rl": ("stable_baselines3", "torch", "tqdm", "rich"),
+EXTRAS = {"vision": ("torch", "imageio", "imageio_ffmpeg"), "rl": ("stable_baselines3", "torch"),
+          "control": ("cvxpy",),
           "tune": ("cma", "dask", "distributed")}
 
 

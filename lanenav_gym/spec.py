@@ -10,7 +10,7 @@ Every numeric field of a frozen config dataclass is declared with :func:`param`:
             validate(self)
 
 :func:`validate` checks each declared field: its type (a bool is not a number, numpy integers are
-accepted where ints are, numpy floats where floats are; values are stored as plain Python numbers),
+accepted where ints are, numpy floats where floats are, a float is not an int; values are stored as plain Python numbers),
 finiteness, and the documented range; it raises :class:`~lanenav_gym.errors.ConfigError` naming
 ``Class.field``, the bad value and what is allowed. :func:`describe` lists the declarations (for docs,
 ``--help`` and profile files).
@@ -65,7 +65,12 @@ class Spec:
 def param(default: Any, *, kind: str | None = None, lo: float | None = None, hi: float | None = None,
           unit: str = "", doc: str = "", source: str = "", optional: bool = False,
           lo_open: bool = False) -> Any:
-    """A dataclass field with a declared :class:`Spec` (the kind is inferred from the default)."""
+    """A dataclass field with a declared :class:`Spec` (the kind is inferred from the default; a required
+    field passes ``dataclasses.MISSING`` as the default and ``kind``)."""
+    if default is dataclasses.MISSING:
+        spec = Spec(kind=kind or "float", lo=lo, hi=hi, unit=unit, doc=doc, source=source, optional=optional,
+                    lo_open=lo_open)
+        return dataclasses.field(metadata={_KEY: spec})
     if kind is None:
         kind = ("bool" if isinstance(default, bool) else "int" if isinstance(default, int) else "float")
     spec = Spec(kind=kind, lo=lo, hi=hi, unit=unit, doc=doc, source=source, optional=optional,
@@ -91,9 +96,8 @@ def check_value(name: str, value: Any, spec: Spec) -> Any:
     if isinstance(value, (bool, np.bool_)) or not isinstance(value, (int, float, np.integer, np.floating)):
         raise ConfigError(f"{name} must be {spec.allowed()}, got {value!r} ({type(value).__name__})")
     if spec.kind == "int":
-        if isinstance(value, (float, np.floating)):
-            if not (math.isfinite(value) and float(value).is_integer()):
-                raise ConfigError(f"{name} must be {spec.allowed()}, got {value!r}")
+        if isinstance(value, (float, np.floating)):   # 2.0 is not an int field's value: say so
+            raise ConfigError(f"{name} must be {spec.allowed()}, got {value!r} (a float)")
         out: float | int = int(value)
     else:
         out = float(value)

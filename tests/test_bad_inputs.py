@@ -121,6 +121,7 @@ TYPES_API: list[tuple[str, Callable[[], Any], str]] = [
     ("dt str", lambda: SimConfig(dt="0.02"), "SimConfig.dt"),
     ("dt bool", lambda: SimConfig(dt=True), "SimConfig.dt"),
     ("laps float", lambda: SimConfig(laps=1.5), "SimConfig.laps"),
+    ("laps integral float", lambda: SimConfig(laps=2.0), "(a float)"),
     ("laps bool", lambda: SimConfig(laps=True), "SimConfig.laps"),
     ("max_time str", lambda: SimConfig(max_time_s="10"), "SimConfig.max_time_s"),
     ("track int", lambda: SimConfig(track=3), "SimConfig.track"),
@@ -155,19 +156,65 @@ TYPES_API: list[tuple[str, Callable[[], Any], str]] = [
     ("policy dt str", lambda: agents.make("thesis", dt="0.02"), "dt"),
     ("mpc horizon str", lambda: agents.make("mpc", horizon="x"), "horizon"),
     ("schedule int", lambda: agents.make("thesis", schedule=5), "schedule"),
+    ("controller name int", lambda: agents.make(3), "controller name must be a string"),
     ("track name float", lambda: tracks.load(3.5), "track must be"),
     ("random min_radius str", lambda: random_track(1, min_radius_m="10"), "min_radius_m"),
     ("random jitter bool", lambda: tracks.load("random", jitter=True), "jitter"),
+    ("tum smoothing bool", lambda: tracks.load("monza", smoothing_m=True), "smoothing_m"),
+    ("tum centre line int", lambda: tracks.load("monza", centre_line=1), "centre_line"),
     ("random n_control float", lambda: random_track(1, n_control=8.5), "n_control"),
     ("file lane_width str", lambda: tracks.load(ROOT / "missing.csv", lane_width="3"), "lane_width"),
     ("file allow bool str", lambda: tracks.load(ROOT / "missing.csv", allow_self_intersection="yes"),
      "allow_self_intersection"),
+    ("camera width str", lambda: _cfg("lanenav_gym.camera.model", "CameraConfig", width="320"), "CameraConfig.width"),
+    ("camera fx bool", lambda: _cfg("lanenav_gym.camera.model", "CameraConfig", fx=True), "CameraConfig.fx"),
+    ("camera jitter str", lambda: _cfg("lanenav_gym.camera.model", "CameraRandomisation", height_m="0.1"),
+     "CameraRandomisation.height_m"),
+    ("render range bool", lambda: _cfg("lanenav_gym.camera.render", "RenderConfig", view_range=True),
+     "RenderConfig.view_range"),
+    ("render amp str", lambda: _cfg("lanenav_gym.camera.render", "RenderConfig", texture_amp="x"),
+     "RenderConfig.texture_amp"),
+    ("effects flag str", lambda: _cfg("lanenav_gym.camera.render", "Effects", fog="no"), "Effects.fog"),
+    ("effects p bool", lambda: _cfg("lanenav_gym.camera.render", "Effects", p_glare=True), "Effects.p_glare"),
+    ("pipeline degree float", lambda: _cfg("lanenav_gym.perception.pipeline", "PipelineConfig", degree=2.5),
+     "PipelineConfig.degree"),
+    ("pipeline step bool", lambda: _cfg("lanenav_gym.perception.pipeline", "PipelineConfig", row_step=True),
+     "PipelineConfig.row_step"),
+    ("classical kernel bool", lambda: _cfg("lanenav_gym.perception.classical", "ClassicalConfig", kernel_px=True),
+     "ClassicalConfig.kernel_px"),
+    ("pose sampling str", lambda: _cfg("lanenav_gym.perception.scenes", "PoseSampling", offset_m="1"),
+     "PoseSampling.offset_m"),
+    ("train timesteps str", lambda: _cfg("agents.train", "TrainConfig", timesteps="1000"), "TrainConfig.timesteps"),
+    ("train progress str", lambda: _cfg("agents.train", "TrainConfig", progress_bar="yes"),
+     "TrainConfig.progress_bar"),
+    ("train speed bool", lambda: _cfg("agents.train", "TrainConfig", speed=True), "TrainConfig.speed"),
+    ("marking offset str", lambda: _cfg("lanenav_gym.track.markings", "LineMarking", "1.0"), "LineMarking.offset_m"),
+    ("marking width bool", lambda: _cfg("lanenav_gym.track.markings", "LineMarking", 1.0, width_m=True),
+     "LineMarking.width_m"),
+    ("zebra bars float", lambda: _cfg("lanenav_gym.track.markings", "ZebraCrossing", 0.0, 4.0, 0.0, 7.0, n_bars=8.0),
+     "ZebraCrossing.n_bars"),
+    ("stop line s None", lambda: _cfg("lanenav_gym.track.markings", "StopLine", None, -1.0, 1.0), "StopLine.s"),
+    ("randomisation switch str", lambda: _cfg("agents.sb3_vec_env", "DomainRandomization", switch_every_s="60"),
+     "DomainRandomization.switch_every_s"),
 ]
+
+
+def _cfg(module: str, cls: str, *args: Any, **kw: Any) -> Any:
+    import importlib
+
+    return getattr(importlib.import_module(module), cls)(*args, **kw)
 
 
 @pytest.mark.parametrize("fn, match", [c[1:] for c in TYPES_API], ids=[c[0] for c in TYPES_API])
 def test_wrong_types_api(fn: Callable[[], Any], match: str) -> None:
     api_error(fn, match)
+
+
+def test_a_track_path_object_is_a_track(tmp_path: Path) -> None:
+    from lanenav_gym.sim.core import BatchSim
+
+    p = _write_xy(tmp_path / "oval.csv", _ellipse())
+    assert BatchSim(SimConfig(track=p), 1).track.name == "oval"
 
 
 def test_numpy_numbers_are_accepted_and_stored_plain() -> None:
@@ -194,6 +241,9 @@ TYPES_CLI: list[tuple[str, list[str], str]] = [
     ("reward null", ["--set", "reward.progress=null"], "RewardWeights.progress"),
     ("unknown key", ["--set", "dtt=0.01"], "did you mean dt"),
     ("no equals", ["--set", "dt"], "--set expects KEY=VALUE"),
+    ("empty key", ["--set", "=5"], "empty key"),
+    ("value then sub-key", ["--set", "robot=3", "--set", "robot.tread_m=1"], "cannot also take sub-keys"),
+    ("sub-key of a number", ["--set", "dt.x=1"], "SimConfig.dt"),
     ("track option unknown", ["--track-option", "wobble=1"], "wobble"),
     ("track option type", ["--track", "random", "--track-option", "jitter=true"], "jitter"),
     ("speed str", ["--speed", "fast"], "--speed"),
@@ -234,6 +284,16 @@ ABSURD_API: list[tuple[str, Callable[[], Any], str]] = [
     ("random track 1e6 m", lambda: random_track(1, length_m=1e6), "length_m"),
     ("random tries 1e9", lambda: random_track(1, max_tries=10**9), "max_tries"),
     ("track ds 1 um", lambda: tracks.load("random", ds=1e-6), "ds"),
+    ("camera 100k px", lambda: _cfg("lanenav_gym.camera.model", "CameraConfig", width=100_000), "CameraConfig.width"),
+    ("render view 1e9 m", lambda: _cfg("lanenav_gym.camera.render", "RenderConfig", view_range=1e9),
+     "RenderConfig.view_range"),
+    ("pipeline resample 1 nm", lambda: _cfg("lanenav_gym.perception.pipeline", "PipelineConfig", resample_ds=1e-9),
+     "PipelineConfig.resample_ds"),
+    ("marking 1 km offset", lambda: _cfg("lanenav_gym.track.markings", "LineMarking", 1000.0), "LineMarking.offset_m"),
+    ("train 1e12 steps", lambda: _cfg("agents.train", "TrainConfig", timesteps=10**12), "TrainConfig.timesteps"),
+    ("train 1e6 robots", lambda: _cfg("agents.train", "TrainConfig", n_envs=10**6), "TrainConfig.n_envs"),
+    ("train episode 1e9 s", lambda: _cfg("agents.train", "TrainConfig", episode_time_s=1e9),
+     "TrainConfig.episode_time_s"),
     ("lane width 100 m", lambda: tracks.load("random", lane_width=100.0), "lane_width"),
 ]
 
@@ -277,6 +337,10 @@ ABSURD_CLI: list[tuple[str, list[str], str]] = [
     ("train n-envs", ["train", "--out", "tr", "--n-envs", "10000000"], "--n-envs"),
     ("train threads", ["train", "--out", "tr", "--threads", "0"], "--threads"),
     ("train episode time", ["train", "--out", "tr", "--episode-time", "1e9"], "--episode-time"),
+    ("train hp str", ["train", "--out", "tr", "--hp", 'learning_rate="fast"'], "hyperparameter learning_rate"),
+    ("train hp gamma", ["train", "--out", "tr", "--hp", "gamma=5"], "hyperparameter gamma"),
+    ("train hp batch 0", ["train", "--out", "tr", "--hp", "batch_size=0"], "hyperparameter batch_size"),
+    ("train hp n_steps float", ["train", "--out", "tr", "--hp", "n_steps=256.0"], "hyperparameter n_steps"),
     ("reproduce workers", ["reproduce", "--out", "rep", "--workers", "0"], "--workers"),
     ("perception frames", ["perception", "eval", "--frames", "1000000000"], "--frames"),
     ("perception frames 0", ["perception", "eval", "--frames", "0"], "--frames"),
@@ -455,6 +519,8 @@ FILES_API: list[tuple[str, Callable[[dict[str, Path], Path], Any], str]] = [
     ("schedule directory", lambda f, t: agents.make("thesis", schedule=str(f["folder"])), "directory"),
     ("model not a zip", lambda f, t: agents.make(_not_a_zip(t)), "not a model zip"),
     ("model corrupt zip", lambda f, t: agents.make(_corrupt_zip(t)), "cannot be loaded"),
+    ("model missing", lambda f, t: agents.make(f"ppo:{t / 'nope.zip'}"), "does not exist"),
+    ("model is a folder", lambda f, t: agents.make(f"ppo:{f['nonempty']}"), "is a folder"),
     ("model foreign zip", lambda f, t: agents.make(_foreign_zip(t)), "cannot be loaded"),
     ("vecnormalize corrupt", lambda f, t: agents.make(_corrupt_pkl(t)), "VecNormalize statistics"),
     ("vecnormalize foreign", lambda f, t: agents.make(_foreign_pkl(t)), "not a VecNormalize"),
@@ -513,7 +579,19 @@ FILES_CLI: list[tuple[str, Callable[[dict[str, Path], Path], list[str]], str]] =
     ("resume config list", lambda f, t: ["tune", "--resume", str(_tune_run(t, "[1]"))], "JSON object"),
     ("train resume missing", lambda f, t: ["train", "--resume", str(t / "nope")], "--resume"),
     ("tune-report not a run", lambda f, t: ["tune-report", str(t / "nope")], "not a run directory"),
+    ("tune config not TOML", lambda f, t: _tune_toml(t, "this is = not toml ["), "not valid TOML"),
+    ("tune config budget str", lambda f, t: _tune_toml(t, '[tune]\nbudget = "lots"'), "budget"),
+    ("tune config speeds int", lambda f, t: _tune_toml(t, "[tune]\nspeeds = 5"), "speeds must be a list"),
+    ("tune config speeds str entry", lambda f, t: _tune_toml(t, '[tune]\nspeeds = [1.5, "fast"]'), "speeds[1]"),
+    ("tune config tracks int", lambda f, t: _tune_toml(t, "[scenarios]\ntracks = 3"), "scenarios.tracks"),
+    ("tune config is a folder", lambda f, t: ["tune", "--out", "run", "--config", str(f["folder"])], "folder.csv"),
 ]
+
+
+def _tune_toml(tmp_path: Path, text: str) -> list[str]:
+    p = tmp_path / "in" / "tune.toml"
+    p.write_text(text + "\n")
+    return ["tune", "--out", "run", "--config", str(p)]
 
 
 def _tune_run(tmp_path: Path, config_text: str) -> Path:
@@ -541,6 +619,10 @@ OUTPUT_CLI: list[tuple[str, Callable[[dict[str, Path], Path], list[str]], str]] 
     ("json is the model", lambda f, t: ["evaluate", "--controller", f"ppo:{_model_copy(t)}", "--json",
                                         str(t / "model" / "ppo_lanenav.zip")], "input file"),
     ("json empty", lambda f, t: ["evaluate", "--json", ""], "--json"),
+    ("json is the video", lambda f, t: ["evaluate", "--json", str(t / "a.mp4"), "--video", str(t / "a.mp4")],
+     "the same file"),
+    ("json inside out", lambda f, t: ["evaluate", "--out", str(t / "o"), "--json", str(t / "o" / "metrics.json")],
+     "the same file"),
     ("out is a file", lambda f, t: ["evaluate", "--out", str(f["afile"])], "is a file"),
     ("out is the track", lambda f, t: ["evaluate", "--track", str(f["oval"]), "--out", str(f["oval"])],
      "is a file"),
@@ -791,6 +873,21 @@ def test_vision_without_torch_names_the_extra(tmp_path: Path) -> None:
 
         with require_extra("vision", "x"):
             raise ModuleNotFoundError("No module named 'torch'", name="torch")
+
+
+@pytest.mark.parametrize("module, argv, extra", [
+    ("torch", ["evaluate", "--mode", "vision", "--set", "max_time_s=0.1"], "vision"),
+    ("cvxpy", ["evaluate", "--controller", "mpc", "--set", "max_time_s=0.1"], "control"),
+    ("stable_baselines3", ["evaluate", "--controller", "ppo", "--set", "max_time_s=0.1"], "rl"),
+])
+def test_missing_optional_package_names_the_extra(module: str, argv: list[str], extra: str, tmp_path: Path) -> None:
+    code = (f"import sys; sys.modules[{module!r}] = None; from lanenav_gym.cli import main; "
+            f"sys.exit(main({argv!r}))")
+    env = dict(os.environ, PYTHONPATH=str(ROOT) + os.pathsep + os.environ.get("PYTHONPATH", ""))
+    r = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, env=env, cwd=tmp_path,
+                       timeout=300)
+    assert r.returncode == 2, r.stderr
+    assert f"pip install 'lanenav-gym[{extra}]'" in r.stderr and "Traceback" not in r.stderr
 
 
 def test_library_errors_are_value_errors() -> None:

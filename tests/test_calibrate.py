@@ -140,7 +140,7 @@ def test_parameter_without_a_range_is_refused():
 
 @pytest.mark.parametrize("argv, match", [
     (["--params", "robot.tread_m"], "has no range"),
-    (["--lap-fraction", "2"], "lap_fraction"),
+    (["--lap-fraction", "2"], "lap-fraction"),
     (["--weight", "mae_lateral_m"], "METRIC=W"),
 ])
 def test_cli_errors_are_one_line_and_write_nothing(tmp_path, capsys, argv, match):

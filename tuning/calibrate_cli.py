@@ -8,6 +8,7 @@ from pathlib import Path
 
 def register(sub) -> None:
     """Add ``calibrate`` to the ``lanenav`` subcommands."""
+    from lanenav_gym.cli import Bounded
     from tuning.calibrate import CAL_METRICS, MAX_PARAMS
 
     p = sub.add_parser(
@@ -25,17 +26,17 @@ def register(sub) -> None:
                         "the comparative (huang2009, huang2009-as-printed) (default thesis huang2009)")
     p.add_argument("--table-controllers", nargs="+", default=None, metavar="NAME",
                    help="further controllers the comparison table reports, not fitted (default none)")
-    p.add_argument("--fit-speeds", nargs="+", type=float, default=None,
-                   help="speeds [m/s] fitted (default 1.5: tables 5.2/5.4)")
-    p.add_argument("--predict-speeds", nargs="+", type=float, default=None,
-                   help="speeds [m/s] predicted without refitting (default 2.0: tables 5.3/5.5)")
-    p.add_argument("--budget", type=int, default=None, help="candidate evaluations (default 160)")
-    p.add_argument("--popsize", type=int, default=None, help="CMA-ES population (default 4 + 3 ln d)")
-    p.add_argument("--seeds", type=int, default=None, help="seeds per candidate (default 1)")
-    p.add_argument("--table-seeds", type=int, default=None,
+    p.add_argument("--fit-speeds", nargs="+", type=Bounded(float, 0.0, 10.0, "m/s", lo_open=True),
+                   default=None, help="speeds [m/s] fitted (default 1.5: tables 5.2/5.4)")
+    p.add_argument("--predict-speeds", nargs="+", type=Bounded(float, 0.0, 10.0, "m/s", lo_open=True),
+                   default=None, help="speeds [m/s] predicted without refitting (default 2.0: tables 5.3/5.5)")
+    p.add_argument("--budget", type=Bounded(int, 1, 100_000, "evaluations"), default=None, help="candidate evaluations (default 160)")
+    p.add_argument("--popsize", type=Bounded(int, 2, 1000), default=None, help="CMA-ES population (default 4 + 3 ln d)")
+    p.add_argument("--seeds", type=Bounded(int, 1, 64), default=None, help="seeds per candidate (default 1)")
+    p.add_argument("--table-seeds", type=Bounded(int, 1, 64), default=None,
                    help="seeds of the final comparison table, full laps averaged (default 3)")
-    p.add_argument("--seed", type=int, default=None, help="run seed (default 1)")
-    p.add_argument("--lap-fraction", type=float, default=None,
+    p.add_argument("--seed", type=Bounded(int, 0, 2**31 - 1), default=None, help="run seed (default 1)")
+    p.add_argument("--lap-fraction", type=Bounded(float, 0.05, 1.0), default=None,
                    help="fraction of a lap per evaluation, in [0.05, 1] (default 1)")
     p.add_argument("--weight", action="append", default=[], metavar="METRIC=W",
                    help=f"loss weight of a metric ({', '.join(CAL_METRICS)})")

@@ -5,7 +5,7 @@ from __future__ import annotations
 import argparse
 from pathlib import Path
 
-from lanenav_gym.cli import positive_float
+from lanenav_gym.cli import Bounded, UsageError
 from lanenav_gym.commands.common import (
     OUT_DIR_RULE,
     add_overwrite_arg,
@@ -21,6 +21,10 @@ from lanenav_gym.commands.common import (
 )
 
 
+#: the files ``--out`` receives
+OUT_FILES = ("trace.csv", "metrics.json", "trajectory.png", "timeseries.png")
+
+
 def register(sub) -> None:
     p = sub.add_parser("evaluate", help="run a controller or RL policy and report the lap metrics")
     add_sim_args(p)
@@ -33,7 +37,7 @@ def register(sub) -> None:
                    help=f"folder for trace.csv, metrics.json and figures; {OUT_DIR_RULE} (default: none)")
     p.add_argument("--video", default=None, help="write an H.264 MP4 of the lap at the control rate (top-down "
                    "view; camera with the lane overlay in vision mode); needs the 'video' extra (default: none)")
-    p.add_argument("--video-seconds", type=positive_float, default=None,
+    p.add_argument("--video-seconds", type=Bounded(float, 0.0, 1e5, "s", lo_open=True), default=None,
                    help="only the first this many seconds of the lap go into the MP4 [s] (default: all)")
     add_overwrite_arg(p)
     p.set_defaults(func=run)
@@ -130,6 +134,16 @@ def run(args: argparse.Namespace) -> int:
     check_output_file(args.json, "--json", inputs)
     check_output_file(args.video, "--video", inputs, suffixes=(".mp4",))
     check_output_dir(args.out, "--out", inputs, overwrite=args.overwrite)
+    outs = [("--json", args.json), ("--video", args.video)]
+    if args.out:
+        outs += [(f"--out ({name})", str(Path(args.out) / name)) for name in OUT_FILES]
+    seen: dict[Path, str] = {}
+    for flag, path in outs:
+        if path:
+            key = Path(path).expanduser().resolve()
+            if key in seen:
+                raise UsageError(f"{flag} and {seen[key]} would write the same file {path}")
+            seen[key] = flag
     cfg = sim_config(args)
     roll = evaluate(args.controller, cfg, seed=args.seed, schedule=args.schedule, video=args.video,
                     video_seconds=args.video_seconds, progress=True)

@@ -138,8 +138,12 @@ def run(args: argparse.Namespace) -> int:
         # the pool is shut down here, not by the interpreter's exit hooks (which raised
         # "OSError: [Errno 9] Bad file descriptor" after the run); on an error or Ctrl-C the queued laps
         # are cancelled
-        pool = ProcessPoolExecutor(max_workers=min(args.workers, len(jobs)),
-                                   mp_context=mp.get_context("spawn"))
+        import os
+
+        from lanenav_gym.workers import init_worker
+
+        pool = ProcessPoolExecutor(max_workers=min(args.workers, len(jobs)), mp_context=mp.get_context("spawn"),
+                                   initializer=init_worker, initargs=(os.getpid(),))
         try:
             collect(pool.map(_lap, payload))
         except BaseException:

@@ -31,6 +31,8 @@ import math
 from dataclasses import dataclass
 from typing import Any, Mapping
 
+import os
+
 import numpy as np
 from numpy.typing import NDArray
 
@@ -88,7 +90,7 @@ def make_perception(cfg: SimConfig) -> PerceptionStage:
 
 def resolve_track(cfg: SimConfig):
     """The Track object of a config (name, path or Track)."""
-    if isinstance(cfg.track, str):
+    if isinstance(cfg.track, (str, os.PathLike)):
         from lanenav_gym import tracks
 
         if cfg.track == "random" and cfg.track_seed is not None:
