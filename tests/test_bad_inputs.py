@@ -875,9 +875,18 @@ def test_vision_without_torch_names_the_extra(tmp_path: Path) -> None:
             raise ModuleNotFoundError("No module named 'torch'", name="torch")
 
 
+def test_cvxpy_reference_solver_without_cvxpy_names_the_extra() -> None:
+    """mpc and clf-qp solve with compiled solvers by default; the cvxpy reference path needs the extra."""
+    code = ("import sys; sys.modules['cvxpy'] = None; import agents; import numpy as np; "
+            "agents.make('mpc').act(np.array([2.0, 0.1, 2.5, 0.1, 3.0, 0.1, 1.5, 0.0, 1.5, 1, 1])); "
+            "agents.make('mpc', solver='cvxpy')")
+    env = dict(os.environ, PYTHONPATH=str(ROOT) + os.pathsep + os.environ.get("PYTHONPATH", ""))
+    r = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, env=env, timeout=300)
+    assert r.returncode != 0 and "lanenav-gym[control]" in r.stderr, r.stderr
+
+
 @pytest.mark.parametrize("module, argv, extra", [
     ("torch", ["evaluate", "--mode", "vision", "--set", "max_time_s=0.1"], "vision"),
-    ("cvxpy", ["evaluate", "--controller", "mpc", "--set", "max_time_s=0.1"], "control"),
     ("stable_baselines3", ["evaluate", "--controller", "ppo", "--set", "max_time_s=0.1"], "rl"),
 ])
 def test_missing_optional_package_names_the_extra(module: str, argv: list[str], extra: str, tmp_path: Path) -> None:

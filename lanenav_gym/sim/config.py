@@ -172,7 +172,7 @@ class SimConfig:
                 check_known_keys(f"{cls.__name__} option", given, [f.name for f in dataclasses.fields(cls)])
                 object.__setattr__(self, sec, cls(**{**base[sec], **given}))
             elif not isinstance(given, cls):
-                raise ConfigError(f"{sec} must be a {cls.__name__} or a mapping of its fields, got {given!r}")
+                raise ConfigError(f"SimConfig.{sec} must be a {cls.__name__} or a mapping of its fields, got {given!r}")
 
     @property
     def profile_obj(self):
