@@ -89,11 +89,6 @@ def as_obs_batch(obs: ArrayLike) -> tuple[NDArray[np.float64], bool]:
     return _sanitise(a), single
 
 
-#: batches of at most this many rows with scalar gains (no schedule) use the compiled per-row kernel
-#: (``agents.fastpath``) instead of the numpy laws; larger batches and gain populations use numpy.
-FAST_MAX_ROWS = 32
-
-
 class Policy:
     """A deterministic controller mapping observations to ``(v, omega)`` (batched, numpy).
 
@@ -105,6 +100,10 @@ class Policy:
     ``omega_max``, ``dt`` [s] (control period, only used by the as-printed ``omega_t``), ``schedule``
     (path to a JSON gain schedule or a :class:`Schedule`: gains interpolated in v_t per row) and
     ``blind_fallback`` (thesis 4.2: with no lane line seen, drive straight at v_min; default True).
+
+    Built-in controllers evaluate through one compiled kernel (``agents.fastpath``, ``FAST_LAW``), the same
+    for any N, per-row gains and schedules; ``compiled = False`` runs the numpy ``_control`` instead (the
+    reference, bit-identical; a subclass overriding ``_control`` or ``_law`` always uses it).
     """
 
     name: ClassVar[str] = "policy"
@@ -223,9 +222,8 @@ class Policy:
         return self.gains_cls.from_kwargs(**base)
 
     # ------------------------------------------------------------------ compiled path (agents.fastpath)
-    #: law id of ``agents.fastpath`` (None: numpy only); ``FAST_ALWAYS``: every batch size uses it
+    #: law id of ``agents.fastpath`` (None: the numpy ``_control`` only)
     FAST_LAW: ClassVar[int | None] = None
-    FAST_ALWAYS: ClassVar[bool] = False
 
     def _fast_law(self) -> int | None:
         return self.FAST_LAW
@@ -240,10 +238,12 @@ class Policy:
         if owner is not None and any(getattr(type(self), m, None) is not getattr(owner, m, None)
                                      for m in ("_control", "_law")):
             self._law_id = None  # a subclass changed the law: the compiled one would not be it
+        #: evaluate with the compiled kernel (bit-identical to the numpy laws; False: the numpy ``_control``)
+        self.compiled = self._law_id is not None
         self._fast_prm = None
-        scalar = self._gains.batch_size is None and self._saturation.batch_size is None
-        if self._law_id is not None and scalar and self._schedule is None:
-            self._fast_prm = self._param_rows(self._gains, 1)
+        sizes = {n for n in (self._gains.batch_size, self._saturation.batch_size) if n is not None}
+        if self._law_id is not None and self._schedule is None and len(sizes) <= 1:
+            self._fast_prm = self._param_rows(self._gains, sizes.pop() if sizes else 1)
 
     def _param_rows(self, g: Any, n: int) -> NDArray[np.float64]:
         """(1, P) or (n, P) parameter rows of ``agents.fastpath.act_rows`` for gains ``g``."""
@@ -268,12 +268,14 @@ class Policy:
         a, single = raw_obs_batch(obs)
         n = a.shape[0]
         law = self._law_id
-        if law is not None and (self.FAST_ALWAYS or (n <= FAST_MAX_ROWS and self._fast_prm is not None)):
+        if law is not None and self.compiled:
             from agents import fastpath
 
             kernel = fastpath.qp_rows if law >= fastpath.LAW_CLF_QP else fastpath.act_rows
             prm = self._fast_prm
-            if prm is None:  # gain arrays or a schedule: one parameter row per observation row
+            if prm is not None and prm.shape[0] not in (1, n):
+                self._check_batch(self._gains, n)  # raises: gain arrays of another batch size
+            if prm is None:  # a schedule: one parameter row per observation row
                 v_t = np.clip(a[:, OBS_VT], 0.0, SPEED_LIMIT)
                 v_t[~np.isfinite(a).all(axis=1)] = NOMINAL_OBS[OBS_VT]  # as the numpy path (a NaN row)
                 g = self.gains_for(v_t)

@@ -67,7 +67,6 @@ class _ConvexPolicy(Policy):
 
     OPTIONS: ClassVar[tuple[str, ...]] = ("solver",)
     FALLBACK_SOLVER: ClassVar[str] = "CLARABEL"
-    FAST_ALWAYS = True
 
     def __init__(self, *, solver: str = "fast", **kwargs: Any) -> None:
         if not isinstance(solver, str):

@@ -45,40 +45,58 @@ def _random_obs(rng: np.random.Generator, n: int) -> np.ndarray:
 
 def test_limits_match_base():
     assert (fastpath.POS_LIMIT, fastpath.SPEED_LIMIT) == (base.POS_LIMIT, base.SPEED_LIMIT)
-    assert base.FAST_MAX_ROWS < 200
+
+
+def _numpy(pol):
+    pol.compiled = False  # the reference: the numpy laws (Policy._control)
+    return pol
 
 
 @pytest.mark.parametrize("name,kw", ANALYTIC)
-def test_single_row_fast_path_equals_numpy_path(name, kw):
-    """Rows one by one (compiled) against the same rows as one batch of 200 (> FAST_MAX_ROWS: numpy)."""
+def test_compiled_path_equals_numpy_path(name, kw):
+    """Rows one by one, small batches and one batch (compiled) against the numpy laws on the batch."""
     pol = agents.make(name, **kw)
+    assert pol.compiled
     obs = _random_obs(np.random.default_rng(11), 200)
     obs[6, 3] = np.nan
     obs[7, 8] = np.nan
     obs[8, 7] = np.inf
+    ref = _numpy(agents.make(name, **kw)).act(obs)
     batch = pol.act(obs)
     rows = np.stack([pol.act(o) for o in obs])
-    rows32 = np.concatenate([pol.act(obs[i : i + 20]) for i in range(0, 200, 20)])  # small batches
-    finite = np.isfinite(batch)
-    assert np.isnan(batch[6:9]).all() and np.isnan(rows[6:9]).all()  # NaN or inf in: NaN out
-    assert finite[9:].all()
-    np.testing.assert_array_equal(np.isnan(rows), np.isnan(batch))
-    np.testing.assert_array_max_ulp(rows[finite], batch[finite], maxulp=1)
-    np.testing.assert_array_equal(rows32, rows)
+    small = np.concatenate([pol.act(obs[i : i + 20]) for i in range(0, 200, 20)])
+    assert np.isnan(ref[6:9]).all() and np.isfinite(ref[9:]).all()  # NaN or inf in: NaN out
+    for got in (batch, rows, small):
+        np.testing.assert_array_equal(np.isnan(got), np.isnan(ref))
+        finite = np.isfinite(ref)
+        np.testing.assert_array_max_ulp(got[finite], ref[finite], maxulp=1)
+    np.testing.assert_array_equal(rows, batch)  # one kernel: exactly the same
     # float32 observations (what the env returns) take the same path
     o32 = obs[20].astype(np.float32)
-    np.testing.assert_array_max_ulp(pol.act(o32), pol.act(o32[None].astype(np.float64).repeat(200, 0))[0], 1)
+    np.testing.assert_array_equal(pol.act(o32), pol.act(o32.astype(np.float64)[None].repeat(3, 0))[1])
 
 
-def test_gain_populations_and_schedules_use_the_batched_path_consistently():
+@pytest.mark.parametrize("name", ["thesis", "pure-pursuit", "stanley"])
+def test_gain_populations_compiled_equal_numpy(name):
     rng = np.random.default_rng(3)
-    obs = _random_obs(rng, 8)
-    lam = rng.uniform(0.05, 3.0, 8)
-    pop = agents.make("thesis", lambda_a=lam).act(obs)
-    one = np.stack([agents.make("thesis", lambda_a=float(lam[i])).act(obs[i]) for i in range(8)])
-    np.testing.assert_array_max_ulp(pop, one, maxulp=1)
-    with pytest.raises(ValueError, match="batch size 8"):
-        agents.make("thesis", lambda_a=lam).act(obs[:3])
+    obs = _random_obs(rng, 64)
+    gains = {k: (lo + (hi - lo) * rng.random(64)) for k, (lo, hi, _) in agents.tunable(name).items()}
+    pop = agents.make(name, **gains)
+    ref = _numpy(agents.make(name, **gains)).act(obs)
+    np.testing.assert_array_max_ulp(pop.act(obs), ref, maxulp=1)
+    one = np.stack([agents.make(name, **{k: float(v[i]) for k, v in gains.items()}).act(obs[i]) for i in range(64)])
+    np.testing.assert_array_equal(one, pop.act(obs))
+    with pytest.raises(ValueError, match="batch size 64"):
+        pop.act(obs[:3])
+
+
+def test_schedule_compiled_equals_numpy():
+    from agents.schedule import Schedule
+
+    sched = Schedule(speeds=(1.0, 2.5), gains={"lambda_a": (0.5, 3.0), "k_ratio": (0.01, 0.2)})
+    obs = _random_obs(np.random.default_rng(4), 50)
+    ref = _numpy(agents.make("thesis", schedule=sched)).act(obs)
+    np.testing.assert_array_max_ulp(agents.make("thesis", schedule=sched).act(obs), ref, maxulp=1)
 
 
 # ------------------------------------------------------------------------------------------- QPs

@@ -182,7 +182,7 @@ def run(args: argparse.Namespace) -> int:
         t.add_row(str(n), f"{r0:,.0f}", f"{rv:,.0f}", f"{r1:,.0f}")
     con.print(t)
 
-    t = Table(title="controllers: act() calls/s (compiled path for N <= 32, numpy laws above)")
+    t = Table(title="controllers: act() calls/s (compiled kernels, agents.fastpath)")
     t.add_column("controller")
     t.add_column("N=1 [calls/s]", justify="right")
     t.add_column("N=1024 [robot-steps/s]", justify="right")
