@@ -54,7 +54,7 @@ NOMINAL_OBS = np.array([2.0, 0.0, 2.5, 0.0, 3.0, 0.0, 1.5, 0.0, 1.5, 1.0, 1.0])
 
 
 def raw_obs_batch(obs: ArrayLike) -> tuple[NDArray[np.float64], bool]:
-    """Return ``(obs as an (N, 11) float64 array, not sanitised, was_single)`` (checks as :func:`as_obs_batch`)."""
+    """``(obs as an (N, 11) float64 array, not sanitised, was_single)``; checks as :func:`as_obs_batch`."""
     if isinstance(obs, dict):
         raise TypeError("policies take the vector observation array, got a dict (use obs='vector')")
     if isinstance(obs, tuple) and len(obs) == 2 and not np.isscalar(obs[0]):
@@ -253,7 +253,8 @@ class Policy:
         cols += list(self._fast_extra())
         if not any(isinstance(c, np.ndarray) for c in cols):
             return np.array([cols], dtype=np.float64)
-        return np.ascontiguousarray(np.stack([np.broadcast_to(np.asarray(c, np.float64), (n,)) for c in cols], 1))
+        cols = [np.broadcast_to(np.asarray(c, np.float64), (n,)) for c in cols]
+        return np.ascontiguousarray(np.stack(cols, 1))
 
     def _check_batch(self, g: Any, n: int) -> None:
         for what, bs in (("gains", g.batch_size), ("saturation", self._saturation.batch_size)):

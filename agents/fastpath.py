@@ -1,16 +1,18 @@
-"""Compiled (numba) per-row evaluation of the controllers: the small-N fast path and the QP solvers.
+"""Compiled (numba) per-row evaluation of the built-in controllers, and the QP solvers.
 
-One kernel, :func:`act_rows` (:func:`qp_rows` for the two QP laws, compiled separately), evaluates a
-batch of raw observation rows ``(N, 11)`` for one control law (``law`` = one of the ``LAW_*`` ids) with a parameter matrix ``prm`` of shape ``(1, P)`` (the same
-parameters for every row) or ``(N, P)`` (one parameter set per row, e.g. a tuning population). Layout of
-a parameter row: ``[v_min, v_max_offset, omega_max, blind_fallback (0/1), dt, nan_rows (0/1), gains...]``
-with the gains in the gain dataclass's field order (MPC: then ``horizon``, ``dt_model``).
+:func:`act_rows` (:func:`qp_rows` for the two QP laws, compiled separately) evaluates a batch of raw
+observation rows ``(N, 11)`` for one control law (``law`` = one of the ``LAW_*`` ids) with a parameter
+matrix ``prm`` of shape ``(1, P)`` (the same parameters for every row) or ``(N, P)`` (one parameter set
+per row: a tuning population or a gain schedule). Layout of a parameter row:
+``[v_min, v_max_offset, omega_max, blind_fallback (0/1), dt, gains...]`` with the gains in the gain
+dataclass's field order (MPC: then ``horizon``, ``dt_model``); ``Policy._param_rows`` builds it.
 
-Each row goes through the same steps as :meth:`agents.base.Policy.act` on the numpy path: observation
-sanitisation (:func:`agents.base.as_obs_batch`; a row with a non-finite entry gives a NaN action), the law (the formulas of ``agents.lyapunov``,
-``agents.classical`` and ``agents.geometry`` written out per row in the same order of operations, with
-numpy's NaN semantics for max/min/clip), the saturation and the blind fallback. The numpy functions stay
-the readable reference; ``tests/test_fast_control.py`` checks that both paths agree.
+Each row goes through the same steps as the numpy path of :meth:`agents.base.Policy.act`: observation
+sanitisation (:func:`agents.base.as_obs_batch`; a row with a non-finite entry gives a NaN action), the
+law (the formulas of ``agents.lyapunov``, ``agents.classical`` and ``agents.geometry`` written out per
+row in the same order of operations, with numpy's NaN semantics for max/min/clip), the saturation and
+the blind fallback. The numpy functions stay the readable reference; ``tests/test_fast_control.py``
+checks that both paths agree (to 1 ulp; bit for bit on the test machine).
 
 QPs (``agents.convex``):
 
@@ -235,7 +237,8 @@ def box_qp(P, c, lo, hi, x):
 @njit(**_JIT)
 def mpc_omega(e_y, e_psi, v, kv, w_prev, w_max, q_y, q_psi, r_w, r_dw, terminal, H, dt):
     """First input omega_0 [rad/s] of the condensed Frenet MPC (agents.convex); (omega_0, iterations)."""
-    # e_y,k = e_y + k vdt e_psi + a sum_{i<k} (k - i - 1/2) u_i (a = v dt^2), e_psi,k = e_psi + dt sum_{i<k} u_i:
+    # e_y,k = e_y + k vdt e_psi + a sum_{i<k} (k - i - 1/2) u_i (a = v dt^2),
+    # e_psi,k = e_psi + dt sum_{i<k} u_i:
     # P_ij = sum_{k > max(i,j)} wy_k a^2 (k - c_i)(k - c_j) + wp_k dt^2, c_i = i + 1/2, from suffix sums of
     # wy_k k^m (m = 0, 1, 2) and wp_k; likewise c_i. O(H^2) instead of O(H^3).
     vdt = v * dt
@@ -319,14 +322,13 @@ def clf_qp_solution(v_ref, w_ref, a_v, a_w, rhs, v_lo, v_hi, w_max, w_v, w_w, p)
 # ------------------------------------------------------------------------------------------- the laws
 @njit(**_JIT)
 def _row(o, p, law):
-    """(v, omega, qp_iterations) of one sanitised observation row; v, omega saturated."""
+    """(v, omega, 0) of one sanitised observation row (analytic laws); v, omega saturated."""
     ax, ay, bx, by, cx, cy = o[0], o[1], o[2], o[3], o[4], o[5]
     v_t = o[8]
     v_lo = p[P_VMIN]
     v_hi = _max(v_t + p[P_VOFF], p[P_VMIN])
     w_max = p[P_WMAX]
     g = P_GAINS
-    it = 0
     if law <= LAW_HUANG_PRINTED:
         rho = math.hypot(ax, ay)
         alpha = math.atan2(ay, ax)

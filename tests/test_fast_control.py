@@ -84,7 +84,8 @@ def test_gain_populations_compiled_equal_numpy(name):
     pop = agents.make(name, **gains)
     ref = _numpy(agents.make(name, **gains)).act(obs)
     np.testing.assert_array_max_ulp(pop.act(obs), ref, maxulp=1)
-    one = np.stack([agents.make(name, **{k: float(v[i]) for k, v in gains.items()}).act(obs[i]) for i in range(64)])
+    one = np.stack([agents.make(name, **{k: float(v[i]) for k, v in gains.items()}).act(obs[i])
+                    for i in range(64)])
     np.testing.assert_array_equal(one, pop.act(obs))
     with pytest.raises(ValueError, match="batch size 64"):
         pop.act(obs[:3])

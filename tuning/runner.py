@@ -336,9 +336,10 @@ def tune(cfg: TuneConfig, out: str | Path, *, evaluator: Evaluator | None = None
             bar.update(n_ev)
             if evals_this_session == res.evaluations > 0:  # first simulated generation: ETA
                 gens_left = math.ceil((bar.total - bar.n) / max(n_ev, 1))
+                eta_min = summary["seconds"] * gens_left / 60
                 bar.write(f"tune: first generation {summary['seconds']:.1f} s; ~{gens_left} more of {n_ev} "
-                          f"evaluations: ETA ~{summary['seconds'] * gens_left / 60:.1f} min (search episodes; "
-                          f"the final re-evaluations run longer episodes)")
+                          f"evaluations: ETA ~{eta_min:.1f} min (search episodes; the final "
+                          f"re-evaluations run longer episodes)")
             bar.set_postfix_str(f"v={speed:g} gen={gen} best={opt.best_f:.4g} "
                                 f"{evals_this_session / elapsed:.0f} ev/s")
             if on_generation is not None:

@@ -198,13 +198,14 @@ def run(args: argparse.Namespace) -> int:
         r1 = _rate(lambda: pol.act(obs1), min(s, 0.5))
         rn = _rate(lambda: pol.act(obsn), min(s, 0.5), obsn.shape[0])
         rs = batch_rate(256, min(s, 0.5), policy=pol, track=args.track)
-        res["controllers"][name] = {"n1_calls_per_s": r1, "batch_robot_steps_per_s": rn, "batch_n": obsn.shape[0],
-                                    "sim256_robot_steps_per_s": rs}
+        res["controllers"][name] = {"n1_calls_per_s": r1, "batch_robot_steps_per_s": rn,
+                                    "batch_n": obsn.shape[0], "sim256_robot_steps_per_s": rs}
         t.add_row(name, f"{r1:,.0f}", f"{rn:,.0f}" + (" (N=256)" if qp else ""), f"{rs:,.0f}")
     con.print(t)
     loop = policy_loop_rate(s, track=args.track)
     res["single_env_thesis_loop_steps_per_s"] = loop
-    con.print(f"single env driven by thesis in a Python loop (env.step(policy.act(obs))): {loop:,.0f} steps/s")
+    con.print(f"single env driven by thesis in a Python loop (env.step(policy.act(obs))): "
+              f"{loop:,.0f} steps/s")
 
     cfg = SimConfig(track=args.track, target_speed=2.0)
     t0 = time.perf_counter()
