@@ -3,7 +3,7 @@
 Two solvers for the same problems (option ``solver``):
 
 * ``"fast"`` (default): the compiled solvers of :mod:`agents.fastpath` for all rows at once (the CLF-QP
-  in closed form, the MPC condensed to an H x H box-constrained QP solved by projected Newton); no cvxpy.
+  in closed form, the MPC condensed to an H x H box-constrained QP solved by an active-set method); no cvxpy.
 * ``"cvxpy"`` (= ``"OSQP"``) or another installed cvxpy solver name (``"CLARABEL"``, ...): the reference
   implementation. It builds ONE parametrised (DPP) problem at construction and solves it per batch
   element in a Python loop (warm-started OSQP; on failure one retry with Clarabel, then a documented

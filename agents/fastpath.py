@@ -21,9 +21,9 @@ QPs (``agents.convex``):
   quadratic ``w_v (v - v_ref)^2 + w_omega (omega - omega_ref)^2 + p (a.z - rhs)^2`` (interior point or
   the best of the four edge minimisers): exact, no iterations.
 * ``mpc``: condensed to ``min 1/2 u'Pu + c'u, lo <= u <= hi`` in ``u_k = omega_k - kappa v`` (H x H,
-  P from v, dt_model and the weights; c from the state), solved by a projected Newton / active-set method
-  (Cholesky of the free block, projected Armijo search) to a projected-gradient tolerance ~1e-11 of the
-  problem scale; cold-started from the clipped unconstrained optimum (stateless, like the cvxpy version).
+  P from v, dt_model and the weights; c from the state; built in O(H^2)), solved exactly by a primal
+  active-set method (:func:`box_qp`), cold-started from the clipped unconstrained optimum (stateless,
+  like the cvxpy version).
 """
 
 from __future__ import annotations
@@ -45,7 +45,7 @@ _TINY = 1e-12
 _GUARD = 1e-12
 KAPPA_MAX = 100.0
 FEEDFORWARD_FLOOR = 0.1
-MPC_MAX_ITER = 100
+MPC_MAX_ITER = 50
 _PI = np.pi
 _NAN = np.nan
 
@@ -170,25 +170,34 @@ def _chol_solve_free(P, free, g, d, L):
 def box_qp(P, c, lo, hi, x):
     """Minimise ``1/2 x'Px + c'x`` s.t. ``lo <= x <= hi`` (P symmetric positive definite) in place.
 
-    Projected Newton: start at the clipped unconstrained optimum; per iteration the free set (bounds
-    not held by the gradient), a Newton step on it and a projected backtracking (Armijo) search. Stops
-    when the projected gradient is below ``1e-11 (1 + max|P| max|x| + max|c|)``. Returns the number of
-    iterations, or -1 if not converged (x is then the last, feasible iterate).
+    Primal active-set method (Nocedal & Wright, alg. 16.3, for bounds): start at the clipped
+    unconstrained optimum with the clipped variables fixed at their bounds; per iteration the Newton step
+    on the free variables (Cholesky of the free block), shortened to the first bound it hits (which is
+    then fixed); at the minimum over the free variables, the fixed variable whose gradient points most
+    into the box is released, or, if none does (to ``1e-11 (1 + max|P| max|x| + max|c|)``), x is the
+    optimum. Exact up to rounding, finite. Returns the number of iterations, or -1 if not converged
+    within MPC_MAX_ITER + 5n (x is then the last, feasible iterate).
     """
     n = P.shape[0]
+    work = np.zeros(n, np.int64)  # 0 free, -1 at lo, +1 at hi
     free = np.ones(n, np.bool_)
     d = np.empty(n)
     g = np.empty(n)
-    xn = np.empty(n)
     L = np.empty((n, n))
     _chol_solve_free(P, free, c, d, L)  # unconstrained optimum (d = -P^-1 c)
     pmax, cmax = 0.0, 0.0
     for i in range(n):
-        x[i] = _clip(d[i], lo[i], hi[i])
         cmax = max(cmax, abs(c[i]))
         for j in range(n):
             pmax = max(pmax, abs(P[i, j]))
-    for it in range(MPC_MAX_ITER):
+        if d[i] <= lo[i]:
+            x[i], work[i] = lo[i], -1
+        elif d[i] >= hi[i]:
+            x[i], work[i] = hi[i], 1
+        else:
+            x[i] = d[i]
+    at_min = False  # x minimises over the free variables (last step was a full Newton step)
+    for it in range(MPC_MAX_ITER + 5 * n):
         xmax = 0.0
         for i in range(n):
             s = c[i]
@@ -196,41 +205,37 @@ def box_qp(P, c, lo, hi, x):
                 s += P[i, j] * x[j]
             g[i] = s
             xmax = max(xmax, abs(x[i]))
-        tol = 1e-11 * (1.0 + pmax * xmax + cmax)
-        pg = 0.0
+        if at_min:
+            tol = 1e-11 * (1.0 + pmax * xmax + cmax)
+            worst, jw = -tol, -1
+            for i in range(n):
+                m = g[i] * work[i]  # -multiplier of the bound: < 0 means the gradient points into the box
+                if work[i] != 0 and -m < worst:
+                    worst, jw = -m, i
+            if jw < 0:
+                return it
+            work[jw] = 0
         for i in range(n):
-            pg = max(pg, abs(x[i] - _clip(x[i] - g[i], lo[i], hi[i])))
-            free[i] = not ((x[i] <= lo[i] and g[i] > 0.0) or (x[i] >= hi[i] and g[i] < 0.0))
-        if pg <= tol:
-            return it
+            free[i] = work[i] == 0
         if not _chol_solve_free(P, free, g, d, L):
             return -1
-        f0 = 0.0
+        alpha, block, side = 1.0, -1, 0
         for i in range(n):
-            s = 0.0
-            for j in range(n):
-                s += P[i, j] * x[j]
-            f0 += x[i] * (0.5 * s + c[i])
-        t = 1.0
-        accepted = False
-        for _ in range(40):
-            df, f1 = 0.0, 0.0
-            for i in range(n):
-                xn[i] = _clip(x[i] + t * d[i], lo[i], hi[i])
-                df += g[i] * (xn[i] - x[i])
-            for i in range(n):
-                s = 0.0
-                for j in range(n):
-                    s += P[i, j] * xn[j]
-                f1 += xn[i] * (0.5 * s + c[i])
-            if f1 <= f0 + 1e-4 * df:
-                accepted = True
-                break
-            t *= 0.5
-        if not accepted:
-            return -1
+            if work[i] == 0:
+                if d[i] < 0.0 and x[i] + alpha * d[i] < lo[i]:
+                    alpha, block, side = (lo[i] - x[i]) / d[i], i, -1
+                elif d[i] > 0.0 and x[i] + alpha * d[i] > hi[i]:
+                    alpha, block, side = (hi[i] - x[i]) / d[i], i, 1
+        alpha = max(alpha, 0.0)
         for i in range(n):
-            x[i] = xn[i]
+            if work[i] == 0:
+                x[i] = _clip(x[i] + alpha * d[i], lo[i], hi[i])
+        if block >= 0:
+            x[block] = lo[block] if side < 0 else hi[block]
+            work[block] = side
+            at_min = False
+        else:
+            at_min = True
     return -1
 
 

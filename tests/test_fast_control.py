@@ -215,3 +215,18 @@ def test_qp_with_a_gain_schedule_matches_cvxpy_and_tolerates_nan_rows(cvxpy):
     obs[3, 8] = np.nan  # no target speed to schedule on: NaN action, no error
     out = fast.act(obs)
     assert np.isnan(out[3]).all() and np.isfinite(np.delete(out, 3, 0)).all()
+
+
+def test_mpc_active_set_converges_on_hard_populations(cvxpy):
+    """Long horizon, random gains, far-off states (many active bounds): every QP converges."""
+    rng = np.random.default_rng(0)
+    obs = _random_obs(rng, 2000)
+    obs[:, :6] *= rng.choice([1.0, 0.1, 10.0], (2000, 1))
+    obs[:, 9:] = 1.0
+    gains = _gain_population("mpc", rng, 2000)
+    pol = agents.make("mpc", horizon=60, **gains)
+    out = pol.act(obs)
+    assert pol.solve_stats()["failures"] == 0 and np.isfinite(out).all()
+    sub = slice(0, 40)
+    ref = agents.make("mpc", horizon=60, solver="cvxpy", **{k: v[sub] for k, v in gains.items()})
+    np.testing.assert_allclose(out[sub], ref.act(obs[sub]), rtol=0, atol=1e-4)
