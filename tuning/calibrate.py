@@ -88,6 +88,7 @@ class CalibrateConfig:
         table_seeds: seeds of the final comparison table (full laps, averaged).
         table_controllers: further controllers the comparison table reports (not fitted), e.g. the other
             variant of the comparative law.
+        name: name of the fitted profile (None: the base profile's).
         seed: run seed (CMA-ES and the evaluation seeds).
         lap_fraction: fraction of a lap driven per evaluation (vision mode is costly; < 1 drops the
             completion time from the comparison).
@@ -108,6 +109,7 @@ class CalibrateConfig:
     seeds: int = param(1, lo=1, hi=64, doc="seeds per candidate")
     table_seeds: int = param(3, lo=1, hi=64, doc="seeds of the final comparison table")
     table_controllers: tuple[str, ...] = ()
+    name: str | None = None
     seed: int = param(1, lo=0, hi=2**31 - 1, doc="run seed")
     lap_fraction: float = param(1.0, lo=0.05, hi=1.0, doc="fraction of a lap per evaluation")
     weights: Mapping[str, float] = field(default_factory=lambda: dict(DEFAULT_WEIGHTS))
@@ -362,7 +364,8 @@ def fitted_profile(profile: Any, values: Mapping[str, float], cfg: CalibrateConf
     sources = {**profile.sources, **{k: how for k in values}}
     desc = (f"{profile.description} -- {len(values)} parameters fitted by lanenav calibrate; "
             f"{', '.join(f'{v:g}' for v in cfg.predict_speeds)} m/s predicted")
-    return dataclasses.replace(profile.with_values(values), sources=sources, description=desc, path="")
+    return dataclasses.replace(profile.with_values(values, name=cfg.name or profile.name), sources=sources,
+                               description=desc, path="")
 
 
 def comparison_table(cfg: CalibrateConfig, profile: Any, seed: int) -> list[dict[str, Any]]:

@@ -40,6 +40,7 @@ def register(sub) -> None:
                    help="fraction of a lap per evaluation, in [0.05, 1] (default 1)")
     p.add_argument("--weight", action="append", default=[], metavar="METRIC=W",
                    help=f"loss weight of a metric ({', '.join(CAL_METRICS)})")
+    p.add_argument("--name", default=None, help="name of the fitted profile (default: the base profile's)")
     p.add_argument("--resume", action="store_true", help="continue the run in --out after a crash or kill")
     p.add_argument("--no-progress", action="store_true", help="no progress bar")
     p.set_defaults(func=_run)
@@ -52,13 +53,13 @@ def _run(args: argparse.Namespace) -> int:
     out = Path(args.out)
     if args.resume:
         given = [n for n in ("params", "modes", "controllers", "table_controllers", "fit_speeds", "predict_speeds", "budget", "popsize", "seeds",
-                             "table_seeds", "seed", "lap_fraction") if getattr(args, n) is not None]
+                             "table_seeds", "seed", "lap_fraction", "name") if getattr(args, n) is not None]
         if given or args.weight:
             raise UsageError(f"--resume continues the stored run; do not give --{given[0].replace('_', '-') if given else 'weight'}")
     else:
         if out.exists() and (not out.is_dir() or any(out.iterdir())):
             raise UsageError(f"--out {out} exists and is not an empty directory (use --resume to continue a run)")
-    kw: dict = {"profile": args.profile}
+    kw: dict = {"profile": args.profile, "name": args.name}
     for name in ("params", "modes", "controllers", "table_controllers", "fit_speeds", "predict_speeds"):
         if getattr(args, name) is not None:
             kw[name] = tuple(getattr(args, name))
