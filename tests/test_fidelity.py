@@ -281,7 +281,7 @@ class _PythonGroundTruth:
 
 def test_python_perception_path_batches_captures_like_the_compiled_one():
     timing = {"perception_period_s": [0.0, 0.06, 0.3], "perception_latency_s": [0.0, 0.3, 0.14]}
-    quiet = {f"sensors.{k}": 0.0 for k in ("gyro_noise_std_radps", "gnss_noise_std_m", "gnss_bias_std_m",
+    quiet = {f"sensors.{k}": 0.0 for k in ("gyro_noise_std_radps", "gnss_noise_std_m", "gnss_bias_std_m", "heading_bias_rad",
                                            "heading_noise_std_rad", "target_noise_std_m", "frame_drop_prob")}
     values = {**quiet, **{f"timing.{k}": v for k, v in timing.items()}}
     cfg = SimConfig(profile="field", track="monza")

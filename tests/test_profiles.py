@@ -15,6 +15,9 @@ from lanenav_gym.robot import DiffDriveParams
 from lanenav_gym.sim import SimConfig
 from lanenav_gym.sim.timing import SensorParams, TimingParams
 
+#: the shipped field profile's yaw-rate time constant [s] (calibrated: read it, do not hard-code it)
+FIELD_TAU = profiles.load("field").values["robot.yaw_time_constant_s"]
+
 
 def test_builtins_and_ideal_is_the_dataclass_defaults():
     assert {"ideal", "field"} <= set(profiles.names())
@@ -37,7 +40,10 @@ def test_field_profile_names_every_parameter_with_unit_source_and_ranges():
         if src.startswith("guess") and name != "sim.v_min":
             assert name in field.ranges, f"{name} is a guess without a range"
     v = field.values
-    assert v["robot.yaw_time_constant_s"] == 0.525 and v["sim.dt"] == 0.1
+    assert v["sim.dt"] == 0.1
+    # every value either comes from field.md, from the calibration (docs/results/calibration), or is a guess
+    assert all(src.startswith(("field.md", "fit: lanenav calibrate", "guess", "superseded", "default"))
+               for src in field.sources.values()), field.sources
     assert (v["robot.max_linear_accel_mps2"], v["robot.max_linear_decel_mps2"],
             v["robot.max_angular_accel_radps2"]) == (2.2, 1.5, 4.0)
     assert 0.15 <= v["timing.perception_latency_s"] <= 0.45
@@ -104,7 +110,7 @@ def test_simconfig_profile_is_the_base_layer():
     assert cfg.robot == DiffDriveParams(**field["robot"]) and cfg.timing == TimingParams(**field["timing"])
     assert cfg.sensors == SensorParams(**field["sensors"]) and cfg.dt == 0.1
     merged = SimConfig(profile="field", robot={"tread_m": 0.5}, dt=0.05)
-    assert merged.robot.tread_m == 0.5 and merged.robot.yaw_time_constant_s == 0.525 and merged.dt == 0.05
+    assert merged.robot.tread_m == 0.5 and merged.robot.yaw_time_constant_s == FIELD_TAU and merged.dt == 0.05
     given = SimConfig(profile="field", robot=DiffDriveParams(tread_m=0.5))
     assert given.robot == DiffDriveParams(tread_m=0.5)       # an object is used as is
     with pytest.raises(ConfigError, match="did you mean tread_m"):
@@ -114,7 +120,7 @@ def test_simconfig_profile_is_the_base_layer():
         assert SimConfig.from_dict(d) == c
         assert SimConfig.from_dict(json.loads(json.dumps(d))) == c
     assert cfg.to_dict()["profile"] == "field"
-    assert cfg.profile_values()["robot.yaw_time_constant_s"] == 0.525
+    assert cfg.profile_values()["robot.yaw_time_constant_s"] == FIELD_TAU
 
 
 def test_make_config_merges_nested_sections():
@@ -129,14 +135,14 @@ def test_make_config_merges_nested_sections():
         make_config(base, robot={"latency_step": 2})
     # a new profile keeps what the config changed and takes the rest from the new profile
     cfg = make_config(base, profile="field")
-    assert cfg.robot.tread_m == 0.5 and cfg.robot.yaw_time_constant_s == 0.525 and cfg.dt == 0.1
+    assert cfg.robot.tread_m == 0.5 and cfg.robot.yaw_time_constant_s == FIELD_TAU and cfg.dt == 0.1
 
 
 def test_gym_make_and_make_vec_take_a_profile():
     env = gym.make("LaneNav-v0", profile="field", target_speed=2.0, disable_env_checker=True)
-    assert env.unwrapped.cfg.robot.yaw_time_constant_s == 0.525 and env.unwrapped.cfg.dt == 0.1
+    assert env.unwrapped.cfg.robot.yaw_time_constant_s == FIELD_TAU and env.unwrapped.cfg.dt == 0.1
     venv = gym.make_vec("LaneNav-v0", num_envs=2, vectorization_mode="vector_entry_point", profile="field")
-    assert venv.unwrapped.cfg.timing.perception_latency_s == 0.3
+    assert venv.unwrapped.cfg.timing.perception_latency_s == profiles.load("field").values["timing.perception_latency_s"]
     env = gym.make("LaneNav-v0", profile="ideal", disable_env_checker=True)
     assert env.unwrapped.cfg.dt == 0.02
 
@@ -146,7 +152,7 @@ def test_cli_profile(tmp_path, capsys):
     assert main(["evaluate", "--profile", "field", "--speed", "1.5", "--json", str(js)]) == 0
     data = json.loads(js.read_text())
     assert data["profile"]["name"] == "field" and data["config"]["profile"] == "field"
-    assert data["profile"]["values"]["robot.yaw_time_constant_s"] == 0.525
+    assert data["profile"]["values"]["robot.yaw_time_constant_s"] == FIELD_TAU
     assert data["config"]["dt"] == 0.1
     capsys.readouterr()
     assert main(["evaluate", "--profile", "fild"]) == 2
@@ -157,4 +163,4 @@ def test_cli_profile(tmp_path, capsys):
 def test_default_profile_is_field():
     cfg = SimConfig()
     assert profiles.DEFAULT == "field" and cfg.profile == "field"
-    assert cfg.robot.yaw_time_constant_s == 0.525 and cfg.dt == 0.1
+    assert cfg.robot.yaw_time_constant_s == FIELD_TAU and cfg.dt == 0.1

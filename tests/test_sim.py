@@ -59,7 +59,7 @@ def test_reset_mask_only_resets_those_rows():
 
 
 def test_lap_metrics_thesis_preset():
-    cfg = SimConfig(target_speed=2.0)
+    cfg = SimConfig(target_speed=2.0, profile="ideal")  # the exact robot: a tight closed-form bound
     roll = run_episodes(agents.make("thesis"), cfg, num=1, seed=0, record=True)
     m = roll.metrics[0]
     assert m["lap_completed"]

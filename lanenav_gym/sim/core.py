@@ -235,6 +235,7 @@ class BatchSim:
         P[:, _P_NOISE_ON] = noisy
         self._params = P
         self._wheel_std = raw["robot.wheel_noise_std_mps"].copy()
+        self._has_wheel_noise = bool((self._wheel_std > 0).any())
         self._noise[self._wheel_std <= 0] = 0.0
         # buffers sized for the largest row
         qmax = int(qlen.max())
@@ -372,7 +373,7 @@ class BatchSim:
         rows = self._rows if idx is None else idx
         noise = self._noise
         std = self._wheel_std
-        has_noise = bool((std > 0).any())
+        has_noise = self._has_wheel_noise
         if has_noise:
             for i in rows:
                 if std[i] > 0:
@@ -391,8 +392,10 @@ class BatchSim:
             _post_kernel(rows, self.state, self._params, self.substep, self._rng, self.length, self.track.ds,
                          self._road[0], self._road[1], self.targets, self.left_seen, self.right_seen, *fifo,
                          self._cmd, self.obs, f, b)
-        self.steps[rows] += 1
-        if idx is not None:
+        if idx is None:
+            self.steps += 1
+        else:
+            self.steps[idx] += 1
             inactive = np.ones(self.num, dtype=bool)
             inactive[idx] = False
             f[inactive] = 0.0
