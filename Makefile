@@ -16,10 +16,10 @@ $(STAMP): pyproject.toml
 
 install: $(STAMP)
 
-# a quick, complete first look: the thesis's preset experiment (all four controllers, tables 5.2/5.3
-# analogues, ~20 s), one vision lap of the proposed controller (camera + lane net + pipeline, ~6200 control
-# steps at ~8 ms each on a free core) with its figures and an H.264 MP4 of its first 20 s, and a summary
-# of where everything is. The vision lap dominates and scales with the machine's load.
+# a quick, complete first look on the default `field` robot: the thesis's preset experiment (all four
+# controllers, tables 5.2/5.3 analogues, ~15 s), one vision lap of the proposed controller (camera + lane
+# net + pipeline; ~1450 control periods of 0.1 s, a frame every 0.33 s) with its figures and an H.264 MP4
+# of its first 20 s, and a summary of where everything is.
 run: $(STAMP)
 	$(VENV)/bin/lanenav reproduce --mode preset --overwrite --out $(OUT)/preset
 	$(VENV)/bin/lanenav evaluate --mode vision --controller thesis --speed 2.0 \
@@ -28,8 +28,8 @@ run: $(STAMP)
 	@echo "== outputs =="
 	@echo "preset reproduction (tables 5.2/5.3): $(OUT)/preset/table.md, results.csv, trajectory_v*.png, timeseries_v*.png, mae_lateral.png"
 	@echo "vision lap of thesis at 2.0 m/s:      $(OUT)/vision-lap/trajectory.png, timeseries.png, trace.csv, metrics.json"
-	@echo "video (H.264, first 20 s, 50 fps):    $(OUT)/vision-lap/lap.mp4"
-	@echo "full vision reproduction (tables 5.4/5.5, about 20 min on 2 cores): make reproduce"
+	@echo "video (H.264, first 20 s, 10 fps = the control rate): $(OUT)/vision-lap/lap.mp4"
+	@echo "full reproduction (tables 5.2-5.5, about 1 min on 2 cores): make reproduce"
 
 # the full reproduction: preset and vision mode, all four controllers at both speeds
 reproduce: $(STAMP)
