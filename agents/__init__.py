@@ -6,7 +6,10 @@
 
 ``agents.names()`` lists the built-in controllers (``thesis`` is the default) and registered agents;
 ``agents.register(name, factory)`` adds one (RL agents: ``agents.make("ppo:path/to/model.zip")`` calls
-``factory(path="path/to/model.zip", **kwargs)``). Importing this package imports numpy only (cvxpy is
+``factory(path="path/to/model.zip", **kwargs)``). Registering a :class:`Policy` subclass adds a
+*controller*: ``get_class``, ``tunable``, ``tuning.GainSpace`` / ``TuneConfig`` and the CLI treat it like a
+built-in. ``agents.load_plugins(["my_controllers"])`` imports user modules (and the ``lanenav.controllers``
+entry points, ``agents.plugins``); the CLI's ``--plugin`` does it in the CLI process and in every worker. Importing this package imports numpy only (cvxpy is
 imported when a clf-qp / mpc policy is built).
 """
 
@@ -58,6 +61,8 @@ _BUILTIN: dict[str, type[Policy]] = {
     )
 }
 _REGISTRY: dict[str, Callable[..., Any]] = {}
+#: every controller (a Policy subclass with gains and tunables): the built-ins, then registered ones
+_CONTROLLERS: dict[str, type[Policy]] = dict(_BUILTIN)
 #: agents provided by modules written later; importing the module is expected to call register()
 _PLUGINS: dict[str, tuple[str, ...]] = {
     "ppo": ("agents.rl", "agents.sb3"),
@@ -77,7 +82,8 @@ def names() -> list[str]:
 
 def register(name: str, factory: Callable[..., Any], *, overwrite: bool = False) -> None:
     """Register ``factory(**kwargs) -> Policy`` under ``name`` (e.g. "ppo"; it receives ``path=...`` when
-    made as ``"ppo:path/to/model.zip"``). Built-in names cannot be replaced."""
+    made as ``"ppo:path/to/model.zip"``). A :class:`Policy` subclass as ``factory`` registers a controller
+    (with ``gains_cls`` and ``TUNABLE``: tunable by ``lanenav tune``). Built-in names cannot be replaced."""
     if not isinstance(name, str) or not name.strip() or ":" in name:
         raise ValueError(f"agent name must be a non-empty string without ':', got {name!r}")
     if not callable(factory):
@@ -87,22 +93,58 @@ def register(name: str, factory: Callable[..., Any], *, overwrite: bool = False)
         raise ValueError(f"{key!r} is a built-in controller and cannot be re-registered")
     if key in _REGISTRY and not overwrite and _REGISTRY[key] is not factory:
         raise ValueError(f"agent {key!r} is already registered (pass overwrite=True to replace it)")
+    if isinstance(factory, type) and issubclass(factory, Policy):
+        if not hasattr(factory, "gains_cls"):
+            raise TypeError(f"controller {key!r}: {factory.__name__} must set gains_cls (its Gains dataclass)")
+        _CONTROLLERS[key] = factory
+    else:
+        _CONTROLLERS.pop(key, None)
+    from agents import plugins
+
+    origin = plugins.current_origin()
+    if origin is not None:
+        plugins.ORIGIN[key] = origin
     _REGISTRY[key] = factory
+
+
+def load_plugins(modules: Any = (), entry_points: bool = True) -> list[Any]:
+    """Import user plugin modules (names or ``.py`` paths; they call :func:`register`) and the
+    ``lanenav.controllers`` entry points; see :mod:`agents.plugins`. Returns the resolved specs."""
+    from agents import plugins
+
+    return plugins.load(modules, entry_points=entry_points)
+
+
+def controller_names() -> list[str]:
+    """Names of the controllers (built-in first, then registered Policy subclasses)."""
+    return list(_CONTROLLERS)
 
 
 def all_names() -> list[str]:
     """Every name ``make`` accepts: the controllers, then the RL agents (registered or loadable) as
     ``ppo``, ``ppo:PATH``, ... (the form with a model path)."""
-    rl = [n for n in _REGISTRY if n not in _BUILTIN] + [p for p in _PLUGINS if p not in _REGISTRY]
-    return list(_BUILTIN) + [x for n in rl for x in (n, f"{n}:PATH")]
+    rl = [n for n in _REGISTRY if n not in _CONTROLLERS] + [p for p in _PLUGINS if p not in _REGISTRY]
+    return list(_CONTROLLERS) + [x for n in rl for x in (n, f"{n}:PATH")]
 
 
-def _unknown(name: str) -> ValueError:
-    known = all_names()
+def _plugin_note() -> str:
+    from agents import plugins
+
+    reg = [n for n in _REGISTRY if n not in _BUILTIN and n not in _PLUGINS]
+    if reg:
+        return " Registered by plugins: " + ", ".join(
+            f"{n} ({plugins.ORIGIN[n]})" if n in plugins.ORIGIN else n for n in reg) + "."
+    return (" No plugin controllers are registered (load yours with --plugin MODULE, "
+            f"agents.load_plugins() or the {plugins.GROUP!r} entry-point group).")
+
+
+def _unknown(name: str, known: list[str] | None = None, what: str = "controller/agent") -> ValueError:
+    known = all_names() if known is None else known
     typed = _normalise(name)
-    close = [c for c in close_matches(typed, [k for k in known if not k.endswith(":PATH")]) if c != typed][:3]
+    close = [c for c in close_matches(typed, [k for k in known if not k.endswith(":PATH")])
+             if _normalise(c) != typed][:3]
     hint = f" Did you mean {', '.join(repr(c) for c in close)}?" if close else ""
-    return ValueError(f"unknown controller/agent {name!r}.{hint} Available: {', '.join(known)}")
+    return ValueError(f"unknown {what} {name!r}.{hint} Available: {', '.join(known)}.{_plugin_note()}")
 
 
 def _load_plugin(key: str) -> None:
@@ -118,15 +160,21 @@ def _load_plugin(key: str) -> None:
 
 
 def get_class(name: str) -> type[Policy]:
-    """The Policy class of a built-in controller (e.g. for ``get_class("thesis").tunable()``)."""
+    """The Policy class of a controller, built-in or registered (e.g. ``get_class("thesis").tunable()``).
+    RL agents and unknown names raise ValueError listing the controllers."""
+    if not isinstance(name, str):
+        raise ValueError(f"controller name must be a string, got {name!r} ({type(name).__name__})")
     key = _normalise(name)
-    if key not in _BUILTIN:
-        raise _unknown(name)
-    return _BUILTIN[key]
+    if key in _CONTROLLERS:
+        return _CONTROLLERS[key]
+    if key in _REGISTRY or key in _PLUGINS:
+        raise ValueError(f"{key!r} is an agent, not a controller with gains (a Policy subclass registered "
+                         f"with agents.register); controllers: {', '.join(_CONTROLLERS)}")
+    raise _unknown(name, controller_names(), "controller")
 
 
 def tunable(name: str) -> dict[str, tuple[float, float, str]]:
-    """Tunable parameters of a built-in controller: ``name -> (low, high, "log" | "linear")``."""
+    """Tunable parameters of a controller: ``name -> (low, high, "log" | "linear")``."""
     return get_class(name).tunable()
 
 
@@ -154,10 +202,10 @@ def make(name: str = DEFAULT, **kwargs: Any) -> Any:
         return make(ctrl, schedule=sched, **kwargs)
     base, sep, path = name.partition(":")
     key = _normalise(base)
-    if key in _BUILTIN:
+    if key in _CONTROLLERS:
         if sep:
             raise ValueError(f"controller {key!r} takes no path ('{name}'); 'name:path' is for RL agents")
-        return _BUILTIN[key](**kwargs)
+        return _CONTROLLERS[key](**kwargs)
     if key not in _REGISTRY:
         _load_plugin(key)
     if key not in _REGISTRY:
@@ -201,6 +249,8 @@ __all__ = [
     "Schedule",
     "UnknownParameterError",
     "all_names",
+    "controller_names",
+    "load_plugins",
     "get_class",
     "make",
     "names",

@@ -184,10 +184,10 @@ def run_train(args: argparse.Namespace) -> int:
 
 
 # ---------------------------------------------------------------------------------------------- compare
-def _init_worker(owner_pid: int | None = None) -> None:
+def _init_worker(owner_pid: int | None = None, plugins: tuple = ()) -> None:
     from lanenav_gym.workers import init_worker
 
-    init_worker(owner_pid)  # die with the parent (kill -9 of `lanenav compare` leaves no worker)
+    init_worker(owner_pid, plugins)  # die with the parent (kill -9 of `lanenav compare` leaves no worker)
     try:
         import torch
 
@@ -279,8 +279,10 @@ def compare(controllers: Sequence[str], speeds: Sequence[float], tracks: Sequenc
             if progress is not None:
                 progress.update()
     else:
+        from lanenav_gym.workers import pool_initargs
+
         with ProcessPoolExecutor(max_workers=workers, initializer=_init_worker,
-                                 initargs=(os.getpid(),)) as pool:
+                                 initargs=pool_initargs()) as pool:
             futs = [pool.submit(run_lap, task) for task in tasks]
             for f in as_completed(futs):
                 rows.append(f.result())

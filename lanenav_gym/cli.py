@@ -20,6 +20,14 @@ PLUGINS = ("lanenav_gym.commands.evaluate", "lanenav_gym.commands.reproduce", "l
 
 from lanenav_gym.errors import UsageError  # noqa: E402  (re-exported: commands raise cli.UsageError)
 
+#: commands that build policies: they take ``--plugin MODULE`` (repeatable) and load the
+#: ``lanenav.controllers`` entry points, in the CLI process and (``lanenav_gym.workers``) in every worker
+POLICY_COMMANDS = ("evaluate", "reproduce", "bench", "tune", "tune-report", "tune-bench", "calibrate", "compare",
+                   "train")
+PLUGIN_HELP = ("import a module that registers controllers (agents.register(NAME, PolicyClass)): a module "
+               "name (searched on PYTHONPATH, then in the current directory) or a .py file; repeatable; "
+               "worker processes and dask workers import it too")
+
 
 class Bounded:
     """argparse type: an int or float in [lo, hi] (``lo_open``: (lo, hi]); the help text shows the range.
@@ -135,7 +143,36 @@ def build_parser() -> argparse.ArgumentParser:
                 continue  # plugin not present in this checkout
             raise
         m.register(sub)
+    for name, p in sub.choices.items():
+        if name in POLICY_COMMANDS:
+            p.add_argument("--plugin", action="append", default=[], metavar="MODULE", help=PLUGIN_HELP)
     return parser
+
+
+def _plugin_args(argv: Sequence[str]) -> list[str]:
+    """The ``--plugin`` values of a command line (read before the parser is built, so that the
+    registered controllers are known to it)."""
+    out: list[str] = []
+    it = iter(argv)
+    for tok in it:
+        if tok == "--":
+            break
+        if tok == "--plugin":
+            val = next(it, None)
+            if val is None or val.startswith("-"):
+                raise UsageError(f"{argv[0]}: argument --plugin: expected one argument")
+            out.append(val)
+        elif tok.startswith("--plugin="):
+            out.append(tok.split("=", 1)[1])
+    return out
+
+
+def load_plugins(argv: Sequence[str]) -> None:
+    """Import the ``--plugin`` modules of ``argv`` and the entry points, for a policy-building command."""
+    if argv[:1] and argv[0] in POLICY_COMMANDS:
+        import agents
+
+        agents.load_plugins(_plugin_args(argv))
 
 
 def write_json(path: str | Path, data: Any) -> Path:
@@ -187,6 +224,7 @@ def main(argv: Sequence[str] | None = None) -> int:
 
     argv = list(sys.argv[1:] if argv is None else argv)
     try:
+        load_plugins(argv)
         parser = build_parser()
         if argv[:1] == ["perception"] and len(argv) > 1 and argv[1] in ("train", "eval"):
             # the perception commands own their full option parsers: pass the rest through

@@ -49,11 +49,14 @@ def _watch(owner: int, parent: int) -> None:
             os._exit(1)
 
 
-def init_worker(owner_pid: int | None = None) -> None:
-    """Pool initializer: die with the parent (see module docstring); one BLAS/OpenMP thread per worker.
+def init_worker(owner_pid: int | None = None, plugins: tuple = ()) -> None:
+    """Pool initializer: die with the parent (see module docstring); one BLAS/OpenMP thread per worker;
+    load the user controllers the parent loaded.
 
     Args:
         owner_pid: pid of the process that created the pool (``os.getpid()`` there); None = the parent.
+        plugins: ``agents.plugins.specs()`` of the parent (``--plugin`` modules); the
+            ``lanenav.controllers`` entry points are loaded as well.
     """
     for k in ("OMP_NUM_THREADS", "OPENBLAS_NUM_THREADS", "MKL_NUM_THREADS"):
         os.environ.setdefault(k, "1")
@@ -63,3 +66,13 @@ def init_worker(owner_pid: int | None = None) -> None:
     if not _alive(owner) or parent == 1:
         os._exit(1)
     threading.Thread(target=_watch, args=(owner, parent), name="lanenav-parent-watch", daemon=True).start()
+    from agents.plugins import load
+
+    load(plugins)
+
+
+def pool_initargs() -> tuple:
+    """``initargs`` for :func:`init_worker` in this process: ``(os.getpid(), agents.plugins.specs())``."""
+    from agents.plugins import specs
+
+    return (os.getpid(), specs())

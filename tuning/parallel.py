@@ -9,6 +9,9 @@ batch are independent, so the costs are identical to the serial run (tests check
   optimiser's worker thread), created once per run; each worker process caches its tracks.
 * ``scheduler="tcp://host:8786"``: ``distributed.Client(address).get_executor()``; the chunk count is the
   cluster's thread count. An unreachable scheduler raises :class:`lanenav_gym.cli.UsageError`.
+
+Every worker sees the CLI process's controller registry: the pool initializer and a dask worker plugin
+(``agents.dask_plugin.LoadControllers``) import the same ``--plugin`` modules and entry points.
 """
 
 from __future__ import annotations
@@ -19,17 +22,19 @@ from typing import Any
 import numpy as np
 from numpy.typing import NDArray
 
+from lanenav_gym.workers import pool_initargs
 from tuning.evaluate import EvalResult, EvalTask, run_task
 from tuning.objective import Scenarios, Weights
 from tuning.space import GainSpace
 
 
-def _worker_init(owner_pid: int | None = None) -> None:
+def _worker_init(owner_pid: int | None = None, plugins: tuple = ()) -> None:
     """One BLAS / OpenMP thread per worker process (they are single-threaded numpy loops anyway); the
-    worker dies with the process that made the pool (lanenav_gym.workers)."""
+    worker dies with the process that made the pool and loads the parent's user controllers
+    (lanenav_gym.workers)."""
     from lanenav_gym.workers import init_worker
 
-    init_worker(owner_pid)
+    init_worker(owner_pid, plugins)
 
 
 def split_rows(n: int, chunks: int) -> list[slice]:
@@ -68,6 +73,7 @@ class Evaluator:
                 self._client = Client(scheduler, timeout=f"{connect_timeout_s}s", set_as_default=False)
             except (OSError, TimeoutError, ValueError) as exc:
                 raise UsageError(f"cannot reach the dask scheduler at {scheduler!r}: {exc}") from None
+            self._load_plugins_on_workers()
             self._executor = self._client.get_executor(pure=False)
             info = self._client.scheduler_info()
             threads = sum(int(w.get("nthreads", 1)) for w in info.get("workers", {}).values())
@@ -78,9 +84,22 @@ class Evaluator:
 
             method = "forkserver" if "forkserver" in mp.get_all_start_methods() else "spawn"
             self._pool = ProcessPoolExecutor(max_workers=workers, mp_context=mp.get_context(method),
-                                             initializer=_worker_init, initargs=(os.getpid(),))
+                                             initializer=_worker_init, initargs=pool_initargs())
             self._executor = self._pool
             self.chunks = workers
+
+    def _load_plugins_on_workers(self) -> None:
+        """Register the worker plugin that loads this process's user controllers (``--plugin`` modules and
+        the ``lanenav.controllers`` entry points) on every worker of the cluster, current and future."""
+        from agents.dask_plugin import LoadControllers
+        from agents.plugins import specs
+
+        try:
+            self._client.register_plugin(LoadControllers(specs()))
+        except Exception as exc:
+            self.close()
+            raise RuntimeError(f"the dask workers at {self.scheduler!r} could not load the controller "
+                               f"plugins: {type(exc).__name__}: {exc}") from exc
 
     @property
     def description(self) -> str:

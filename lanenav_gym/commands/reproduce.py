@@ -140,10 +140,10 @@ def run(args: argparse.Namespace) -> int:
         # are cancelled
         import os
 
-        from lanenav_gym.workers import init_worker
+        from lanenav_gym.workers import init_worker, pool_initargs
 
         pool = ProcessPoolExecutor(max_workers=min(args.workers, len(jobs)), mp_context=mp.get_context("spawn"),
-                                   initializer=init_worker, initargs=(os.getpid(),))
+                                   initializer=init_worker, initargs=pool_initargs())
         try:
             collect(pool.map(_lap, payload))
         except BaseException:
