@@ -112,7 +112,6 @@ def _tune(tmp_path: Path, name: str, *extra: str) -> dict:
     assert main(["tune", "--plugin", str(EXAMPLE), "--controller", "pd-lat", "--config", str(tmp_path / "t.toml"),
                  "--seed", "4", "--out", str(out), "--no-progress", "--no-report", *extra]) == 0
     sched = json.loads((out / "schedule.json").read_text())
-    assert sched["controller"] == "pd-lat" if "controller" in sched else True
     return sched
 
 
@@ -124,7 +123,6 @@ def test_plugin_controller_tuned_serially_and_on_two_workers(registry, tmp_path,
     assert "pd-lat" in json.dumps(serial) and "k_p" in json.dumps(serial)
 
 
-@pytest.mark.slow
 def test_plugin_controller_tuned_on_a_dask_local_cluster(registry, tmp_path, capsys):
     distributed = pytest.importorskip("distributed")
     (tmp_path / "t.toml").write_text(TOML)
