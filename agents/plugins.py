@@ -145,6 +145,24 @@ def current_origin() -> str | None:
     return _CURRENT[-1] if _CURRENT else None
 
 
+def source(controller: str) -> dict[str, str]:
+    """Where a registered (non built-in) controller comes from, for ``schedule.json``'s ``meta``:
+    ``{"controller_module": ..., "plugin": <--plugin value to load it>}``; ``{}`` for built-ins."""
+    import agents
+
+    cls = agents.get_class(controller)
+    if agents._normalise(controller) in agents._BUILTIN:
+        return {}
+    out = {"controller_module": cls.__module__}
+    for spec in _LOADED.values():
+        if spec[0] == cls.__module__:
+            out["plugin"] = spec[2] or spec[0]
+    origin = ORIGIN.get(agents._normalise(controller))
+    if origin is not None and origin.startswith("entry point"):
+        out["plugin"] = origin
+    return out
+
+
 def specs() -> tuple[Spec, ...]:
     """The plugin modules loaded in this process, in load order (hand them to workers)."""
     return tuple(_LOADED.values())

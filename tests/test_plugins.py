@@ -120,6 +120,7 @@ def test_plugin_controller_tuned_serially_and_on_two_workers(registry, tmp_path,
     serial = _tune(tmp_path, "serial")
     pooled = _tune(tmp_path, "pool", "--workers", "2")
     assert serial == pooled
+    assert serial["meta"]["plugin"] == str(EXAMPLE) and serial["meta"]["controller_module"] == "my_controllers"
     assert "pd-lat" in json.dumps(serial) and "k_p" in json.dumps(serial)
 
 

@@ -472,9 +472,16 @@ def write_schedule(cfg: TuneConfig, stages: list[dict[str, Any]], path: Path) ->
                  "note": "written by lanenav tune; speeds [m/s], gains interpolated linearly, clamped outside; "
                          "the fixed gains are constant columns of the table; fixed_options (not gains) must be "
                          "passed to agents.make as well"}
+    d["meta"].update(_controller_source(space.controller))  # user controllers: the plugin that defines it
     path.write_text(json.dumps(d, indent=2) + "\n")
     Schedule.load(path)  # round-trip check
     return path
+
+
+def _controller_source(controller: str) -> dict[str, str]:
+    from agents.plugins import source
+
+    return source(controller)
 
 
 def schedule_fixed(space: GainSpace) -> tuple[dict[str, float], dict[str, Any]]:
