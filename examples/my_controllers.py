@@ -40,8 +40,8 @@ class PDLatGains(Gains):
     per batch row), which is how ``lanenav tune`` evaluates a population in one batch.
     """
 
-    k_p: float | NDArray[np.float64] = 2.0
-    k_d: float | NDArray[np.float64] = 1.5
+    k_p: float | NDArray[np.float64] = 0.5
+    k_d: float | NDArray[np.float64] = 1.0
     ff: float | NDArray[np.float64] = 1.0
 
     BOUNDS: ClassVar[dict[str, tuple[float, float]]] = {"ff": (0.0, 2.0)}
