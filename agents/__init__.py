@@ -94,6 +94,9 @@ def register(name: str, factory: Callable[..., Any], *, overwrite: bool = False)
     if key in _REGISTRY and not overwrite and _REGISTRY[key] is not factory:
         raise ValueError(f"agent {key!r} is already registered (pass overwrite=True to replace it)")
     if isinstance(factory, type) and issubclass(factory, Policy):
+        if _normalise(getattr(factory, "name", "")) != key:
+            raise ValueError(f"controller {key!r}: {factory.__name__}.name is {factory.name!r}; set "
+                             f"name = {key!r} (schedules and messages use it)")
         if not hasattr(factory, "gains_cls"):
             raise TypeError(f"controller {key!r}: {factory.__name__} must set gains_cls (its Gains dataclass)")
         _CONTROLLERS[key] = factory

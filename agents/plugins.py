@@ -136,6 +136,8 @@ def load_entry_points() -> None:
                 _CURRENT.append(f"entry point {ep.name}")
                 try:
                     agents.register(ep.name, obj)
+                except (ValueError, TypeError) as exc:
+                    raise PluginError(f"entry point {ep.name!r} = {ep.value!r} of group {GROUP!r}: {exc}") from exc
                 finally:
                     _CURRENT.pop()
 

@@ -91,6 +91,8 @@ def test_one_registry_for_make_tunable_and_the_tuning_api(registry):
     assert act.shape == (2,) and act[1] > 0  # the lane is to the left (e_y < 0): turn left
     with pytest.raises(ValueError, match="built-in"):
         agents.register("stanley", cls)
+    with pytest.raises(ValueError, match="PDLatPolicy.name is 'pd-lat'; set name = 'pd-other'"):
+        agents.register("pd-other", cls)
 
 
 def test_entry_point_group_registers_a_controller(registry, tmp_path):
@@ -99,12 +101,13 @@ def test_entry_point_group_registers_a_controller(registry, tmp_path):
     dist = tmp_path / "lanenav_ep_demo-0.1.dist-info"
     dist.mkdir()
     (dist / "METADATA").write_text("Metadata-Version: 2.1\nName: lanenav-ep-demo\nVersion: 0.1\n")
-    (dist / "entry_points.txt").write_text("[lanenav.controllers]\npd-ep = lanenav_ep_demo:PDLatPolicy\n")
+    (dist / "entry_points.txt").write_text("[lanenav.controllers]\npd-lat = lanenav_ep_demo:PDLatPolicy\n")
     sys.path.insert(0, str(tmp_path))
     plugins._ENTRY_POINTS_DONE = False
     agents.load_plugins()
-    assert agents.get_class("pd-ep").__module__ == "lanenav_ep_demo"
-    assert plugins.ORIGIN["pd-ep"].startswith("entry point pd-ep")
+    assert agents.get_class("pd-lat").__module__ == "lanenav_ep_demo"
+    assert plugins.ORIGIN["pd-lat"].startswith("entry point pd-lat")
+    assert plugins.source("pd-lat")["plugin"].startswith("entry point pd-lat")
 
 
 def _tune(tmp_path: Path, name: str, *extra: str) -> dict:
