@@ -48,7 +48,7 @@ def registry():
     plugins._ENTRY_POINTS_DONE = ep_done
     sys.path[:] = path
     for m in set(sys.modules) - mods:
-        if m.startswith(("my_controllers", "lanenav_ep_demo")):
+        if m.startswith(("my_controllers", "lanenav_ep_demo", "gone_controllers")):
             del sys.modules[m]
 
 
@@ -134,4 +134,14 @@ def test_plugin_controller_tuned_on_a_dask_local_cluster(registry, tmp_path, cap
     with distributed.LocalCluster(n_workers=2, threads_per_worker=1, processes=True, host="127.0.0.1",
                                   dashboard_address=None) as cluster:
         remote = _tune(tmp_path, "dask", "--scheduler", cluster.scheduler_address)
+        # a plugin the workers cannot import: one clear error when connecting, not a failure per task
+        gone = tmp_path / "gone_controllers.py"
+        gone.write_text("X = 1\n")
+        agents.load_plugins([str(gone)])
+        gone.unlink()
+        from lanenav_gym.errors import UsageError
+        from tuning.parallel import Evaluator
+
+        with pytest.raises(UsageError, match="could not load the controller plugins.*gone_controllers.py"):
+            Evaluator(scheduler=cluster.scheduler_address)
     assert serial == remote

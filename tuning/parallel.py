@@ -93,12 +93,13 @@ class Evaluator:
         the ``lanenav.controllers`` entry points) on every worker of the cluster, current and future."""
         from agents.dask_plugin import LoadControllers
         from agents.plugins import specs
+        from lanenav_gym.cli import UsageError
 
         try:
             self._client.register_plugin(LoadControllers(specs()))
         except Exception as exc:
             self.close()
-            raise RuntimeError(f"the dask workers at {self.scheduler!r} could not load the controller "
+            raise UsageError(f"the dask workers at {self.scheduler!r} could not load the controller "
                                f"plugins: {type(exc).__name__}: {exc}") from exc
 
     @property
