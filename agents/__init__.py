@@ -9,8 +9,8 @@
 ``factory(path="path/to/model.zip", **kwargs)``). Registering a :class:`Policy` subclass adds a
 *controller*: ``get_class``, ``tunable``, ``tuning.GainSpace`` / ``TuneConfig`` and the CLI treat it like a
 built-in. ``agents.load_plugins(["my_controllers"])`` imports user modules (and the ``lanenav.controllers``
-entry points, ``agents.plugins``); the CLI's ``--plugin`` does it in the CLI process and in every worker. Importing this package imports numpy only (cvxpy is
-imported when a clf-qp / mpc policy is built).
+entry points, ``agents.plugins``); the CLI's ``--plugin`` does it in the CLI process and in every worker.
+Importing this package imports numpy only (cvxpy is imported when a clf-qp / mpc policy is built).
 """
 
 from __future__ import annotations
@@ -98,7 +98,8 @@ def register(name: str, factory: Callable[..., Any], *, overwrite: bool = False)
             raise ValueError(f"controller {key!r}: {factory.__name__}.name is {factory.name!r}; set "
                              f"name = {key!r} (schedules and messages use it)")
         if not hasattr(factory, "gains_cls"):
-            raise TypeError(f"controller {key!r}: {factory.__name__} must set gains_cls (its Gains dataclass)")
+            raise TypeError(f"controller {key!r}: {factory.__name__} must set gains_cls "
+                            "(its Gains dataclass)")
         _CONTROLLERS[key] = factory
     else:
         _CONTROLLERS.pop(key, None)

@@ -11,7 +11,8 @@ distribution can instead declare::
 
 :func:`load` imports both (entry points once per process) and remembers the module specs, so that
 :func:`specs` can be handed to worker processes (the pool initializer ``lanenav_gym.workers.init_worker``
-and the dask worker plugin ``agents.dask_plugin.LoadControllers`` call :func:`load` there): every process sees the same registry.
+and the dask worker plugin ``agents.dask_plugin.LoadControllers`` call :func:`load` there): every
+process sees the same registry.
 """
 
 from __future__ import annotations
@@ -137,7 +138,8 @@ def load_entry_points() -> None:
                 try:
                     agents.register(ep.name, obj)
                 except (ValueError, TypeError) as exc:
-                    raise PluginError(f"entry point {ep.name!r} = {ep.value!r} of group {GROUP!r}: {exc}") from exc
+                    raise PluginError(f"entry point {ep.name!r} = {ep.value!r} of group {GROUP!r}: "
+                                      f"{exc}") from exc
                 finally:
                     _CURRENT.pop()
 

@@ -22,8 +22,8 @@ from lanenav_gym.errors import UsageError  # noqa: E402  (re-exported: commands 
 
 #: commands that build policies: they take ``--plugin MODULE`` (repeatable) and load the
 #: ``lanenav.controllers`` entry points, in the CLI process and (``lanenav_gym.workers``) in every worker
-POLICY_COMMANDS = ("evaluate", "reproduce", "bench", "tune", "tune-report", "tune-bench", "calibrate", "compare",
-                   "train")
+POLICY_COMMANDS = ("evaluate", "reproduce", "bench", "tune", "tune-report", "tune-bench", "calibrate",
+                   "compare", "train")
 PLUGIN_HELP = ("import a module that registers controllers (agents.register(NAME, PolicyClass)): a module "
                "name (searched on PYTHONPATH, then in the current directory) or a .py file; repeatable; "
                "worker processes and dask workers import it too")

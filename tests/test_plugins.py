@@ -64,9 +64,10 @@ def test_unknown_controller_lists_plugins_and_never_suggests_the_typed_name(caps
     err = _err(capsys, ["tune", "--controller", "pd-lat", "--out", str(tmp_path / "r")])
     assert "unknown controller 'pd-lat'" in err and "Did you mean" not in err
     assert "No plugin controllers are registered" in err and "--plugin MODULE" in err
-    err = _err(capsys, ["tune", "--plugin", str(EXAMPLE), "--controller", "pd-lt", "--out", str(tmp_path / "r")])
+    err = _err(capsys, ["tune", "--plugin", str(EXAMPLE), "--controller", "pd-lt",
+                        "--out", str(tmp_path / "r")])
     assert "Did you mean 'pd-lat'" in err and "'pd-lt'," not in err and "'pd-lt'?" not in err
-    assert f"Registered by plugins: pd-lat (my_controllers)" in err
+    assert "Registered by plugins: pd-lat (my_controllers)" in err
     # a factory that is not a Policy class is an agent: tuning it says so, it does not offer its own name
     agents.register("pd-fn", lambda **kw: agents.make("stanley", **kw))
     with pytest.raises(ValueError, match="is an agent, not a controller") as exc:
@@ -81,13 +82,15 @@ def test_one_registry_for_make_tunable_and_the_tuning_api(registry):
 
     agents.load_plugins([str(EXAMPLE)])
     cls = agents.get_class("pd-lat")
-    assert cls.__module__ == "my_controllers" and "pd-lat" in agents.names() and "pd-lat" in agents.controller_names()
+    assert cls.__module__ == "my_controllers"
+    assert "pd-lat" in agents.names() and "pd-lat" in agents.controller_names()
     assert agents.tunable("PD_Lat") == cls.TUNABLE
     space = GainSpace.from_controller("pd-lat")
     assert space.names == ("k_p", "k_d", "ff")
     pol = space.make_policy(np.full((3, 3), 0.5))
     assert type(pol) is cls and pol.gains.batch_size == 3
-    act = agents.make("pd-lat", k_p=1.0).act(np.array([2.0, 0.1, 2.5, 0.1, 3.0, 0.1, 1.5, 0.0, 1.5, 1.0, 1.0]))
+    obs = np.array([2.0, 0.1, 2.5, 0.1, 3.0, 0.1, 1.5, 0.0, 1.5, 1.0, 1.0])
+    act = agents.make("pd-lat", k_p=1.0).act(obs)
     assert act.shape == (2,) and act[1] > 0  # the lane is to the left (e_y < 0): turn left
     with pytest.raises(ValueError, match="built-in"):
         agents.register("stanley", cls)
@@ -112,7 +115,8 @@ def test_entry_point_group_registers_a_controller(registry, tmp_path):
 
 def _tune(tmp_path: Path, name: str, *extra: str) -> dict:
     out = tmp_path / name
-    assert main(["tune", "--plugin", str(EXAMPLE), "--controller", "pd-lat", "--config", str(tmp_path / "t.toml"),
+    assert main(["tune", "--plugin", str(EXAMPLE), "--controller", "pd-lat",
+                 "--config", str(tmp_path / "t.toml"),
                  "--seed", "4", "--out", str(out), "--no-progress", "--no-report", *extra]) == 0
     sched = json.loads((out / "schedule.json").read_text())
     return sched
@@ -123,7 +127,8 @@ def test_plugin_controller_tuned_serially_and_on_two_workers(registry, tmp_path,
     serial = _tune(tmp_path, "serial")
     pooled = _tune(tmp_path, "pool", "--workers", "2")
     assert serial == pooled
-    assert serial["meta"]["plugin"] == str(EXAMPLE) and serial["meta"]["controller_module"] == "my_controllers"
+    assert serial["meta"]["plugin"] == str(EXAMPLE)
+    assert serial["meta"]["controller_module"] == "my_controllers"
     assert "pd-lat" in json.dumps(serial) and "k_p" in json.dumps(serial)
 
 
