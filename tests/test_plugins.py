@@ -127,6 +127,7 @@ def test_plugin_controller_tuned_serially_and_on_two_workers(registry, tmp_path,
     serial = _tune(tmp_path, "serial")
     pooled = _tune(tmp_path, "pool", "--workers", "2")
     assert serial == pooled
+    assert sorted(serial["speeds"]) == [1.5, 2.5] and all(np.isfinite(c) for c in serial["meta"]["costs"])
     assert serial["meta"]["plugin"] == str(EXAMPLE)
     assert serial["meta"]["controller_module"] == "my_controllers"
     assert "pd-lat" in json.dumps(serial) and "k_p" in json.dumps(serial)
@@ -150,3 +151,18 @@ def test_plugin_controller_tuned_on_a_dask_local_cluster(registry, tmp_path, cap
         with pytest.raises(UsageError, match="could not load the controller plugins.*gone_controllers.py"):
             Evaluator(scheduler=cluster.scheduler_address)
     assert serial == remote
+
+
+def test_plugin_controller_in_evaluate_and_compare_on_two_workers(registry, tmp_path, capsys):
+    """`compare` runs its laps in a process pool: the workers build pd-lat (and pd-lat@schedule) too."""
+    (tmp_path / "t.toml").write_text(TOML)
+    _tune(tmp_path, "pd")
+    sched = tmp_path / "pd" / "schedule.json"
+    out = tmp_path / "cmp"
+    assert main(["compare", "--plugin", str(EXAMPLE), "--controllers", "stanley", "pd-lat", f"pd-lat@{sched}",
+                 "--speeds", "1.5", "--set", "max_time_s=3", "--workers", "2", "--out", str(out)]) == 0
+    text = (out / "results.csv").read_text()
+    assert text.count("pd-lat") >= 2 and f"pd-lat@{sched}" in text
+    assert main(["evaluate", "--plugin", str(EXAMPLE), "--controller", f"pd-lat@{sched}", "--speed", "1.5",
+                 "--set", "max_time_s=2", "--json", str(tmp_path / "ev.json")]) == 0
+    assert json.loads((tmp_path / "ev.json").read_text())
