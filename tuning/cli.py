@@ -21,6 +21,19 @@ def _speed(text: str) -> float:
     return positive_float(text)
 
 
+def _assign(text: str) -> tuple[str, Any]:
+    """NAME=VALUE (a number, or true/false, or a string)."""
+    if "=" not in text or not text.split("=", 1)[0].strip():
+        raise argparse.ArgumentTypeError(f"expected NAME=VALUE, got {text!r}")
+    name, val = (t.strip() for t in text.split("=", 1))
+    if val.lower() in ("true", "false"):
+        return name, val.lower() == "true"
+    try:
+        return name, float(val)
+    except ValueError:
+        return name, val
+
+
 def _bound(text: str) -> tuple[str, list[Any]]:
     """NAME=LOW,HIGH[,SCALE]"""
     if "=" not in text:
@@ -40,7 +53,8 @@ def _bound(text: str) -> tuple[str, list[Any]]:
 
 #: flags that define the run (refused together with --resume)
 RUN_FLAGS = ("controller", "speeds", "method", "budget", "seed", "popsize", "sigma0", "tracks", "seeds",
-             "lap_fraction", "mode", "offset", "noise", "bound", "config", "top_k", "profile", "randomize", "risk")
+             "lap_fraction", "mode", "offset", "noise", "bound", "config", "top_k", "profile", "randomize", "risk",
+             "only", "set_gain", "cost", "require", "weight", "scales", "lateral")
 
 
 def register(sub) -> None:
@@ -72,6 +86,24 @@ def register(sub) -> None:
                         "fraction A (default mean)")
     p.add_argument("--bound", type=_bound, action="append", default=None, metavar="NAME=LOW,HIGH[,SCALE]",
                    help="override the search bounds of a parameter")
+    p.add_argument("--only", nargs="+", default=None, metavar="NAME",
+                   help="tune only these parameters (the others keep their defaults or --set-gain values)")
+    p.add_argument("--set-gain", type=_assign, action="append", default=None, metavar="NAME=VALUE",
+                   help="hold a gain (or controller option) fixed at VALUE; recorded in schedule.json")
+    p.add_argument("--weight", type=_assign, action="append", default=None, metavar="TERM=W",
+                   help="objective weight of a term: lateral heading speed accum time departure unfinished "
+                        "effort (mean |delta omega|) omega (mean |omega|)")
+    p.add_argument("--scales", choices=("fixed", "mode"), default=None,
+                   help="term scales: fixed (0.1 m, 0.05 rad in every mode; default) or mode (what the mode can "
+                        "reach: 1 cm / 0.01 rad in preset, 5 cm / 0.1 rad in vision)")
+    p.add_argument("--lateral", choices=("mae", "rms", "max"), default=None,
+                   help="lateral statistic of the lateral term: mean, RMS or max |e_y| (default mae)")
+    p.add_argument("--cost", default=None, metavar="MODULE:FUNCTION",
+                   help="user cost function f(metrics, scenario) -> float replacing the built-in cost "
+                        "(importable here and in the workers)")
+    p.add_argument("--require", action="append", default=None, metavar="METRIC>=VALUE",
+                   help="hard constraint on every episode, e.g. lap_completed>=1 or max_abs_lateral_m<=0.5 "
+                        "(repeatable); a violating candidate is never chosen")
     p.add_argument("--top-k", type=Bounded(int, 1, 1000), default=None, help="candidates re-evaluated per speed (default 4)")
     p.add_argument("--config", default=None, help="TOML file with [tune] [objective] [scenarios] [bounds] [fixed]")
     p.add_argument("--out", default=None, help="run directory (required unless --resume)")
@@ -124,7 +156,13 @@ def build_config(args: argparse.Namespace):
         if "scenarios" in toml:
             scen.update(toml["scenarios"])
         if "objective" in toml:
-            data["weights"] = dict(toml["objective"])
+            from tuning.objective import OBJECTIVE_OPTIONS
+
+            obj = dict(toml["objective"])
+            for k in OBJECTIVE_OPTIONS:
+                if k in obj:
+                    data[k] = obj.pop(k)
+            data["weights"] = obj
         if "bounds" in toml:
             data["bounds"] = dict(toml["bounds"])
         if "fixed" in toml:
@@ -158,6 +196,17 @@ def build_config(args: argparse.Namespace):
             if args.noise is not None:
                 p["wheel_noise_std_mps"] = args.noise
         scen["perturbations"] = perts
+    if getattr(args, "only", None) is not None:
+        data["only"] = list(args.only)
+    if getattr(args, "set_gain", None):
+        data["fixed"] = {**data.get("fixed", {}), **dict(args.set_gain)}
+    if getattr(args, "weight", None):
+        data["weights"] = {**data.get("weights", {}), **dict(args.weight)}
+    for key in ("scales", "lateral", "cost"):
+        if getattr(args, key, None) is not None:
+            data[key] = getattr(args, key)
+    if getattr(args, "require", None):
+        data["require"] = list(data.get("require", [])) + list(args.require)
     if args.bound:
         b = dict(data.get("bounds", {}))
         b.update(dict(args.bound))

@@ -24,14 +24,14 @@ import numpy as np
 from numpy.typing import ArrayLike, NDArray
 
 from lanenav_gym import tracks
-from tuning.objective import Perturbation, Scenarios, Weights, cost_terms
+from tuning.objective import INFEASIBLE_COST, Objective, Perturbation, Scenarios, Weights, episode_cost
 from tuning.space import GainSpace
 
 #: metrics kept per evaluation in the journal (the full set is in ``lanenav_gym.metrics.METRIC_KEYS``)
 JOURNAL_METRICS = ("lap_completed", "completion_time_s", "mean_speed_mps", "mean_abs_yaw_rate_radps",
                    "mae_lateral_m", "max_abs_lateral_m", "mae_heading_rad", "speed_std_mps",
                    "speed_deviation_pct", "accumulated_heading_rad", "lane_departures", "omega_limit_hits",
-                   "off_road", "time_s")
+                   "off_road", "time_s", "rms_lateral_m", "mean_abs_delta_omega_radps")
 
 
 def sim_config(scenarios: Scenarios, track, pert: Perturbation, speed: float):
@@ -67,10 +67,34 @@ def randomize_rows(sim, scenarios: Scenarios, row_seeds: Sequence[int]) -> None:
 
 
 def member_costs(records: Sequence[Sequence[dict[str, Any]]], risk_measure: str) -> NDArray[np.float64]:
-    """Cost of each member over its episodes (``risk_measure``: mean or cvar:A)."""
+    """Cost of each member over its episodes (``risk_measure``: mean or cvar:A); a member with an episode
+    that violates a hard constraint costs at least ``INFEASIBLE_COST``."""
     from tuning.robust import risk
 
-    return np.array([risk([r["cost"] for r in recs], risk_measure) for recs in records])
+    out = []
+    for recs in records:
+        c = risk([r["cost"] for r in recs], risk_measure)
+        if any(r.get("violations") for r in recs):
+            c = max(c, INFEASIBLE_COST)
+        out.append(c)
+    return np.array(out, dtype=np.float64)
+
+
+def feasible(records: Sequence[dict[str, Any]]) -> bool:
+    """True if no episode in ``records`` violated a hard constraint."""
+    return not any(r.get("violations") for r in records)
+
+
+def episode_record(m: Mapping[str, Any], distance: float, covered: float, speed: float,
+                   objective: Weights | Objective, mode: str, track: str, pert: str, seed: int) -> dict[str, Any]:
+    """The journal record of one episode: scenario, cost, terms (violations only when there are any)."""
+    ec = episode_cost(m, distance, covered, speed, objective, mode,
+                      {"track": track, "perturbation": pert, "seed": seed})
+    rec = {"track": track, "perturbation": pert, "seed": seed, "cost": ec["cost"], "terms": ec["terms"],
+           "covered_m": covered, "metrics": {key: m.get(key) for key in JOURNAL_METRICS}}
+    if ec["violations"]:
+        rec["violations"] = ec["violations"]
+    return rec
 
 
 def episode_distance(scenarios: Scenarios, length: float) -> float:
@@ -87,7 +111,7 @@ class EvalTask:
     speed: float
     scenarios: Scenarios
     seeds: tuple[int, ...]
-    weights: Weights = field(default_factory=Weights)
+    weights: Weights | Objective = field(default_factory=Weights)   # the objective (Weights = original one)
     values: NDArray[np.float64] | None = None   # physical gains (P, d) used instead of u when given
 
 
@@ -190,12 +214,9 @@ def run_task(task: EvalTask) -> EvalResult:
         steps += n_steps
         distance = episode_distance(task.scenarios, float(track.length))
         for j, m in enumerate(metrics):
-            terms = cost_terms(m, distance, float(covered[j]), task.speed, task.weights)
-            records[j // k].append({
-                "track": track_name, "perturbation": pert.name, "seed": int(task.seeds[j % k]),
-                "cost": terms.pop("total"), "terms": terms, "covered_m": float(covered[j]),
-                "metrics": {key: m.get(key) for key in JOURNAL_METRICS},
-            })
+            records[j // k].append(episode_record(m, distance, float(covered[j]), task.speed, task.weights,
+                                                  task.scenarios.mode, track_name, pert.name,
+                                                  int(task.seeds[j % k])))
     costs = member_costs(records, task.scenarios.risk)
     return EvalResult(costs=costs, records=records, robot_steps=steps, wall_s=time.perf_counter() - t0)
 
@@ -211,7 +232,7 @@ def generation_seeds(run_seed: int, stage: int, generation: int, count: int) -> 
 
 
 def evaluate_members(controller: str, speed: float, scenarios: Scenarios, seeds: Sequence[int],
-                     members: Sequence[dict[str, float]], weights: Weights | None = None,
+                     members: Sequence[dict[str, float]], weights: Weights | Objective | None = None,
                      fixed: dict[str, Any] | None = None, record: int = 0,
                      ) -> tuple[EvalResult, list[list[dict[str, Any]]]]:
     """Evaluate gain sets given as keyword dicts (e.g. the controller's defaults ``{}`` and a schedule's gains
@@ -255,10 +276,8 @@ def evaluate_members(controller: str, speed: float, scenarios: Scenarios, seeds:
         metrics, covered, n_steps, arr = run_rows(sim, policy, distance, rec_rows)
         steps += n_steps
         for j, m in enumerate(metrics):
-            terms = cost_terms(m, distance, float(covered[j]), speed, weights)
-            records[j // k_n].append({"track": track_name, "perturbation": pert.name, "seed": int(seeds[j % k_n]),
-                                      "cost": terms.pop("total"), "terms": terms, "covered_m": float(covered[j]),
-                                      "metrics": {key: m.get(key) for key in JOURNAL_METRICS}})
+            records[j // k_n].append(episode_record(m, distance, float(covered[j]), speed, weights,
+                                                    scenarios.mode, track_name, pert.name, int(seeds[j % k_n])))
         if rec_rows:
             for c, row in enumerate(rec_rows):
                 ok = np.isfinite(arr[:, c, 0])

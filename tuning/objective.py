@@ -41,15 +41,213 @@ class Weights:
     time: float = 0.5
     departure: float = 2.0
     unfinished: float = 20.0
+    effort: float = 0.0
+    omega: float = 0.0
 
     def __post_init__(self) -> None:
         for f in dataclasses.fields(self):
             check_positive(f"objective weight {f.name}", getattr(self, f.name), allow_zero=True)
 
 
+#: Normalisation scales of the terms, per ``Objective.scales`` choice and simulation mode: lateral [m] (of the
+#: chosen ``Objective.lateral`` statistic), heading [rad], |omega| [rad/s], |delta omega| [rad/s per step].
+#: ``fixed`` is the original objective (0.1 m / 0.05 rad in every mode). ``mode`` divides by what the mode
+#: can reach: with ground-truth targets (``preset``) the built-in controllers track to millimetres
+#: (field profile, ai-formula, 1.5-2.5 m/s: thesis MAE |e_y| 2-6 mm, stanley and pure pursuit 1-10 mm), so
+#: the lateral scale is 1 cm and the heading scale 0.01 rad; with the camera (``vision``) errors are
+#: centimetres and tenths of a radian, so 5 cm / 0.1 rad. The effort scales are the same in both modes
+#: (0.2 rad/s mean |omega| on a race course, 0.01 rad/s per step of mean |delta omega|).
+SCALES: dict[str, dict[str, dict[str, float]]] = {
+    "fixed": {m: {"lateral": 0.1, "heading": 0.05, "omega": 0.2, "effort": 0.01} for m in ("preset", "vision")},
+    "mode": {"preset": {"lateral": 0.01, "heading": 0.01, "omega": 0.2, "effort": 0.01},
+             "vision": {"lateral": 0.05, "heading": 0.1, "omega": 0.2, "effort": 0.01}},
+}
+
+#: lateral statistic of ``Objective.lateral`` -> lap-metrics key
+LATERAL_METRICS = {"mae": "mae_lateral_m", "rms": "rms_lateral_m", "max": "max_abs_lateral_m"}
+
+#: cost of an episode that violates a hard constraint is at least this (and the candidate is never chosen)
+INFEASIBLE_COST = 1e6
+
+_OPS = (">=", "<=", "==", ">", "<")
+
+
+@dataclass(frozen=True)
+class Constraint:
+    """A hard limit ``metric OP value`` on one episode's lap metrics (e.g. ``lap_completed>=1``,
+    ``max_abs_lateral_m<=0.5``); booleans count as 0/1, a missing (None) metric violates it."""
+
+    metric: str
+    op: str
+    value: float
+
+    @classmethod
+    def parse(cls, text: str) -> Constraint:
+        """``METRIC>=VALUE`` (operators ``>= <= > < ==``); ConfigError on bad text or an unknown metric."""
+        from lanenav_gym.metrics import METRIC_KEYS
+
+        t = str(text).replace(" ", "")
+        for op in _OPS:
+            if op in t:
+                name, val = t.split(op, 1)
+                break
+        else:
+            raise ConfigError(f"constraint {text!r} must look like METRIC>=VALUE or METRIC<=VALUE "
+                              f"(operators {' '.join(_OPS)})")
+        known = sorted(set(METRIC_KEYS) | {"off_road", "time_s", "rms_lateral_m",
+                                            "mean_abs_delta_omega_radps", "covered_m"})
+        check_known_keys("constraint metric", {name: None}, known)
+        try:
+            v = float(val)
+        except ValueError:
+            raise ConfigError(f"constraint {text!r}: {val!r} is not a number") from None
+        if not math.isfinite(v):
+            raise ConfigError(f"constraint {text!r}: the limit must be finite")
+        return cls(name, op, v)
+
+    def __str__(self) -> str:
+        return f"{self.metric}{self.op}{self.value:g}"
+
+    def ok(self, m: Mapping[str, Any]) -> bool:
+        """True if the episode metrics ``m`` satisfy the limit."""
+        x = m.get(self.metric)
+        if x is None:
+            return False
+        x = float(x)
+        return {">=": x >= self.value, "<=": x <= self.value, ">": x > self.value, "<": x < self.value,
+                "==": x == self.value}[self.op]
+
+
+def load_cost_function(spec: str):
+    """The user cost function of ``MODULE:FUNCTION`` (imported; a module not on ``sys.path`` is also looked
+    for in the current directory). It is called as ``f(metrics, scenario) -> float`` (see ``Objective``).
+    ConfigError names what is wrong."""
+    import importlib
+    import inspect
+    import os
+    import sys
+
+    if not isinstance(spec, str) or spec.count(":") != 1 or not all(spec.split(":")):
+        raise ConfigError(f"cost function must be given as MODULE:FUNCTION, got {spec!r}")
+    mod_name, fn_name = spec.split(":")
+    try:
+        mod = importlib.import_module(mod_name)
+    except ModuleNotFoundError as exc:
+        cwd = os.getcwd()
+        if exc.name != mod_name.split(".")[0] or cwd in sys.path:
+            raise ConfigError(f"cost function {spec!r}: cannot import {mod_name!r} ({exc})") from None
+        sys.path.append(cwd)
+        try:
+            mod = importlib.import_module(mod_name)
+        except ModuleNotFoundError as exc2:
+            sys.path.remove(cwd)
+            raise ConfigError(f"cost function {spec!r}: cannot import module {mod_name!r} ({exc2}); it must be "
+                              f"importable (on PYTHONPATH or in the current directory) here and in the "
+                              f"workers") from None
+    except Exception as exc:  # noqa: BLE001 - the user's module failed while importing
+        raise ConfigError(f"cost function {spec!r}: importing {mod_name!r} failed: "
+                          f"{type(exc).__name__}: {exc}") from None
+    fn = getattr(mod, fn_name, None)
+    if fn is None or not callable(fn):
+        raise ConfigError(f"cost function {spec!r}: module {mod_name!r} has no function {fn_name!r}")
+    try:
+        inspect.signature(fn).bind({}, {})
+    except TypeError:
+        raise ConfigError(f"cost function {spec!r} must accept (metrics, scenario)") from None
+    except ValueError:  # no signature (builtins): accept
+        pass
+    return fn
+
+
+@dataclass(frozen=True)
+class Objective:
+    """The whole objective: weights, normalisation, lateral statistic, user cost and hard constraints.
+
+    Attributes:
+        weights: term weights (module docstring).
+        scales: ``fixed`` (the original 0.1 m / 0.05 rad in every mode) or ``mode`` (what the simulation
+            mode can reach, ``SCALES``).
+        lateral: the lateral statistic of the lateral term: ``mae`` (mean |e_y|), ``rms`` or ``max`` (max |e_y|).
+        cost: ``MODULE:FUNCTION`` of a user cost function ``f(metrics, scenario) -> float`` that replaces J:
+            ``metrics`` is the episode's full lap-metrics dict (``lanenav_gym.metrics``, plus ``covered_m``),
+            ``scenario`` a dict with ``track``, ``perturbation``, ``seed``, ``speed`` [m/s],
+            ``distance_m``, ``covered_m`` [m], ``mode`` and ``builtin_cost`` (J of the built-in terms) and
+            ``terms`` (its weighted terms). The module must be importable in the workers too.
+        require: hard constraints (``Constraint`` texts such as ``lap_completed>=1``); an episode violating
+            one costs ``INFEASIBLE_COST`` + J and its candidate is never chosen as the stage's gains.
+    """
+
+    weights: Weights = field(default_factory=Weights)
+    scales: str = "fixed"
+    lateral: str = "mae"
+    cost: str | None = None
+    require: tuple[str, ...] = ()
+
+    def __post_init__(self) -> None:
+        if not isinstance(self.weights, Weights):
+            raise ConfigError(f"Objective.weights must be Weights, got {self.weights!r}")
+        if self.scales not in SCALES:
+            raise ConfigError(f"objective scales must be one of {', '.join(SCALES)}, got {self.scales!r}")
+        if self.lateral not in LATERAL_METRICS:
+            raise ConfigError(f"objective lateral must be one of {', '.join(LATERAL_METRICS)}, got {self.lateral!r}")
+        req = (self.require,) if isinstance(self.require, str) else tuple(self.require)
+        object.__setattr__(self, "require", tuple(str(Constraint.parse(r)) for r in req))
+        if self.cost is not None:
+            load_cost_function(self.cost)
+
+    @property
+    def constraints(self) -> tuple[Constraint, ...]:
+        """The parsed hard constraints."""
+        return tuple(Constraint.parse(r) for r in self.require)
+
+
+def as_objective(w: Weights | Objective | None) -> Objective:
+    """An Objective from Weights (the original objective with them), an Objective, or None (defaults)."""
+    if w is None:
+        return Objective()
+    return w if isinstance(w, Objective) else Objective(weights=w)
+
+
+_COST_FNS: dict[str, Any] = {}
+
+
+def episode_cost(m: Mapping[str, Any], distance_m: float, covered_m: float, target_speed: float,
+                 objective: Weights | Objective, mode: str = "preset", scenario: Mapping[str, Any] | None = None,
+                 ) -> dict[str, Any]:
+    """Cost of one episode: ``{"cost", "terms", "violations"}`` (``violations``: the failed constraint
+    texts; the cost then is ``INFEASIBLE_COST`` + J)."""
+    obj = as_objective(objective)
+    terms = cost_terms(m, distance_m, covered_m, target_speed, obj, mode)
+    total = terms.pop("total")
+    if obj.cost is not None:
+        fn = _COST_FNS.get(obj.cost)
+        if fn is None:
+            fn = _COST_FNS[obj.cost] = load_cost_function(obj.cost)
+        sc = {**(scenario or {}), "speed": float(target_speed), "distance_m": float(distance_m),
+              "covered_m": float(covered_m), "mode": mode, "builtin_cost": total, "terms": dict(terms)}
+        try:
+            val = fn({**m, "covered_m": float(covered_m)}, sc)
+            user = float(val)
+        except (TypeError, ValueError):
+            raise ConfigError(f"cost function {obj.cost!r} must return a number, got {val!r}") from None
+        terms = {**terms, "user": user}
+        total = user if math.isfinite(user) else INFEASIBLE_COST
+    mm = {**m, "covered_m": float(covered_m)}
+    violations = [str(c) for c in obj.constraints if not c.ok(mm)]
+    if violations:
+        total = INFEASIBLE_COST + min(total, INFEASIBLE_COST)
+    return {"cost": total, "terms": terms, "violations": violations}
+
+
 def cost_terms(m: Mapping[str, Any], distance_m: float, covered_m: float, target_speed: float,
-               w: Weights) -> dict[str, float]:
-    """The weighted terms of J for one row's metrics ``m`` (see module docstring); key ``total`` = J."""
+               w: Weights | Objective, mode: str = "preset") -> dict[str, float]:
+    """The weighted terms of J for one row's metrics ``m`` (see module docstring); key ``total`` = J.
+
+    ``w`` is the Weights (original scales, mean |e_y|) or an Objective (its scales for ``mode`` and its
+    lateral statistic); the user cost and constraints are applied by ``episode_cost``."""
+    obj = as_objective(w)
+    w = obj.weights
+    sc = SCALES[obj.scales][mode]
     ideal = distance_m / target_speed
     t_done = m.get("completion_time_s")
     finished = t_done is not None
@@ -57,14 +255,18 @@ def cost_terms(m: Mapping[str, Any], distance_m: float, covered_m: float, target
         t_done = float(m.get("time_s", ideal))
     dist = max(covered_m, 1e-6)
     terms = {
-        "lateral": w.lateral * float(m["mae_lateral_m"]) / 0.1,
-        "heading": w.heading * float(m["mae_heading_rad"]) / 0.05,
+        "lateral": w.lateral * float(m[LATERAL_METRICS[obj.lateral]]) / sc["lateral"],
+        "heading": w.heading * float(m["mae_heading_rad"]) / sc["heading"],
         "speed": w.speed * abs(float(m["speed_deviation_pct"])) / 10.0,
         "accum": w.accum * float(m["accumulated_heading_rad"]) / (2 * math.pi) * (100.0 / dist),
         "time": w.time * max(t_done - ideal, 0.0) / ideal,
         "departure": w.departure * float(m["lane_departures"]),
         "unfinished": 0.0 if finished else w.unfinished * (1.0 + max(0.0, 1.0 - covered_m / distance_m)),
     }
+    if w.omega:
+        terms["omega"] = w.omega * float(m["mean_abs_yaw_rate_radps"]) / sc["omega"]
+    if w.effort:
+        terms["effort"] = w.effort * float(m["mean_abs_delta_omega_radps"]) / sc["effort"]
     total = sum(terms.values())
     terms["total"] = total if math.isfinite(total) else 1e6
     return terms
@@ -232,6 +434,10 @@ def weights_from_dict(d: Mapping[str, Any]) -> Weights:
     """Weights from a mapping (unknown keys raise ConfigError)."""
     _check_keys("objective", d, [f.name for f in dataclasses.fields(Weights)])
     return Weights(**d)
+
+
+#: keys of the ``[objective]`` TOML table that are not weights
+OBJECTIVE_OPTIONS = ("scales", "lateral", "cost", "require")
 
 
 #: top-level tables of a tuning TOML file

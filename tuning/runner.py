@@ -30,9 +30,9 @@ from typing import Any, Callable, Mapping
 import numpy as np
 
 from lanenav_gym.errors import ConfigError, check_known_keys
-from tuning.evaluate import EvalResult, generation_seeds, member_costs
+from tuning.evaluate import EvalResult, feasible, generation_seeds, member_costs
 from tuning.journal import JOURNAL_NAME, STATE_NAME, Journal, load_state, read_journal, save_state
-from tuning.objective import Perturbation, Scenarios, Weights, weights_from_dict
+from tuning.objective import Objective, Perturbation, Scenarios, Weights, weights_from_dict
 from tuning.optimizers import METHODS, AskTell, is_population_method, make_optimizer
 from tuning.parallel import Evaluator
 from tuning.space import GainSpace
@@ -64,6 +64,9 @@ class TuneConfig:
         final: scenarios added to the search scenarios for the final re-evaluation of the top candidates
             and the baseline (fresh seeds); None = the search scenarios as full laps from the start.
         weights: objective weights.
+        scales, lateral, cost, require: the rest of the objective (``tuning.objective.Objective``): term
+            scales (``fixed`` | ``mode``), lateral statistic (``mae`` | ``rms`` | ``max``), a user cost
+            function ``MODULE:FUNCTION`` and hard constraints such as ``lap_completed>=1``.
         top_k: candidates re-evaluated per speed.
         bounds, only, fixed: search-space overrides (see ``GainSpace.from_controller``).
     """
@@ -83,6 +86,10 @@ class TuneConfig:
     bounds: Mapping[str, Any] = field(default_factory=dict)
     only: tuple[str, ...] = ()
     fixed: Mapping[str, Any] = field(default_factory=dict)
+    scales: str = "fixed"
+    lateral: str = "mae"
+    cost: str | None = None
+    require: tuple[str, ...] = ()
 
     def __post_init__(self) -> None:
         try:
@@ -112,6 +119,8 @@ class TuneConfig:
             object.__setattr__(self, "final", dataclasses.replace(
                 self.scenarios, lap_fraction=1.0, laps=1, random_start=False, flying_start=False))
         object.__setattr__(self, "only", tuple(self.only))
+        req = (self.require,) if isinstance(self.require, str) else tuple(self.require)
+        object.__setattr__(self, "require", tuple(self.objective_for(req).require))
         self.space()  # validates controller, bounds, only
         search = self.stage_search_budget()
         per_gen = self.scenarios.per_candidate * max(self.popsize or 2, 2 if is_population_method(self.method) else 1)
@@ -122,6 +131,14 @@ class TuneConfig:
                 f"{self.scenarios.per_candidate} scenarios); raise --budget or lower --popsize/--seeds")
 
     # ------------------------------------------------------------------ derived
+    def objective_for(self, require: tuple[str, ...]) -> Objective:
+        return Objective(weights=self.weights, scales=self.scales, lateral=self.lateral, cost=self.cost,
+                         require=require)
+
+    def objective(self) -> Objective:
+        """The objective the candidates are scored by (validated: a bad cost function fails here)."""
+        return self.objective_for(self.require)
+
     def space(self) -> GainSpace:
         """The search space."""
         return GainSpace.from_controller(self.controller, only=self.only or None, bounds=self.bounds,
@@ -157,7 +174,8 @@ class TuneConfig:
                 "warm_sigma0": self.warm_sigma0, "scenarios": self.scenarios.to_dict(),
                 "final": self.final_scenarios.to_dict(), "weights": dataclasses.asdict(self.weights),
                 "top_k": self.top_k, "bounds": {k: list(v) for k, v in self.bounds.items()},
-                "only": list(self.only), "fixed": dict(self.fixed)}
+                "only": list(self.only), "fixed": dict(self.fixed), "scales": self.scales,
+                "lateral": self.lateral, "cost": self.cost, "require": list(self.require)}
 
     @classmethod
     def from_dict(cls, d: Mapping[str, Any]) -> TuneConfig:
@@ -174,6 +192,8 @@ class TuneConfig:
             d["speeds"] = tuple(d["speeds"])
         if "only" in d:
             d["only"] = tuple(d["only"])
+        if isinstance(d.get("require"), list):
+            d["require"] = tuple(d["require"])
         return cls(**d)
 
 
@@ -258,6 +278,7 @@ def tune(cfg: TuneConfig, out: str | Path, *, evaluator: Evaluator | None = None
     out = Path(out)
     out.mkdir(parents=True, exist_ok=True)
     space = cfg.space()
+    objective = cfg.objective()
     conf = cfg.to_dict()
     state_path, journal_path = out / STATE_NAME, out / JOURNAL_NAME
     cache: dict[tuple[int, int], list[dict[str, Any]]] = {}
@@ -268,7 +289,12 @@ def tune(cfg: TuneConfig, out: str | Path, *, evaluator: Evaluator | None = None
             state = RunState(config=conf)
         else:
             state = load_state(state_path)
-        if json.loads(json.dumps(state.config)) != json.loads(json.dumps(conf)):
+        stored = state.config
+        try:  # a config.json of an older version (without newer keys) is compared with its defaults filled in
+            stored = TuneConfig.from_dict(stored).to_dict()
+        except (ConfigError, TypeError):
+            pass
+        if json.loads(json.dumps(stored)) != json.loads(json.dumps(conf)):
             raise ConfigError(f"{out} was started with a different configuration; resume it without changing "
                               f"tuning options (see {out / CONFIG_NAME})")
         for r in read_journal(journal_path):
@@ -308,7 +334,7 @@ def tune(cfg: TuneConfig, out: str | Path, *, evaluator: Evaluator | None = None
             opt = state.optimizer
             x = opt.ask()
             if x is None or state.stage_evals + x.shape[0] * per_cand > cfg.stage_search_budget():
-                _finish_stage(cfg, space, state, ev, journal, speed)
+                _finish_stage(cfg, space, state, ev, journal, speed, objective)
                 opt.close()
                 bar.update(cfg.stage_budget() * (stage + 1) - bar.n)
                 save_state(state_path, state)
@@ -319,7 +345,7 @@ def tune(cfg: TuneConfig, out: str | Path, *, evaluator: Evaluator | None = None
             t0 = time.perf_counter()
             res = (_cached_generation(cache, stage, gen, x, per_cand, cfg.scenarios.risk) if cache else None)
             if res is None:
-                res = ev.evaluate(space, x, speed, cfg.scenarios, seeds, cfg.weights)
+                res = ev.evaluate(space, x, speed, cfg.scenarios, seeds, objective)
                 gains = space.as_dicts(x)
                 for m, recs in enumerate(res.records):
                     for i, r in enumerate(recs):
@@ -369,11 +395,12 @@ def tune(cfg: TuneConfig, out: str | Path, *, evaluator: Evaluator | None = None
 
 
 def _finish_stage(cfg: TuneConfig, space: GainSpace, state: RunState, ev: Evaluator, journal: Journal,
-                  speed: float) -> None:
+                  speed: float, objective: Objective | None = None) -> None:
     """Re-evaluate the top candidates and the baseline on fresh seeds; store the stage result."""
     stage = state.stage
     opt = state.optimizer
     assert opt is not None
+    objective = objective or cfg.objective()
     cands: list[np.ndarray] = []
     if opt.best_x is not None:
         cands.append(opt.recommendation())
@@ -390,7 +417,7 @@ def _finish_stage(cfg: TuneConfig, space: GainSpace, state: RunState, ev: Evalua
     parts = []
     for name, sc in zip(("search", "final"), cfg.choice_scenarios):
         seeds = generation_seeds(cfg.seed, stage, -1, sc.seeds)
-        part = ev.evaluate(space, np.vstack([xc, space.default_unit()[None, :]]), speed, sc, seeds, cfg.weights,
+        part = ev.evaluate(space, np.vstack([xc, space.default_unit()[None, :]]), speed, sc, seeds, objective,
                            values=values)
         parts.append((name, part))
     both = merge_scenario_sets(parts, cfg.scenarios.risk)
@@ -402,10 +429,14 @@ def _finish_stage(cfg: TuneConfig, space: GainSpace, state: RunState, ev: Evalua
         for i, r in enumerate(recs):
             journal.write({"type": "reeval", "stage": stage, "speed": speed, "member": m, "index": i,
                            "x": xc[m].tolist(), "gains": gains[m], **r})
-    best = int(np.argmin(res.costs))
+    ok = [feasible(recs) for recs in res.records]
+    base_ok = feasible(base.records[0])
+    # an infeasible candidate (a hard constraint violated in any re-evaluation episode) is never chosen
+    masked = np.where(ok, res.costs, np.inf)
+    best = int(np.argmin(masked)) if any(ok) else int(np.argmin(res.costs))
     # never return gains that lose to the defaults on the final scenarios: then keep the defaults
     chosen = "search"
-    if float(base.costs[0]) < float(res.costs[best]):
+    if not any(ok) or (base_ok and float(base.costs[0]) < float(res.costs[best])):
         chosen = "baseline"
     for i, r in enumerate(base.records[0]):
         journal.write({"type": "baseline", "stage": stage, "speed": speed, "index": i, **r})
@@ -418,10 +449,13 @@ def _finish_stage(cfg: TuneConfig, space: GainSpace, state: RunState, ev: Evalua
         pick_x, pick_g, pick_c, pick_m = xc[best].tolist(), gains[best], float(res.costs[best]), res.mean_metrics(best)
     result = {
         "speed": speed, "x": pick_x, "gains": pick_g, "cost": pick_c, "metrics": pick_m, "chosen": chosen,
-        "candidates": [{"x": xc[m].tolist(), "gains": gains[m], "cost": float(res.costs[m])}
+        "candidates": [{"x": xc[m].tolist(), "gains": gains[m], "cost": float(res.costs[m]), "feasible": ok[m]}
                        for m in range(len(xc))],
         "baseline": {"gains": _default_gains(space), "cost": float(base.costs[0]),
-                     "metrics": base.mean_metrics(0)},
+                     "metrics": base.mean_metrics(0), "feasible": base_ok,
+                     "breakdown": cost_breakdown(base.records[0])},
+        "feasible": base_ok if chosen == "baseline" else ok[best],
+        "breakdown": cost_breakdown(base.records[0] if chosen == "baseline" else res.records[best]),
         "search_evaluations": state.stage_evals, "reeval_evaluations": n_re,
         "baseline_evaluations": base.evaluations, "generations": state.generation,
         "optimizer_best_search_cost": float(opt.best_f),
@@ -433,6 +467,22 @@ def _finish_stage(cfg: TuneConfig, space: GainSpace, state: RunState, ev: Evalua
     state.stage_evals = 0
     state.top = []
     state.optimizer = None
+
+
+def cost_breakdown(records: list[dict[str, Any]]) -> list[dict[str, Any]]:
+    """Per scenario (scenario set, track, perturbation): episodes, mean cost, mean of each term, and the
+    episodes violating a hard constraint (a member's re-evaluation records)."""
+    groups: dict[tuple[str, str, str], list[dict[str, Any]]] = {}
+    for r in records:
+        groups.setdefault((str(r.get("scenarios", "search")), str(r["track"]), str(r["perturbation"])), []).append(r)
+    out = []
+    for (name, track, pert), rs in groups.items():
+        keys = list(dict.fromkeys(k for r in rs for k in r.get("terms", {})))
+        out.append({"scenarios": name, "track": track, "perturbation": pert, "episodes": len(rs),
+                    "cost": float(np.mean([r["cost"] for r in rs])),
+                    "terms": {k: float(np.mean([r.get("terms", {}).get(k, 0.0) for r in rs])) for k in keys},
+                    "violations": sum(1 for r in rs if r.get("violations"))})
+    return out
 
 
 def merge_scenario_sets(parts: list[tuple[str, EvalResult]], risk_measure: str = "mean") -> EvalResult:
@@ -469,6 +519,9 @@ def write_schedule(cfg: TuneConfig, stages: list[dict[str, Any]], path: Path) ->
                  "mae_lateral_m": [s["metrics"].get("mae_lateral_m") for s in stages],
                  "baseline_mae_lateral_m": [s["baseline"]["metrics"].get("mae_lateral_m") for s in stages],
                  "fixed_gains": fixed_gains, "fixed_options": fixed_other,
+                 "objective": {"scales": cfg.scales, "lateral": cfg.lateral, "cost": cfg.cost,
+                               "require": list(cfg.require)},
+                 "feasible": [s.get("feasible", True) for s in stages],
                  "note": "written by lanenav tune; speeds [m/s], gains interpolated linearly, clamped outside; "
                          "the fixed gains are constant columns of the table; fixed_options (not gains) must be "
                          "passed to agents.make as well"}

@@ -30,7 +30,10 @@ the reference, v_t the target speed [m/s]:
   bound, the omega command at its bound, or an acceleration limit acting.
 - ``lines_seen_fraction``: fraction of steps with 2, 1 and 0 lane lines found.
 - ``step_time_ms``: wall time per control step and robot (perception + control + simulation) [ms].
-Also returned (not in ``METRIC_KEYS``): ``off_road`` (robot centre beyond a road edge) and ``time_s`` (t_n).
+Also returned (not in ``METRIC_KEYS``): ``off_road`` (robot centre beyond a road edge), ``time_s`` (t_n),
+``rms_lateral_m`` = sqrt((1/n) sum_k e_y,k^2) [m] and the control-effort measure
+``mean_abs_delta_omega_radps`` = (1/(n-1)) sum_{k>=2} |omega_k - omega_{k-1}| [rad/s per control step]
+(of the measured yaw rate; 0 for a single step).
 
 **Launch rule.** The thesis's robot started from rest, yet its proposed controller's preset "RMSE v" is
 0.013-0.014 m/s: a launch from 0 to v_t cannot be in it (in this simulator the 1.4-1.9 s ramp is ~99 % of the whole-run variance of v:
@@ -103,7 +106,7 @@ LAUNCH_FRACTION = 0.9
 
 # columns of LapAccumulator.sums (floats) and .counts (ints)
 (_SV, _SV2, _SDV2, _SW, _SE, _ME, _SPSI, _SDPHI, _PPHI, _T, _TDONE,
- _FV, _FV2, _FDV2, _TLAUNCH) = range(15)
+ _FV, _FV2, _FDV2, _TLAUNCH, _SE2, _SDW, _PW) = range(18)
 _NSTEP, _DEP, _INLANE, _HV, _HW, _HA, _L0, _L1, _L2, _DONE, _OFF, _NFLY, _FLY = range(13)
 
 
@@ -134,7 +137,7 @@ class LapAccumulator:
         n = pose.shape[0]
         self.n, self.dt = n, dt
         self.v_t = np.broadcast_to(np.asarray(target_speed, dtype=float), (n,)).copy()
-        self.sums = np.zeros((n, 15))
+        self.sums = np.zeros((n, 18))
         self.sums[:, _PPHI] = pose[:, 2]
         self.sums[:, _TDONE] = np.nan
         self.sums[:, _TLAUNCH] = np.nan
@@ -189,6 +192,8 @@ class LapAccumulator:
                 "step_time_ms": float(step_time_ms),
                 "off_road": bool(ct[_OFF]),
                 "time_s": float(sm[_T]),
+                "rms_lateral_m": float(math.sqrt(sm[_SE2] / k)),
+                "mean_abs_delta_omega_radps": float(sm[_SDW] / max(k - 1, 1)),
             })
         return out
 
@@ -214,6 +219,10 @@ def _update_kernel(sums, counts, v_t, active, v, omega, e_y, e_psi, phi, in_lane
             sm[_FV2] += v[i] * v[i]
             sm[_FDV2] += (v[i] - v_t[i]) ** 2
         sm[_SW] += abs(omega[i])
+        if ct[_NSTEP] > 1:
+            sm[_SDW] += abs(omega[i] - sm[_PW])
+        sm[_PW] = omega[i]
+        sm[_SE2] += e_y[i] * e_y[i]
         ae = abs(e_y[i])
         sm[_SE] += ae
         if ae > sm[_ME]:
