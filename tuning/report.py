@@ -113,6 +113,30 @@ def _gain_table(cfg: TuneConfig, stages: list[dict[str, Any]]) -> list[str]:
     return lines
 
 
+def _breakdown_section(cfg: TuneConfig, stages: list[dict[str, Any]]) -> list[str]:
+    """Per-scenario cost breakdown of the chosen gains and the defaults (stage ``breakdown`` records)."""
+    if not any("breakdown" in s for s in stages):
+        return []          # a run of an older version
+    obj = cfg.objective()
+    lines = ["## Cost per scenario (final re-evaluation)", "",
+             f"Objective: scales `{obj.scales}`, lateral `{obj.lateral}`"
+             + (f", user cost `{obj.cost}`" if obj.cost else "")
+             + (f", hard constraints {', '.join(f'`{r}`' for r in obj.require)}" if obj.require else "") + ".", ""]
+    keys = list(dict.fromkeys(k for s in stages for b in s.get("breakdown", []) for k in b["terms"]))
+    lines += ["| v_t m/s | gains | scenarios | track | perturbation | episodes | cost | "
+              + " | ".join(keys) + " | violations |", "|" + "---|" * (8 + len(keys))]
+    for s in stages:
+        for label, rows in (("chosen", s.get("breakdown", [])), ("defaults", s["baseline"].get("breakdown", []))):
+            for b in rows:
+                lines.append(f"| {s['speed']:g} | {label} | {b['scenarios']} | {b['track']} | {b['perturbation']} | "
+                             f"{b['episodes']} | {b['cost']:.4g} | "
+                             + " | ".join(f"{b['terms'].get(k, 0.0):.4g}" for k in keys) + f" | {b['violations']} |")
+        if not s.get("feasible", True):
+            lines.append(f"| {s['speed']:g} | **no feasible gains**: every candidate and the defaults violate a "
+                         f"hard constraint; the defaults are kept |" + " |" * (6 + len(keys)))
+    return lines + [""]
+
+
 def _metric_table(rows: list[Comparison], controller: str) -> list[str]:
     head = "| track | v_t m/s | kind | gains | " + " | ".join(h for _, h, _ in COLUMNS) + " |"
     lines = [head, "|" + "---|" * (4 + len(COLUMNS))]
@@ -194,6 +218,7 @@ def write_report(run_dir: str | Path, *, out_dir: str | Path | None = None, unse
     md += _gain_table(cfg, stages) + [""]
     md += ["Costs: the objective (`tuning.objective`) on the final re-evaluation (fresh seeds, the search "
            "scenarios plus the final ones).", ""]
+    md += _breakdown_section(cfg, stages)
     md += [f"## MAE lateral, {d} vs tuned schedule", ""] + _summary_table(rows, cfg.controller) + [""]
     md += ["## All metrics", ""] + _metric_table(rows, cfg.controller) + [""]
     md += ["## Figures", ""] + [f"![{name}]({p.name})" for name, p in figs.items()] + [""]
