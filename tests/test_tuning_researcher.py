@@ -12,8 +12,8 @@ import numpy as np
 import pytest
 
 from lanenav_gym.errors import ConfigError
-from tuning.objective import (INFEASIBLE_COST, SCALES, Constraint, Objective, Weights, cost_terms,
-                              episode_cost)
+from tuning.objective import (FIXED_SCALES, INFEASIBLE_COST, SCALE_FLOORS, Constraint, Objective, Weights,
+                              baseline_scales, cost_terms, episode_cost)
 
 # a plausible preset episode (no lap finished: the unfinished term is on)
 M = {"mae_lateral_m": 0.004, "rms_lateral_m": 0.005, "max_abs_lateral_m": 0.02, "mae_heading_rad": 0.01,
@@ -58,11 +58,17 @@ def test_scales_lateral_statistic_and_effort_terms():
     assert fixed == cost_terms(M, 10.0, 10.0, 1.5, Objective())          # Weights = the original objective
     assert "effort" not in fixed and "omega" not in fixed                # zero weights add no terms
     assert fixed["lateral"] == pytest.approx(0.004 / 0.1)
-    mode = cost_terms(M, 10.0, 10.0, 1.5, Objective(scales="mode"), "preset")
-    assert mode["lateral"] == pytest.approx(0.004 / SCALES["mode"]["preset"]["lateral"])
-    assert mode["lateral"] == pytest.approx(10 * fixed["lateral"])
-    vis = cost_terms(M, 10.0, 10.0, 1.5, Objective(scales="mode"), "vision")
-    assert vis["heading"] == pytest.approx(0.2 * 0.01 / 0.1)
+    assert fixed["heading"] == pytest.approx(0.2 * 0.01 / FIXED_SCALES["heading"])
+    # baseline scales: the defaults' own means (floored); the baseline's terms then equal the weights
+    ref = baseline_scales([M, {**M, "mae_lateral_m": 0.006, "mean_abs_delta_omega_radps": 0.0}])
+    assert ref == pytest.approx({"lateral": 0.005, "heading": 0.01, "omega": 0.3, "effort": 0.01})
+    assert baseline_scales([{**M, "mae_lateral_m": 0.0}])["lateral"] == SCALE_FLOORS["lateral"]
+    assert baseline_scales([M], "max")["lateral"] == 0.02
+    b = cost_terms(M, 10.0, 10.0, 1.5, Objective(scales="baseline", reference=baseline_scales([M]),
+                                                weights=Weights(effort=1.0, omega=1.0)))
+    assert (b["lateral"], b["heading"], b["effort"], b["omega"]) == pytest.approx((1.0, 0.2, 1.0, 1.0))
+    with pytest.raises(ConfigError, match="baseline"):
+        cost_terms(M, 10.0, 10.0, 1.5, Objective(scales="baseline"))
     assert cost_terms(M, 10.0, 10.0, 1.5, Objective(lateral="max"))["lateral"] == pytest.approx(0.2)
     assert cost_terms(M, 10.0, 10.0, 1.5, Objective(lateral="rms"))["lateral"] == pytest.approx(0.05)
     w = Weights(effort=2.0, omega=0.5)
@@ -175,11 +181,11 @@ def test_tune_only_set_gain_cost_require_breakdown_resume_report(capsys, tmp_pat
     out = tmp_path / "run"
     argv = ["tune", *TINY, "--config", str(toml), "--out", str(out), "--only", "k", "k_h",
             "--set-gain", "k_s=0.2", "--cost", f"{cost_module}:builtin_plus", "--require", "off_road<=0",
-            "--scales", "mode", "--lateral", "rms", "--weight", "omega=0.1", "--no-report"]
+            "--scales", "baseline", "--lateral", "rms", "--weight", "omega=0.1", "--no-report"]
     assert main(argv) == 0
     conf = json.loads((out / "config.json").read_text())
     assert conf["only"] == ["k", "k_h"] and conf["fixed"] == {"k_s": 0.2}
-    assert conf["require"] == ["lap_completed>=0", "off_road<=0"] and conf["scales"] == "mode"
+    assert conf["require"] == ["lap_completed>=0", "off_road<=0"] and conf["scales"] == "baseline"
     assert conf["weights"]["effort"] == 0.5 and conf["weights"]["omega"] == 0.1
     sched = json.loads((out / "schedule.json").read_text())
     assert sched["gains"]["k_s"] == [0.2] and sched["meta"]["fixed_gains"] == {"k_s": 0.2}
@@ -191,6 +197,14 @@ def test_tune_only_set_gain_cost_require_breakdown_resume_report(capsys, tmp_pat
     assert all(r["gains"].keys() == {"k", "k_h"} for r in ev)
     stage = next(r for r in rows if r["type"] == "stage")
     assert stage["feasible"] is True
+    # baseline scales: measured once on the defaults (k_s fixed at 0.2), first-generation seeds; in use
+    (sc,) = [r for r in rows if r["type"] == "scales"]
+    assert sc["scales"] == stage["scales"] and sc["evaluations"] == 2
+    assert sc["scales"]["lateral"] >= SCALE_FLOORS["lateral"]
+    e0 = ev[0]
+    assert e0["terms"]["lateral"] == pytest.approx(e0["metrics"]["rms_lateral_m"] / sc["scales"]["lateral"])
+    assert e0["terms"]["effort"] == pytest.approx(
+        0.5 * e0["metrics"]["mean_abs_delta_omega_radps"] / sc["scales"]["effort"])
     bd = stage["breakdown"]
     assert {(b["scenarios"], b["track"]) for b in bd} == {("search", "ai-formula"), ("final", "ai-formula")}
     assert {b["scenarios"]: b["episodes"] for b in bd} == {"search": 2, "final": 1}

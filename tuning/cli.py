@@ -93,9 +93,10 @@ def register(sub) -> None:
     p.add_argument("--weight", type=_assign, action="append", default=None, metavar="TERM=W",
                    help="objective weight of a term: lateral heading speed accum time departure unfinished "
                         "effort (mean |delta omega|) omega (mean |omega|)")
-    p.add_argument("--scales", choices=("fixed", "mode"), default=None,
-                   help="term scales: fixed (0.1 m, 0.05 rad in every mode; default) or mode (what the mode can "
-                        "reach: 1 cm / 0.01 rad in preset, 5 cm / 0.1 rad in vision)")
+    p.add_argument("--scales", choices=("fixed", "baseline"), default=None,
+                   help="term scales: fixed (0.1 m, 0.05 rad, 0.2 rad/s, 0.01 rad/s per step; default) or baseline "
+                        "(the default gains' own mean errors and effort at each speed, measured on the first "
+                        "generation's scenarios: each weight is then the term's share for the defaults)")
     p.add_argument("--lateral", choices=("mae", "rms", "max"), default=None,
                    help="lateral statistic of the lateral term: mean, RMS or max |e_y| (default mae)")
     p.add_argument("--cost", default=None, metavar="MODULE:FUNCTION",

@@ -49,19 +49,31 @@ class Weights:
             check_positive(f"objective weight {f.name}", getattr(self, f.name), allow_zero=True)
 
 
-#: Normalisation scales of the terms, per ``Objective.scales`` choice and simulation mode: lateral [m] (of the
-#: chosen ``Objective.lateral`` statistic), heading [rad], |omega| [rad/s], |delta omega| [rad/s per step].
-#: ``fixed`` is the original objective (0.1 m / 0.05 rad in every mode). ``mode`` divides by what the mode
-#: can reach: with ground-truth targets (``preset``) the built-in controllers track to millimetres
-#: (field profile, ai-formula, 1.5-2.5 m/s: thesis MAE |e_y| 2-6 mm, stanley and pure pursuit 1-10 mm), so
-#: the lateral scale is 1 cm and the heading scale 0.01 rad; with the camera (``vision``) errors are
-#: centimetres and tenths of a radian, so 5 cm / 0.1 rad. The effort scales are the same in both modes
-#: (0.2 rad/s mean |omega| on a race course, 0.01 rad/s per step of mean |delta omega|).
-SCALES: dict[str, dict[str, dict[str, float]]] = {
-    "fixed": {m: {"lateral": 0.1, "heading": 0.05, "omega": 0.2, "effort": 0.01} for m in ("preset", "vision")},
-    "mode": {"preset": {"lateral": 0.01, "heading": 0.01, "omega": 0.2, "effort": 0.01},
-             "vision": {"lateral": 0.05, "heading": 0.1, "omega": 0.2, "effort": 0.01}},
-}
+#: The original scales of the terms (``Objective.scales = "fixed"``): lateral [m] (of the chosen
+#: ``Objective.lateral`` statistic), heading [rad], mean |omega| [rad/s], mean |delta omega| [rad/s per step].
+FIXED_SCALES: dict[str, float] = {"lateral": 0.1, "heading": 0.05, "omega": 0.2, "effort": 0.01}
+
+#: Lower limits of the baseline scales (``Objective.scales = "baseline"``), so that a baseline that is
+#: perfect in one respect does not divide by zero: 1 mm, 1 mrad, 0.01 rad/s, 1e-4 rad/s per step.
+SCALE_FLOORS: dict[str, float] = {"lateral": 1e-3, "heading": 1e-3, "omega": 1e-2, "effort": 1e-4}
+
+#: scale choices of ``Objective.scales``
+SCALE_CHOICES = ("fixed", "baseline")
+
+
+def baseline_scales(metrics: Sequence[Mapping[str, Any]], lateral: str = "mae") -> dict[str, float]:
+    """Term scales from the default gains' own episodes (``metrics``: their lap-metric dicts): the mean of
+    each normalised statistic, floored by ``SCALE_FLOORS``. With them every term of the baseline equals
+    its weight on average, so the weights are the relative importance of the terms for this controller,
+    profile, mode and speed (errors there span 1 mm to 1 m: a fixed scale fits none of them)."""
+    keys = {"lateral": LATERAL_METRICS[lateral], "heading": "mae_heading_rad", "omega": "mean_abs_yaw_rate_radps",
+            "effort": "mean_abs_delta_omega_radps"}
+    out = {}
+    for term, key in keys.items():
+        vals = [float(m[key]) for m in metrics if m.get(key) is not None and math.isfinite(float(m[key]))]
+        out[term] = max(sum(vals) / len(vals) if vals else 0.0, SCALE_FLOORS[term])
+    return out
+
 
 #: lateral statistic of ``Objective.lateral`` -> lap-metrics key
 LATERAL_METRICS = {"mae": "mae_lateral_m", "rms": "rms_lateral_m", "max": "max_abs_lateral_m"}
@@ -165,8 +177,10 @@ class Objective:
 
     Attributes:
         weights: term weights (module docstring).
-        scales: ``fixed`` (the original 0.1 m / 0.05 rad in every mode) or ``mode`` (what the simulation
-            mode can reach, ``SCALES``).
+        scales: ``fixed`` (the original ``FIXED_SCALES``: 0.1 m, 0.05 rad, in every mode) or ``baseline``
+            (``baseline_scales``: the default gains' own mean statistics on the first generation's
+            scenarios of each speed, which ``tuning.runner`` measures and puts in ``reference``).
+        reference: the scales in use (``baseline_scales`` keys); required with ``scales = "baseline"``.
         lateral: the lateral statistic of the lateral term: ``mae`` (mean |e_y|), ``rms`` or ``max`` (max |e_y|).
         cost: ``MODULE:FUNCTION`` of a user cost function ``f(metrics, scenario) -> float`` that replaces J:
             ``metrics`` is the episode's full lap-metrics dict (``lanenav_gym.metrics``, plus ``covered_m``),
@@ -182,12 +196,19 @@ class Objective:
     lateral: str = "mae"
     cost: str | None = None
     require: tuple[str, ...] = ()
+    reference: Mapping[str, float] | None = None
 
     def __post_init__(self) -> None:
         if not isinstance(self.weights, Weights):
             raise ConfigError(f"Objective.weights must be Weights, got {self.weights!r}")
-        if self.scales not in SCALES:
-            raise ConfigError(f"objective scales must be one of {', '.join(SCALES)}, got {self.scales!r}")
+        if self.scales not in SCALE_CHOICES:
+            raise ConfigError(f"objective scales must be one of {', '.join(SCALE_CHOICES)}, got {self.scales!r}")
+        if self.reference is not None:
+            ref = {k: float(v) for k, v in dict(self.reference).items()}
+            check_known_keys("objective reference scale", ref, list(FIXED_SCALES))
+            for k, v in ref.items():
+                check_positive(f"objective reference scale {k}", v)
+            object.__setattr__(self, "reference", {**FIXED_SCALES, **ref})
         if self.lateral not in LATERAL_METRICS:
             raise ConfigError(f"objective lateral must be one of {', '.join(LATERAL_METRICS)}, got {self.lateral!r}")
         req = (self.require,) if isinstance(self.require, str) else tuple(self.require)
@@ -243,11 +264,18 @@ def cost_terms(m: Mapping[str, Any], distance_m: float, covered_m: float, target
                w: Weights | Objective, mode: str = "preset") -> dict[str, float]:
     """The weighted terms of J for one row's metrics ``m`` (see module docstring); key ``total`` = J.
 
-    ``w`` is the Weights (original scales, mean |e_y|) or an Objective (its scales for ``mode`` and its
-    lateral statistic); the user cost and constraints are applied by ``episode_cost``."""
+    ``w`` is the Weights (original scales, mean |e_y|) or an Objective (its scales and lateral statistic);
+    the user cost and constraints are applied by ``episode_cost``. ``mode`` is the simulation mode
+    (passed to a user cost function)."""
     obj = as_objective(w)
     w = obj.weights
-    sc = SCALES[obj.scales][mode]
+    if obj.reference is not None:
+        sc = obj.reference
+    elif obj.scales == "fixed":
+        sc = FIXED_SCALES
+    else:
+        raise ConfigError("objective scales 'baseline' need the baseline's scales (Objective.reference); "
+                          "tuning.runner measures them at the start of every speed")
     ideal = distance_m / target_speed
     t_done = m.get("completion_time_s")
     finished = t_done is not None

@@ -211,6 +211,7 @@ class RunState:
     history: list[list[dict[str, Any]]] = field(default_factory=list)
     stages: list[dict[str, Any]] = field(default_factory=list)
     finished: bool = False
+    scales: list[dict[str, float]] = field(default_factory=list)   # per stage, with scales = "baseline"
 
 
 @dataclass
@@ -323,6 +324,7 @@ def tune(cfg: TuneConfig, out: str | Path, *, evaluator: Evaluator | None = None
             stage, speed = state.stage, cfg.speeds[state.stage]
             while len(state.history) <= stage:
                 state.history.append([])
+            stage_obj = _stage_objective(cfg, space, state, ev, journal, speed, objective)
             if state.optimizer is None:
                 if stage == 0:
                     x0, sigma = space.default_unit(), cfg.sigma0
@@ -334,7 +336,7 @@ def tune(cfg: TuneConfig, out: str | Path, *, evaluator: Evaluator | None = None
             opt = state.optimizer
             x = opt.ask()
             if x is None or state.stage_evals + x.shape[0] * per_cand > cfg.stage_search_budget():
-                _finish_stage(cfg, space, state, ev, journal, speed, objective)
+                _finish_stage(cfg, space, state, ev, journal, speed, stage_obj)
                 opt.close()
                 bar.update(cfg.stage_budget() * (stage + 1) - bar.n)
                 save_state(state_path, state)
@@ -345,7 +347,7 @@ def tune(cfg: TuneConfig, out: str | Path, *, evaluator: Evaluator | None = None
             t0 = time.perf_counter()
             res = (_cached_generation(cache, stage, gen, x, per_cand, cfg.scenarios.risk) if cache else None)
             if res is None:
-                res = ev.evaluate(space, x, speed, cfg.scenarios, seeds, objective)
+                res = ev.evaluate(space, x, speed, cfg.scenarios, seeds, stage_obj)
                 gains = space.as_dicts(x)
                 for m, recs in enumerate(res.records):
                     for i, r in enumerate(recs):
@@ -392,6 +394,29 @@ def tune(cfg: TuneConfig, out: str | Path, *, evaluator: Evaluator | None = None
     (out / RESULTS_NAME).write_text(json.dumps(results, indent=2, default=float) + "\n")
     return TuneResult(out, sched_path, state.stages, state.history, state.total_evals,
                       time.perf_counter() - t_start)
+
+
+def _stage_objective(cfg: TuneConfig, space: GainSpace, state: RunState, ev: Evaluator, journal: Journal,
+                     speed: float, objective: Objective) -> Objective:
+    """The objective of the current stage: with ``scales = "baseline"`` its term scales are the default
+    gains' (with the fixed ones) mean statistics on the search scenarios with the first generation's seeds,
+    measured once per stage (journaled as a ``scales`` record, kept in the state for resume)."""
+    if cfg.scales != "baseline":
+        return objective
+    from tuning.objective import baseline_scales
+
+    scales = getattr(state, "scales", None)
+    if scales is None:          # a state pickled before this field existed
+        scales = state.scales = []
+    if len(scales) <= state.stage:
+        seeds = generation_seeds(cfg.seed, state.stage, 0, cfg.scenarios.seeds)
+        res = ev.evaluate(space, space.default_unit()[None, :], speed, cfg.scenarios, seeds,
+                          dataclasses.replace(objective, reference={}), values=space.defaults()[None, :])
+        sc = baseline_scales([r["metrics"] for r in res.records[0]], cfg.lateral)
+        scales.append(sc)
+        journal.write({"type": "scales", "stage": state.stage, "speed": speed, "scales": sc,
+                       "evaluations": res.evaluations})
+    return dataclasses.replace(objective, reference=scales[state.stage])
 
 
 def _finish_stage(cfg: TuneConfig, space: GainSpace, state: RunState, ev: Evaluator, journal: Journal,
@@ -455,6 +480,7 @@ def _finish_stage(cfg: TuneConfig, space: GainSpace, state: RunState, ev: Evalua
                      "metrics": base.mean_metrics(0), "feasible": base_ok,
                      "breakdown": cost_breakdown(base.records[0])},
         "feasible": base_ok if chosen == "baseline" else ok[best],
+        "scales": dict(objective.reference or {}),
         "breakdown": cost_breakdown(base.records[0] if chosen == "baseline" else res.records[best]),
         "search_evaluations": state.stage_evals, "reeval_evaluations": n_re,
         "baseline_evaluations": base.evaluations, "generations": state.generation,
