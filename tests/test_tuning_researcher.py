@@ -257,3 +257,66 @@ def test_unsatisfiable_constraint_never_chooses_an_infeasible_candidate(tmp_path
     assert all(c["cost"] >= INFEASIBLE_COST and c["feasible"] is False for c in st["candidates"])
     assert all(h["best"] >= INFEASIBLE_COST for h in res.history[0])
     assert json.loads(res.schedule_path.read_text())["meta"]["feasible"] == [False]
+
+
+class _Stop(Exception):
+    pass
+
+
+def test_interrupted_run_with_baseline_scales_resumes_to_the_straight_result(tmp_path, cost_module):
+    """Two speeds (the second measures its own scales), user cost and a constraint: stopping after a
+    generation of the second speed and resuming gives the straight run's stages and schedule."""
+    from tuning.objective import Scenarios
+    from tuning.runner import TuneConfig, tune
+
+    sc = Scenarios(lap_fraction=0.02, seeds=1, flying_start=True)
+    cfg = TuneConfig(controller="stanley", speeds=(1.5, 2.0), budget=48, popsize=4, top_k=2, scenarios=sc,
+                     final=sc, scales="baseline", lateral="max", weights=Weights(effort=1.0),
+                     cost=f"{cost_module}:builtin_plus", require=("lap_completed>=0",))
+    straight = tune(cfg, tmp_path / "a", progress=False)
+    assert straight.stages[0]["scales"] != straight.stages[1]["scales"]
+
+    def stop(state):
+        if state.stage == 1 and state.generation == 1:
+            raise _Stop
+
+    with pytest.raises(_Stop):
+        tune(cfg, tmp_path / "b", progress=False, on_generation=stop)
+    resumed = tune(cfg, tmp_path / "b", resume=True, progress=False)
+    key = [(s["gains"], s["cost"], s["scales"], s["breakdown"]) for s in straight.stages]
+    assert [(s["gains"], s["cost"], s["scales"], s["breakdown"]) for s in resumed.stages] == key
+    assert (tmp_path / "a" / "schedule.json").read_text() == (tmp_path / "b" / "schedule.json").read_text()
+
+
+@pytest.mark.slow
+def test_cost_module_in_the_working_directory_reaches_pool_workers(tmp_path):
+    """``lanenav tune --cost MOD:FN`` with MOD.py in the current directory (not on sys.path of the console
+    script): serial and ``--workers 2`` runs give the same schedule, costs from the user function."""
+    import os
+    import subprocess
+    import sys
+    from pathlib import Path
+
+    exe = Path(sys.executable).parent / "lanenav"
+    if not exe.exists():
+        pytest.skip("the lanenav console script is not installed beside the interpreter")
+    (tmp_path / "cwd_costs.py").write_text(COSTS)
+    (tmp_path / "f.toml").write_text(FINAL)
+    env = {**os.environ, "PYTHONHASHSEED": "0"}
+    scheds = []
+    for workers in ("1", "2"):
+        out = tmp_path / f"w{workers}"
+        p = subprocess.run([str(exe), "tune", *TINY, "--config", "f.toml", "--out", str(out), "--no-report",
+                            "--cost", "cwd_costs:tracking_and_effort", "--workers", workers],
+                           cwd=tmp_path, env=env, capture_output=True, text=True, timeout=600)
+        assert p.returncode == 0, p.stderr
+        scheds.append((out / "schedule.json").read_text())
+        rows = [json.loads(line) for line in (out / "evals.jsonl").read_text().splitlines()]
+        ev = [r for r in rows if r["type"] == "eval"]
+        assert all(r["cost"] == pytest.approx(100 * r["metrics"]["rms_lateral_m"]
+                                              + r["metrics"]["mean_abs_delta_omega_radps"]) for r in ev)
+    assert scheds[0] == scheds[1]
+    p = subprocess.run([str(exe), "tune", *TINY, "--out", str(tmp_path / "bad"), "--cost", "cwd_costz:f"],
+                       cwd=tmp_path, env=env, capture_output=True, text=True, timeout=600)
+    assert p.returncode == 2 and p.stderr.startswith("lanenav: error: cost function 'cwd_costz:f'")
+    assert "Traceback" not in p.stderr and not (tmp_path / "bad").exists()
