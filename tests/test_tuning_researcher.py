@@ -69,16 +69,16 @@ def test_scales_lateral_statistic_and_effort_terms():
     assert (b["lateral"], b["heading"], b["effort"], b["omega"]) == pytest.approx((1.0, 0.2, 1.0, 1.0))
     with pytest.raises(ConfigError, match="baseline"):
         cost_terms(M, 10.0, 10.0, 1.5, Objective(scales="baseline"))
-    assert cost_terms(M, 10.0, 10.0, 1.5, Objective(lateral="max"))["lateral"] == pytest.approx(0.2)
-    assert cost_terms(M, 10.0, 10.0, 1.5, Objective(lateral="rms"))["lateral"] == pytest.approx(0.05)
+    assert cost_terms(M, 10.0, 10.0, 1.5, Objective(lateral_stat="max"))["lateral"] == pytest.approx(0.2)
+    assert cost_terms(M, 10.0, 10.0, 1.5, Objective(lateral_stat="rms"))["lateral"] == pytest.approx(0.05)
     w = Weights(effort=2.0, omega=0.5)
     t = cost_terms(M, 10.0, 10.0, 1.5, w)
     assert t["effort"] == pytest.approx(2.0 * 0.02 / 0.01) and t["omega"] == pytest.approx(0.5 * 0.3 / 0.2)
     assert t["total"] == pytest.approx(fixed["total"] + t["effort"] + t["omega"])
     with pytest.raises(ConfigError, match="scales"):
         Objective(scales="auto")
-    with pytest.raises(ConfigError, match="lateral"):
-        Objective(lateral="p95")
+    with pytest.raises(ConfigError, match="lateral_stat"):
+        Objective(lateral_stat="p95")
 
 
 def test_constraints():
@@ -181,7 +181,7 @@ def test_tune_only_set_gain_cost_require_breakdown_resume_report(capsys, tmp_pat
     out = tmp_path / "run"
     argv = ["tune", *TINY, "--config", str(toml), "--out", str(out), "--only", "k", "k_h",
             "--set-gain", "k_s=0.2", "--cost", f"{cost_module}:builtin_plus", "--require", "off_road<=0",
-            "--scales", "baseline", "--lateral", "rms", "--weight", "omega=0.1", "--no-report"]
+            "--scales", "baseline", "--lateral-stat", "rms", "--weight", "omega=0.1", "--no-report"]
     assert main(argv) == 0
     conf = json.loads((out / "config.json").read_text())
     assert conf["only"] == ["k", "k_h"] and conf["fixed"] == {"k_s": 0.2}
@@ -222,16 +222,16 @@ def test_tune_only_set_gain_cost_require_breakdown_resume_report(capsys, tmp_pat
     md = (out / "report.md").read_text()
     assert "## Cost per scenario" in md and "| 1.5 | chosen | final | ai-formula |" in md and "`off_road<=0`" in md
     # an older run's config.json and state (no scales/lateral/cost/require keys) still load and resume
-    old = {k: v for k, v in conf.items() if k not in ("scales", "lateral", "cost", "require")}
+    old = {k: v for k, v in conf.items() if k not in ("scales", "lateral_stat", "cost", "require")}
     old["weights"] = {k: v for k, v in conf["weights"].items() if k not in ("effort", "omega")}
-    assert TuneConfig.from_dict(old).to_dict() == {**conf, "scales": "fixed", "lateral": "mae", "cost": None,
+    assert TuneConfig.from_dict(old).to_dict() == {**conf, "scales": "fixed", "lateral_stat": "mae", "cost": None,
                                                   "require": [], "weights": {**conf["weights"], "effort": 0.0,
                                                                              "omega": 0.0}}
     plain = tmp_path / "plain"
     (tmp_path / "f.toml").write_text(FINAL)
     assert main(["tune", *TINY, "--config", str(tmp_path / "f.toml"), "--out", str(plain), "--no-report"]) == 0
     c2 = json.loads((plain / "config.json").read_text())
-    legacy = {k: v for k, v in c2.items() if k not in ("scales", "lateral", "cost", "require")}
+    legacy = {k: v for k, v in c2.items() if k not in ("scales", "lateral_stat", "cost", "require")}
     legacy["weights"] = {k: v for k, v in c2["weights"].items() if k not in ("effort", "omega")}
     (plain / "config.json").write_text(json.dumps(legacy))
     st = pickle.loads((plain / "state.pkl").read_bytes())
@@ -271,7 +271,7 @@ def test_interrupted_run_with_baseline_scales_resumes_to_the_straight_result(tmp
 
     sc = Scenarios(lap_fraction=0.02, seeds=1, flying_start=True)
     cfg = TuneConfig(controller="stanley", speeds=(1.5, 2.0), budget=48, popsize=4, top_k=2, scenarios=sc,
-                     final=sc, scales="baseline", lateral="max", weights=Weights(effort=1.0),
+                     final=sc, scales="baseline", lateral_stat="max", weights=Weights(effort=1.0),
                      cost=f"{cost_module}:builtin_plus", require=("lap_completed>=0",))
     straight = tune(cfg, tmp_path / "a", progress=False)
     assert straight.stages[0]["scales"] != straight.stages[1]["scales"]

@@ -54,7 +54,7 @@ def _bound(text: str) -> tuple[str, list[Any]]:
 #: flags that define the run (refused together with --resume)
 RUN_FLAGS = ("controller", "speeds", "method", "budget", "seed", "popsize", "sigma0", "tracks", "seeds",
              "lap_fraction", "mode", "offset", "noise", "bound", "config", "top_k", "profile", "randomize", "risk",
-             "only", "set_gain", "cost", "require", "weight", "scales", "lateral")
+             "only", "set_gain", "cost", "require", "weight", "scales", "lateral_stat")
 
 
 def register(sub) -> None:
@@ -97,7 +97,7 @@ def register(sub) -> None:
                    help="term scales: fixed (0.1 m, 0.05 rad, 0.2 rad/s, 0.01 rad/s per step; default) or baseline "
                         "(the default gains' own mean errors and effort at each speed, measured on the first "
                         "generation's scenarios: each weight is then the term's share for the defaults)")
-    p.add_argument("--lateral", choices=("mae", "rms", "max"), default=None,
+    p.add_argument("--lateral-stat", choices=("mae", "rms", "max"), default=None,
                    help="lateral statistic of the lateral term: mean, RMS or max |e_y| (default mae)")
     p.add_argument("--cost", default=None, metavar="MODULE:FUNCTION",
                    help="user cost function f(metrics, scenario) -> float replacing the built-in cost "
@@ -203,7 +203,7 @@ def build_config(args: argparse.Namespace):
         data["fixed"] = {**data.get("fixed", {}), **dict(args.set_gain)}
     if getattr(args, "weight", None):
         data["weights"] = {**data.get("weights", {}), **dict(args.weight)}
-    for key in ("scales", "lateral", "cost"):
+    for key in ("scales", "lateral_stat", "cost"):
         if getattr(args, key, None) is not None:
             data[key] = getattr(args, key)
     if getattr(args, "require", None):

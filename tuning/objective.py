@@ -50,7 +50,7 @@ class Weights:
 
 
 #: The original scales of the terms (``Objective.scales = "fixed"``): lateral [m] (of the chosen
-#: ``Objective.lateral`` statistic), heading [rad], mean |omega| [rad/s], mean |delta omega| [rad/s per step].
+#: ``Objective.lateral_stat`` statistic), heading [rad], mean |omega| [rad/s], mean |delta omega| [rad/s per step].
 FIXED_SCALES: dict[str, float] = {"lateral": 0.1, "heading": 0.05, "omega": 0.2, "effort": 0.01}
 
 #: Lower limits of the baseline scales (``Objective.scales = "baseline"``), so that a baseline that is
@@ -75,7 +75,7 @@ def baseline_scales(metrics: Sequence[Mapping[str, Any]], lateral: str = "mae") 
     return out
 
 
-#: lateral statistic of ``Objective.lateral`` -> lap-metrics key
+#: lateral statistic of ``Objective.lateral_stat`` -> lap-metrics key
 LATERAL_METRICS = {"mae": "mae_lateral_m", "rms": "rms_lateral_m", "max": "max_abs_lateral_m"}
 
 #: cost of an episode that violates a hard constraint is at least this (and the candidate is never chosen)
@@ -181,7 +181,7 @@ class Objective:
             (``baseline_scales``: the default gains' own mean statistics on the first generation's
             scenarios of each speed, which ``tuning.runner`` measures and puts in ``reference``).
         reference: the scales in use (``baseline_scales`` keys); required with ``scales = "baseline"``.
-        lateral: the lateral statistic of the lateral term: ``mae`` (mean |e_y|), ``rms`` or ``max`` (max |e_y|).
+        lateral_stat: the lateral statistic of the lateral term: ``mae`` (mean |e_y|), ``rms`` or ``max`` (max |e_y|).
         cost: ``MODULE:FUNCTION`` of a user cost function ``f(metrics, scenario) -> float`` that replaces J:
             ``metrics`` is the episode's full lap-metrics dict (``lanenav_gym.metrics``, plus ``covered_m``),
             ``scenario`` a dict with ``track``, ``perturbation``, ``seed``, ``speed`` [m/s],
@@ -193,7 +193,7 @@ class Objective:
 
     weights: Weights = field(default_factory=Weights)
     scales: str = "fixed"
-    lateral: str = "mae"
+    lateral_stat: str = "mae"
     cost: str | None = None
     require: tuple[str, ...] = ()
     reference: Mapping[str, float] | None = None
@@ -209,8 +209,9 @@ class Objective:
             for k, v in ref.items():
                 check_positive(f"objective reference scale {k}", v)
             object.__setattr__(self, "reference", {**FIXED_SCALES, **ref})
-        if self.lateral not in LATERAL_METRICS:
-            raise ConfigError(f"objective lateral must be one of {', '.join(LATERAL_METRICS)}, got {self.lateral!r}")
+        if self.lateral_stat not in LATERAL_METRICS:
+            raise ConfigError(f"objective lateral_stat must be one of {', '.join(LATERAL_METRICS)}, "
+                              f"got {self.lateral_stat!r}")
         req = (self.require,) if isinstance(self.require, str) else tuple(self.require)
         object.__setattr__(self, "require", tuple(str(Constraint.parse(r)) for r in req))
         if self.cost is not None:
@@ -283,7 +284,7 @@ def cost_terms(m: Mapping[str, Any], distance_m: float, covered_m: float, target
         t_done = float(m.get("time_s", ideal))
     dist = max(covered_m, 1e-6)
     terms = {
-        "lateral": w.lateral * float(m[LATERAL_METRICS[obj.lateral]]) / sc["lateral"],
+        "lateral": w.lateral * float(m[LATERAL_METRICS[obj.lateral_stat]]) / sc["lateral"],
         "heading": w.heading * float(m["mae_heading_rad"]) / sc["heading"],
         "speed": w.speed * abs(float(m["speed_deviation_pct"])) / 10.0,
         "accum": w.accum * float(m["accumulated_heading_rad"]) / (2 * math.pi) * (100.0 / dist),
@@ -465,7 +466,7 @@ def weights_from_dict(d: Mapping[str, Any]) -> Weights:
 
 
 #: keys of the ``[objective]`` TOML table that are not weights
-OBJECTIVE_OPTIONS = ("scales", "lateral", "cost", "require")
+OBJECTIVE_OPTIONS = ("scales", "lateral_stat", "cost", "require")
 
 
 #: top-level tables of a tuning TOML file

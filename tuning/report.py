@@ -119,7 +119,7 @@ def _breakdown_section(cfg: TuneConfig, stages: list[dict[str, Any]]) -> list[st
         return []          # a run of an older version
     obj = cfg.objective()
     lines = ["## Cost per scenario (final re-evaluation)", "",
-             f"Objective: scales `{obj.scales}`, lateral `{obj.lateral}`"
+             f"Objective: scales `{obj.scales}`, lateral statistic `{obj.lateral_stat}`"
              + (f", user cost `{obj.cost}`" if obj.cost else "")
              + (f", hard constraints {', '.join(f'`{r}`' for r in obj.require)}" if obj.require else "") + ".", ""]
     keys = list(dict.fromkeys(k for s in stages for b in s.get("breakdown", []) for k in b["terms"]))

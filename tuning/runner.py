@@ -64,8 +64,8 @@ class TuneConfig:
         final: scenarios added to the search scenarios for the final re-evaluation of the top candidates
             and the baseline (fresh seeds); None = the search scenarios as full laps from the start.
         weights: objective weights.
-        scales, lateral, cost, require: the rest of the objective (``tuning.objective.Objective``): term
-            scales (``fixed`` | ``mode``), lateral statistic (``mae`` | ``rms`` | ``max``), a user cost
+        scales, lateral_stat, cost, require: the rest of the objective (``tuning.objective.Objective``): term
+            scales (``fixed`` | ``baseline``), lateral statistic (``mae`` | ``rms`` | ``max``), a user cost
             function ``MODULE:FUNCTION`` and hard constraints such as ``lap_completed>=1``.
         top_k: candidates re-evaluated per speed.
         bounds, only, fixed: search-space overrides (see ``GainSpace.from_controller``).
@@ -87,7 +87,7 @@ class TuneConfig:
     only: tuple[str, ...] = ()
     fixed: Mapping[str, Any] = field(default_factory=dict)
     scales: str = "fixed"
-    lateral: str = "mae"
+    lateral_stat: str = "mae"
     cost: str | None = None
     require: tuple[str, ...] = ()
 
@@ -132,7 +132,7 @@ class TuneConfig:
 
     # ------------------------------------------------------------------ derived
     def objective_for(self, require: tuple[str, ...]) -> Objective:
-        return Objective(weights=self.weights, scales=self.scales, lateral=self.lateral, cost=self.cost,
+        return Objective(weights=self.weights, scales=self.scales, lateral_stat=self.lateral_stat, cost=self.cost,
                          require=require)
 
     def objective(self) -> Objective:
@@ -175,7 +175,7 @@ class TuneConfig:
                 "final": self.final_scenarios.to_dict(), "weights": dataclasses.asdict(self.weights),
                 "top_k": self.top_k, "bounds": {k: list(v) for k, v in self.bounds.items()},
                 "only": list(self.only), "fixed": dict(self.fixed), "scales": self.scales,
-                "lateral": self.lateral, "cost": self.cost, "require": list(self.require)}
+                "lateral_stat": self.lateral_stat, "cost": self.cost, "require": list(self.require)}
 
     @classmethod
     def from_dict(cls, d: Mapping[str, Any]) -> TuneConfig:
@@ -412,7 +412,7 @@ def _stage_objective(cfg: TuneConfig, space: GainSpace, state: RunState, ev: Eva
         seeds = generation_seeds(cfg.seed, state.stage, 0, cfg.scenarios.seeds)
         res = ev.evaluate(space, space.default_unit()[None, :], speed, cfg.scenarios, seeds,
                           dataclasses.replace(objective, reference={}), values=space.defaults()[None, :])
-        sc = baseline_scales([r["metrics"] for r in res.records[0]], cfg.lateral)
+        sc = baseline_scales([r["metrics"] for r in res.records[0]], cfg.lateral_stat)
         scales.append(sc)
         journal.write({"type": "scales", "stage": state.stage, "speed": speed, "scales": sc,
                        "evaluations": res.evaluations})
@@ -545,7 +545,7 @@ def write_schedule(cfg: TuneConfig, stages: list[dict[str, Any]], path: Path) ->
                  "mae_lateral_m": [s["metrics"].get("mae_lateral_m") for s in stages],
                  "baseline_mae_lateral_m": [s["baseline"]["metrics"].get("mae_lateral_m") for s in stages],
                  "fixed_gains": fixed_gains, "fixed_options": fixed_other,
-                 "objective": {"scales": cfg.scales, "lateral": cfg.lateral, "cost": cfg.cost,
+                 "objective": {"scales": cfg.scales, "lateral_stat": cfg.lateral_stat, "cost": cfg.cost,
                                "require": list(cfg.require)},
                  "feasible": [s.get("feasible", True) for s in stages],
                  "note": "written by lanenav tune; speeds [m/s], gains interpolated linearly, clamped outside; "
