@@ -308,6 +308,10 @@ def run_tune(args: argparse.Namespace) -> int:
                   f"{ev.description} -> {out}")
         res = tune(cfg, out, evaluator=ev, resume=bool(args.resume), progress=not args.no_progress)
     _print_stages(res.stages, cfg.controller)
+    for s in res.stages:
+        if not s.get("feasible", True):
+            print(f"warning: at v_t = {s['speed']:g} m/s no candidate met the hard constraints "
+                  f"({', '.join(cfg.require)}); the defaults are kept but violate them too")
     print(f"{res.evaluations} evaluations in {res.wall_s:.1f} s; wrote {res.schedule_path}")
     if not args.no_report:
         from tuning.report import write_report

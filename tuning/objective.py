@@ -3,13 +3,29 @@
 Cost of one evaluation (one gain set driving one episode of one scenario), from its lap metrics
 (``lanenav_gym.metrics``) and the distance it covered::
 
-    J =  w_lateral      * mae_lateral_m / 0.1 m                  (mean |e_y|, in units of 10 cm)
-       + w_heading      * mae_heading_rad / 0.05 rad             (mean |e_psi|)
+    J =  w_lateral      * LAT / s_lateral                        (LAT = mean, RMS or max |e_y|: ``lateral_stat``)
+       + w_heading      * mae_heading_rad / s_heading            (mean |e_psi|)
        + w_speed        * |speed_deviation_pct| / 10 %           (v_t - mean v, relative)
        + w_accum        * accumulated_heading_rad / (2 pi rad per 100 m) * (100 m / distance)
        + w_time         * (t_done - D / v_t) / (D / v_t)         (time over the ideal, relative)
        + w_departure    * lane_departures                        (times the centre left the lane)
        + w_unfinished   * (1 + remaining fraction of D)          (episode ended before D: off road / timeout)
+       + w_omega        * mean_abs_yaw_rate_radps / s_omega      (control effort: mean |omega|; w = 0 by default)
+       + w_effort       * mean_abs_delta_omega_radps / s_effort  (control effort: mean |delta omega| per step)
+
+Scales (``Objective.scales``): ``fixed`` = ``FIXED_SCALES`` (s_lateral 0.1 m, s_heading 0.05 rad, s_omega
+0.2 rad/s, s_effort 0.01 rad/s per step: the original objective, in every mode); ``baseline`` = the
+controller's default gains' own mean statistics at each speed, measured on the first generation's
+scenarios (``baseline_scales``): the defaults then score ~w per term, whatever the controller, profile or
+mode (measured MAE |e_y| of the defaults over a preset lap: 1-4 mm for stanley / pure pursuit on the
+``ideal`` profile, 0.24-1.6 m for thesis / stanley / pure pursuit on ``field``, so no fixed scale fits).
+
+A user cost function (``Objective.cost = "MODULE:FUNCTION"``) replaces J by ``f(metrics, scenario)``. Hard
+constraints (``Objective.require``, e.g. ``lap_completed>=1``, ``max_abs_lateral_m<=0.5``) are checked on
+every episode: a violating episode costs ``INFEASIBLE_COST`` (1e6) + J, a candidate with one costs at least
+1e6, and the final choice of ``tuning.runner`` never picks a candidate with a violation in its
+re-evaluation (if every candidate violates one, the defaults are kept and the stage is marked
+``feasible: false``).
 
 D is the episode distance (``Scenarios.lap_fraction`` of a lap, or ``laps`` laps); an unfinished row uses
 the time of its end for ``t_done``. The candidate's cost is the mean of J over its scenarios. The defaults
