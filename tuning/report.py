@@ -117,7 +117,7 @@ def _breakdown_section(cfg: TuneConfig, stages: list[dict[str, Any]]) -> list[st
     """Per-scenario cost breakdown of the chosen gains and the defaults (stage ``breakdown`` records)."""
     if not any("breakdown" in s for s in stages):
         return []          # a run of an older version
-    obj = cfg.objective()
+    obj = cfg      # the objective's fields (not cfg.objective(): no need to import a user cost function here)
     lines = ["## Cost per scenario (final re-evaluation)", "",
              f"Objective: scales `{obj.scales}`, lateral statistic `{obj.lateral_stat}`"
              + (f", user cost `{obj.cost}`" if obj.cost else "")
