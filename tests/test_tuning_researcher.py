@@ -157,11 +157,27 @@ def _err(capsys, argv):
     (["--set-gain", "k_s"], "NAME=VALUE"),
     (["--weight", "efort=1"], "effort"),
     (["--only", "kk"], "kk"),
+    (["--set-gain", "kz=0.3"], "unknown parameter for controller 'stanley': 'kz'"),
+    (["--set-gain", "k=abc"], "StanleyGains.k must be a number"),
+    (["--only", "k", "--set-gain", "k=0.3"], "both tuned and fixed"),
 ])
 def test_cli_errors(capsys, tmp_path, argv, msg):
     err = _err(capsys, ["tune", "--controller", "stanley", "--out", str(tmp_path / "r"), "--no-progress",
                         "--no-report", *argv])
     assert msg in err
+    assert not (tmp_path / "r").exists()
+
+
+def test_set_gain_without_only_leaves_the_tuned_set():
+    import argparse
+
+    from lanenav_gym.cli import build_parser
+    from tuning.cli import build_config
+
+    args = build_parser().parse_args(["tune", "--controller", "stanley", "--set-gain", "k_s=0.2", "--out", "x"])
+    cfg = build_config(args)
+    assert isinstance(args, argparse.Namespace)
+    assert cfg.only == ("k", "k_h") and cfg.fixed == {"k_s": 0.2} and cfg.space().names == ("k", "k_h")
 
 
 TINY = ["--controller", "stanley", "--speeds", "1.5", "--budget", "40", "--popsize", "4", "--top-k", "2",

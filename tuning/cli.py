@@ -201,6 +201,11 @@ def build_config(args: argparse.Namespace):
         data["only"] = list(args.only)
     if getattr(args, "set_gain", None):
         data["fixed"] = {**data.get("fixed", {}), **dict(args.set_gain)}
+        if "only" not in data:  # without --only, a gain set by --set-gain leaves the tuned set
+            from tuning.space import GainSpace
+
+            names = GainSpace.from_controller(data.get("controller", "thesis"), bounds=data.get("bounds", {})).names
+            data["only"] = [n for n in names if n not in data["fixed"]]
     if getattr(args, "weight", None):
         data["weights"] = {**data.get("weights", {}), **dict(args.weight)}
     for key in ("scales", "lateral_stat", "cost"):

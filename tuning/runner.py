@@ -122,6 +122,13 @@ class TuneConfig:
         req = (self.require,) if isinstance(self.require, str) else tuple(self.require)
         object.__setattr__(self, "require", tuple(self.objective_for(req).require))
         self.space()  # validates controller, bounds, only
+        if self.fixed:  # fixed gains / options are keywords of the controller: an unknown one fails now
+            import agents
+
+            try:
+                agents.make(self.controller, **dict(self.fixed))
+            except TypeError as exc:   # UnknownParameterError: name the bad keyword, not a type problem
+                raise ConfigError(f"fixed gains / --set-gain: {exc}") from None
         search = self.stage_search_budget()
         per_gen = self.scenarios.per_candidate * max(self.popsize or 2, 2 if is_population_method(self.method) else 1)
         if search < per_gen:
