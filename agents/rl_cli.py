@@ -11,8 +11,19 @@
 
 ``compare`` runs every controller x speed x track x seed lap in a process pool (``--workers``, default 2),
 writes ``results.csv`` (one row per lap, every lap metric), ``results.md`` (thesis-style tables per track
-and speed: mean over seeds), ``traj_<track>_<speed>.png`` (trajectories overlaid) and
-``bar_<metric>_<track>.png`` (metric bars per controller and speed).
+and speed, then tests pooled over tracks), ``stats.csv`` (mean, interval, test per metric), and figures
+(PNG and PDF): ``traj_<track>_<speed>`` (trajectories of seed 0), ``lateral_<track>_<speed>`` (e_y against
+distance, every controller on one axis, band over seeds) and ``bar_<metric>_<track>`` (means with
+error bars per controller and speed).
+
+Statistics (:mod:`lanenav_gym.stats`): a metric is the mean over seeds with a 95 % Student-t interval
+(``mean +- half-width``; with one seed ``n=1`` and no interval). Every controller is compared with the
+*first* one of ``--controllers`` by a two-sided paired t-test over matched laps (same seed, track and
+speed): per track and speed over seeds in the per-track tables, and per speed over seeds and tracks in the
+pooled table; a difference with p >= 0.05 is marked ``(n.s.)``; with fewer than two pairs there is no test.
+Controllers keep the order of ``--controllers`` in every table and figure and the colour of
+:func:`lanenav_gym.plots.controller_colour`; ``NAME@runs/x/schedule.json`` is labelled ``NAME@x`` and
+``ppo:runs/p/best_model.zip`` ``ppo (p/best_model)``.
 """
 
 from __future__ import annotations
@@ -32,6 +43,40 @@ TABLE_COLUMNS = (
     ("accum. heading rad", "accumulated_heading_rad"), ("lane dep.", "lane_departures"),
 )
 BAR_METRICS = ("mae_lateral_m", "mae_heading_rad", "completion_time_s", "speed_std_mps")
+#: metrics of the pooled significance table (paired over seeds and tracks)
+TEST_METRICS = ("mae_lateral_m", "max_abs_lateral_m", "mae_heading_rad", "completion_time_s",
+                "mean_abs_yaw_rate_radps", "speed_std_mps")
+
+
+def entry_label(entry: str) -> str:
+    """A readable label of a ``--controllers`` entry: ``NAME``, ``NAME@<schedule folder or stem>``,
+    ``ppo (<folder>/<stem>)``; never a full path."""
+    if ":" in entry and not entry.startswith(("/", ".")) and "@" not in entry.split(":", 1)[0]:
+        kind, path = entry.split(":", 1)
+        pp = Path(path)
+        tail = f"{pp.parent.name}/{pp.stem}" if pp.parent.name else pp.stem
+        return f"{kind} ({tail})"
+    if "@" in entry:
+        name, path = entry.split("@", 1)
+        pp = Path(path)
+        tail = pp.parent.name if pp.stem == "schedule" and pp.parent.name else pp.stem
+        return f"{name}@{tail}"
+    return entry
+
+
+def entry_labels(entries: Sequence[str]) -> dict[str, str]:
+    """Labels of all entries, unique (a colliding label falls back to the entry itself)."""
+    labels = {e: entry_label(e) for e in entries}
+    counts: dict[str, int] = {}
+    for lab in labels.values():
+        counts[lab] = counts.get(lab, 0) + 1
+    return {e: (lab if counts[lab] == 1 else e) for e, lab in labels.items()}
+
+
+def _file_part(name: str) -> str:
+    """A file-name part for a track name or CSV path (its stem, unsafe characters replaced)."""
+    stem = Path(name).stem if ("/" in name or name.endswith(".csv")) else name
+    return "".join(ch if ch.isalnum() or ch in "-_." else "_" for ch in stem)
 
 
 # ---------------------------------------------------------------------------------------------- register
@@ -233,7 +278,9 @@ def run_lap(task: dict[str, Any]) -> dict[str, Any]:
     if roll.traces:
         tr = roll.traces[0]
         k = max(1, len(tr["x"]) // 4000)
-        row["_trace"] = {"x": tr["x"][::k].tolist(), "y": tr["y"][::k].tolist()}
+        progress = tr["s"] + tr["lap"] * cfg.track.length  # distance along the reference [m], unwrapped
+        row["_trace"] = {"x": tr["x"][::k].tolist(), "y": tr["y"][::k].tolist(),
+                         "progress": progress[::k].tolist(), "e_y": tr["e_y"][::k].tolist()}
     row["wall_time_s"] = roll.wall_time_s
     return row
 
@@ -264,7 +311,7 @@ def compare(controllers: Sequence[str], speeds: Sequence[float], tracks: Sequenc
         SimConfig.from_dict(dict(base, track=_track(tracks[0]), target_speed=v))
     for c in controllers:
         agents.make(c, dt=SimConfig.from_dict(dict(base, track=_track(tracks[0]))).dt)
-    tasks = [{"controller": c, "speed": float(v), "track": t, "seed": s, "cfg": base, "trace": s == 0}
+    tasks = [{"controller": c, "speed": float(v), "track": t, "seed": s, "cfg": base, "trace": True}
              for t in tracks for v in speeds for c in controllers for s in range(seeds)]
     tasks.sort(key=lambda x: -_track(x["track"]).length / x["speed"])  # longest laps first
     rows: list[dict[str, Any]] = []
@@ -323,64 +370,161 @@ def _mean(vals: list[Any]) -> float | None:
     return sum(vs) / len(vs) if vs else None
 
 
+def _cell(rows: list[dict[str, Any]], key: str) -> str:
+    """``mean +- half-width`` of the 95 % t-interval over the rows (just the mean with one value)."""
+    from lanenav_gym.stats import mean_interval
+
+    iv = mean_interval([r.get(key) for r in rows])
+    if iv.mean is None:
+        return "-"
+    return _fmt(iv.mean) if iv.half_width is None else f"{_fmt(iv.mean)} ± {_fmt(iv.half_width)}"
+
+
+def _matched(rows: list[dict[str, Any]], ref: str, other: str, key: str) -> tuple[list[Any], list[Any]]:
+    """Values of ``key`` of ``ref`` and ``other`` on the same (track, speed, seed), in matching order."""
+    a = {(r["track"], r["speed"], r["seed"]): r.get(key) for r in rows if r["controller"] == ref}
+    b = {(r["track"], r["speed"], r["seed"]): r.get(key) for r in rows if r["controller"] == other}
+    common = sorted(set(a) & set(b), key=str)
+    return [a[k] for k in common], [b[k] for k in common]
+
+
+def _verdict(rows: list[dict[str, Any]], ref: str, other: str, key: str):
+    from lanenav_gym.stats import paired_test
+
+    return paired_test(*_matched(rows, ref, other, key))
+
+
 def markdown_tables(rows: list[dict[str, Any]], controllers: Sequence[str], speeds: Sequence[float],
                     tracks: Sequence[str]) -> str:
-    """Thesis-style tables: one per track and speed, a row per controller, means over seeds."""
+    """Thesis-style tables (one per track and speed, a row per controller: mean ± 95 % t-interval over
+    seeds, ``(n.s.)`` where the paired test against the first controller finds no significant
+    difference), then per speed a table of differences to the first controller paired over seeds and tracks."""
+    labels = entry_labels(controllers)
+    seeds = sorted({r["seed"] for r in rows})
+    n = len(seeds)
+    ref = controllers[0]
+    interval = ("mean ± half-width of the 95 % Student-t interval over " f"{n} seeds" if n > 1
+                else "n=1 (one seed): means, no interval")
     lines = ["# Controller comparison", "",
-             "Means over seeds; `laps done` = completed/total; time, MAE etc. over the driven part "
-             "(a lap that was not completed has no time).", ""]
+             f"Cells: {interval}; `laps done` = completed/total; time, MAE etc. over the driven part "
+             "(a lap that was not completed has no time). "
+             f"`(n.s.)`: not significantly different from `{labels[ref]}` (two-sided paired t-test over "
+             "matched seeds, p >= 0.05); no mark on the first controller or without a test (fewer than 2 "
+             "pairs).", ""]
     for t in tracks:
         for v in speeds:
+            sub = [r for r in rows if r["track"] == t and r["speed"] == float(v)]
             lines += [f"## {t}, v_t = {v:g} m/s", "",
                       "| controller | " + " | ".join(h for h, _ in TABLE_COLUMNS) + " |",
                       "|---|" + "---:|" * len(TABLE_COLUMNS)]
             for c in controllers:
-                sel = [r for r in rows if r["controller"] == c and r["track"] == t and r["speed"] == float(v)]
+                sel = [r for r in sub if r["controller"] == c]
                 if not sel:
                     continue
                 cells = []
                 for _, key in TABLE_COLUMNS:
                     if key == "lap_completed":
                         cells.append(f"{sum(bool(r[key]) for r in sel)}/{len(sel)}")
+                        continue
+                    cell = _cell(sel, key)
+                    if c != ref and cell != "-" and _verdict(sub, ref, c, key).significant is False:
+                        cell += " (n.s.)"
+                    cells.append(cell)
+                lines.append(f"| {labels[c]} | " + " | ".join(cells) + " |")
+            lines.append("")
+    if len(controllers) > 1:
+        for v in speeds:
+            sub = [r for r in rows if r["speed"] == float(v)]
+            lines += [f"## v_t = {v:g} m/s: difference to {labels[ref]}, paired over seeds and tracks", "",
+                      "mean of (controller - " f"{labels[ref]}) over matched laps, p of the two-sided paired t-test, "
+                      "pairs used.", "",
+                      "| controller | " + " | ".join(k for k in TEST_METRICS) + " |",
+                      "|---|" + "---:|" * len(TEST_METRICS)]
+            for c in controllers[1:]:
+                cells = []
+                for key in TEST_METRICS:
+                    res = _verdict(sub, ref, c, key)
+                    if res.mean_diff is None:
+                        cells.append("-")
+                    elif res.p_value is None:
+                        cells.append(f"{res.mean_diff:+.3g} (n={res.n}, no test)")
                     else:
-                        cells.append(_fmt(_mean([r.get(key) for r in sel])))
-                lines.append(f"| {c} | " + " | ".join(cells) + " |")
+                        mark = "" if res.significant else " n.s."
+                        cells.append(f"{res.mean_diff:+.3g} (p={res.p_value:.2g}, n={res.n}){mark}")
+                lines.append(f"| {labels[c]} | " + " | ".join(cells) + " |")
             lines.append("")
     return "\n".join(lines)
 
 
+def stats_rows(rows: list[dict[str, Any]], controllers: Sequence[str], speeds: Sequence[float],
+               tracks: Sequence[str]) -> list[dict[str, Any]]:
+    """One row per controller, track, speed and metric: mean, 95 % t-interval, n, and the paired test
+    against the first controller over seeds (p, significant)."""
+    from lanenav_gym.stats import mean_interval
+
+    labels = entry_labels(controllers)
+    out = []
+    for t in tracks:
+        for v in speeds:
+            sub = [r for r in rows if r["track"] == t and r["speed"] == float(v)]
+            for c in controllers:
+                sel = [r for r in sub if r["controller"] == c]
+                for _, key in TABLE_COLUMNS:
+                    iv = mean_interval([r.get(key) for r in sel])
+                    res = _verdict(sub, controllers[0], c, key) if c != controllers[0] else None
+                    out.append({"controller": c, "label": labels[c], "track": t, "speed": float(v), "metric": key,
+                                "mean": iv.mean, "ci95_lo": iv.lo, "ci95_hi": iv.hi, "n": iv.n,
+                                "p_vs_first": None if res is None else res.p_value,
+                                "significant": None if res is None else res.significant})
+    return out
+
+
 def write_outputs(rows: list[dict[str, Any]], out: Path, controllers: Sequence[str], speeds: Sequence[float],
                   tracks: Sequence[str]) -> None:
-    """results.csv, results.md, trajectory and bar figures."""
-    from lanenav_gym.plots import bar_figure, trajectory_figure
+    """results.csv, stats.csv, results.md, trajectory, lateral-error and bar figures (PNG + PDF)."""
+    from lanenav_gym.plots import bar_figure, lateral_figure, trajectory_figure
 
     out.mkdir(parents=True, exist_ok=True)
-    flat = [_flat(r) for r in rows]
+    labels = entry_labels(controllers)
+    flat = [dict(_flat(r), label=labels.get(r["controller"], r["controller"])) for r in rows]
     keys: list[str] = []
     for r in flat:
         keys += [k for k in r if k not in keys]
-    with (out / "results.csv").open("w", newline="") as fh:
-        w = csv.DictWriter(fh, fieldnames=keys)
-        w.writeheader()
-        for r in flat:
-            w.writerow({k: ("" if r.get(k) is None else r.get(k)) for k in keys})
+    for name, table in (("results.csv", flat), ("stats.csv", stats_rows(rows, controllers, speeds, tracks))):
+        cols: list[str] = []
+        for r in table:
+            cols += [k for k in r if k not in cols]
+        with (out / name).open("w", newline="") as fh:
+            w = csv.DictWriter(fh, fieldnames=cols)
+            w.writeheader()
+            for r in table:
+                w.writerow({k: ("" if r.get(k) is None else r.get(k)) for k in cols})
     md = markdown_tables(rows, controllers, speeds, tracks)
     (out / "results.md").write_text(md + "\n")
+    order = [labels[c] for c in controllers]
     for t in tracks:
         track = _track(t)
-        safe = "".join(ch if ch.isalnum() or ch in "-_." else "_" for ch in t)
+        safe = _file_part(t)
         for v in speeds:
-            traces = {r["controller"]: r["_trace"] for r in rows
-                      if r["track"] == t and r["speed"] == float(v) and "_trace" in r}
-            if traces:
-                trajectory_figure(track, traces, out / f"traj_{safe}_{v:g}.png", title=f"{t}, v_t = {v:g} m/s")
+            here = [r for r in rows if r["track"] == t and r["speed"] == float(v) and "_trace" in r]
+            first = {labels[r["controller"]]: r["_trace"] for r in sorted(here, key=lambda r: r["seed"])
+                     if r["seed"] == min(x["seed"] for x in here if x["controller"] == r["controller"])}
+            first = {k: first[k] for k in order if k in first}
+            if first:
+                trajectory_figure(track, first, out / f"traj_{safe}_{v:g}.png", title=f"{t}, v_t = {v:g} m/s")
+            curves = {lab: [r["_trace"] for r in here if labels[r["controller"]] == lab and "e_y" in r["_trace"]]
+                      for lab in order}
+            curves = {k: c for k, c in curves.items() if c}
+            if curves:
+                lateral_figure(curves, out / f"lateral_{safe}_{v:g}.png", title=f"{t}, v_t = {v:g} m/s")
         sel = [r for r in rows if r["track"] == t]
         for m in BAR_METRICS:
             if any(r.get(m) is not None for r in sel):
-                bar_figure([{k: r.get(k) for k in ("controller", "speed", m)} for r in sel], m,
-                           out / f"bar_{m}_{safe}.png", group="controller", by="speed")
+                bar_figure([{"controller": labels[r["controller"]], "speed": r["speed"], m: r.get(m)} for r in sel],
+                           m, out / f"bar_{m}_{safe}.png", group="controller", by="speed", order=order,
+                           title=t)
     print(md)
-    print(f"wrote {out}/results.md, results.csv and figures")
+    print(f"wrote {out}/results.md, results.csv, stats.csv and figures (PNG and PDF)")
 
 
 def run_compare(args: argparse.Namespace) -> int:

@@ -1,13 +1,16 @@
 """Thesis-style figures (matplotlib, Agg): trajectory over the course and v/omega/x/y/phi time series.
 
 Every figure colours a controller the same way (:func:`controller_colour`, one table
-:data:`CONTROLLER_COLOURS`), and legends sit outside the axes so they never cover data.
+:data:`CONTROLLER_COLOURS`), keeps the controllers in the order it is given, labels both axes with
+units (:func:`axis_label`) and sits its legend outside the axes so it never covers data. :func:`save`
+writes a PDF beside every PNG; :func:`use_style` applies a matplotlib style sheet (``--style``).
 """
 
 from __future__ import annotations
 
+import re
 from pathlib import Path
-from typing import Mapping
+from typing import Mapping, Sequence
 from zlib import crc32
 
 import numpy as np
@@ -63,11 +66,18 @@ def _legend_outside(ax, where: str = "right", **kw) -> None:
                   **kw)
 
 
-def _save(fig, path: str | Path, dpi: int) -> Path:
+def save(fig, path: str | Path, dpi: int, **kw) -> Path:
+    """Write ``fig`` to ``path`` (PNG) and the same name with ``.pdf`` beside it; returns the PNG path."""
     path = Path(path)
     path.parent.mkdir(parents=True, exist_ok=True)
-    fig.savefig(path, dpi=dpi, bbox_inches="tight")  # "tight" keeps the outside legends in the image
+    kw.setdefault("bbox_inches", "tight")  # "tight" keeps the outside legends in the image
+    fig.savefig(path, dpi=dpi, **kw)
+    if path.suffix.lower() != ".pdf":
+        fig.savefig(path.with_suffix(".pdf"), **kw)
     return path
+
+
+_save = save
 
 
 def _plt():
@@ -77,6 +87,71 @@ def _plt():
     import matplotlib.pyplot as plt
 
     return plt
+
+
+def use_style(style: str | None) -> None:
+    """Apply a matplotlib style sheet for every later figure of this process: a name of
+    ``matplotlib.style.available`` (e.g. ``seaborn-v0_8-paper``) or the path of a ``.mplstyle`` file.
+    None: leave matplotlib's defaults. Raises :class:`~lanenav_gym.errors.ConfigError` otherwise."""
+    if style is None:
+        return
+    from lanenav_gym.errors import ConfigError
+
+    plt = _plt()
+    if style not in plt.style.available and not Path(style).is_file():
+        raise ConfigError(f"--style {style!r} is neither a matplotlib style name nor a style sheet file; "
+                          f"names: {', '.join(sorted(plt.style.available))}")
+    try:
+        plt.style.use(style)
+    except (OSError, ValueError) as exc:
+        raise ConfigError(f"--style {style!r} could not be read: {exc}") from None
+
+
+#: units of the lap metrics by name (:func:`axis_label`); other names by their suffix
+METRIC_UNITS: dict[str, str] = {
+    "speed": "m/s", "lap_completed": "-", "lane_departures": "-", "completion_time_s": "s",
+    "speed_deviation_pct": "%", "speed_std_mps": "m/s",
+}
+_SUFFIX_UNITS = (("_radps", "rad/s"), ("_mps", "m/s"), ("_pct", "%"), ("_rad", "rad"), ("_m", "m"),
+                 ("_s", "s"))
+#: readable names of metrics and grouping keys on axes
+AXIS_NAMES: dict[str, str] = {
+    "speed": "target speed v_t", "mae_lateral_m": "MAE lateral error", "max_abs_lateral_m": "max |lateral error|",
+    "mae_heading_rad": "MAE heading error", "completion_time_s": "lap time", "speed_std_mps": "RMSE speed",
+    "mean_speed_mps": "mean speed", "mean_abs_yaw_rate_radps": "mean |omega|",
+    "speed_deviation_pct": "speed deviation", "accumulated_heading_rad": "accumulated heading",
+    "lane_departures": "lane departures", "lap_completed": "laps completed",
+}
+_UNIT_RE = re.compile(r"\[[^\]]+\]")
+
+
+def metric_unit(name: str) -> str:
+    """The unit of a metric or key (``'-'`` for counts and unknown names)."""
+    if name in METRIC_UNITS:
+        return METRIC_UNITS[name]
+    for suffix, unit in _SUFFIX_UNITS:
+        if name.endswith(suffix):
+            return unit
+    return "-"
+
+
+def axis_label(name: str) -> str:
+    """An axis label for a metric or key with its unit, e.g. ``'MAE lateral error [m]'``."""
+    return f"{AXIS_NAMES.get(name, name)} [{metric_unit(name)}]"
+
+
+def has_unit(label: str) -> bool:
+    """True when an axis label carries a unit in brackets, e.g. ``'x [m]'`` or ``'count [-]'``."""
+    return bool(_UNIT_RE.search(label or ""))
+
+
+def ordered(labels: Sequence[str], order: Sequence[str] | None = None) -> list[str]:
+    """Distinct labels in a stable order: those in ``order`` first (in its order), then the rest as first seen."""
+    seen: list[str] = []
+    for x in list(order or []) + list(labels):
+        if x in labels and x not in seen:
+            seen.append(x)
+    return seen
 
 
 def draw_track(ax, track, lane_lines: bool = True) -> None:
@@ -141,23 +216,67 @@ def timeseries_figure(traces: Mapping[str, Mapping[str, NDArray]], path: str | P
 
 
 def bar_figure(rows: list[dict], metric: str, path: str | Path, group: str = "controller",
-               by: str = "speed") -> Path:
-    """Bar chart of ``metric`` per ``group`` (bars) and ``by`` (clusters)."""
+               by: str = "speed", order: Sequence[str] | None = None, title: str = "") -> Path:
+    """Bar chart of the mean of ``metric`` per ``group`` (bars, in ``order`` or first-seen order) and ``by``
+    (clusters), with error bars of the 95 % t-interval over the rows of a cell (seeds; none for one row)."""
+    from lanenav_gym.stats import mean_interval
+
     plt = _plt()
-    groups = sorted({r[group] for r in rows}, key=str)
-    bys = sorted({r[by] for r in rows}, key=str)
+    groups = ordered([r[group] for r in rows], order)
+    bys = sorted({r[by] for r in rows}, key=lambda b: (not isinstance(b, (int, float)), b if isinstance(b, (int, float)) else str(b)))
     fig, ax = plt.subplots(figsize=(max(5, 1.2 * len(groups) * len(bys)), 4))
     width = 0.8 / max(len(groups), 1)
     for j, g in enumerate(groups):
-        vals = []
+        vals, err = [], []
         for b in bys:
-            v = [r[metric] for r in rows if r[group] == g and r[by] == b and r.get(metric) is not None]
-            vals.append(float(np.mean(v)) if v else np.nan)
+            iv = mean_interval([r.get(metric) for r in rows if r[group] == g and r[by] == b])
+            vals.append(np.nan if iv.mean is None else iv.mean)
+            err.append(0.0 if iv.half_width is None else iv.half_width)
         colour = controller_colour(str(g)) if group == "controller" else None
-        ax.bar(np.arange(len(bys)) + j * width, vals, width, label=str(g), color=colour)
-    ax.set_xticks(np.arange(len(bys)) + 0.4 - width / 2, [str(b) for b in bys])
-    ax.set_xlabel(by)
-    ax.set_ylabel(metric)
+        ax.bar(np.arange(len(bys)) + j * width, vals, width, label=str(g), color=colour,
+               yerr=err if any(err) else None, capsize=3, error_kw={"lw": 0.8})
+    ax.set_xticks(np.arange(len(bys)) + 0.4 - width / 2, [f"{b:g}" if isinstance(b, float) else str(b) for b in bys])
+    ax.set_xlabel(axis_label(by))
+    ax.set_ylabel(axis_label(metric))
+    if title:
+        ax.set_title(title)
+    _legend_outside(ax, "right")
+    fig.tight_layout()
+    path = _save(fig, path, 110)
+    plt.close(fig)
+    return path
+
+
+def lateral_figure(curves: Mapping[str, Sequence[Mapping[str, Sequence[float]]]], path: str | Path,
+                   title: str = "", points: int = 600) -> Path:
+    """Lateral error e_y [m] against distance along the reference [m], several controllers on one axis.
+
+    ``curves``: label -> one trace per seed, each with ``progress`` [m] and ``e_y`` [m] (left +). The
+    line is the mean over seeds on a common distance grid (up to the shortest trace of the label); the
+    band is the range (min to max) over seeds, drawn when there are two or more seeds.
+    """
+    plt = _plt()
+    fig, ax = plt.subplots(figsize=(8, 3.6))
+    for label, traces in curves.items():
+        traces = [t for t in traces if len(t["progress"]) > 1]
+        if not traces:
+            continue
+        end = min(float(np.max(t["progress"])) for t in traces)
+        start = max(float(np.min(t["progress"])) for t in traces)
+        if end <= start:
+            continue
+        grid = np.linspace(start, end, points)
+        ys = np.stack([np.interp(grid, np.asarray(t["progress"], float), np.asarray(t["e_y"], float)) for t in traces])
+        colour = controller_colour(label)
+        n = len(traces)
+        ax.plot(grid, ys.mean(0), lw=0.9, color=colour, label=label if n == 1 else f"{label} (mean of {n} seeds)")
+        if n > 1:
+            ax.fill_between(grid, ys.min(0), ys.max(0), color=colour, alpha=0.2, lw=0)
+    ax.axhline(0.0, color="k", lw=0.5)
+    ax.set_xlabel("distance along the reference [m]")
+    ax.set_ylabel("lateral error e_y [m] (left +)")
+    if title:
+        ax.set_title(title + " (band: range over seeds)" if any(len(v) > 1 for v in curves.values()) else title)
     _legend_outside(ax, "right")
     fig.tight_layout()
     path = _save(fig, path, 110)
