@@ -377,7 +377,10 @@ def _cell(rows: list[dict[str, Any]], key: str) -> str:
     iv = mean_interval([r.get(key) for r in rows])
     if iv.mean is None:
         return "-"
-    return _fmt(iv.mean) if iv.half_width is None else f"{_fmt(iv.mean)} ± {_fmt(iv.half_width)}"
+    if iv.half_width is None:
+        return _fmt(iv.mean)
+    hw = 0.0 if iv.half_width <= 1e-9 * max(abs(iv.mean), 1e-300) else iv.half_width  # equal seeds: rounding
+    return f"{_fmt(iv.mean)} ± {_fmt(hw) if hw else '0'}"
 
 
 def _matched(rows: list[dict[str, Any]], ref: str, other: str, key: str) -> tuple[list[Any], list[Any]]:
@@ -522,7 +525,8 @@ def write_outputs(rows: list[dict[str, Any]], out: Path, controllers: Sequence[s
             if any(r.get(m) is not None for r in sel):
                 bar_figure([{"controller": labels[r["controller"]], "speed": r["speed"], m: r.get(m)} for r in sel],
                            m, out / f"bar_{m}_{safe}.png", group="controller", by="speed", order=order,
-                           title=t)
+                           title=f"{t} (error bars: 95 % t-interval over seeds)" if len(
+                               {r["seed"] for r in sel}) > 1 else f"{t} (n=1, no interval)")
     print(md)
     print(f"wrote {out}/results.md, results.csv, stats.csv and figures (PNG and PDF)")
 

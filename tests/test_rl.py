@@ -367,9 +367,10 @@ def test_cli_train_and_compare(short_run, tmp_path):
                "--set", "max_time_s=20"])
     assert rc == 0
     md = (cmp_dir / "results.md").read_text()
-    assert "| thesis |" in md and f"| ppo:{out / 'best_model.zip'} |" in md
+    assert "| thesis |" in md and f"| ppo ({out.name}/best_model) |" in md  # a label, not the path
     lines = (cmp_dir / "results.csv").read_text().splitlines()
     assert len(lines) == 3 and "mae_lateral_m" in lines[0]
+    assert "n=1 (one seed)" in md and (cmp_dir / "lateral_ai-formula_2.pdf").is_file()
     assert (cmp_dir / "traj_ai-formula_2.png").is_file() and (cmp_dir / "bar_mae_lateral_m_ai-formula.png").is_file()
 
 
