@@ -148,6 +148,9 @@ def register(sub) -> None:
     from lanenav_gym.commands.common import add_profile_arg
 
     add_profile_arg(c)
+    from lanenav_gym.commands.common import add_style_arg
+
+    add_style_arg(c)
     c.add_argument("--workers", type=Bounded(int, 1, 256, "processes"), default=2, help="parallel processes (default 2)")
     c.add_argument("--out", required=True,
                    help="output folder (an existing one must be empty unless --overwrite) (default: none, required)")

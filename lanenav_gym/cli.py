@@ -193,6 +193,10 @@ def main(argv: Sequence[str] | None = None) -> int:
             args = argparse.Namespace(func=_perception, which=argv[1], args=argv[2:])
         else:
             args = parser.parse_args(argv)
+        if getattr(args, "style", None) is not None:  # --style of compare, reproduce, evaluate, tune-report
+            from lanenav_gym.plots import use_style
+
+            use_style(args.style)
         rc = args.func(args)
     except SystemExit as exc:           # --help / --version (0) or a plugin's own parser error
         return exc.code if isinstance(exc.code, int) else (0 if exc.code is None else 2)

@@ -434,11 +434,9 @@ def markdown_table(table: list[dict[str, Any]], values: Mapping[str, float]) -> 
 
 def plot_calibration(table: list[dict[str, Any]], journal: list[dict[str, Any]], out: Path) -> None:
     """fit.png/pdf (ours / thesis per metric and row) and convergence.png/pdf (loss per generation)."""
-    import matplotlib
+    from lanenav_gym.plots import _plt
 
-    matplotlib.use("Agg")
-    import matplotlib.pyplot as plt
-
+    plt = _plt()  # Agg, and the --style sheet if one was applied
     rows = sorted({(r["mode"], r["speed"], r["controller"], r["kind"]) for r in table})
     if rows:
         fig, axes = plt.subplots(1, len(CAL_METRICS), figsize=(3.0 * len(CAL_METRICS), 3.6), squeeze=False)
@@ -457,6 +455,7 @@ def plot_calibration(table: list[dict[str, Any]], journal: list[dict[str, Any]],
             ax.set_xticklabels([f"{k[0][:3]} {k[1]:g}\n{k[2][:6]}" for k in rows], fontsize=7)
             ax.set_title(METRIC_LABELS[m], fontsize=9)
             ax.set_ylabel("ours / thesis [-]")
+            ax.set_xlabel("row: mode, v_t [m/s], controller")
         fig.suptitle("calibration: blue fitted, orange predicted, grey not fitted; shaded band +-35 %", fontsize=9)
         fig.tight_layout()
         for ext in ("png", "pdf"):

@@ -95,6 +95,9 @@ def register(sub) -> None:
     r.add_argument("--tuned-max-m", type=Bounded(float, 0.0, 1e6, "m", lo_open=True), default=None, help="distance cap on the tuned tracks [m]")
     r.add_argument("--no-progress", action="store_true",
         help="no progress bar")
+    from lanenav_gym.commands.common import add_style_arg
+
+    add_style_arg(r)
     r.set_defaults(func=run_report)
 
     b = sub.add_parser("tune-bench", help="time a tuning run (default: 2000-evaluation CMA-ES over 3 speeds)")

@@ -208,26 +208,28 @@ def write_report(run_dir: str | Path, *, out_dir: str | Path | None = None, unse
 
 def _figures(out: Path, cfg: TuneConfig, results: dict[str, Any], rows: list[Comparison],
              lap_speed: float | None) -> dict[str, Path]:
-    from lanenav_gym.plots import _plt
+    from lanenav_gym.plots import _plt, save
 
     plt = _plt()
     figs: dict[str, Path] = {}
-    # convergence
+    # convergence: one colour per stage (speed) for its best-so-far line and its thin generation mean
     fig, ax = plt.subplots(figsize=(6, 3.6))
-    for stage, hist in zip(results["stages"], results["history"]):
+    cycle = plt.rcParams["axes.prop_cycle"].by_key().get("color", ["C0"])
+    for i, (stage, hist) in enumerate(zip(results["stages"], results["history"])):
         if not hist:
             continue
+        colour = cycle[i % len(cycle)]
         ev = [h["evaluations"] for h in hist]
-        ax.plot(ev, [h["best_so_far"] for h in hist], label=f"v_t = {stage['speed']:g} best so far")
-        ax.plot(ev, [h["mean"] for h in hist], lw=0.6, alpha=0.5)
-    ax.set_xlabel("evaluations in the stage")
-    ax.set_ylabel("objective (lower is better)")
+        ax.plot(ev, [h["best_so_far"] for h in hist], color=colour, label=f"v_t = {stage['speed']:g} m/s best so far")
+        ax.plot(ev, [h["mean"] for h in hist], lw=0.6, alpha=0.5, color=colour)
+    ax.set_xlabel("evaluations in the stage [-]")
+    ax.set_ylabel("objective [-] (lower is better)")
     ax.set_yscale("log")
     ax.legend(fontsize=7)
     ax.set_title("convergence (thin: generation mean)")
     fig.tight_layout()
     figs["convergence"] = out / "convergence.png"
-    fig.savefig(figs["convergence"], dpi=90)
+    save(fig, figs["convergence"], 90, bbox_inches=None)
     plt.close(fig)
     # gains vs speed
     stages = results["stages"]
@@ -244,10 +246,11 @@ def _figures(out: Path, cfg: TuneConfig, results: dict[str, Any], rows: list[Com
             ax.set_yscale("log")
         ax.set_title(n)
         ax.set_xlabel("v_t [m/s]")
+        ax.set_ylabel(f"{n} [controller units]")
     axes[0][0].legend(fontsize=7)
     fig.tight_layout()
     figs["gains vs speed"] = out / "gains_vs_speed.png"
-    fig.savefig(figs["gains vs speed"], dpi=90)
+    save(fig, figs["gains vs speed"], 90, bbox_inches=None)
     plt.close(fig)
     # laps: trajectory on the tuned track and lateral offset along the lap (tuned track, unseen circuit)
     if lap_speed is not None:
@@ -290,6 +293,6 @@ def _figures(out: Path, cfg: TuneConfig, results: dict[str, Any], rows: list[Com
                 ax2.set_title(f"{c1.track} (not tuned on), first {c1.distance_m:.0f} m")
             fig.tight_layout()
             figs["laps"] = out / "laps.png"
-            fig.savefig(figs["laps"], dpi=75)
+            save(fig, figs["laps"], 75, bbox_inches=None)
             plt.close(fig)
     return figs

@@ -42,6 +42,14 @@ def add_profile_arg(p: argparse.ArgumentParser) -> None:
                    help=f"robot profile: {', '.join(names())} or a profile TOML file (default {DEFAULT})")
 
 
+def add_style_arg(p: argparse.ArgumentParser) -> None:
+    """--style NAME|PATH: a matplotlib style sheet for the command's figures (applied by ``lanenav_gym.cli.main``
+    through :func:`lanenav_gym.plots.use_style` before the command runs)."""
+    p.add_argument("--style", default=None, metavar="NAME|PATH",
+                   help="matplotlib style sheet of the figures: a name of matplotlib.style.available "
+                        "(e.g. seaborn-v0_8-paper) or a .mplstyle file (default: matplotlib's defaults)")
+
+
 def profile_record(cfg) -> dict[str, Any]:
     """The ``"profile"`` entry of a results file: name (or path) and every parameter value."""
     return {"name": cfg.profile_name, "values": cfg.profile_values()}

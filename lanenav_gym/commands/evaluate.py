@@ -35,6 +35,9 @@ def register(sub) -> None:
     p.add_argument("--json", default=None, help="write {'metrics': ..., 'config': ...} to this file (default: none)")
     p.add_argument("--out", default=None,
                    help=f"folder for trace.csv, metrics.json and figures; {OUT_DIR_RULE} (default: none)")
+    from lanenav_gym.commands.common import add_style_arg
+
+    add_style_arg(p)
     p.add_argument("--video", default=None, help="write an H.264 MP4 of the lap at the control rate (top-down "
                    "view; camera with the lane overlay in vision mode); needs the 'video' extra (default: none)")
     p.add_argument("--video-seconds", type=Bounded(float, 0.0, 1e5, "s", lo_open=True), default=None,

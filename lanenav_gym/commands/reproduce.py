@@ -23,6 +23,9 @@ def register(sub) -> None:
     from lanenav_gym.commands.common import add_profile_arg
 
     add_profile_arg(p)
+    from lanenav_gym.commands.common import add_style_arg
+
+    add_style_arg(p)
     p.add_argument("--controllers", nargs="+", default=list(CONTROLLERS),
         help="controllers to run (names of agents.names())")
     p.add_argument("--speeds", nargs="+", type=SPEED, default=list(SPEEDS), help="target speeds v_t [m/s]")
