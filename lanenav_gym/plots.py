@@ -53,6 +53,30 @@ def controller_colour(label: str) -> str:
     return _FALLBACK[crc32(text.encode("utf-8")) % len(_FALLBACK)]
 
 
+def _shade(colour: str, k: int) -> str:
+    """Variant k >= 1 of a colour: alternately darker and lighter, further with k."""
+    from matplotlib.colors import to_hex, to_rgb
+
+    rgb = np.asarray(to_rgb(colour))
+    f = min(0.25 * ((k + 1) // 2), 0.75)
+    target = np.zeros(3) if k % 2 else np.ones(3)
+    return to_hex(rgb + f * (target - rgb))
+
+
+def distinct_colours(labels: Sequence[str]) -> dict[str, str]:
+    """:func:`controller_colour` of each label, in order; a label whose colour an earlier one already has
+    (``thesis`` and ``thesis@tuned``) gets a darker or lighter shade of the same hue instead."""
+    out: dict[str, str] = {}
+    for lab in labels:
+        base = controller_colour(lab)
+        colour, k = base, 0
+        while colour in out.values() and k < 12:
+            k += 1
+            colour = _shade(base, k)
+        out[lab] = colour
+    return out
+
+
 def _legend_outside(ax, where: str = "right", **kw) -> None:
     """Legend beside (right) or below (below) the axes, never over the data."""
     handles, labels = ax.get_legend_handles_labels()
@@ -181,8 +205,9 @@ def trajectory_figure(track, traces: Mapping[str, Mapping[str, NDArray]], path: 
     plt = _plt()
     fig, ax = plt.subplots(figsize=(7, 7))
     draw_track(ax, track)
+    colours = distinct_colours(list(traces))
     for label, tr in traces.items():
-        ax.plot(tr["x"], tr["y"], lw=1.2, label=label, color=controller_colour(label))
+        ax.plot(tr["x"], tr["y"], lw=1.2, label=label, color=colours[label])
     if traces:
         first = next(iter(traces.values()))
         if len(first["x"]):
@@ -200,9 +225,10 @@ def timeseries_figure(traces: Mapping[str, Mapping[str, NDArray]], path: str | P
     plt = _plt()
     fig, axes = plt.subplots(5, 1, figsize=(8, 10), sharex=True)
     keys = (("v", "v [m/s]"), ("omega", "omega [rad/s]"), ("x", "x [m]"), ("y", "y [m]"), ("phi", "phi [rad]"))
+    colours = distinct_colours(list(traces))
     for label, tr in traces.items():
         for ax, (k, name) in zip(axes, keys):
-            ax.plot(tr["t"], tr[k], lw=1.0, label=label, color=controller_colour(label))
+            ax.plot(tr["t"], tr[k], lw=1.0, label=label, color=colours[label])
             ax.set_ylabel(name)
     if target_speed is not None:
         axes[0].axhline(target_speed, color="k", lw=0.6, ls=":", label="v_t")
@@ -223,6 +249,7 @@ def bar_figure(rows: list[dict], metric: str, path: str | Path, group: str = "co
 
     plt = _plt()
     groups = ordered([r[group] for r in rows], order)
+    colours = distinct_colours([str(g) for g in groups])
     bys = sorted({r[by] for r in rows}, key=lambda b: (not isinstance(b, (int, float)), b if isinstance(b, (int, float)) else str(b)))
     fig, ax = plt.subplots(figsize=(max(5, 1.2 * len(groups) * len(bys)), 4))
     width = 0.8 / max(len(groups), 1)
@@ -232,7 +259,7 @@ def bar_figure(rows: list[dict], metric: str, path: str | Path, group: str = "co
             iv = mean_interval([r.get(metric) for r in rows if r[group] == g and r[by] == b])
             vals.append(np.nan if iv.mean is None else iv.mean)
             err.append(0.0 if iv.half_width is None else iv.half_width)
-        colour = controller_colour(str(g)) if group == "controller" else None
+        colour = colours[str(g)] if group == "controller" else None
         ax.bar(np.arange(len(bys)) + j * width, vals, width, label=str(g), color=colour,
                yerr=err if any(err) else None, capsize=3, error_kw={"lw": 0.8})
     ax.set_xticks(np.arange(len(bys)) + 0.4 - width / 2, [f"{b:g}" if isinstance(b, float) else str(b) for b in bys])
@@ -257,6 +284,7 @@ def lateral_figure(curves: Mapping[str, Sequence[Mapping[str, Sequence[float]]]]
     """
     plt = _plt()
     fig, ax = plt.subplots(figsize=(8, 3.6))
+    colours = distinct_colours(list(curves))
     for label, traces in curves.items():
         traces = [t for t in traces if len(t["progress"]) > 1]
         if not traces:
@@ -267,7 +295,7 @@ def lateral_figure(curves: Mapping[str, Sequence[Mapping[str, Sequence[float]]]]
             continue
         grid = np.linspace(start, end, points)
         ys = np.stack([np.interp(grid, np.asarray(t["progress"], float), np.asarray(t["e_y"], float)) for t in traces])
-        colour = controller_colour(label)
+        colour = colours[label]
         n = len(traces)
         ax.plot(grid, ys.mean(0), lw=0.9, color=colour, label=label if n == 1 else f"{label} (mean of {n} seeds)")
         if n > 1:

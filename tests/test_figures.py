@@ -251,3 +251,14 @@ def test_evaluate_cli_figures_have_units_and_style(saved_axes, tmp_path):
         assert fig.axes[0].xaxis.label.get_fontsize() == pytest.approx(
             matplotlib.style.library["seaborn-v0_8-paper"]["axes.labelsize"])
     assert main(["evaluate", "--out", str(tmp_path / "x"), "--style", str(tmp_path / "missing.mplstyle")]) == 2
+
+
+def test_variants_of_one_controller_get_distinct_shades_in_a_stable_order():
+    from lanenav_gym.plots import CONTROLLER_COLOURS, distinct_colours
+
+    labels = ["thesis", "thesis@car_gains", "thesis@tuning", "stanley"]
+    cols = distinct_colours(labels)
+    assert cols["thesis"] == CONTROLLER_COLOURS["thesis"] and cols["stanley"] == CONTROLLER_COLOURS["stanley"]
+    assert len(set(cols.values())) == 4
+    assert distinct_colours(labels) == cols  # same labels, same colours
+    assert distinct_colours(["thesis@tuning"])["thesis@tuning"] == CONTROLLER_COLOURS["thesis"]
