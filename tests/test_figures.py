@@ -262,3 +262,16 @@ def test_variants_of_one_controller_get_distinct_shades_in_a_stable_order():
     assert len(set(cols.values())) == 4
     assert distinct_colours(labels) == cols  # same labels, same colours
     assert distinct_colours(["thesis@tuning"])["thesis@tuning"] == CONTROLLER_COLOURS["thesis"]
+
+
+@pytest.mark.slow
+def test_reproduce_cli_figures_have_units(saved_axes, tmp_path):
+    """`lanenav reproduce` (two controllers, one speed, full laps): every figure has units, PDF beside PNG."""
+    from lanenav_gym.cli import main
+
+    out = tmp_path / "rep"
+    assert main(["reproduce", "--controllers", "thesis", "pure-pursuit", "--speeds", "2.0", "--workers", "1",
+                 "--out", str(out)]) == 0
+    _assert_units(saved_axes, 8)
+    for stem in ("trajectory_v2.0", "timeseries_v2.0", "lateral_v2.0", "mae_lateral"):
+        assert (out / f"{stem}.png").is_file() and (out / f"{stem}.pdf").is_file()

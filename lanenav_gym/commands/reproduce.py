@@ -104,7 +104,9 @@ def run(args: argparse.Namespace) -> int:
     from lanenav_gym.cli import write_json
     from lanenav_gym.cli import UsageError
     from lanenav_gym.commands.common import load_track, metrics_table, write_trace_csv
-    from lanenav_gym.plots import bar_figure, timeseries_figure, trajectory_figure
+    import numpy as np
+
+    from lanenav_gym.plots import bar_figure, lateral_figure, timeseries_figure, trajectory_figure
 
     from lanenav_gym.commands.common import check_output_dir, check_workers, input_paths, make_policy
 
@@ -164,6 +166,10 @@ def run(args: argparse.Namespace) -> int:
                           title=f"{args.mode} mode, {track.name}, v_t = {v} m/s")
         timeseries_figure(traces[v], out / f"timeseries_v{v}.png", title=f"{args.mode} mode, v_t = {v} m/s",
                           target_speed=v)
+        curves = {c: [{"progress": np.asarray(tr["s"]) + np.asarray(tr["lap"]) * track.length, "e_y": tr["e_y"]}]
+                  for c, tr in traces[v].items() if "e_y" in tr and "s" in tr and "lap" in tr}
+        if curves:  # lateral error of every controller on one axis
+            lateral_figure(curves, out / f"lateral_v{v}.png", title=f"{args.mode} mode, {track.name}, v_t = {v} m/s")
     flat = [{"speed": r["speed"], "controller": r["controller"], **{k: val for k, val in r["metrics"].items()
                                                                    if not isinstance(val, dict)}}
             for r in results]
