@@ -417,6 +417,13 @@ def markdown_tables(rows: list[dict[str, Any]], controllers: Sequence[str], spee
              f"`(n.s.)`: not significantly different from `{labels[ref]}` (two-sided paired t-test over "
              "matched seeds, p >= 0.05); no mark on the first controller or without a test (fewer than 2 "
              "pairs).", ""]
+    groups: dict[tuple, set] = {}
+    for r in rows:
+        groups.setdefault((r["controller"], r["track"], r["speed"]), set()).add(r.get("mae_lateral_m"))
+    if n > 1 and groups and all(len(v) == 1 for v in groups.values()):
+        lines += ["Note: every seed gave the same lap (nothing in the configuration is random), so the "
+                  "intervals are 0 and any difference counts as significant; randomise the start or add noise "
+                  "(`--set start_offset_m=0.3`, `--set robot.wheel_noise_std_mps=0.02`) for a spread.", ""]
     for t in tracks:
         for v in speeds:
             sub = [r for r in rows if r["track"] == t and r["speed"] == float(v)]

@@ -146,6 +146,9 @@ def test_markdown_marks_not_significant_differences():
     assert [r["label"] for r in st] == ["a", "b@st1", "c"]
     assert st[0]["p_vs_first"] is None and st[1]["significant"] is True and st[2]["significant"] is False
     assert st[1]["mean"] == pytest.approx(0.05 + 0.015 + 0.03) and st[1]["n"] == 4
+    assert "every seed gave the same lap" not in md
+    same = [dict(r, mae_lateral_m=0.1) for r in rows]
+    assert "every seed gave the same lap" in markdown_tables(same, ctrls, [1.5], ["t1", "t2"])
     one = markdown_tables(_rows(1), ctrls, [1.5], ["t1"])
     assert "n=1 (one seed)" in one and "±" not in one.split("## t1")[1].split("## v_t")[0]
 
