@@ -432,6 +432,12 @@ def markdown_table(table: list[dict[str, Any]], values: Mapping[str, float]) -> 
     return "\n".join(lines)
 
 
+def _short(controller: str) -> str:
+    """A tick label for a controller name (``huang2009-as-printed`` -> ``huang*``)."""
+    base = controller.replace("2009", "")
+    return base.replace("-as-printed", "*")
+
+
 def plot_calibration(table: list[dict[str, Any]], journal: list[dict[str, Any]], out: Path) -> None:
     """fit.png/pdf (ours / thesis per metric and row) and convergence.png/pdf (loss per generation)."""
     from lanenav_gym.plots import _plt
@@ -452,7 +458,7 @@ def plot_calibration(table: list[dict[str, Any]], journal: list[dict[str, Any]],
             ax.axhline(1.0, color="k", lw=0.8)
             ax.axhspan(0.65, 1.35, color="0.9", zorder=0)
             ax.set_xticks(range(len(rows)))
-            ax.set_xticklabels([f"{k[0][:3]} {k[1]:g}\n{k[2][:6]}" for k in rows], fontsize=7)
+            ax.set_xticklabels([f"{k[0][:3]} {k[1]:g}\n{_short(k[2])}" for k in rows], fontsize=7)
             ax.set_title(METRIC_LABELS[m], fontsize=9)
             ax.set_ylabel("ours / thesis [-]")
             ax.set_xlabel("row: mode, v_t [m/s], controller")
