@@ -4,16 +4,12 @@ the fitted profile file, and clear errors."""
 from __future__ import annotations
 
 import json
-import os
-import signal
-import subprocess
-import sys
-import time
 from pathlib import Path
 
 import numpy as np
 import pytest
 
+from killpoint import kill_at_eval
 from lanenav_gym import profiles
 from lanenav_gym.cli import main
 from lanenav_gym.errors import ConfigError
@@ -55,46 +51,17 @@ def test_cli_run_writes_a_loadable_fitted_profile_and_the_table(tmp_path, capsys
     assert len(evals) == 4 and all(np.isfinite(r["loss"]) for r in evals)
 
 
-SCRIPT = """
-import sys, threading
-from pathlib import Path
-from tuning import journal
+RUN = """
 from tuning.calibrate import CalibrateConfig, calibrate
 
-out, kill_at, over = sys.argv[1], int(sys.argv[2]), eval(sys.argv[3])
-write, count = journal.Journal.write, [0]
-
-def write_then_block(self, record):
-    write(self, record)
-    if record.get("type") == "eval":
-        count[0] += 1
-        if count[0] == kill_at:
-            (Path(out) / "BLOCKED").write_text(str(count[0]))
-            threading.Event().wait()   # until kill -9
-
-journal.Journal.write = write_then_block
-calibrate(CalibrateConfig(**over), out)
+calibrate(CalibrateConfig(**eval(sys.argv[3])), out)
 """
 
 
 def test_kill_minus_9_then_resume_equals_straight_run(tmp_path):
     straight = calibrate(CalibrateConfig(**TINY), tmp_path / "straight")
     killed = tmp_path / "killed"
-    proc = subprocess.Popen([sys.executable, "-c", SCRIPT, str(killed), "6", repr(TINY)])
-    try:
-        deadline = time.monotonic() + 600
-        while not (killed / "BLOCKED").exists():
-            if proc.poll() is not None:
-                pytest.fail(f"the run ended (code {proc.returncode}) before its kill point")
-            if time.monotonic() > deadline:
-                pytest.fail("the run did not reach its kill point in 600 s")
-            time.sleep(0.05)
-        os.kill(proc.pid, signal.SIGKILL)
-        proc.wait(60)
-    finally:
-        if proc.poll() is None:
-            proc.kill()
-            proc.wait(60)
+    kill_at_eval(RUN, killed, 6, repr(TINY))
     assert not (killed / "profile.toml").exists()
     with (killed / "evals.jsonl").open("ab") as fh:   # a half-written last line, too
         fh.write(b'{"type":"eval","gen')
