@@ -228,6 +228,7 @@ class Frame:
     label: NDArray[np.uint8]
     camera: Camera
     info: dict
+    objects: Any = None  # camera.objects.ObjectLabels when render(objects=...) was given
 
 
 # --------------------------------------------------------------------------------------------- geometry
@@ -730,8 +731,13 @@ class Renderer:
 
     # ----------------------------------------------------------------------------------- rendering
     def render(self, pose: NDArray, rng: np.random.Generator | None = None, effects: Effects | None = None,
-               camera: Camera | None = None, label: bool = True) -> Frame:
+               camera: Camera | None = None, label: bool = True, objects: NDArray | None = None,
+               signal_green: Any = False) -> Frame:
         """Render the camera frame and label map of a robot at world pose (x, y, phi) [m, m, rad].
+
+        ``objects``: world objects (K, 7) (``lanenav_gym.world.objects`` rows) drawn with
+        ``camera.objects.draw_objects`` (``signal_green``: lamp state of signals); their labels and boxes
+        are ``Frame.objects``. None draws nothing (the image is then exactly as without the argument).
 
         ``rng`` drives the per-frame effects (default: a generator seeded 0, i.e. deterministic);
         ``camera`` overrides the renderer's camera (randomisation in ``effects`` perturbs it further).
@@ -810,6 +816,11 @@ class Renderer:
             img[:b] = cv2.blendLinear(img[:b], cc.bg, cc.w1, cc.w2)
         elif not fx.fog:
             cv2.copyTo(cc.sky_flat, cc.sky_u8, img)
+        obj_labels = None
+        if objects is not None:
+            from lanenav_gym.camera.objects import draw_objects
+
+            obj_labels = draw_objects(img, lab, objects, pose, cam, self, fx.fog, signal_green)
 
         # exposure / gamma / white balance (one LUT)
         lut_needed = False
@@ -870,7 +881,7 @@ class Renderer:
             lab = cv2.bitwise_or(lab, cc.ignore)
         else:
             lab = cc.ignore.copy()
-        return Frame(image=img, label=lab, camera=cam, info=info)
+        return Frame(image=img, label=lab, camera=cam, info=info, objects=obj_labels)
 
 
 def label_lines(label: NDArray[np.uint8]) -> NDArray[np.bool_]:
