@@ -123,6 +123,72 @@ class PoseSampling:
         return np.column_stack((x, y, phi)), s
 
 
+@dataclass(frozen=True)
+class ObjectSampling:
+    """Random world objects placed on and beside the road ahead of the robot, for detection training.
+
+    Per frame ``n`` objects, n uniform in [0, max_objects]; each at a station uniform in
+    [s + ahead_min_m, s + ahead_max_m] (s: the robot's station) and a lateral offset uniform over the road
+    surface (signals: beside the road edge), with a class drawn by ``class_weights`` (order of
+    ``world.objects.OBJECT_CLASSES``: cone, box, robot, pedestrian, signal), its default size scaled by
+    1 +- size_jitter, and a yaw along the track (robots, signals; robots sometimes reversed) or uniform
+    (cones, boxes, pedestrians). Footprints do not overlap each other or the robot (rejection).
+    """
+
+    max_objects: int = param(6, kind="int", lo=0, hi=64)
+    ahead_min_m: float = param(1.5, kind="float", lo=-50.0, hi=100.0, unit="m")
+    ahead_max_m: float = param(28.0, kind="float", lo=0.0, hi=200.0, unit="m")
+    size_jitter: float = param(0.15, kind="float", lo=0.0, hi=0.5)
+    class_weights: tuple[float, ...] = (0.3, 0.2, 0.2, 0.2, 0.1)
+
+    def __post_init__(self) -> None:
+        validate(self)
+        from lanenav_gym.world.objects import OBJECT_CLASSES
+
+        w = tuple(float(v) for v in self.class_weights)
+        if len(w) != len(OBJECT_CLASSES) or min(w) < 0 or sum(w) <= 0 or not all(map(math.isfinite, w)):
+            raise ConfigError(f"ObjectSampling.class_weights must be {len(OBJECT_CLASSES)} finite weights >= 0 "
+                              f"with a positive sum, got {self.class_weights!r}")
+        object.__setattr__(self, "class_weights", w)
+        if self.ahead_max_m <= self.ahead_min_m:
+            raise ConfigError(f"ObjectSampling.ahead_max_m ({self.ahead_max_m!r}) must exceed ahead_min_m "
+                              f"({self.ahead_min_m!r})")
+
+    def sample(self, track, rng: np.random.Generator, pose: NDArray, s: float) -> NDArray[np.float64]:
+        """A (n, 7) object array (``world.objects`` rows, world frame) around the robot at ``pose``."""
+        from lanenav_gym.world.objects import OBJECT_CLASSES, OBJ_FIELDS
+
+        n = int(rng.integers(0, self.max_objects + 1))
+        p = np.asarray(self.class_weights) / sum(self.class_weights)
+        rows: list[list[float]] = []
+        taken = [(float(pose[0]), float(pose[1]), 1.0)]
+        for _ in range(n):
+            for _try in range(10):
+                cls = int(rng.choice(len(OBJECT_CLASSES), p=p))
+                oc = OBJECT_CLASSES[cls]
+                f = 1.0 + rng.uniform(-self.size_jitter, self.size_jitter, 3)
+                ln, wd, ht = oc.length_m * f[0], oc.width_m * f[1], oc.height_m * f[2]
+                ahead = self.ahead_min_m + (self.ahead_max_m - self.ahead_min_m) * rng.random() ** 1.7
+                st = (s + ahead) % track.length
+                i = int(st / track.ds) % len(track.s)
+                left, right = float(track.road_left[i]), float(track.road_right[i])
+                if oc.shape == "signal":
+                    off = left + rng.uniform(0.2, 0.8) if rng.random() < 0.5 else -right - rng.uniform(0.2, 0.8)
+                else:
+                    off = rng.uniform(-right + 0.5 * wd, left - 0.5 * wd)
+                x, y, hd = track.pose_at(np.array([st]), np.array([off]))
+                if oc.shape in ("robot", "signal"):
+                    yaw = float(hd[0]) + rng.normal(0.0, 0.1) + (math.pi if rng.random() < 0.25 else 0.0)
+                else:
+                    yaw = rng.uniform(-math.pi, math.pi)
+                r = 0.5 * math.hypot(ln, wd)
+                if all(math.hypot(x[0] - a, y[0] - b) > r + rb + 0.1 for a, b, rb in taken):
+                    taken.append((float(x[0]), float(y[0]), r))
+                    rows.append([float(x[0]), float(y[0]), yaw, ln, wd, ht, float(cls)])
+                    break
+        return np.asarray(rows, dtype=float).reshape(-1, OBJ_FIELDS)
+
+
 TRAIN_TRACKS: tuple[str, ...] = ("ai-formula", "ai-formula-cw", "ai-formula-solid", "ai-formula-3.3") + tuple(
     f"marked:{i}" for i in range(12))
 HELDOUT_TRACKS: tuple[str, ...] = tuple(f"marked:{i}" for i in range(100, 106)) + ("random:7", "suzuka")
@@ -140,11 +206,14 @@ class FrameSampler:
         camera_pool: number of randomised cameras drawn once (``Effects.camera_randomisation``) and reused;
             0 = the nominal camera only.
         seed: seed of the camera pool and scene layouts.
+        objects: random world objects per frame (None: none, the frames are exactly those without it);
+            the (K, 7) array is ``tags["objects"]``, the labels and boxes ``frame.objects``, and the signal
+            lamps are green with probability 1/2 (``tags["signal_green"]``).
     """
 
     def __init__(self, tracks=TRAIN_TRACKS, effects="dr", poses: PoseSampling | None = None,
                  hard_fraction: float = 0.2, zebra_fraction: float = 0.1, camera_pool: int = 24,
-                 seed: int = 0, camera_config=None) -> None:
+                 seed: int = 0, camera_config=None, objects: ObjectSampling | None = None) -> None:
         from lanenav_gym.camera.model import Camera, CameraConfig
         from lanenav_gym.camera.render import Effects, Renderer
 
@@ -153,6 +222,9 @@ class FrameSampler:
         self.poses = poses if poses is not None else PoseSampling()
         self.hard_fraction = float(hard_fraction)
         self.zebra_fraction = float(zebra_fraction)
+        if objects is not None and not isinstance(objects, ObjectSampling):
+            raise ConfigError(f"FrameSampler: objects must be an ObjectSampling or None, got {objects!r}")
+        self.objects = objects
         base = camera_config if camera_config is not None else CameraConfig()
         rng = np.random.default_rng(np.random.SeedSequence([int(seed), 99]))
         self.cameras = [Camera(base)]
@@ -191,7 +263,13 @@ class FrameSampler:
             pose, s = p[0], float(sv[0])
         use_pool = self.effects.p_camera > 0 and len(self.cameras) > 1 and rng.random() < self.effects.p_camera
         cam = self.cameras[int(rng.integers(1, len(self.cameras)))] if use_pool else self.cameras[0]
-        frame = rd.render(pose, rng, self._fx_no_cam, camera=cam)
+        if self.objects is None:
+            frame = rd.render(pose, rng, self._fx_no_cam, camera=cam)
+        else:
+            objs = self.objects.sample(tr, rng, pose, s)
+            green = bool(rng.random() < 0.5)
+            tags["objects"], tags["signal_green"] = objs, green
+            frame = rd.render(pose, rng, self._fx_no_cam, camera=cam, objects=objs, signal_green=green)
         return frame, k, pose, s, tags
 
 

@@ -20,6 +20,7 @@ from pathlib import Path
 from typing import Sequence
 
 import numpy as np
+from numpy.typing import NDArray
 
 from lanenav_gym.errors import ConfigError
 
@@ -163,6 +164,167 @@ def train(out: str | Path = "lanenav_gym/models/lane_net.pt", seed: int = 0, min
     return summary
 
 
+def box_to_net(boxes: NDArray, box, min_size_px: float = 1.5) -> tuple[NDArray, NDArray[np.bool_]]:
+    """Camera-pixel boxes ``[u0, v0, u1, v1)`` -> network-input pixels through the letterbox
+    ``u' = r u + p_x, v' = r (v - crop_top) + p_y``, clipped to the resized image; also the mask of boxes
+    still at least ``min_size_px`` wide and high after clipping."""
+    b = np.asarray(boxes, float).reshape(-1, 4).copy()
+    iw, ih = box.inner
+    b[:, [0, 2]] = box.scale * b[:, [0, 2]] + box.pad_x
+    b[:, [1, 3]] = box.scale * (b[:, [1, 3]] - box.crop_top) + box.pad_y
+    b[:, [0, 2]] = np.clip(b[:, [0, 2]], box.pad_x, box.pad_x + iw)
+    b[:, [1, 3]] = np.clip(b[:, [1, 3]], box.pad_y, box.pad_y + ih)
+    ok = ((b[:, 2] - b[:, 0]) >= min_size_px) & ((b[:, 3] - b[:, 1]) >= min_size_px)
+    return b, ok
+
+
+#: detection training / evaluation keeps objects whose ground range is at most this [m]
+DETECT_RANGE_M = 30.0
+
+
+def _mt_batch(sampler, rng: np.random.Generator, n: int, box, flip: bool = True):
+    """A multi-task batch: normalised images, lane (target, valid), drivable (target, valid) at stride 4,
+    and per image the detection boxes (network-input px) and classes."""
+    import cv2
+
+    from lanenav_gym.camera.render import LABEL_IGNORE
+    from lanenav_gym.perception.multitask import DET_STRIDE
+    from lanenav_gym.perception.preprocess import letterbox, normalise, soft_target
+
+    xs, lt, lv, dt, dv, bx, bc = [], [], [], [], [], [], []
+    ow, oh = box.dst_w // DET_STRIDE, box.dst_h // DET_STRIDE
+    for _ in range(n):
+        fr, *_ = sampler.sample(rng)
+        ob = fr.objects
+        img, lab, drv = fr.image, fr.label, ob.drivable
+        boxes = ob.boxes.copy()
+        keep = ob.box_range <= DETECT_RANGE_M
+        if flip and rng.random() < 0.5:
+            img, lab, drv = img[:, ::-1], lab[:, ::-1], drv[:, ::-1]
+            W = img.shape[1]
+            boxes[:, [0, 2]] = W - boxes[:, [2, 0]]
+        lab = np.ascontiguousarray(lab)
+        xs.append(letterbox(np.ascontiguousarray(img), box))
+        t, v = soft_target(lab, box)
+        lt.append(t)
+        lv.append(v)
+        dl = np.where(lab == LABEL_IGNORE, LABEL_IGNORE, drv.astype(np.uint8)).astype(np.uint8)
+        t, v = soft_target(dl, box)
+        dt.append(cv2.resize(t, (ow, oh), interpolation=cv2.INTER_AREA))
+        dv.append((cv2.resize(v, (ow, oh), interpolation=cv2.INTER_AREA) > 0.5).astype(np.float32))
+        nb, ok = box_to_net(boxes, box)
+        ok &= keep
+        bx.append(nb[ok])
+        bc.append(ob.box_class[ok])
+    return (normalise(np.stack(xs)), np.stack(lt), np.stack(lv), np.stack(dt), np.stack(dv), bx, bc)
+
+
+def train_multitask(out: str | Path = "lanenav_gym/models/yolop_tiny.pt", heads: Sequence[str] = ("lane", "drivable", "detect"),
+                    seed: int = 0, minutes: float = 25.0, threads: int = 1, batch: int = 16, lr: float = 4e-3,
+                    steps: int | None = None, tracks: Sequence[str] | None = None, progress: bool = True,
+                    log: str | Path | None = None, max_objects: int = 6) -> dict:
+    """Train the three-head network (``perception.multitask``) from scratch on frames with random objects
+    (``scenes.ObjectSampling``) and save it; returns the summary (also stored in the file's meta).
+
+    Loss: lane CE + (1 - soft IoU), drivable CE + (1 - soft IoU) at stride 4, CenterNet focal + L1 box
+    loss; AdamW with the one-cycle schedule of :func:`train` over ``minutes`` (or ``steps``)."""
+    import torch
+
+    from lanenav_gym.perception import multitask as mtn
+    from lanenav_gym.perception import scenes
+    from lanenav_gym.perception.preprocess import Letterbox
+
+    if not (isinstance(minutes, (int, float)) and 0 < minutes <= 120):
+        raise ConfigError(f"train: minutes must be in (0, 120], got {minutes!r}")
+    if steps is not None and (not isinstance(steps, int) or steps < 1):
+        raise ConfigError(f"train: steps must be a positive int or None, got {steps!r}")
+    cfg = mtn.MultiTaskConfig(heads=tuple(heads))
+    torch.set_num_threads(int(threads))
+    torch.manual_seed(int(seed))
+    rng = np.random.default_rng(np.random.SeedSequence([int(seed), 3]))
+    track_names = tuple(tracks) if tracks is not None else scenes.TRAIN_TRACKS
+    sampler = scenes.FrameSampler(track_names, effects="dr", seed=int(seed),
+                                  objects=scenes.ObjectSampling(max_objects=int(max_objects)))
+    cam = sampler.cameras[0]
+    box = Letterbox.fit(cam.width, cam.height, cfg.input_width, cfg.input_height,
+                        crop_top=int(round(cfg.crop_top_frac * cam.height)))
+    model = mtn.MultiTaskNet(cfg)
+    opt = torch.optim.AdamW(model.parameters(), lr=lr, weight_decay=1e-4)
+    budget = 60.0 * float(minutes)
+    t0 = time.perf_counter()
+    bar = None
+    if progress:
+        from tqdm import tqdm
+
+        bar = tqdm(total=steps if steps is not None else int(budget), unit="step" if steps else "s",
+                   desc="yolop-tiny", dynamic_ncols=True)
+    logf = open(log, "w") if log else None
+    step, images, ema = 0, 0, {}
+    last_tick = 0
+    model.train()
+    nc = cfg.num_classes
+    while True:
+        elapsed = time.perf_counter() - t0
+        frac = (step / steps) if steps is not None else (elapsed / budget)
+        if frac >= 1.0:
+            break
+        lr_now = lr * (frac / 0.05 if frac < 0.05 else 0.02 + 0.98 * 0.5 * (1 + math.cos(math.pi * (frac - 0.05) / 0.95)))
+        for g in opt.param_groups:
+            g["lr"] = lr_now
+        x, lt, lv, dt, dv, bx, bc = _mt_batch(sampler, rng, batch, box)
+        outs = model.outputs(torch.from_numpy(x))
+        terms = {}
+        if "lane" in outs:
+            terms["lane"], terms["lane_iou"] = lane_loss(outs["lane"], torch.from_numpy(lt), torch.from_numpy(lv))
+        if "drivable" in outs:
+            terms["drivable"], terms["drivable_iou"] = lane_loss(outs["drivable"], torch.from_numpy(dt),
+                                                                 torch.from_numpy(dv))
+        if "detect" in outs:
+            det = outs["detect"]
+            hm, reg, msk = mtn.detection_targets(bx, bc, nc, det.shape[2], det.shape[3])
+            terms["detect"] = mtn.detection_loss(det, torch.from_numpy(hm), torch.from_numpy(reg),
+                                                 torch.from_numpy(msk), nc)
+        loss = sum(terms[h] for h in ("lane", "drivable", "detect") if h in terms)
+        opt.zero_grad(set_to_none=True)
+        loss.backward()
+        opt.step()
+        step += 1
+        images += batch
+        for k, v in terms.items():
+            fv = float(v.detach()) if hasattr(v, "detach") else float(v)
+            ema[k] = fv if k not in ema else 0.95 * ema[k] + 0.05 * fv
+        if bar is not None:
+            if steps is not None:
+                bar.update(1)
+            else:
+                now = int(time.perf_counter() - t0)
+                bar.update(max(0, min(now, int(budget)) - last_tick))
+                last_tick = max(last_tick, min(now, int(budget)))
+            bar.set_postfix({k: f"{v:.3f}" for k, v in ema.items()} | {"lr": f"{lr_now:.1e}"})
+        if logf and step % 20 == 0:
+            logf.write(json.dumps({"step": step, "t": round(time.perf_counter() - t0, 1), "lr": lr_now, **ema}) + "\n")
+            logf.flush()
+    if bar is not None:
+        bar.close()
+    train_s = time.perf_counter() - t0
+    model.eval()
+    summary = {"seed": int(seed), "heads": list(cfg.heads), "steps": step, "images": images, "batch": batch,
+               "train_seconds": round(train_s, 1), "threads": int(threads), "lr": lr,
+               "params": int(sum(p.numel() for p in model.parameters())),
+               "input": [cfg.input_width, cfg.input_height], "crop_top_frac": cfg.crop_top_frac,
+               "tracks": list(track_names), "effects": "domain_randomisation", "max_objects": int(max_objects),
+               "final_ema": ema, "torch": str(torch.__version__)}
+    outp = Path(out)
+    outp.parent.mkdir(parents=True, exist_ok=True)
+    mtn.save(model, outp, meta=summary)
+    summary["out"] = str(outp)
+    summary["bytes"] = outp.stat().st_size
+    if logf:
+        logf.write(json.dumps({"summary": summary}) + "\n")
+        logf.close()
+    return summary
+
+
 def validate(model, box, n: int = 96, seed: int = 1000, tracks: Sequence[str] | None = None) -> dict:
     """Pixel IoU / precision / recall of the lane class at the camera resolution on held-out frames."""
     import torch
@@ -193,8 +355,14 @@ def build_parser() -> argparse.ArgumentParser:
 
     p = LanenavArgumentParser(prog="lanenav perception train", description=__doc__.splitlines()[0])
     p.add_argument("--out", default="lanenav_gym/models/lane_net.pt", help="output weights (.pt)")
+    p.add_argument("--heads", default="lane",
+        help="comma-separated heads: lane (the lane-only net, default) or a set of lane, drivable, detect "
+             "(the YOLOP-style multi-task net, trained on scenes with random objects)")
+    p.add_argument("--max-objects", type=Bounded(int, 0, 64, "objects"), default=6,
+        help="multi-task training: at most this many random objects per frame")
     p.add_argument("--seed", type=SEED, default=0, help="training seed (scenes, initial weights)")
-    p.add_argument("--minutes", type=Bounded(float, 0.0, 120.0, "min", lo_open=True), default=18.0, help="wall-clock training budget")
+    p.add_argument("--minutes", type=Bounded(float, 0.0, 120.0, "min", lo_open=True), default=None,
+        help="wall-clock training budget (default 18 for the lane-only net, 25 for the multi-task net)")
     p.add_argument("--steps", type=Bounded(int, 1, 10**7, "steps"), default=None, help="fixed number of steps instead of --minutes")
     p.add_argument("--threads", type=Bounded(int, 1, 256), default=1, help="torch CPU threads (1: fastest on a loaded machine)")
     p.add_argument("--input", default="256x96", help="network input WxH (multiples of 16)")
@@ -220,9 +388,22 @@ def main(argv: Sequence[str] | None = None) -> int:
         size = ()
     if len(size) != 2:
         raise UsageError(f"--input must be WxH, e.g. 256x96, got {args.input!r}")
-    summary = train(out=args.out, seed=args.seed, minutes=args.minutes, steps=args.steps, threads=args.threads,
-                    batch=args.batch, lr=args.lr, val_frames=args.val_frames, progress=not args.no_progress,
-                    log=args.log, input_size=size)
+    heads = tuple(h.strip() for h in args.heads.split(",") if h.strip())
+    from lanenav_gym.perception.multitask import HEADS
+
+    bad = [h for h in heads if h not in HEADS]
+    if not heads or bad or len(set(heads)) != len(heads):
+        raise UsageError(f"--heads must be a comma-separated subset of {','.join(HEADS)}, got {args.heads!r}")
+    if heads == ("lane",):
+        summary = train(out=args.out, seed=args.seed, minutes=args.minutes or 18.0, steps=args.steps, threads=args.threads,
+                        batch=args.batch, lr=args.lr, val_frames=args.val_frames, progress=not args.no_progress,
+                        log=args.log, input_size=size)
+    else:
+        if size != (256, 96):
+            raise UsageError("--input applies to the lane-only net; the multi-task net's input is 256x112")
+        summary = train_multitask(out=args.out, heads=heads, seed=args.seed, minutes=args.minutes or 25.0, steps=args.steps,
+                                  threads=args.threads, batch=args.batch, lr=args.lr, progress=not args.no_progress,
+                                  log=args.log, max_objects=args.max_objects)
     print(json.dumps(summary, indent=2))
     return 0
 
