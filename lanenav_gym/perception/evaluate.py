@@ -222,6 +222,188 @@ def evaluate(json_path: str | Path | None = None, methods: Sequence[str] = ("net
     return results
 
 
+#: detection evaluation: ground-truth boxes lower than this (camera px at 320 x 200, after the sky crop)
+#: or farther than ``train.DETECT_RANGE_M`` are "ignored" (neither missed nor matched as false positives)
+DETECT_MIN_HEIGHT_PX = 8.0
+
+
+def average_precision(scores: NDArray, tp: NDArray, n_gt: int) -> float:
+    """All-point interpolated AP (VOC 2010+) of detections with ``scores`` and true-positive flags."""
+    if n_gt == 0:
+        return float("nan")
+    if len(scores) == 0:
+        return 0.0
+    o = np.argsort(-np.asarray(scores), kind="stable")
+    t = np.asarray(tp, float)[o]
+    ctp, cfp = np.cumsum(t), np.cumsum(1.0 - t)
+    rec = ctp / n_gt
+    prec = ctp / np.maximum(ctp + cfp, 1e-12)
+    mrec = np.concatenate(([0.0], rec, [1.0]))
+    mpre = np.concatenate(([0.0], prec, [0.0]))
+    mpre = np.maximum.accumulate(mpre[::-1])[::-1]
+    i = np.flatnonzero(mrec[1:] != mrec[:-1])
+    return float(np.sum((mrec[i + 1] - mrec[i]) * mpre[i + 1]))
+
+
+def match_detections(pred: NDArray, pred_cls: NDArray, pred_scores: NDArray, gt: NDArray, gt_cls: NDArray,
+                     gt_ignore: NDArray, iou: float = 0.5) -> tuple[NDArray, NDArray, NDArray]:
+    """Greedy matching by descending score (same class, IoU >= ``iou``): per prediction the matched GT
+    index (-1 none), whether it counts (False when it matched only an ignored GT), and per GT whether it
+    was matched."""
+    from lanenav_gym.perception.multitask import box_iou
+
+    m = np.full(len(pred), -1, np.int64)
+    counts = np.ones(len(pred), bool)
+    used = np.zeros(len(gt), bool)
+    if len(pred) == 0 or len(gt) == 0:
+        return m, counts, used
+    ious = box_iou(pred, gt)
+    for i in np.argsort(-np.asarray(pred_scores), kind="stable"):
+        cand = (gt_cls == pred_cls[i]) & (ious[i] >= iou)
+        free = cand & ~used & ~gt_ignore
+        if free.any():
+            j = int(np.flatnonzero(free)[np.argmax(ious[i][free])])
+            used[j] = True
+            m[i] = j
+        elif (cand & gt_ignore).any():
+            counts[i] = False
+    return m, counts, used
+
+
+def evaluate_multitask(weights: str | Path | None = None, frames: int = 200, seed: int = 4242,
+                       tracks: Sequence[str] | None = None, lane_weights: str | Path | None = None,
+                       threads: int | None = 1, progress: bool = True, score_threshold: float = 0.3) -> dict:
+    """Score the multi-task net on held-out scenes with random objects (``scenes.ObjectSampling``).
+
+    Tracks: ``scenes.HELDOUT_TRACKS`` (never trained on); effects: domain randomisation. Reports lane IoU
+    (and the lane-only net's on the same frames), drivable-area IoU, detection AP@0.5 per class and mAP
+    (VOC all-point; ground truth lower than ``DETECT_MIN_HEIGHT_PX`` or beyond ``train.DETECT_RANGE_M``
+    ignored; ``map50_all`` counts every box of at least 2 px), and the ground-position error [m] of the
+    true positives at ``score_threshold`` (box bottom-centre -> ground, vs the object's centre).
+    """
+    import cv2
+
+    from lanenav_gym.perception import multitask, scenes
+    from lanenav_gym.perception.detect import DetectionObstacleSensor, box_ground_points
+    from lanenav_gym.perception.preprocess import unletterbox
+    from lanenav_gym.perception.train import DETECT_RANGE_M
+    from lanenav_gym.perception.vision import NetSegmenter
+    from lanenav_gym.world.objects import OBJ_X, OBJ_Y, class_names
+
+    track_names = list(tracks) if tracks is not None else list(scenes.HELDOUT_TRACKS)
+    sampler = scenes.FrameSampler(track_names, effects="dr", seed=seed, camera_pool=0,
+                                  objects=scenes.ObjectSampling())
+    sensor = DetectionObstacleSensor(weights, threads=threads, score_threshold=score_threshold)
+    lane_net = NetSegmenter(lane_weights, threads=threads)
+    heads = sensor.config.heads
+    nc = sensor.config.num_classes
+    box = sensor.box
+    rng = np.random.default_rng(seed)
+    acc = {"lane": [0, 0, 0], "lane_only_net": [0, 0, 0], "drivable": [0, 0, 0]}
+    dets: dict[str, list] = {"strict": [], "all": []}
+    n_gt = {"strict": np.zeros(nc, int), "all": np.zeros(nc, int)}
+    pos_err, pos_range = [], []
+    t_net = 0.0
+    it = range(int(frames))
+    if progress:
+        from tqdm import tqdm
+
+        it = tqdm(it, desc="multi-task eval", dynamic_ncols=True)
+
+    def add(key: str, pred: NDArray, gt: NDArray, valid: NDArray) -> None:
+        a = acc[key]
+        a[0] += int((pred & gt & valid).sum())
+        a[1] += int((pred & ~gt & valid).sum())
+        a[2] += int((~pred & gt & valid).sum())
+
+    for i in it:
+        k = i % len(track_names)
+        fr, _, pose, s, tags = sampler.sample(rng, track_index=k)
+        ob = fr.objects
+        valid = fr.label != 255
+        t0 = time.perf_counter()
+        outs = sensor.forward(fr.image[None])
+        t_net += time.perf_counter() - t0
+        if "lane" in outs:
+            prob = np.asarray(np.exp(outs["lane"][0].log_softmax(0)[1].numpy()), np.float32)
+            add("lane", unletterbox(prob, box) > 0.5, fr.label == 1, valid)
+        add("lane_only_net", lane_net.probabilities(fr.image[None])[0] > 0.5, fr.label == 1, valid)
+        if "drivable" in outs:
+            d = outs["drivable"][0].softmax(0)[1].numpy().astype(np.float32)
+            d = cv2.resize(d, (box.dst_w, box.dst_h), interpolation=cv2.INTER_LINEAR)
+            add("drivable", unletterbox(d, box) > 0.5, ob.drivable, valid)
+        if "detect" not in outs:
+            continue
+        (pb, ps, pc), = sensor.detect(None, score_threshold=0.05, outputs=outs)
+        gt = ob.boxes.copy()
+        gt[:, 1] = np.maximum(gt[:, 1], box.crop_top)  # the network does not see the cropped rows
+        gh = gt[:, 3] - gt[:, 1]
+        far = ob.box_range > DETECT_RANGE_M
+        for mode, ignore in (("strict", far | (gh < DETECT_MIN_HEIGHT_PX)), ("all", far | (gh < 2.0))):
+            m, counts, _ = match_detections(pb, pc, ps, gt, ob.box_class, ignore)
+            for j in range(len(pb)):
+                if counts[j]:
+                    dets[mode].append((int(pc[j]), float(ps[j]), m[j] >= 0))
+            n_gt[mode] += np.bincount(ob.box_class[~ignore], minlength=nc)[:nc]
+            if mode == "strict":
+                sel = (m >= 0) & (ps >= score_threshold)
+                if sel.any():
+                    est, ok = box_ground_points(pb[sel], sensor.camera, pc[sel])
+                    rows = tags["objects"][ob.box_row[m[sel]]]
+                    c, sn = np.cos(pose[2]), np.sin(pose[2])
+                    dx, dy = rows[:, OBJ_X] - pose[0], rows[:, OBJ_Y] - pose[1]
+                    true = np.column_stack((c * dx + sn * dy, -sn * dx + c * dy))
+                    e = np.hypot(*(est - true).T)[ok]
+                    pos_err.extend(e.tolist())
+                    pos_range.extend(np.hypot(*true.T)[ok].tolist())
+
+    def iou(a: list) -> float:
+        return a[0] / max(sum(a), 1)
+
+    res: dict = {"frames": int(frames), "seed": int(seed), "tracks": track_names, "heads": list(heads),
+                 "weights": str(weights or multitask.default_weights()),
+                 "lane_iou": iou(acc["lane"]) if "lane" in heads else None,
+                 "lane_only_net_iou": iou(acc["lane_only_net"]),
+                 "drivable_iou": iou(acc["drivable"]) if "drivable" in heads else None,
+                 "net_ms_per_frame_wall": 1e3 * t_net / max(frames, 1),
+                 "detect_min_height_px": DETECT_MIN_HEIGHT_PX, "detect_range_m": DETECT_RANGE_M}
+    names = class_names()
+    for mode in ("strict", "all"):
+        per = {}
+        for c in range(nc):
+            dc = [(sc, tp) for cc, sc, tp in dets[mode] if cc == c]
+            per[names[c]] = average_precision(np.array([d[0] for d in dc]), np.array([d[1] for d in dc]),
+                                              int(n_gt[mode][c]))
+        vals = [v for v in per.values() if np.isfinite(v)]
+        res["map50" if mode == "strict" else "map50_all"] = float(np.mean(vals)) if vals else None
+        res["ap50" if mode == "strict" else "ap50_all"] = per
+        res["gt_boxes" if mode == "strict" else "gt_boxes_all"] = {names[c]: int(n_gt[mode][c]) for c in range(nc)}
+    e, r = np.asarray(pos_err), np.asarray(pos_range)
+    gp: dict = {"n": int(e.size)}
+    if e.size:
+        gp.update(median=float(np.median(e)), p95=float(np.percentile(e, 95)), mean=float(e.mean()))
+        for lo, hi in ((0, 5), (5, 10), (10, 20), (20, 30)):
+            sel = (r >= lo) & (r < hi)
+            if sel.any():
+                gp[f"{lo}-{hi}m"] = {"median": float(np.median(e[sel])), "p95": float(np.percentile(e[sel], 95)),
+                                     "n": int(sel.sum())}
+    res["ground_position_error_m"] = gp
+    res["speed"] = multitask.benchmark(sensor.model, n=100)
+    return res
+
+
+def format_multitask(res: dict) -> str:
+    """The headline numbers of :func:`evaluate_multitask` as text."""
+    gp = res["ground_position_error_m"]
+    def f(v):
+        return "n/a" if v is None else f"{v:.3f}"
+    return (f"multi-task net ({res['frames']} held-out frames with objects): lane IoU {f(res['lane_iou'])} "
+            f"(lane-only net {f(res['lane_only_net_iou'])}), drivable IoU {f(res['drivable_iou'])}, "
+            f"mAP@0.5 {f(res['map50'])} (all sizes {f(res['map50_all'])}), ground position error median "
+            f"{f(gp.get('median'))} m, p95 {f(gp.get('p95'))} m (n={gp['n']}), "
+            f"{res['speed']['fps']:.0f} inferences/s on one core")
+
+
 def format_table(results: dict) -> str:
     """A compact text table of the headline numbers (overall and per condition)."""
     lines = ["method     cond            frames  IoU    P      R      F1@2px  c2.0med c2.0p95  2/1/0 lines"]
@@ -249,6 +431,10 @@ def build_parser() -> argparse.ArgumentParser:
         help="lane-net weights (.pt) for the net method (default: the shipped lanenav_gym/models/lane_net.pt)")
     p.add_argument("--effects", default="eval",
         help="image-effect preset of the held-out scenes")
+    p.add_argument("--multitask-weights", default=None,
+        help="multi-task net weights (default: the shipped lanenav_gym/models/yolop_tiny.pt, evaluated when present)")
+    p.add_argument("--multitask-frames", type=Bounded(int, 0, 100000, "frames"), default=200,
+        help="held-out scenes with random objects for the multi-task net (0: skip it)")
     p.add_argument("--no-progress", action="store_true",
         help="no progress bar")
     return p
@@ -258,10 +444,21 @@ def main(argv: Sequence[str] | None = None) -> int:
     a = build_parser().parse_args(argv)
     from lanenav_gym.commands.common import check_output_file
 
-    check_output_file(a.json, "--json", [a.weights])
-    res = evaluate(a.json, methods=[m.strip() for m in a.methods.split(",") if m.strip()], frames=a.frames,
-                   seed=a.seed, weights=a.weights, effects=a.effects, progress=not a.no_progress)
+    check_output_file(a.json, "--json", [a.weights, a.multitask_weights])
+    methods = [m.strip() for m in a.methods.split(",") if m.strip()]
+    res = evaluate(None, methods=methods, frames=a.frames, seed=a.seed, weights=a.weights, effects=a.effects,
+                   progress=not a.no_progress) if methods else {"methods": {}}
     print(format_table(res))
+    from lanenav_gym.perception import multitask
+
+    mt = a.multitask_weights
+    if a.multitask_frames and (mt is not None or multitask.default_weights().is_file()):
+        res["multitask"] = evaluate_multitask(mt, frames=a.multitask_frames, lane_weights=a.weights,
+                                              progress=not a.no_progress)
+        print(format_multitask(res["multitask"]))
+    if a.json is not None:
+        Path(a.json).parent.mkdir(parents=True, exist_ok=True)
+        Path(a.json).write_text(json.dumps(res, indent=2))
     return 0
 
 

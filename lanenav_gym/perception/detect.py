@@ -1,0 +1,145 @@
+"""Detections -> ground positions, and the vision obstacle sensor built on the multi-task net.
+
+A detection box is found in the letterboxed network input; it goes back to camera pixels through the
+inverse letterbox (thesis eqs. 4.4-4.6, with the sky crop of ``preprocess.Letterbox``)::
+
+    u = (u' - p_x) / r,        v = (v' - p_y) / r + crop_top
+
+Its bottom-centre is where the object stands on the ground (flat ground); the ground homography
+``H^-1`` (``Camera.image_to_ground``) turns that pixel into a point in the robot frame (x forward,
+y left, [m]). The bottom edge of a box seen from the camera is the footprint's near side, so the centre
+estimate moves that point away from the camera along the viewing ray by half the class's mean footprint
+extent (``(length + width) / 4`` of ``world.objects.OBJECT_CLASSES``).
+
+:class:`DetectionObstacleSensor` implements the obstacle-sensor signature of issue 12::
+
+    sensor = DetectionObstacleSensor()                 # shipped lanenav_gym/models/yolop_tiny.pt
+    rows = sensor.observe(images)                      # images (M, H, W, 3) uint8 camera frames
+    rows[i]                                            # (k, 6) float64 per frame, robot frame:
+                                                       # x [m], y [m], length [m], width [m], class id, score
+
+(length and width are the class's default size: a box gives no yaw.) torch is imported lazily.
+"""
+
+from __future__ import annotations
+
+from pathlib import Path
+
+import numpy as np
+from numpy.typing import ArrayLike, NDArray
+
+from lanenav_gym.camera.model import Camera
+from lanenav_gym.errors import ConfigError
+from lanenav_gym.world.objects import OBJECT_CLASSES
+
+DET_X, DET_Y, DET_L, DET_W, DET_CLASS, DET_SCORE = range(6)
+DET_FIELDS = 6
+
+
+def unletterbox_boxes(boxes: ArrayLike, box) -> NDArray[np.float64]:
+    """Boxes ``[u0, v0, u1, v1)`` in network-input pixels -> camera pixels (inverse letterbox)."""
+    b = np.asarray(boxes, dtype=float).reshape(-1, 4).copy()
+    b[:, [0, 2]] = (b[:, [0, 2]] - box.pad_x) / box.scale
+    b[:, [1, 3]] = (b[:, [1, 3]] - box.pad_y) / box.scale + box.crop_top
+    return b
+
+
+def box_ground_points(boxes: ArrayLike, camera: Camera, classes: ArrayLike | None = None
+                      ) -> tuple[NDArray[np.float64], NDArray[np.bool_]]:
+    """Camera-pixel boxes ``[u0, v0, u1, v1)`` (pixel-edge coordinates) -> robot-frame ground points (k, 2)
+    [m] of their bottom-centres, and whether each ray hits the ground (below the horizon).
+
+    With ``classes`` the points are moved along the viewing ray by half the class's mean footprint extent
+    (the estimate of the object's centre); without, they are the bottom-centre ground points themselves."""
+    b = np.asarray(boxes, dtype=float).reshape(-1, 4)
+    # pixel centres are integers: the box's bottom edge is the lower border of its last row
+    uv = np.column_stack((0.5 * (b[:, 0] + b[:, 2]) - 0.5, b[:, 3] - 0.5))
+    xy, ok = camera.image_to_ground(uv)
+    if classes is not None and len(b):
+        half = np.array([0.25 * (c.length_m + c.width_m) for c in OBJECT_CLASSES])[np.asarray(classes, int)]
+        d = xy - camera.t[:2]
+        n = np.hypot(d[:, 0], d[:, 1])
+        with np.errstate(divide="ignore", invalid="ignore"):
+            xy = xy + d / np.where(n > 1e-9, n, 1.0)[:, None] * half[:, None]
+    return xy, ok
+
+
+class DetectionObstacleSensor:
+    """Vision obstacle sensor: camera frames -> robot-frame obstacle rows from the multi-task net.
+
+    Args:
+        weights: multi-task weights (default the shipped ``lanenav_gym/models/yolop_tiny.pt``).
+        camera: the calibrated camera of the frames (default: the nominal ``Camera()``).
+        score_threshold: minimum detection score (0-1). iou: NMS IoU. max_range_m: rows farther than this
+            (ground distance from the robot) are dropped. threads: torch threads during inference.
+    """
+
+    def __init__(self, weights: str | Path | None = None, camera: Camera | None = None,
+                 score_threshold: float = 0.3, iou: float = 0.5, max_range_m: float = 30.0,
+                 threads: int | None = 1) -> None:
+        from lanenav_gym.perception import multitask
+        from lanenav_gym.perception.net import fuse_for_inference
+        from lanenav_gym.perception.preprocess import Letterbox
+
+        for name, v, lo, hi in (("score_threshold", score_threshold, 0.0, 1.0), ("iou", iou, 0.0, 1.0),
+                                ("max_range_m", max_range_m, 0.0, 1000.0)):
+            if isinstance(v, bool) or not isinstance(v, (int, float)) or not lo <= float(v) <= hi:
+                raise ConfigError(f"DetectionObstacleSensor.{name} must be a number in [{lo:g}, {hi:g}], got {v!r}")
+        self.model, self.meta = multitask.load(weights if weights is not None else multitask.default_weights())
+        cfg = self.model.mt_config
+        if "detect" not in cfg.heads:
+            raise ConfigError(f"{weights}: the network has no detection head (heads: {', '.join(cfg.heads)})")
+        self.config = cfg
+        self.infer = fuse_for_inference(self.model)
+        self.camera = camera if camera is not None else Camera()
+        cam = self.camera
+        self.box = Letterbox.fit(cam.width, cam.height, cfg.input_width, cfg.input_height,
+                                 crop_top=int(round(cfg.crop_top_frac * cam.height)))
+        self.score_threshold, self.iou, self.max_range_m = float(score_threshold), float(iou), float(max_range_m)
+        self.threads = threads
+        self._det_index = list(cfg.heads).index("detect")
+
+    def forward(self, images: NDArray[np.uint8]) -> dict:
+        """Run the network on (M, H, W, 3) uint8 frames: a dict of the heads' raw outputs (torch tensors)."""
+        import torch
+
+        from lanenav_gym.perception.preprocess import letterbox, normalise
+        from lanenav_gym.perception.vision import torch_threads
+
+        ims = np.asarray(images)
+        if ims.ndim != 4 or ims.shape[-1] != 3 or ims.dtype != np.uint8:
+            raise ConfigError(f"images must be (M, H, W, 3) uint8, got {ims.shape} {ims.dtype}")
+        if ims.shape[1:3] != (self.camera.height, self.camera.width):
+            raise ConfigError(f"images must be {self.camera.height}x{self.camera.width} (the sensor's camera), "
+                              f"got {ims.shape[1]}x{ims.shape[2]}")
+        x = normalise(np.stack([letterbox(np.ascontiguousarray(im), self.box) for im in ims]))
+        with torch_threads(self.threads), torch.inference_mode():
+            outs = self.infer(torch.from_numpy(x))
+        return dict(zip(self.config.heads, outs))
+
+    def detect(self, images: NDArray[np.uint8], score_threshold: float | None = None,
+               outputs: dict | None = None) -> list[tuple[NDArray, NDArray, NDArray]]:
+        """Per frame (boxes (k, 4) camera px ``[u0, v0, u1, v1)``, scores (k,), class ids (k,))."""
+        from lanenav_gym.perception.multitask import decode
+
+        outs = outputs if outputs is not None else self.forward(images)
+        th = self.score_threshold if score_threshold is None else float(score_threshold)
+        dets = decode(outs["detect"], self.config.num_classes, score_threshold=th, iou=self.iou)
+        return [(unletterbox_boxes(b, self.box), s, c) for b, s, c in dets]
+
+    def rows(self, dets: list[tuple[NDArray, NDArray, NDArray]]) -> list[NDArray[np.float64]]:
+        """Detections (camera px) -> robot-frame rows (k, 6): x, y, length, width, class, score."""
+        sizes = np.array([(c.length_m, c.width_m) for c in OBJECT_CLASSES])
+        out = []
+        for boxes, scores, classes in dets:
+            xy, ok = box_ground_points(boxes, self.camera, classes)
+            ok &= np.hypot(xy[:, 0], xy[:, 1]) <= self.max_range_m if len(xy) else ok
+            r = np.column_stack((xy, sizes[classes], classes.astype(float), scores))[ok] if len(xy) else \
+                np.zeros((0, DET_FIELDS))
+            out.append(np.asarray(r, dtype=float).reshape(-1, DET_FIELDS))
+        return out
+
+    def observe(self, images: NDArray[np.uint8]) -> list[NDArray[np.float64]]:
+        """(M, H, W, 3) uint8 camera frames -> per frame an (k, 6) array of obstacle rows in the robot frame:
+        ``[x, y, length, width, class, score]`` (m, m, m, m, class id, 0-1)."""
+        return self.rows(self.detect(images))
