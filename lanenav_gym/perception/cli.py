@@ -1,4 +1,4 @@
-"""``lanenav perception train|eval``: the lane network's training and the perception evaluation.
+"""``lanenav perception train|eval``: lane / multi-task network training and the perception evaluation.
 
 The options are those of ``lanenav_gym.perception.train`` and ``lanenav_gym.perception.evaluate``
 (``lanenav perception train --help``).
@@ -13,8 +13,9 @@ def register(sub) -> None:
     p = sub.add_parser("perception", help="train the lane network or evaluate the perception stages")
     psub = p.add_subparsers(dest="perception_command", metavar="{train,eval}")
     psub.required = True
-    for name, helptext in (("train", "train the YOLOP-style lane network on simulator frames"),
-                           ("eval", "pixel and lane-fit accuracy of net / classical / oracle on held-out scenes")):
+    for name, helptext in (("train", "train the lane network, or with --heads lane,drivable,detect the three-head net, on simulator frames"),
+                           ("eval", "lane accuracy of net / classical / oracle and the multi-task net's lane/drivable IoU, "
+                                   "detection mAP@0.5 and ground-position error on held-out scenes")):
         q = psub.add_parser(name, help=helptext, add_help=False)
         q.add_argument("args", nargs=argparse.REMAINDER)
         q.set_defaults(func=run, which=name)
