@@ -182,24 +182,31 @@ def box_iou(a: NDArray, b: NDArray) -> NDArray[np.float64]:
     return inter / np.maximum(area_a[:, None] + area_b[None, :] - inter, 1e-12)
 
 
-def nms(boxes: NDArray, scores: NDArray, classes: NDArray, iou: float = 0.5) -> NDArray[np.int64]:
-    """Class-wise greedy non-maximum suppression: indices kept, by descending score."""
+def nms(boxes: NDArray, scores: NDArray, classes: NDArray, iou: float = 0.5, cross_class_iou: float = 1.0
+        ) -> NDArray[np.int64]:
+    """Greedy non-maximum suppression, by descending score: a box is dropped when it overlaps a kept box
+    of its class by IoU > ``iou``, or a kept box of any class by IoU > ``cross_class_iou`` (one object
+    seen as two classes). Returns the indices kept."""
     order = np.argsort(-np.asarray(scores), kind="stable")
     keep: list[int] = []
     boxes = np.asarray(boxes, float)
+    classes = np.asarray(classes)
     for i in order:
         if keep:
-            same = np.asarray(classes)[keep] == classes[i]
-            if same.any() and (box_iou(boxes[i:i + 1], boxes[np.asarray(keep)[same]])[0] > iou).any():
+            k = np.asarray(keep)
+            ov = box_iou(boxes[i:i + 1], boxes[k])[0]
+            if ((classes[k] == classes[i]) & (ov > iou)).any() or (ov > cross_class_iou).any():
                 continue
         keep.append(int(i))
     return np.asarray(keep, np.int64)
 
 
 def decode(det: torch.Tensor, num_classes: int, score_threshold: float = 0.3, top_k: int = 50,
-           iou: float = 0.5, stride: int = DET_STRIDE) -> list[tuple[NDArray, NDArray, NDArray]]:
+           iou: float = 0.5, stride: int = DET_STRIDE, cross_class_iou: float = 1.0
+           ) -> list[tuple[NDArray, NDArray, NDArray]]:
     """Detection head output (B, C + 4, h, w) -> per image (boxes (k, 4) network-input px, scores (k,),
-    classes (k,)): 3x3 heatmap peaks above ``score_threshold``, top ``top_k``, then :func:`nms`."""
+    classes (k,)): 3x3 heatmap peaks above ``score_threshold``, top ``top_k``, then :func:`nms` (class-wise
+    at ``iou``, across classes at ``cross_class_iou``: off by default, it cost mAP on held-out scenes)."""
     hm = torch.sigmoid(det[:, :num_classes])
     peaks = (F.max_pool2d(hm, 3, 1, 1) == hm) & (hm >= score_threshold)
     off = torch.sigmoid(det[:, num_classes:num_classes + 2])
@@ -216,7 +223,7 @@ def decode(det: torch.Tensor, num_classes: int, score_threshold: float = 0.3, to
         bw, bh = size[b, 0, y, x] * stride, size[b, 1, y, x] * stride
         boxes = torch.stack((cx - bw / 2, cy - bh / 2, cx + bw / 2, cy + bh / 2), 1).numpy().astype(float)
         scores, classes = sc.numpy().astype(float), c.numpy().astype(np.int64)
-        k = nms(boxes, scores, classes, iou)
+        k = nms(boxes, scores, classes, iou, cross_class_iou)
         out.append((boxes[k].reshape(-1, 4), scores[k], classes[k]))
     return out
 
