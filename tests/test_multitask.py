@@ -131,3 +131,40 @@ def test_average_precision() -> None:
     m, counts, used = match_detections(pred, np.array([0, 0, 0]), np.array([0.9, 0.8, 0.7]), gt,
                                        np.array([0, 0]), np.array([False, True]))
     assert list(m) == [0, -1, -1] and list(counts) == [True, False, True] and list(used) == [True, False]
+
+
+def test_cross_class_options() -> None:
+    bb = np.array([[0, 0, 10, 10], [0, 0, 10, 9.0]])
+    assert list(mt.nms(bb, np.array([0.9, 0.8]), np.array([0, 1]))) == [0, 1]
+    assert list(mt.nms(bb, np.array([0.9, 0.8]), np.array([0, 1]), cross_class_iou=0.7)) == [0]
+
+
+def test_shipped_weights_find_near_objects() -> None:
+    from lanenav_gym.camera.render import Effects, Renderer
+    from lanenav_gym.perception.detect import DetectionObstacleSensor
+    from lanenav_gym.perception.scenes import stadium_track
+    from lanenav_gym.world.objects import OBJECT_CLASSES
+
+    path = mt.default_weights()
+    assert path.is_file() and path.stat().st_size <= 5 * 1024 * 1024
+    tr = stadium_track()
+    rd = Renderer(tr, effects=Effects.default())
+    sensor = DetectionObstacleSensor(path)
+    found = total = 0
+    for s0, (cls, ds, e) in zip((5.0, 20.0, 30.0, 45.0), ((0, 5.0, 0.3), (2, 7.0, -0.5), (3, 6.0, 1.0), (1, 5.0, -1.0))):
+        x, y, h = tr.pose_at(np.array([s0, s0 + ds]), np.array([0.0, e]))
+        c = OBJECT_CLASSES[cls]
+        obj = np.array([[x[1], y[1], h[1], c.length_m, c.width_m, c.height_m, cls]])
+        fr = rd.render(np.array([x[0], y[0], h[0]]), np.random.default_rng(int(s0)), objects=obj)
+        (b, sc, cl), = sensor.detect(fr.image[None])
+        total += 1
+        ok = (cl == cls) & (mt.box_iou(fr.objects.boxes, b)[0] >= 0.5) if len(b) else np.zeros(0, bool)
+        found += bool(ok.any())
+        assert sensor.rows([(b, sc, cl)])[0].shape[1] == 6
+        if ok.any():  # the ground position of the match is near the true one (robot frame)
+            true = np.array([np.cos(h[0]) * (x[1] - x[0]) + np.sin(h[0]) * (y[1] - y[0]),
+                             -np.sin(h[0]) * (x[1] - x[0]) + np.cos(h[0]) * (y[1] - y[0])])
+            j = np.flatnonzero(ok)[:1]
+            est, valid = box_ground_points(b[j], sensor.camera, cl[j])
+            assert valid.all() and np.hypot(*(est[0] - true)) < 1.5
+    assert found >= 3, f"{found} of {total} near objects found"

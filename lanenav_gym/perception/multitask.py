@@ -202,11 +202,14 @@ def nms(boxes: NDArray, scores: NDArray, classes: NDArray, iou: float = 0.5, cro
 
 
 def decode(det: torch.Tensor, num_classes: int, score_threshold: float = 0.3, top_k: int = 50,
-           iou: float = 0.5, stride: int = DET_STRIDE, cross_class_iou: float = 1.0
-           ) -> list[tuple[NDArray, NDArray, NDArray]]:
+           iou: float = 0.5, stride: int = DET_STRIDE, cross_class_iou: float = 1.0,
+           cross_class_decay: float = 1.0, decay_iou: float = 0.6) -> list[tuple[NDArray, NDArray, NDArray]]:
     """Detection head output (B, C + 4, h, w) -> per image (boxes (k, 4) network-input px, scores (k,),
     classes (k,)): 3x3 heatmap peaks above ``score_threshold``, top ``top_k``, then :func:`nms` (class-wise
-    at ``iou``, across classes at ``cross_class_iou``: off by default, it cost mAP on held-out scenes)."""
+    at ``iou``, across classes at ``cross_class_iou``: off by default, it cost mAP on held-out scenes).
+    A box overlapping a higher-scored box of another class by IoU > ``decay_iou`` keeps its place but its
+    score is multiplied by ``cross_class_decay`` (one object seen as two classes: the second guess ranks
+    below confident detections; 1 = off, the default: 0.5 changed the held-out mAP by +0.005 only)."""
     hm = torch.sigmoid(det[:, :num_classes])
     peaks = (F.max_pool2d(hm, 3, 1, 1) == hm) & (hm >= score_threshold)
     off = torch.sigmoid(det[:, num_classes:num_classes + 2])
@@ -224,6 +227,13 @@ def decode(det: torch.Tensor, num_classes: int, score_threshold: float = 0.3, to
         boxes = torch.stack((cx - bw / 2, cy - bh / 2, cx + bw / 2, cy + bh / 2), 1).numpy().astype(float)
         scores, classes = sc.numpy().astype(float), c.numpy().astype(np.int64)
         k = nms(boxes, scores, classes, iou, cross_class_iou)
+        if cross_class_decay < 1.0 and len(k) > 1:
+            bk, sk, ck = boxes[k], scores[k].copy(), classes[k]
+            ov = box_iou(bk, bk)
+            higher = (sk[None, :] > sk[:, None]) & (ck[None, :] != ck[:, None]) & (ov > decay_iou)
+            sk[higher.any(axis=1)] *= cross_class_decay
+            scores = scores.copy()
+            scores[k] = sk
         out.append((boxes[k].reshape(-1, 4), scores[k], classes[k]))
     return out
 
