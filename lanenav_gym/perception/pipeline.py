@@ -19,6 +19,7 @@ Stages (each a small function, tested separately):
 
 from __future__ import annotations
 
+import dataclasses
 import math
 from dataclasses import dataclass, field
 
@@ -285,17 +286,26 @@ def lateral_at(chain: NDArray, x_ref: float) -> float:
     return float(ym + a1 * (x_ref - xm))
 
 
-def select_ego_lines(chains: list[NDArray], cfg: PipelineConfig) -> tuple[NDArray | None, NDArray | None]:
+def select_ego_lines(chains: list[NDArray], cfg: PipelineConfig, prior: float | None = None,
+                     gate: float = 0.0) -> tuple[NDArray | None, NDArray | None]:
     """(left, right) chains of the ego lane, or None for a missing one.
 
     Candidate pairs (a left of b) are scored by |separation - lane width| (must be < pair_tol) plus how far
     their middle is from the robot; a pair that does not bracket the robot's line of travel is penalised. No
-    valid pair: the single chain nearest to +-lane_width/2 is taken as left or right by its side."""
+    valid pair: the single chain nearest to +-lane_width/2 is taken as left or right by its side.
+
+    Lane tracking (``prior``: the centre line's lateral position [m] at ``x_ref`` predicted from the previous
+    frame, ``gate`` > 0 [m]): the middle of a pair, or the centre implied by a single line (the line -+
+    lane_width/2), must lie within ``gate`` of the prior, and the distance to the prior replaces the distance
+    to the robot in the score; a single line is taken as left or right by which reading lands nearer the
+    prior, not by the side of the robot it lies on (at a junction mouth, with the inner edge line broken,
+    the one line seen is often the far line of the lane). Nothing within the gate: (None, None)."""
     if not chains:
         return None, None
     w = cfg.lane_width
     ys = np.array([lateral_at(c, cfg.x_ref) for c in chains])
     lens = np.array([np.ptp(c[:, 0]) for c in chains])
+    tracking = prior is not None and gate > 0.0
     best, pair = math.inf, None
     for i in range(len(chains)):
         for j in range(len(chains)):
@@ -305,13 +315,27 @@ def select_ego_lines(chains: list[NDArray], cfg: PipelineConfig) -> tuple[NDArra
             if abs(sep - w) > cfg.pair_tol:
                 continue
             mid = 0.5 * (ys[i] + ys[j])
-            cost = abs(sep - w) + 0.6 * abs(mid) - 0.02 * min(lens[i] + lens[j], 20.0)
-            if not (ys[i] > -0.1 * w and ys[j] < 0.1 * w):
-                cost += 2.0
+            if tracking:
+                if abs(mid - prior) > gate:
+                    continue
+                cost = abs(sep - w) + 0.6 * abs(mid - prior) - 0.02 * min(lens[i] + lens[j], 20.0)
+            else:
+                cost = abs(sep - w) + 0.6 * abs(mid) - 0.02 * min(lens[i] + lens[j], 20.0)
+                if not (ys[i] > -0.1 * w and ys[j] < 0.1 * w):
+                    cost += 2.0
             if cost < best:
                 best, pair = cost, (i, j)
     if pair is not None:
         return chains[pair[0]], chains[pair[1]]
+    if tracking:
+        # each chain read as a left line (centre = y - w/2) or a right line (centre = y + w/2)
+        dev = np.abs(np.concatenate((ys - 0.5 * w, ys + 0.5 * w)) - prior)
+        score = dev - 0.01 * np.minimum(np.concatenate((lens, lens)), 10.0)
+        m = int(np.argmin(score))
+        if dev[m] > gate:
+            return None, None
+        k = m % len(chains)
+        return (chains[k], None) if m < len(chains) else (None, chains[k])
     k = int(np.argmin(np.abs(np.abs(ys) - 0.5 * w) - 0.01 * np.minimum(lens, 10.0)))
     if abs(abs(ys[k]) - 0.5 * w) > w:
         return None, None
@@ -450,8 +474,11 @@ class LaneEstimate:
         return int(self.left is not None) + int(self.right is not None)
 
 
-def run_pipeline(mask: NDArray, camera: Camera, cfg: PipelineConfig | None = None) -> LaneEstimate:
-    """Binary lane mask at the camera resolution -> ego-lane lines and target points."""
+def run_pipeline(mask: NDArray, camera: Camera, cfg: PipelineConfig | None = None,
+                 prior: float | None = None, gate: float = 0.0) -> LaneEstimate:
+    """Binary lane mask at the camera resolution -> ego-lane lines and target points.
+
+    ``prior``/``gate``: lane tracking (see :func:`select_ego_lines`; :class:`LaneTracker` supplies them)."""
     cfg = cfg if cfg is not None else PipelineConfig()
     if mask.shape != (camera.height, camera.width):
         raise ConfigError(f"run_pipeline: mask shape {mask.shape} does not match the camera "
@@ -470,8 +497,74 @@ def run_pipeline(mask: NDArray, camera: Camera, cfg: PipelineConfig | None = Non
     pts, width, valid = backproject_runs(rows, u0, u1, camera)
     keep = roi_filter(pts, width, valid, cfg, interior=(u0 > 0) & (u1 < camera.width))
     chains = link_chains(pts[keep], rows[keep], cfg)
-    lc, rc = select_ego_lines(chains, cfg)
+    lc, rc = select_ego_lines(chains, cfg, prior, gate)
     left = fit_chain(lc, cfg) if lc is not None else None
     right = fit_chain(rc, cfg) if rc is not None else None
     t, _ = centre_targets(left, right, cfg)
     return LaneEstimate(t, left, right, chains, int(keep.sum()))
+
+
+# ------------------------------------------------------------------------------------ 10. tracking
+class LaneTracker:
+    """Per-robot lane state across frames: the centre-line prior of :func:`select_ego_lines` and the
+    target smoothing. Frames of one robot must be given in time order; ``reset(rows)`` forgets rows.
+
+    The last accepted centre line is kept as two world points (at ``x_ref`` and 1 m further); for a new
+    frame they are moved into the new capture's robot frame (the robot's motion between the captures, from
+    the capture poses) and give the prior there. Smoothing (factor ``a`` in [0, 1)): the new targets are
+    ``(1 - a) * new + a * previous`` with the previous ones moved into the new frame the same way (a = 0:
+    no filter). A frame that finds no line within the gate keeps the previous targets (moved) and counts as
+    no line seen; after ``max_misses`` such frames in a row the prior is dropped (the next frame is read
+    on its own)."""
+
+    def __init__(self, cfg: PipelineConfig, max_misses: int = 6) -> None:
+        self.cfg = cfg
+        self.max_misses = int(max_misses)
+        self._state: dict[int, tuple[NDArray, NDArray, int]] = {}   # row -> (centre (2,2), targets (K,2), misses)
+
+    def reset(self, rows) -> None:
+        for r in np.atleast_1d(np.asarray(rows)).tolist():
+            self._state.pop(int(r), None)
+
+    @staticmethod
+    def _to_world(pose: NDArray, p: NDArray) -> NDArray:
+        c, s = math.cos(pose[2]), math.sin(pose[2])
+        return np.column_stack((pose[0] + c * p[:, 0] - s * p[:, 1], pose[1] + s * p[:, 0] + c * p[:, 1]))
+
+    @staticmethod
+    def _to_robot(pose: NDArray, p: NDArray) -> NDArray:
+        c, s = math.cos(pose[2]), math.sin(pose[2])
+        dx, dy = p[:, 0] - pose[0], p[:, 1] - pose[1]
+        return np.column_stack((c * dx + s * dy, -s * dx + c * dy))
+
+    def step(self, row: int, pose: NDArray, mask: NDArray, camera: Camera, cfg: PipelineConfig,
+             gate: float, smoothing: float) -> tuple[LaneEstimate, bool]:
+        """Run the pipeline on one frame of ``row`` captured at world pose ``pose`` (3,). Returns the
+        estimate (targets smoothed / held) and whether lines were accepted."""
+        st = self._state.get(int(row))
+        prior = prev_t = None
+        misses = 0
+        if st is not None:
+            cw, tw, misses = st
+            c = self._to_robot(pose, cw)
+            dx = c[1, 0] - c[0, 0]
+            slope = (c[1, 1] - c[0, 1]) / dx if abs(dx) > 1e-6 else 0.0
+            prior = float(c[0, 1] + slope * (cfg.x_ref - c[0, 0]))
+            prev_t = self._to_robot(pose, tw)
+        est = run_pipeline(mask, camera, cfg, prior if gate > 0 else None, gate)
+        ok = est.lines_seen > 0
+        if not ok and prev_t is not None:
+            if misses + 1 > self.max_misses:
+                self._state.pop(int(row), None)
+                return est, False
+            est.targets = prev_t
+            self._state[int(row)] = (st[0], st[1], misses + 1)
+            return est, False
+        if ok and prev_t is not None and smoothing > 0.0:
+            est.targets = (1.0 - smoothing) * est.targets + smoothing * prev_t
+        if ok:
+            xs = np.array([cfg.x_ref, cfg.x_ref + 1.0])
+            _, yc = centre_targets(est.left, est.right, dataclasses.replace(cfg, distances=tuple(xs)))
+            self._state[int(row)] = (self._to_world(pose, np.column_stack((xs, yc))),
+                                     self._to_world(pose, est.targets), 0)
+        return est, ok

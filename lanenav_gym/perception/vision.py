@@ -153,9 +153,14 @@ class VisionPerception:
         return out
 
     # ------------------------------------------------------------------------------------ protocol
+    #: per-row parameters the core passes to :meth:`observe` (``params``), with the rows of the frames
+    row_params = ("sensors.camera_lateral_offset_m", "sensors.lane_track_gate_m", "sensors.target_smoothing")
+
     def reset(self, mask: NDArray[np.bool_]) -> None:
-        """Stateless per robot (every frame is processed on its own)."""
-        return None
+        """Forget the lane tracking state of the rows where ``mask`` is True."""
+        tr = self.__dict__.get("_tracker")
+        if tr is not None:
+            tr.reset(np.flatnonzero(np.asarray(mask)))
 
     def _renderer(self, track):
         from lanenav_gym.camera.render import Renderer
@@ -169,12 +174,17 @@ class VisionPerception:
         return r
 
     def observe(self, track, pose: NDArray[np.float64], s: NDArray[np.float64],
-                rngs: list[np.random.Generator], camera_offsets: NDArray[np.float64] | None = None
+                rngs: list[np.random.Generator], camera_offsets: NDArray[np.float64] | None = None,
+                rows: NDArray[np.int64] | None = None, params: dict[str, NDArray] | None = None
                 ) -> PerceptionResult:
         """Render, segment and fit a batch of M frames (poses (M, 3) world, stations (M,), one generator each).
 
         ``camera_offsets`` (M, 2) = (yaw, pitch) [rad] misalign the camera that renders each frame (positive
         yaw looks left, positive pitch down); the pipeline back-projects with the nominal camera.
+        ``rows`` (M,) (the core row of each frame; a row's frames in time order) and ``params`` (per frame,
+        names of :attr:`row_params`): the lateral camera offset [m] (frames rendered from a camera shifted
+        left), lane tracking and target smoothing (``pipeline.LaneTracker``). Without them, or all zero,
+        every frame is processed on its own from a centred camera.
         """
         pose = np.asarray(pose, dtype=float).reshape(-1, 3)
         n = pose.shape[0]
@@ -183,7 +193,22 @@ class VisionPerception:
         t0 = time.thread_time()
         need_label = self.perception == "oracle" or self.keep_labels
         cams = [None] * n if camera_offsets is None else [self._misaligned(*o) for o in np.asarray(camera_offsets)]
-        frames = [rd.render(pose[i], rngs[i] if rngs is not None else None, label=need_label, camera=cams[i])
+        zero = np.zeros(n)
+        pr = params if params is not None and rows is not None else {}
+        lat = np.asarray(pr.get("sensors.camera_lateral_offset_m", zero), dtype=float)
+        gate = np.asarray(pr.get("sensors.lane_track_gate_m", zero), dtype=float)
+        smooth = np.asarray(pr.get("sensors.target_smoothing", zero), dtype=float)
+        rpose = pose
+        if (lat != 0).any():   # the camera sits lat m left of the robot's centre line
+            rpose = pose.copy()
+            rpose[:, 0] -= np.sin(pose[:, 2]) * lat
+            rpose[:, 1] += np.cos(pose[:, 2]) * lat
+        tracked = (gate > 0) | (smooth > 0)
+        if tracked.any() and self.__dict__.get("_tracker") is None:
+            from lanenav_gym.perception.pipeline import LaneTracker
+
+            self._tracker = LaneTracker(cfg)
+        frames = [rd.render(rpose[i], rngs[i] if rngs is not None else None, label=need_label, camera=cams[i])
                   for i in range(n)]
         images = np.stack([f.image for f in frames])
         t1 = time.thread_time()
@@ -194,7 +219,11 @@ class VisionPerception:
         right = np.zeros(n, bool)
         ests: list[LaneEstimate] = []
         for i in range(n):
-            est = run_pipeline(masks[i], self.camera, cfg)
+            if tracked[i]:
+                est, _ = self._tracker.step(int(rows[i]), pose[i], masks[i], self.camera, cfg,
+                                            float(gate[i]), float(smooth[i]))
+            else:
+                est = run_pipeline(masks[i], self.camera, cfg)
             targets[i] = est.targets
             left[i], right[i] = est.left_seen, est.right_seen
             ests.append(est)

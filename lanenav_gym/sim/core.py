@@ -436,11 +436,14 @@ class BatchSim:
         poses = self._cap[crow, ck, :3]
         ss = self._cap[crow, ck, 3]
         rngs = [self.rngs[i] for i in crow]
+        kw: dict = {}
         if self._cam_offsets:
-            off = self._params[crow][:, [_P_CAMYAW, _P_CAMPITCH]]
-            res = self.perception.observe(self.track, poses, ss, rngs, camera_offsets=off)
-        else:
-            res = self.perception.observe(self.track, poses, ss, rngs)
+            kw["camera_offsets"] = self._params[crow][:, [_P_CAMYAW, _P_CAMPITCH]]
+        names = getattr(self.perception, "row_params", None)   # a stage with per-row state / parameters
+        if names:
+            kw["rows"] = crow
+            kw["params"] = {k: self._raw[k][crow] for k in names}
+        res = self.perception.observe(self.track, poses, ss, rngs, **kw)
         self.last = res
         _push_kernel(crow, ck, np.ascontiguousarray(res.targets, dtype=np.float64),
                      np.asarray(res.left_seen, dtype=np.bool_), np.asarray(res.right_seen, dtype=np.bool_),

@@ -67,6 +67,15 @@ class SensorParams:
         camera_pitch_offset_rad: vision mode: camera pitch misalignment (positive looks down) [rad].
         target_noise_std_m: vision mode: white noise on each target coordinate, per frame [m].
         frame_drop_prob: vision mode: probability that a captured frame yields no result.
+        camera_lateral_offset_m: vision mode: lateral mounting offset of the camera (positive left) [m]
+            that the pipeline does not know: frames are rendered from a camera this far left of the robot's
+            centre line and back-projected as if it were centred (the perceived lane shifts by -offset).
+        lane_track_gate_m: vision mode: lane tracking across frames
+            (``lanenav_gym.perception.pipeline.LaneTracker``): a frame's centre line must lie within this
+            distance [m] of the one predicted from the previous frame, and a single line is read as the
+            left or the right one by which reading is nearer the prediction (0: off, frames on their own).
+        target_smoothing: vision mode: factor a of an exponential filter on the targets across frames,
+            new = (1 - a) * frame + a * previous (previous moved into the new frame) (0: off).
     """
 
     gyro_noise_std_radps: float = param(0.0, lo=0.0, hi=1.0, unit="rad/s", doc="gyro white noise")
@@ -80,6 +89,15 @@ class SensorParams:
     camera_pitch_offset_rad: float = param(0.0, lo=-0.3, hi=0.3, unit="rad", doc="camera pitch misalignment")
     target_noise_std_m: float = param(0.0, lo=0.0, hi=2.0, unit="m", doc="vision target white noise")
     frame_drop_prob: float = param(0.0, lo=0.0, hi=0.95, unit="-", doc="probability of a dropped frame")
+    camera_lateral_offset_m: float = param(0.0, lo=-0.3, hi=0.3, unit="m",
+                                           doc="camera mounted this far left of the robot's centre line, "
+                                               "unknown to the pipeline (it back-projects from a centred camera)")
+    lane_track_gate_m: float = param(0.0, lo=0.0, hi=5.0, unit="m",
+                                     doc="lane tracking: reject a frame's centre line farther than this from "
+                                         "the one predicted from the previous frame (0: every frame on its own)")
+    target_smoothing: float = param(0.0, lo=0.0, hi=0.95, unit="-",
+                                    doc="exponential smoothing factor of the vision targets across frames "
+                                        "(0: none)")
 
     def __post_init__(self) -> None:
         validate(self)
