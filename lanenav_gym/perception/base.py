@@ -56,7 +56,9 @@ class PerceptionStage(Protocol):
         The core calls it once per control period with every frame captured in the period by every row
         (M may differ from the number of rows; rows in ascending order, each row's captures in time
         order). Stages that model a misaligned camera also accept ``camera_offsets`` (M, 2) = (yaw, pitch)
-        [rad]; it is passed only when the sensors make it non-zero.
+        [rad]; it is passed only when the sensors make it non-zero. A stage with a ``row_params`` attribute
+        (a tuple of dotted parameter names) also gets ``rows`` (M,) (the row of each frame) and ``params``
+        (name -> (M,) per-frame values): per-row state such as lane tracking.
         """
 
 
