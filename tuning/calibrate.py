@@ -127,6 +127,9 @@ class CalibrateConfig:
         if len(self.params) > MAX_PARAMS:
             raise ConfigError(f"at most {MAX_PARAMS} parameters can be fitted at once, got {len(self.params)}: "
                               f"{', '.join(self.params)}")
+        if len(self.params) == 1:   # the cma package cannot run a 1-D search (fails after one generation)
+            raise ConfigError(f"CMA-ES needs at least 2 parameters, got 1: {self.params[0]}; add a second "
+                              "(e.g. a noise term) with --params")
         unknown = [k for k in self.weights if k not in CAL_METRICS]
         if unknown:
             raise ConfigError(f"unknown calibration metric {unknown[0]!r}; allowed: {', '.join(CAL_METRICS)}")
