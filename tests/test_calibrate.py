@@ -88,7 +88,6 @@ def test_loss_is_zero_on_the_thesis_values_and_grows_with_the_ratio():
 
 @pytest.mark.parametrize("kwargs, match", [
     (dict(params=tuple(f"p{i}" for i in range(9))), "at most 8"),
-    (dict(params=("sensors.camera_yaw_offset_rad",)), "at least 2 parameters"),
     (dict(modes=("lidar",)), "modes"),
     (dict(weights={"lap_time": 1.0}), "unknown calibration metric"),
     (dict(weights={"mae_lateral_m": -1.0}), "finite number >= 0"),
@@ -108,6 +107,7 @@ def test_parameter_without_a_range_is_refused():
 
 @pytest.mark.parametrize("argv, match", [
     (["--params", "robot.tread_m"], "has no range"),
+    (["--params", "sensors.camera_yaw_offset_rad"], "at least 2 parameters"),
     (["--lap-fraction", "2"], "lap-fraction"),
     (["--weight", "mae_lateral_m"], "METRIC=W"),
 ])

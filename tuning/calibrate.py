@@ -127,9 +127,6 @@ class CalibrateConfig:
         if len(self.params) > MAX_PARAMS:
             raise ConfigError(f"at most {MAX_PARAMS} parameters can be fitted at once, got {len(self.params)}: "
                               f"{', '.join(self.params)}")
-        if len(self.params) == 1:   # the cma package cannot run a 1-D search (fails after one generation)
-            raise ConfigError(f"CMA-ES needs at least 2 parameters, got 1: {self.params[0]}; add a second "
-                              "(e.g. a noise term) with --params")
         unknown = [k for k in self.weights if k not in CAL_METRICS]
         if unknown:
             raise ConfigError(f"unknown calibration metric {unknown[0]!r}; allowed: {', '.join(CAL_METRICS)}")
@@ -193,6 +190,9 @@ class ParamSpace:
                               f"uncertain parameters: {', '.join(sorted(ranges)) or 'none'}")
         if not names:
             raise ConfigError(f"profile {profile.name!r} has no uncertain parameters (no 'range' entries)")
+        if len(names) == 1:   # the cma package cannot run a 1-D search (fails after one generation)
+            raise ConfigError(f"CMA-ES needs at least 2 parameters, got 1: {names[0]}; add a second "
+                              "(e.g. a noise term) with --params")
         lo = np.array([float(ranges[n][0]) for n in names])
         hi = np.array([float(ranges[n][1]) for n in names])
         val = np.array([float(profile.values[n]) for n in names])
