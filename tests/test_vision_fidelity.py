@@ -105,3 +105,24 @@ def test_core_passes_row_params_to_the_vision_stage() -> None:
     # both rows drove the same (same seed, start, action); row 1's camera is 0.15 m left
     np.testing.assert_array_equal(sim.pose[0], sim.pose[1])
     np.testing.assert_allclose(obs[1, [1, 3, 5]] - obs[0, [1, 3, 5]], -0.15, atol=0.03)
+
+
+@pytest.mark.slow
+def test_lane_tracking_keeps_row_i_equal_to_a_single_sim_seeded_seed_plus_i() -> None:
+    """With the tracker's per-row state on (field profile), row 1 of a batch seeded (5, 6) drives exactly
+    like a batch of one seeded 6."""
+    import agents
+
+    def run(num: int, seeds: list[int]) -> np.ndarray:
+        cfg = SimConfig(profile="field", mode="vision", perception="oracle",
+                        sensors={"target_smoothing": 0.3, "target_noise_std_m": 0.02})
+        sim = BatchSim(cfg, num)
+        assert cfg.sensors.lane_track_gate_m > 0
+        sim.seed(seeds)
+        obs = sim.reset().copy()
+        pol = agents.make("thesis", dt=sim.dt)
+        for _ in range(12):                      # 1.2 s: several captures through the tracker
+            obs, *_ = sim.step(pol.act(obs))
+        return obs.copy()
+
+    np.testing.assert_array_equal(run(2, [5, 6])[1], run(1, [6])[0])
