@@ -107,6 +107,7 @@ def test_parameter_without_a_range_is_refused():
 
 @pytest.mark.parametrize("argv, match", [
     (["--params", "robot.tread_m"], "has no range"),
+    (["--params", "sensors.camera_yaw_offset_rad"], "at least 2 parameters"),
     (["--lap-fraction", "2"], "lap-fraction"),
     (["--weight", "mae_lateral_m"], "METRIC=W"),
 ])
