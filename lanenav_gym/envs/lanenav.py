@@ -16,8 +16,11 @@ beyond the bounds.
 ## Observation space
 ``obs="vector"`` (default), float32 (11,): ``[A_x, A_y, B_x, B_y, C_x, C_y, v, omega, v_t, left_seen,
 right_seen]``; points in the robot frame (x forward, y left) [m], measured v [m/s] and omega [rad/s],
-target speed v_t [m/s], lane-line flags 0/1. ``obs="image"``: the camera image (H, W, 3) uint8 (vision
-mode); ``obs="dict"``: ``{"vector": ..., "image": ...}``.
+target speed v_t [m/s], lane-line flags 0/1. ``obs="image"``: the road part of the camera frame (no sky)
+rendered directly at ``(image_height, image_width, 3)`` uint8 (default 64 x 128; vision mode); no lane
+net runs, and the info fields derived from the targets (rho, alpha, beta, lines_seen) are ground truth.
+``obs="dict"``: ``{"vector": ..., "image": ...}`` (the lane pipeline runs on the full frame; the image is
+its road part area-resampled to the same size).
 
 ## Rewards
 Per step ``r = w_p ds/(v_t dt) - w_l (e_y/(W/2))^2 - w_h (e_psi/0.5)^2 - w_s |domega_cmd|/omega_max
@@ -137,7 +140,7 @@ def observation_spaces(cfg: SimConfig, image_shape: tuple[int, int, int] | None)
 
 def image_shape(sim: BatchSim) -> tuple[int, int, int] | None:
     """(H, W, 3) of the camera images of a vision-mode sim, else None."""
-    cam = getattr(sim.perception, "camera", None)
+    cam = getattr(sim.perception, "image_camera", None) or getattr(sim.perception, "camera", None)
     return None if cam is None else (int(cam.height), int(cam.width), 3)
 
 

@@ -27,6 +27,21 @@ from lanenav_gym.perception.pipeline import LaneEstimate, PipelineConfig, run_pi
 PERCEPTIONS = ("net", "classical", "oracle")
 
 
+def image_camera(camera: CameraConfig, width: int, height: int, crop_top: float) -> CameraConfig:
+    """The camera of image observations: the road part of ``camera``'s frame below its top ``crop_top``
+    fraction (the sky), resampled to ``width x height`` px (pixels need not be square).
+
+    Same mount and optics; only the image window and its sampling change, so rendering with it gives the
+    crop of the full frame at the lower resolution directly (no full-size render, no resize).
+    """
+    if not 0.0 <= crop_top < 1.0:
+        raise ConfigError(f"image crop_top must be a fraction in [0, 1), got {crop_top!r}")
+    rows = camera.base_height * (1.0 - float(crop_top))
+    base_h = max(8, int(round(rows)))
+    cut = camera.base_height - base_h        # base rows cropped at the top
+    return camera.replace(width=int(width), height=int(height), base_height=base_h, cy=camera.cy - cut)
+
+
 @contextmanager
 def torch_threads(threads: int | None) -> Iterator[None]:
     """Run the block with ``threads`` torch intra-op threads, restoring the process's setting afterwards
@@ -102,13 +117,21 @@ class VisionPerception:
         keep_extras: put masks and lane fits into ``PerceptionResult.extras`` (for overlays).
         keep_labels: also render the label maps (always for oracle) into ``extras["labels"]``.
         seed: scene seed of the renderer (world-fixed shadow layout and grain).
+        image_size: (width, height) [px] of the images returned in ``PerceptionResult.image``: the road part
+            of the frame below ``image_crop_top`` (fraction of the height), rendered directly at that size
+            with :func:`image_camera` when ``lanes`` is False, else area-resampled from the camera frame the
+            segmenter saw. None: the camera frames themselves.
+        lanes: run the segmenter and the lane pipeline (False: render only the images, no lane net; the
+            targets are then the ground-truth look-ahead of ``GroundTruthPerception``, both lines seen:
+            for image observations, where nothing reads the lane pipeline's output).
     """
 
     def __init__(self, perception: str = "net", distances: tuple[float, ...] = (2.0, 2.5, 3.0),
                  render_images: bool = True, camera: CameraConfig | None = None, effects: Any = "default",
                  render_config: Any = None, pipeline: PipelineConfig | None = None,
                  weights: str | Path | None = None, threads: int | None = 1, keep_extras: bool = True,
-                 keep_labels: bool = False, seed: int = 0) -> None:
+                 keep_labels: bool = False, seed: int = 0, image_size: tuple[int, int] | None = None,
+                 image_crop_top: float = 0.44, lanes: bool = True) -> None:
         from lanenav_gym.camera.render import Effects, RenderConfig
 
         if perception not in PERCEPTIONS:
@@ -128,13 +151,24 @@ class VisionPerception:
         self.keep_extras = bool(keep_extras)
         self.keep_labels = bool(keep_labels)
         self.seed = int(seed)
+        self.lanes = bool(lanes)
+        self.image_camera: Camera | None = None
+        if image_size is not None:
+            w, h = (int(x) for x in image_size)
+            self.image_camera = Camera(image_camera(self.camera.config, w, h, image_crop_top))
+            self._img_crop = int(round(float(image_crop_top) * self.camera.height))
+        if not self.lanes:
+            from lanenav_gym.perception.base import GroundTruthPerception
+
+            self._truth = GroundTruthPerception(self.distances)
+            self.render_images = True
         self._renderers: dict[int, Any] = {}
         self._pipe_cfg: dict[int, PipelineConfig] = {}
         self._net: NetSegmenter | None = None
         self._classical = None
-        if perception == "net":
+        if perception == "net" and self.lanes:
             self._net = NetSegmenter(weights, self.camera, threads=threads)
-        elif perception == "classical":
+        elif perception == "classical" and self.lanes:
             from lanenav_gym.perception.classical import ClassicalSegmenter
 
             dist = self.camera.ground_distance_map()
@@ -181,6 +215,8 @@ class VisionPerception:
         rd = self._renderer(track)
         cfg = self._pipe_cfg[id(track)]
         t0 = time.thread_time()
+        if not self.lanes:
+            return self._observe_images(track, rd, pose, s, rngs, camera_offsets, t0)
         need_label = self.perception == "oracle" or self.keep_labels
         cams = [None] * n if camera_offsets is None else [self._misaligned(*o) for o in np.asarray(camera_offsets)]
         frames = [rd.render(pose[i], rngs[i] if rngs is not None else None, label=need_label, camera=cams[i])
@@ -209,18 +245,48 @@ class VisionPerception:
             extras = {"masks": masks, "lanes": ests, "camera": self.camera}
             if need_label:
                 extras["labels"] = np.stack([f.label for f in frames])
-        return PerceptionResult(targets=targets, left_seen=left, right_seen=right,
-                                image=images if self.render_images else None, extras=extras)
+        out = None
+        if self.render_images:
+            out = images if self.image_camera is None else self._resample(images)
+        return PerceptionResult(targets=targets, left_seen=left, right_seen=right, image=out, extras=extras)
 
-    def _misaligned(self, yaw: float, pitch: float) -> Camera | None:
-        """The camera rotated by (yaw, pitch) [rad] (None when both are 0; cached)."""
+    def _resample(self, images: NDArray[np.uint8]) -> NDArray[np.uint8]:
+        """Camera frames -> image observations: the rows below the crop, area-resampled (obs="dict")."""
+        import cv2
+
+        cam = self.image_camera
+        size = (cam.width, cam.height)
+        return np.stack([cv2.resize(im[self._img_crop:], size, interpolation=cv2.INTER_AREA) for im in images])
+
+    def _observe_images(self, track, rd, pose, s, rngs, camera_offsets, t0: float) -> PerceptionResult:
+        """Images only (``lanes=False``): each frame rendered directly by the image camera, no segmenter and
+        no pipeline; ground-truth targets."""
+        n = pose.shape[0]
+        base = self.image_camera if self.image_camera is not None else self.camera
+        cams = ([base] * n if camera_offsets is None
+                else [self._misaligned(*o, base=base) or base for o in np.asarray(camera_offsets)])
+        images = np.stack([rd.render(pose[i], rngs[i] if rngs is not None else None, label=False,
+                                     camera=cams[i]).image for i in range(n)])
+        t1 = time.thread_time()
+        res = self._truth.observe(track, pose, s, rngs)
+        tm = self._times
+        tm["render"] += t1 - t0
+        tm["pipeline"] += time.thread_time() - t1
+        tm["frames"] += n
+        return PerceptionResult(targets=res.targets, left_seen=res.left_seen, right_seen=res.right_seen,
+                                image=images, extras=None)
+
+    def _misaligned(self, yaw: float, pitch: float, base: Camera | None = None) -> Camera | None:
+        """The camera (``base``, default the robot's camera) rotated by (yaw, pitch) [rad] (None when both
+        are 0; cached)."""
         if yaw == 0.0 and pitch == 0.0:
             return None
-        key = (float(yaw), float(pitch))
+        base = base if base is not None else self.camera
+        key = (float(yaw), float(pitch), base.config)
         cams = self.__dict__.setdefault("_mis_cams", {})
         cam = cams.get(key)
         if cam is None:
-            c = self.camera.config
+            c = base.config
             cam = Camera(c.replace(yaw=c.yaw + key[0], pitch=c.pitch + key[1]))
             if len(cams) > 64:
                 cams.clear()

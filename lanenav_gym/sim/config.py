@@ -16,6 +16,7 @@ from lanenav_gym.spec import Spec, check_choice, check_numbers, check_type, para
 MODES = ("preset", "vision")
 PERCEPTIONS = ("net", "classical", "oracle")
 OBS_KINDS = ("vector", "image", "dict")
+EFFECTS = ("none", "default", "dr", "glare", "shadows")
 #: bounds that keep a run finite: physics substeps per control period, control steps per episode
 MAX_SUBSTEPS = 1000
 MAX_EPISODE_STEPS = 10_000_000
@@ -83,6 +84,13 @@ class SimConfig:
         random_start: draw the start station uniformly over the lap (else ``track.start_s``).
         initial_speed: initial speed [m/s] (0 = from rest, as the real robot).
         track_seed: seed of a procedural track when ``track == "random"``.
+        image_width, image_height: size [px] of image observations (``obs="image"``/``"dict"``): the road
+            part of the camera frame (below the top ``image_crop_top`` fraction: no sky) rendered directly
+            at this resolution (``lanenav_gym.perception.vision.image_camera``).
+        image_crop_top: fraction of the camera frame's height above the image observation (default the
+            lane net's crop, 0.44).
+        effects: renderer effects preset of vision mode (``"default"``; ``"dr"`` = domain randomisation:
+            lighting, colours, camera perturbation; ``"none"``, ``"glare"``, ``"shadows"``).
     """
 
     track: Any = "ai-formula"
@@ -111,6 +119,10 @@ class SimConfig:
     initial_speed: float = param(0.0, lo=0.0, hi=10.0, unit="m/s", doc="initial speed (0 = from rest)")
     track_seed: int | None = param(None, kind="int", lo=0, hi=2**32 - 1, optional=True,
                                    doc="seed of a procedural track when track == 'random'")
+    image_width: int = param(128, kind="int", lo=16, hi=1024, unit="px", doc="image observation width")
+    image_height: int = param(64, kind="int", lo=16, hi=1024, unit="px", doc="image observation height")
+    image_crop_top: float = param(0.44, lo=0.0, hi=0.9, unit="1", doc="camera rows above the image obs (fraction)")
+    effects: str = "default"
 
     def __post_init__(self) -> None:
         from lanenav_gym.track import Track
@@ -119,6 +131,7 @@ class SimConfig:
         check_choice("SimConfig.mode", self.mode, MODES)
         check_choice("SimConfig.perception", self.perception, PERCEPTIONS)
         check_choice("SimConfig.obs", self.obs, OBS_KINDS)
+        check_choice("SimConfig.effects", self.effects, EFFECTS)
         check_type("SimConfig.track", self.track, (str, os.PathLike, Track),
                    "a track name (lanenav_gym.tracks.names()), a CSV path or a Track")
         check_type("SimConfig.robot", self.robot, DiffDriveParams, "a DiffDriveParams (or a mapping of its fields)")

@@ -85,7 +85,11 @@ def make_perception(cfg: SimConfig) -> PerceptionStage:
     with require_extra("vision", f"mode='vision' (perception={cfg.perception!r})"):
         from lanenav_gym.perception.vision import VisionPerception  # lazy: torch/cv2
 
-        return VisionPerception(perception=cfg.perception, distances=cfg.lookahead_m, render_images=True)
+        # image observations: rendered at their own size; obs="image" runs no lane net (nothing reads it)
+        size = None if cfg.obs == "vector" else (cfg.image_width, cfg.image_height)
+        return VisionPerception(perception=cfg.perception, distances=cfg.lookahead_m, render_images=True,
+                                effects=cfg.effects, image_size=size, image_crop_top=cfg.image_crop_top,
+                                lanes=cfg.obs != "image")
 
 
 def resolve_track(cfg: SimConfig):
