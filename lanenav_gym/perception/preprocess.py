@@ -74,6 +74,15 @@ def normalise(img: NDArray[np.uint8]) -> NDArray[np.float32]:
     return x
 
 
+def normalise_nhwc(img: NDArray[np.uint8]) -> NDArray[np.float32]:
+    """(N, H, W, 3) uint8 RGB -> float32 (N, H, W, 3) ImageNet-normalised (channels-last: no transpose;
+    ``torch.from_numpy(x).permute(0, 3, 1, 2)`` is then an NCHW tensor in channels_last memory format)."""
+    x = img.astype(np.float32)
+    x *= _SCALE
+    x += _OFFSET
+    return x
+
+
 def unletterbox(prob: NDArray[np.float32], box: Letterbox) -> NDArray[np.float32]:
     """A (dst_h, dst_w) network map -> (src_h, src_w) camera map: crop the padding, bilinear upsample
     (rows above ``crop_top`` are 0)."""

@@ -86,11 +86,14 @@ class NetSegmenter:
         """(N, H, W, 3) uint8 -> (N, H, W) lane probability at the camera resolution."""
         import torch
 
-        from lanenav_gym.perception.preprocess import letterbox, normalise, unletterbox
+        from lanenav_gym.perception.preprocess import letterbox, normalise_nhwc, unletterbox
 
-        x = normalise(np.stack([letterbox(im, self.box) for im in images]))
+        # one batch, one torch call: NHWC floats viewed as an NCHW channels_last tensor (no transpose)
+        x = normalise_nhwc(np.stack([letterbox(im, self.box) for im in images]))
         with torch_threads(self.threads), torch.inference_mode():
-            p = torch.softmax(self.infer(torch.from_numpy(x)), 1)[:, 1].numpy()
+            logits = self.infer(torch.from_numpy(x).permute(0, 3, 1, 2))
+            # softmax over 2 classes = sigmoid of the logit difference
+            p = torch.sigmoid(logits[:, 1] - logits[:, 0]).numpy()
         return np.stack([unletterbox(pi, self.box) for pi in p])
 
     def segment(self, images: NDArray[np.uint8]) -> NDArray[np.bool_]:
