@@ -68,6 +68,7 @@ _PLUGINS: dict[str, tuple[str, ...]] = {
     "ppo": ("agents.rl", "agents.sb3"),
     "sac": ("agents.rl", "agents.sb3"),
     "td3": ("agents.rl", "agents.sb3"),
+    "ppo-pixels": ("agents.rl",),
 }
 
 

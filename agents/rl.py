@@ -47,6 +47,8 @@ META_FORMAT = "lanenav-sb3/1"
 MODELS_DIR = Path(__file__).resolve().parent / "models"
 #: the shipped model per algorithm (``agents.make("ppo")`` without a path)
 SHIPPED = {"ppo": MODELS_DIR / "ppo_lanenav.zip"}
+#: the shipped pixel policy (PPO, SmallCNN on image observations; docs/rl.md "Pixel policy")
+PIXELS_MODEL = MODELS_DIR / "ppo_pixels.zip"
 _CKPT = re.compile(r"^(?P<prefix>.+)_(?P<steps>\d+)_steps$")
 #: observation kinds of a saved model (metadata ``observation.kind``)
 OBS_KINDS = ("vector", "image")
@@ -326,7 +328,13 @@ class SB3ImagePolicy(SB3Policy):
         self.downscale = int(ob["downscale"])
         self.grayscale = bool(ob["grayscale"])
         self.target_speed = float(metadata["action"]["v_t"])
+        self.frame_stack = int(ob.get("frame_stack", 1))
+        self.crop_top = ob.get("crop_top")           # None: a model trained on full camera frames
+        #: full camera frames (obs="vector"/"dict" sims) are converted to the image observation
+        self.frame_shape = tuple(int(v) for v in ob.get("frame_shape", (200, 320, 3)))
+        self._stack: NDArray[np.uint8] | None = None  # (N, H', W', C * frame_stack), newest frame last
         h, w, c = self.image_shape
+        c *= self.frame_stack
         space = tuple(getattr(model.observation_space, "shape", ()) or ())
         if space == (c, h, w):
             self._channel_first = True
@@ -351,6 +359,12 @@ class SB3ImagePolicy(SB3Policy):
             raise TypeError("got a 2-tuple: pass the observation only, not (obs, info) from env.reset()")
         x = np.asarray(images)
         cam = self.camera_shape
+        if self.crop_top is not None and x.ndim in (3, 4) and x.shape[-3:] == self.frame_shape:
+            # full camera frames (obs="vector"/"dict" sims): their road part at the training size
+            from lanenav_gym.perception.vision import road_images
+
+            x = road_images(x.reshape((-1,) + x.shape[-3:]), (cam[1], cam[0]), self.crop_top).reshape(
+                x.shape[:-3] + cam)
         if x.shape == cam:
             single, x = True, x[None]
         elif x.ndim == 4 and x.shape[1:] == cam:
@@ -363,9 +377,30 @@ class SB3ImagePolicy(SB3Policy):
         if x.dtype != np.uint8:
             raise ValueError(f"{self.name} image model {self.path} expects uint8 camera frames, got dtype {x.dtype}")
         y = downscale_images(x, self.downscale, self.grayscale)
+        if self.frame_stack > 1:
+            y = self._stacked(y)
         if self._channel_first:
             y = np.ascontiguousarray(y.transpose(0, 3, 1, 2))
         return y, single
+
+    def _stacked(self, y: NDArray[np.uint8]) -> NDArray[np.uint8]:
+        """Push frames (N, H, W, C) into the per-row stack (as SB3's VecFrameStack: zeros after a reset,
+        newest frame last) and return the stack (N, H, W, C * frame_stack)."""
+        c = y.shape[-1]
+        st = self._stack
+        if st is None or st.shape[0] != y.shape[0] or st.shape[1:3] != y.shape[1:3]:
+            st = self._stack = np.zeros(y.shape[:3] + (c * self.frame_stack,), np.uint8)
+        st[..., :-c] = st[..., c:].copy()
+        st[..., -c:] = y
+        return st.copy()
+
+    def reset(self, mask: ArrayLike | None = None) -> None:
+        """Clear the frame stack of the rows in ``mask`` (all when None)."""
+        if self._stack is not None:
+            if mask is None:
+                self._stack = None
+            else:
+                self._stack[np.asarray(mask, dtype=bool)] = 0
 
     def normalize(self, obs: NDArray) -> NDArray[np.uint8]:
         """The network input for camera frames (see :meth:`preprocess`)."""
@@ -479,5 +514,17 @@ def _factory(algo: str):
     return make
 
 
+def make_pixels(path: str | Path | None = None, **kwargs: Any) -> SB3Policy:
+    """The shipped pixel policy ``ppo-pixels`` (``agents/models/ppo_pixels.zip``; path= another image
+    model): a PPO on image observations, ``obs_kind == "image"``."""
+    pol = load_policy(path if path is not None else PIXELS_MODEL, algo="ppo", **kwargs)
+    if getattr(pol, "obs_kind", "vector") != "image":
+        raise ConfigError(f"ppo-pixels needs an image model (lanenav train --obs image), {pol.path} is a "
+                          "vector model: use 'ppo:PATH'")
+    pol.name = "ppo-pixels"
+    return pol
+
+
 for _algo in ALGOS:
     agents.register(_algo, _factory(_algo), overwrite=True)
+agents.register("ppo-pixels", make_pixels, overwrite=True)

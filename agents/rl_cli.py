@@ -99,6 +99,11 @@ def register(sub) -> None:
     p.add_argument("--image-downscale", type=Bounded(int, 1, 64), default=None,
                    help="--obs image: integer block-average factor of the 200x320 camera image (default 4: 50x80)")
     p.add_argument("--grayscale", action="store_true", help="--obs image: one luma channel instead of RGB")
+    p.add_argument("--image-size", type=Bounded(int, 16, 1024, "px"), nargs=2, metavar=("W", "H"), default=None,
+                   help="--obs image: width and height of the image observation, the road part of the camera "
+                        "frame rendered at that size (default 64 32)")
+    p.add_argument("--frame-stack", type=Bounded(int, 1, 16, "frames"), default=None,
+                   help="--obs image: image observations stacked along the channels (default 2)")
     p.add_argument("--speed", type=SPEED, default=2.0, help="target speed v_t [m/s] (default 2.0)")
     p.add_argument("--speed-range", type=SPEED, nargs=2, metavar=("LOW", "HIGH"), default=None,
                    help="train on v_t drawn in [LOW, HIGH] m/s (one policy for all speeds)")
@@ -200,8 +205,13 @@ def run_train(args: argparse.Namespace) -> int:
             raise UsageError("lanenav train needs --out DIR (or --resume DIR)")
         check_output_dir(args.out, "--out", inputs, resume_flag="--resume")
         opts = {"progress_bar": not args.no_progress, "hyperparams": _parse_hp(args.hp), "obs": args.obs}
-        if args.obs != "image" and (args.image_downscale is not None or args.grayscale):
-            raise UsageError("--image-downscale and --grayscale need --obs image")
+        if args.obs != "image" and (args.image_downscale is not None or args.grayscale
+                                    or args.image_size is not None or args.frame_stack is not None):
+            raise UsageError("--image-downscale, --image-size, --frame-stack and --grayscale need --obs image")
+        if args.image_size is not None:
+            opts["image_size"] = tuple(args.image_size)
+        if args.frame_stack is not None:
+            opts["frame_stack"] = args.frame_stack
         if args.perception is not None:
             opts["perception"] = args.perception
         if args.profile is not None:

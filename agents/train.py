@@ -82,8 +82,11 @@ HYPERPARAM_SPECS: dict[str, Spec] = {
 DEFAULT_TRAIN_TRACKS = tuple(f"random:{i}" for i in range(1, 17))
 OBS_KINDS = ("vector", "image")
 PERCEPTIONS = ("net", "classical", "oracle")
-#: (H, W, 3) of the default vision-mode camera (lanenav_gym.camera.model.CameraConfig: 320 x 200)
-CAMERA_SHAPE = (200, 320, 3)
+#: (H, W, 3) of the default image observation (SimConfig.image_height/image_width: the road part of the
+#: camera frame rendered at 64 x 128); TrainConfig.image_size changes it
+CAMERA_SHAPE = (64, 128, 3)
+#: (H, W, 3) of the vision camera's full frame (lanenav_gym.camera.model.CameraConfig: 320 x 200)
+FRAME_SHAPE = (200, 320, 3)
 
 
 @dataclass(frozen=True, kw_only=True)
@@ -99,8 +102,14 @@ class TrainConfig:
         perception: vision-mode lane segmentation (``"net"``, ``"classical"``, ``"oracle"``); default
             ``"net"`` for vector observations and ``"oracle"`` for images (the camera image does not depend on
             it, only the unused vector observation and the step cost do).
-        image_downscale: integer factor dividing the 200 x 320 camera image (default 4: 50 x 80 x 3).
+        image_downscale: integer factor dividing the image observation (default 1).
         grayscale: image observations as one luma channel.
+        image_size: (width, height) [px] of the image observation (``SimConfig.image_width/height``: the
+            road part of the camera frame, rendered directly at that size; default (64, 32)).
+        frame_stack: image observations stacked along the channels (SB3 ``VecFrameStack``; default 2) so
+            that the policy sees motion; the loaded policy keeps the same stack per row.
+        effects: renderer effects of the training envs (default ``"dr"``: domain randomisation of lighting,
+            colours, paint wear, blur, noise and the camera mount; the evaluation envs use ``"default"``).
         speed: target speed v_t [m/s] (when ``speed_range`` is None).
         speed_range: ``(low, high)`` v_t drawn per group and episode block [m/s], or None.
         timesteps: total env steps.
@@ -122,8 +131,11 @@ class TrainConfig:
     mode: str = "preset"
     obs: str = "vector"
     perception: str | None = None
-    image_downscale: int = param(4, kind="int", lo=1, hi=64)
+    image_downscale: int = param(1, kind="int", lo=1, hi=64)
     grayscale: bool = param(False, kind="bool")
+    image_size: tuple[int, int] = (64, 32)
+    frame_stack: int = param(2, kind="int", lo=1, hi=16)
+    effects: str = "dr"
     speed: float = param(2.0, kind="float", lo=0.0, hi=10.0, unit="m/s", lo_open=True)
     speed_range: tuple[float, float] | None = None
     timesteps: int = param(300_000, kind="int", lo=1, hi=1000000000, unit="env steps")
@@ -177,7 +189,18 @@ class TrainConfig:
                                   f"got speed_range={self.speed_range!r}, use speed=")
             from agents.rl import downscaled_shape
 
-            downscaled_shape(CAMERA_SHAPE, self.image_downscale, self.grayscale)  # validates the factor
+            try:
+                w, h = (int(x) for x in self.image_size)
+            except (TypeError, ValueError):
+                raise ConfigError(f"image_size must be (width, height) [px], got {self.image_size!r}") from None
+            if not (16 <= w <= 1024 and 16 <= h <= 1024):
+                raise ConfigError(f"image_size must be (width, height) with both in [16, 1024] px, got {self.image_size!r}")
+            object.__setattr__(self, "image_size", (w, h))
+            downscaled_shape(self.image_shape, self.image_downscale, self.grayscale)  # validates the factor
+        from lanenav_gym.sim.config import EFFECTS
+
+        if self.effects not in EFFECTS:
+            raise ConfigError(f"effects must be one of {EFFECTS}, got {self.effects!r}")
         check_positive("speed", self.speed)
         if self.speed_range is not None:
             try:
@@ -229,6 +252,11 @@ class TrainConfig:
                 hp[key] = check_value(f"hyperparameter {key}", value, HYPERPARAM_SPECS[key])
         object.__setattr__(self, "hyperparams", hp)
 
+    @property
+    def image_shape(self) -> tuple[int, int, int]:
+        """(H, W, 3) of one image observation (before downscale and stacking)."""
+        return (int(self.image_size[1]), int(self.image_size[0]), 3)
+
     def resolved_hyperparams(self) -> dict[str, Any]:
         """The algorithm defaults with the overrides applied."""
         hp = json.loads(json.dumps(DEFAULT_HYPERPARAMS[self.algo]))
@@ -244,7 +272,7 @@ class TrainConfig:
     def from_dict(cls, data: Mapping[str, Any]) -> TrainConfig:
         check_known_keys("training option", data, [f.name for f in dataclasses.fields(cls)])
         kw = dict(data)
-        for k in ("speed_range", "train_tracks", "eval_speeds"):
+        for k in ("speed_range", "train_tracks", "eval_speeds", "image_size"):
             if kw.get(k) is not None:
                 kw[k] = tuple(kw[k])
         return cls(**kw)
@@ -264,14 +292,18 @@ def sim_config(tc: TrainConfig, *, train: bool, speed: float | None = None, trac
     """The SimConfig of the training (``train=True``) or evaluation envs."""
     from lanenav_gym.sim import SimConfig
 
+    img = ({"image_width": tc.image_size[0], "image_height": tc.image_size[1]} if tc.obs == "image" else {})
     if train:
+        if tc.obs == "image":
+            img["effects"] = tc.effects
         return SimConfig(profile=tc.profile, track=track if track is not None else tc.train_tracks[0], mode=tc.mode,
-                         perception=tc.perception, obs=tc.obs, target_speed=speed if speed is not None else tc.speed,
+                         perception=tc.perception, obs=tc.obs, target_speed=speed if speed is not None else tc.speed, **img,
                          max_time_s=tc.episode_time_s, random_start=True,
                          start_offset_m=tc.start_offset_m, start_heading_rad=tc.start_heading_rad,
                          robot={"wheel_noise_std_mps": tc.wheel_noise_std_mps})   # merged onto the profile
     return SimConfig(profile=tc.profile, track=track if track is not None else tc.eval_track, mode=tc.mode,
-                     perception=tc.perception, obs=tc.obs, target_speed=speed if speed is not None else tc.eval_speeds[0], laps=1)
+                     perception=tc.perception, obs=tc.obs, target_speed=speed if speed is not None else tc.eval_speeds[0], laps=1,
+                     **img)
 
 
 def unit_action_env(env):
@@ -327,8 +359,8 @@ def _image_vec_env(cfgs: list, tc: TrainConfig, seed: int):
     venv = DummyVecEnv([factory(c) for c in cfgs])
     venv.seed(seed)
     cam = venv.envs[0].unwrapped.observation_space.shape
-    if tuple(cam) != CAMERA_SHAPE:
-        raise ConfigError(f"the vision camera renders {cam}, agents.train.CAMERA_SHAPE says {CAMERA_SHAPE}")
+    if tuple(cam) != tc.image_shape:
+        raise ConfigError(f"the vision camera renders {cam}, TrainConfig.image_size says {tc.image_shape}")
     return venv
 
 
@@ -378,9 +410,11 @@ def model_metadata(tc: TrainConfig, num_timesteps: int | None = None) -> dict[st
         from agents.rl import downscaled_shape
 
         observation = {"kind": "image", "mode": tc.mode, "perception": tc.perception,
-                       "camera_shape": list(CAMERA_SHAPE), "downscale": tc.image_downscale,
-                       "grayscale": tc.grayscale,
-                       "shape": list(downscaled_shape(CAMERA_SHAPE, tc.image_downscale, tc.grayscale)),
+                       "camera_shape": list(tc.image_shape), "downscale": tc.image_downscale,
+                       "grayscale": tc.grayscale, "image_size": list(tc.image_size),
+                       "crop_top": base.image_crop_top, "frame_stack": tc.frame_stack,
+                       "frame_shape": list(FRAME_SHAPE),
+                       "shape": list(downscaled_shape(tc.image_shape, tc.image_downscale, tc.grayscale)),
                        "layout": "HWC uint8 (the network sees CHW via VecTransposeImage, scaled by 1/255)",
                        "policy": "CnnPolicy"}
         action["v_t"] = tc.speed  # an image has no v_t: the speed bound uses the training target speed
@@ -453,15 +487,24 @@ def _build_model(tc: TrainConfig, env, tb_log: str | None):
         if hp["n_steps"] * tc.n_envs % hp["batch_size"]:
             raise ConfigError(f"PPO batch_size {hp['batch_size']} must divide n_steps*n_envs = "
                               f"{hp['n_steps'] * tc.n_envs}")
+    if tc.obs == "image":
+        from agents.pixel_cnn import SmallCNN
+
+        pk = dict(hp.get("policy_kwargs") or {})
+        pk.setdefault("features_extractor_class", SmallCNN)
+        pk.setdefault("features_extractor_kwargs", {"features_dim": 128})
+        hp["policy_kwargs"] = pk
     cls = algo_class(tc.algo)
     return cls("CnnPolicy" if tc.obs == "image" else "MlpPolicy", env, seed=tc.seed, device="cpu", verbose=0, tensorboard_log=tb_log, **hp, **kwargs)
 
 
 def _wrap_env(tc: TrainConfig, env, training: bool):
-    from stable_baselines3.common.vec_env import VecMonitor, VecNormalize, VecTransposeImage
+    from stable_baselines3.common.vec_env import VecFrameStack, VecMonitor, VecNormalize, VecTransposeImage
 
     env = VecMonitor(env)
     if tc.obs == "image":
+        if tc.frame_stack > 1:   # the newest frame last along the channels (agents.rl.SB3ImagePolicy the same)
+            env = VecFrameStack(env, tc.frame_stack, channels_order="last")
         return VecTransposeImage(env)  # HWC -> CHW for SB3's CNN; normalize_images scales by 1/255
     if tc.algo == "ppo":
         hp = tc.resolved_hyperparams()

@@ -21,13 +21,15 @@ from lanenav_gym.envs.lanenav import LaneNavEnv  # noqa: E402
 from lanenav_gym.errors import ConfigError  # noqa: E402
 
 ROOT = Path(__file__).resolve().parents[1]
-CAM = (200, 320, 3)
+FRAME = (200, 320, 3)   # the vision camera's full frame
+CAM = (80, 128, 3)      # the image observation of TINY (image_size (128, 80): the road part of FRAME)
 #: float32 network outputs: batch layout and thread count change the last bits (~1e-7 relative); allow
 #: a few hundred ulps, far below any real difference in an action (0.6-1.75 m/s, +-0.4 rad/s)
 F32 = 1e-5
-#: a tiny CPU-friendly run: 40 x 64 images, 2 envs, 2 PPO updates of 128 steps
+#: a tiny CPU-friendly run: 80 x 128 image observations downscaled to 40 x 64, no frame stack, 2 envs,
+#: 2 PPO updates of 128 steps
 TINY = dict(algo="ppo", mode="vision", obs="image", perception="oracle", speed=1.5, timesteps=256, n_envs=2,
-            image_downscale=5, train_tracks=("random:1",), eval_freq=10**6, checkpoint_freq=10**6,
+            image_downscale=2, image_size=(128, 80), frame_stack=1, train_tracks=("random:1",), eval_freq=10**6, checkpoint_freq=10**6,
             hyperparams={"n_steps": 64, "batch_size": 64, "n_epochs": 2}, progress_bar=False, seed=3)
 
 
@@ -40,8 +42,9 @@ def run(tmp_path_factory):
 
 @pytest.fixture(scope="module")
 def frames():
-    """Real camera frames (N=3, 200, 320, 3) uint8 from the vision env, a few steps apart."""
-    env = LaneNavEnv(mode="vision", perception="oracle", obs="image", track="random:2", target_speed=1.5)
+    """Real image observations (N=3, 80, 128, 3) uint8 from the vision env, a few steps apart."""
+    env = LaneNavEnv(mode="vision", perception="oracle", obs="image", track="random:2", target_speed=1.5,
+                     image_width=128, image_height=80)
     o, _ = env.reset(seed=1)
     out = [o]
     for k in range(2):
@@ -63,12 +66,12 @@ def test_downscale_block_mean_and_grayscale():
     g = downscale_images(np.full((2, 4, 4, 3), [255, 0, 0], np.uint8), 4, grayscale=True)
     assert g.shape == (2, 1, 1, 1) and int(g[0, 0, 0, 0]) == round(0.299 * 255)
     np.testing.assert_array_equal(downscale_images(x, 1), x)
-    assert downscaled_shape(CAM, 4, False) == (50, 80, 3)
-    assert downscaled_shape(CAM, 5, True) == (40, 64, 1)
+    assert downscaled_shape(FRAME, 4, False) == (50, 80, 3)
+    assert downscaled_shape(FRAME, 5, True) == (40, 64, 1)
     with pytest.raises(ConfigError, match="must divide the camera image size 200 x 320"):
-        downscaled_shape(CAM, 3, False)
+        downscaled_shape(FRAME, 3, False)
     with pytest.raises(ConfigError, match="integer >= 1"):
-        downscaled_shape(CAM, 0, False)
+        downscaled_shape(FRAME, 0, False)
 
 
 def test_training_wrapper_matches_downscale_images():
@@ -78,7 +81,7 @@ def test_training_wrapper_matches_downscale_images():
                                         target_speed=1.5), 4, False)
     o_raw, _ = raw.reset(seed=5)
     o_w, _ = wrapped.reset(seed=5)
-    assert o_raw.shape == CAM and o_w.shape == (50, 80, 3) and wrapped.observation_space.shape == (50, 80, 3)
+    assert o_raw.shape == (64, 128, 3) and o_w.shape == (16, 32, 3) and wrapped.observation_space.shape == (16, 32, 3)
     np.testing.assert_array_equal(o_w, downscale_images(o_raw[None], 4)[0])
     assert o_raw.std() > 5.0  # a real rendered scene, not a blank frame
     a = np.array([0.2, -0.5], np.float32)
@@ -121,7 +124,7 @@ def test_image_training_writes_cnn_model_and_metadata(run):
     meta = json.loads((out / "final_model.json").read_text())
     ob = meta["observation"]
     assert ob["kind"] == "image" and ob["camera_shape"] == list(CAM) and ob["shape"] == [40, 64, 3]
-    assert ob["downscale"] == 5 and ob["grayscale"] is False and ob["perception"] == "oracle"
+    assert ob["downscale"] == 2 and ob["grayscale"] is False and ob["perception"] == "oracle"
     assert meta["action"]["v_t"] == 1.5 and meta["vecnormalize"] is False
     from stable_baselines3 import PPO
     from stable_baselines3.common.policies import ActorCriticCnnPolicy
@@ -143,7 +146,7 @@ def test_load_image_policy_and_act(run, frames):
     np.testing.assert_allclose(pol.act(frames[1]), u[1], rtol=F32, atol=F32)  # single frame -> (2,)
     assert pol.act(frames[1]).shape == (2,)
     # equals SB3's predict after the same preprocessing (downscale, HWC -> CHW), mapped with v_t = 1.5
-    x = downscale_images(frames, 5).transpose(0, 3, 1, 2)
+    x = downscale_images(frames, 2).transpose(0, 3, 1, 2)
     a, _ = pol.model.predict(x, deterministic=True)
     np.testing.assert_allclose(u, unit_to_physical(a, 1.5, 0.6, 0.25, 0.4), rtol=F32, atol=F32)
     # the target speed sets the speed bound: v_t = 1.0 shrinks v's range
@@ -157,7 +160,8 @@ def test_load_image_policy_and_act(run, frames):
 def test_image_policy_drives_the_env(run):
     out, _ = run
     pol = agents.make(f"ppo:{out / 'best_model.zip'}")
-    env = LaneNavEnv(mode="vision", perception="oracle", obs="image", track="random:3", target_speed=1.5)
+    env = LaneNavEnv(mode="vision", perception="oracle", obs="image", track="random:3", target_speed=1.5,
+                     image_width=128, image_height=80)
     o, _ = env.reset(seed=0)
     for _ in range(10):
         o, r, term, trunc, info = env.step(pol.act(o))
@@ -169,19 +173,19 @@ def test_image_policy_drives_the_env(run):
 def test_shape_mismatch_errors(run, frames):
     out, _ = run
     img = agents.make(f"ppo:{out / 'final_model.zip'}")
-    with pytest.raises(ValueError, match=r"image model .*\(200, 320, 3\).*got shape \(11,\)"):
+    with pytest.raises(ValueError, match=r"image model .*\(80, 128, 3\).*got shape \(11,\)"):
         img.act(np.zeros(11, np.float32))
     with pytest.raises(ValueError, match=r"got shape \(4, 11\)"):
         img.act(np.zeros((4, 11), np.float32))
-    with pytest.raises(ValueError, match=r"\(200, 320, 3\).*got shape \(2, 40, 64, 3\)"):
-        img.act(downscale_images(frames[:2], 5))  # already downscaled frames are not camera frames
+    with pytest.raises(ValueError, match=r"\(80, 128, 3\).*got shape \(2, 40, 64, 3\)"):
+        img.act(downscale_images(frames[:2], 2))  # already downscaled frames are not camera frames
     with pytest.raises(ValueError, match="uint8"):
         img.act(frames.astype(np.float32))
     vec = agents.make("ppo")  # the shipped vector model
     assert isinstance(vec, SB3Policy) and not isinstance(vec, SB3ImagePolicy) and vec.obs_kind == "vector"
-    with pytest.raises(ValueError, match=r"vector model .*\(11,\) or \(N, 11\), got shape \(3, 200, 320, 3\)"):
+    with pytest.raises(ValueError, match=r"vector model .*\(11,\) or \(N, 11\), got shape \(3, 80, 128, 3\)"):
         vec.act(frames)
-    with pytest.raises(ValueError, match=r"got shape \(200, 320, 3\)"):
+    with pytest.raises(ValueError, match=r"got shape \(80, 128, 3\)"):
         vec.act(frames[0])
 
 
@@ -207,16 +211,18 @@ def test_cli_image_training_resume_and_grayscale(tmp_path):
     out = tmp_path / "cli"
     cmd = [sys.executable, "-m", "lanenav_gym.cli", "train", "--algo", "ppo", "--mode", "vision", "--obs", "image",
            "--perception", "classical", "--speed", "1.5", "--timesteps", "128", "--n-envs", "2",
-           "--image-downscale", "4", "--grayscale", "--tracks", "random:1",
+           "--image-size", "128", "80", "--image-downscale", "4", "--grayscale", "--frame-stack", "3",
+           "--tracks", "random:1",
            "--eval-freq", "100000", "--episode-time", "2", "--checkpoint-freq", "64", "--hp", "n_steps=64",
            "--hp", "batch_size=64", "--hp", "n_epochs=1", "--no-progress", "--out", str(out)]
     res = subprocess.run(cmd, cwd=ROOT, capture_output=True, text=True, timeout=600)
     assert res.returncode == 0, res.stderr
     assert "trained ppo 0 -> 128 steps" in res.stdout
     meta = json.loads((out / "best_model.json").read_text())
-    assert meta["observation"]["shape"] == [50, 80, 1] and meta["observation"]["perception"] == "classical"
+    assert meta["observation"]["shape"] == [20, 32, 1] and meta["observation"]["perception"] == "classical"
+    assert meta["observation"]["frame_stack"] == 3
     pol = agents.make(f"ppo:{out / 'best_model.zip'}")
-    assert pol.obs_kind == "image" and pol.image_shape == (50, 80, 1)
+    assert pol.obs_kind == "image" and pol.image_shape == (20, 32, 1) and pol.frame_stack == 3
     assert pol.act(np.zeros(CAM, np.uint8)).shape == (2,)
     res = subprocess.run([sys.executable, "-m", "lanenav_gym.cli", "train", "--resume", str(out), "--timesteps",
                           "256", "--no-progress"], cwd=ROOT, capture_output=True, text=True, timeout=600)

@@ -20,7 +20,7 @@ def test_image_observations(kind):
     obs, _ = env.reset(seed=0)
     assert env.observation_space.contains(obs)
     img = obs if kind == "image" else obs["image"]
-    assert img.shape == (200, 320, 3) and img.dtype == np.uint8 and img.std() > 5
+    assert img.shape == (64, 128, 3) and img.dtype == np.uint8 and img.std() > 5   # SimConfig.image_*
 
 
 def test_vision_vector_env_row_equals_single_env():

@@ -20,6 +20,8 @@ def register(sub) -> None:
     p.add_argument("--seconds", type=Bounded(float, 0.01, 60.0, "s"), default=1.0, help="time per measurement [s]")
     p.add_argument("--sizes", type=Bounded(int, 1, 65536, "robots"), nargs="+", default=[1, 4, 16, 64, 256, 1024, 4096], help="batch sizes of the batched-core measurement")
     p.add_argument("--vision", action="store_true", help="also benchmark vision mode stages")
+    p.add_argument("--num-envs", type=Bounded(int, 1, 1024, "robots"), default=16,
+                   help="--vision: robots of the batched vision measurements")
     p.add_argument("--json", default=None, help="also write the numbers to this JSON file")
     p.set_defaults(func=run)
 
@@ -174,6 +176,63 @@ def vision_rates(track: str, seconds: float, con, step=lambda desc: None, profil
     return out
 
 
+def vision_batch_rate(n: int, seconds: float, obs: str = "vector", **kw) -> dict:
+    """Env steps/s of a vision-mode BatchSim of ``n`` rows driven by ``thesis`` (on the vector observation,
+    which obs="image" still fills from the ground-truth look-ahead), and the per-frame stage times.
+
+    Rates are robot-steps per second of process CPU time (``cpu``; robust to other load on a shared
+    machine, equal to wall time on an idle one: torch runs on one thread) and of wall time (``wall``)."""
+    import agents
+    from lanenav_gym.sim import BatchSim, SimConfig
+
+    sim = BatchSim(SimConfig(mode="vision", perception="net", obs=obs, target_speed=2.0, **kw), n)
+    sim.seed(0)
+    o = sim.reset()
+    pol = agents.make("thesis", dt=sim.dt)
+    for _ in range(3):
+        o, *_ = sim.step(pol.act(o))
+    sim.perception.stage_times(reset=True)
+    k, t0, c0 = 0, time.perf_counter(), time.process_time()
+    while time.perf_counter() - t0 < seconds or k < 5:
+        o, _, te, tr, _ = sim.step(pol.act(o))
+        k += 1
+        done = te | tr
+        if done.any():
+            o = sim.reset(mask=done)
+    wall, cpu = time.perf_counter() - t0, time.process_time() - c0
+    st = sim.perception.stage_times()
+    frames = st.pop("frames")
+    return {"cpu": k * n / max(cpu, 1e-9), "wall": k * n / wall, "frames_per_step": frames / (k * n),
+            **{f"{name}_ms_per_frame": float(v) for name, v in st.items()}}
+
+
+def vision_batch_rates(track: str, seconds: float, n: int, con, step=lambda desc: None,
+                       profile: str | None = None) -> dict:
+    """The batched vision core: lane net single env, lane net N rows (one torch call per period), image
+    observations N rows (no lane net). Keys ``vision_single_net_steps_per_s``,
+    ``vision_batched_net_steps_per_s``, ``image_obs_steps_per_s`` (CPU-time rates) and per-stage details."""
+    from rich.table import Table
+
+    kw = {"track": track, **({"profile": profile} if profile else {})}
+    step("vision, net, N=1")
+    single = vision_batch_rate(1, seconds, **kw)
+    step(f"vision, net, N={n}")
+    batched = vision_batch_rate(n, seconds, **kw)
+    step(f"vision, image observations, N={n}")
+    image = vision_batch_rate(n, seconds, obs="image", **kw)
+    t = Table(title=f"vision mode, BatchSim + thesis: env steps/s (process CPU time; wall in brackets)")
+    for col in ("what", "N", "env steps/s", "frames/step", "render ms", "segment ms", "pipeline ms"):
+        t.add_column(col, justify="right")
+    for name, nn, r in (("lane net", 1, single), ("lane net, batched", n, batched),
+                        ("image obs (no net)", n, image)):
+        t.add_row(name, str(nn), f"{r['cpu']:,.0f} ({r['wall']:,.0f})", f"{r['frames_per_step']:.2f}",
+                  *(f"{r[f'{k}_ms_per_frame']:.2f}" for k in ("render", "segment", "pipeline")))
+    con.print(t)
+    return {"num_envs": n, "vision_single_net_steps_per_s": single["cpu"],
+            "vision_batched_net_steps_per_s": batched["cpu"], "image_obs_steps_per_s": image["cpu"],
+            "stages": {"single_net": single, "batched_net": batched, "image_obs": image}}
+
+
 def vector_env_rate(n: int, seconds: float, **kw) -> float:
     """Robot-steps/s of gym.make_vec('LaneNav-v0', num_envs=n) (NEXT_STEP autoreset, constant action)."""
     import gymnasium as gym
@@ -208,7 +267,7 @@ def run(args: argparse.Namespace) -> int:
 
     con = console()
     names = agents.names()
-    total = 2 + 3 * len(args.sizes) + len(names) + 1 + (3 if args.vision else 0)
+    total = 2 + 3 * len(args.sizes) + len(names) + 1 + (6 if args.vision else 0)
     bar = tqdm(total=total, desc="bench", unit="measurement", disable=None, leave=False)
 
     started = [False]
@@ -300,6 +359,10 @@ def run(args: argparse.Namespace) -> int:
                   f"({roll.robot_steps} steps, lap completed: {roll.metrics[0]['lap_completed']})")
         if args.vision:
             res["vision"] = vision_rates(args.track, max(s, 2.0), con, step, args.profile)
+            vb = vision_batch_rates(args.track, max(s, 2.0), args.num_envs, con, step, args.profile)
+            res.update({k: vb[k] for k in ("vision_single_net_steps_per_s", "vision_batched_net_steps_per_s",
+                                           "image_obs_steps_per_s")})
+            res["vision_batched"] = vb
     finally:
         bar.close()
     if args.json:

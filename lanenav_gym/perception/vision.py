@@ -62,6 +62,19 @@ def torch_threads(threads: int | None) -> Iterator[None]:
         torch.set_num_threads(old)
 
 
+def road_images(frames: NDArray[np.uint8], size: tuple[int, int], crop_top: float) -> NDArray[np.uint8]:
+    """Camera frames (N, H, W, 3) -> image observations (N, size[1], size[0], 3): the rows below the top
+    ``crop_top`` fraction, area-resampled. Rendering with :func:`image_camera` gives the same picture
+    directly (up to anti-aliasing); this is for frames already rendered at the camera's size."""
+    import cv2
+
+    frames = np.asarray(frames)
+    cut = int(round(float(crop_top) * frames.shape[1]))
+    w, h = (int(x) for x in size)
+    return np.stack([cv2.resize(np.ascontiguousarray(im[cut:]), (w, h), interpolation=cv2.INTER_AREA)
+                     for im in frames])
+
+
 class NetSegmenter:
     """The lane network as a segmenter: batched ``segment(images (N,H,W,3)) -> masks (N,H,W) bool``.
 
@@ -255,11 +268,8 @@ class VisionPerception:
 
     def _resample(self, images: NDArray[np.uint8]) -> NDArray[np.uint8]:
         """Camera frames -> image observations: the rows below the crop, area-resampled (obs="dict")."""
-        import cv2
-
         cam = self.image_camera
-        size = (cam.width, cam.height)
-        return np.stack([cv2.resize(im[self._img_crop:], size, interpolation=cv2.INTER_AREA) for im in images])
+        return road_images(images, (cam.width, cam.height), self._img_crop / self.camera.height)
 
     def _observe_images(self, track, rd, pose, s, rngs, camera_offsets, t0: float) -> PerceptionResult:
         """Images only (``lanes=False``): each frame rendered directly by the image camera, no segmenter and
