@@ -228,3 +228,41 @@ def test_cli_image_training_resume_and_grayscale(tmp_path):
                           "256", "--no-progress"], cwd=ROOT, capture_output=True, text=True, timeout=600)
     assert res.returncode == 0, res.stderr
     assert "128 -> 256 steps" in res.stdout
+
+
+def test_ppo_pixels_agent_stacks_frames_like_vecframestack(tmp_path):
+    """A frame-stacked image model loaded as ``ppo-pixels:PATH`` keeps SB3 VecFrameStack's stack per row
+    (zeros after a reset, newest frame last) and cuts full camera frames to its road crop."""
+    from lanenav_gym.perception.vision import road_images
+
+    out = tmp_path / "fs"
+    train(out=out, **dict(TINY, image_downscale=1, image_size=(64, 32), frame_stack=2, timesteps=64, n_envs=1,
+                          hyperparams={"n_steps": 64, "batch_size": 64, "n_epochs": 1}))
+    pol = agents.make(f"ppo-pixels:{out / 'final_model.zip'}")
+    assert pol.name == "ppo-pixels" and pol.frame_stack == 2 and pol.camera_shape == (32, 64, 3)
+    env = LaneNavEnv(mode="vision", perception="oracle", obs="image", image_width=64, image_height=32,
+                     track="random:2", target_speed=1.5)
+    o, _ = env.reset(seed=4)
+    seen = [np.zeros_like(o), o]
+    for k in range(4):
+        stack = np.concatenate(seen[-2:], axis=-1).transpose(2, 0, 1)[None]
+        a, _ = pol.model.predict(stack, deterministic=True)
+        u = pol.act(o)
+        np.testing.assert_allclose(u, unit_to_physical(a, 1.5, 0.6, 0.25, 0.4)[0], rtol=F32, atol=F32)
+        o, *_ = env.step(u)
+        seen.append(o)
+    pol.reset()
+    first = pol.act(seen[1])
+    a, _ = pol.model.predict(np.concatenate([np.zeros_like(o), seen[1]], -1).transpose(2, 0, 1)[None],
+                             deterministic=True)
+    np.testing.assert_allclose(first, unit_to_physical(a, 1.5, 0.6, 0.25, 0.4)[0], rtol=F32, atol=F32)
+    # a full 200 x 320 camera frame is cut to the road crop the model was trained on
+    sim = LaneNavEnv(mode="vision", perception="oracle", track="random:2").sim
+    frame = sim.perception._renderer(sim.track).render(sim.pose[0]).image
+    assert frame.shape == FRAME
+    pol.reset()
+    u_full = pol.act(frame)
+    pol.reset()
+    np.testing.assert_allclose(u_full, pol.act(road_images(frame[None], (64, 32), 0.44)[0]), rtol=F32, atol=F32)
+    with pytest.raises(ConfigError, match="needs an image model"):
+        agents.make("ppo-pixels:" + str(ROOT / "agents" / "models" / "ppo_lanenav.zip"))

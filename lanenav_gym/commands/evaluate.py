@@ -57,6 +57,8 @@ def evaluate(controller: str, cfg, seed: int = 0, schedule: str | None = None, r
     from lanenav_gym.sim.rollout import run_episodes
 
     policy = make_policy(controller, cfg, schedule)
+    if video is None:
+        cfg = image_obs_config(policy, cfg)
     sim = BatchSim(cfg, 1)
     hooks = []
     writer = VideoRecorder(video, sim, max_seconds=video_seconds) if video else None
@@ -92,6 +94,21 @@ def evaluate(controller: str, cfg, seed: int = 0, schedule: str | None = None, r
         if writer is not None:
             writer.close()
     return roll
+
+
+def image_obs_config(policy, cfg):
+    """For an image policy (``obs_kind == "image"`` with a road-crop ``camera_shape``/``crop_top``) in a
+    vision-mode vector config: the same config with ``obs="image"`` at the policy's size, so its images are
+    rendered directly as in training and no lane net runs (the lane metrics then use the true targets).
+    Any other policy or config is returned unchanged."""
+    import dataclasses
+
+    if (getattr(policy, "obs_kind", "vector") != "image" or getattr(policy, "crop_top", None) is None
+            or cfg.mode != "vision" or cfg.obs != "vector"):
+        return cfg
+    h, w, _ = policy.camera_shape
+    return dataclasses.replace(cfg, obs="image", image_width=int(w), image_height=int(h),
+                               image_crop_top=float(policy.crop_top))
 
 
 class VideoRecorder:
