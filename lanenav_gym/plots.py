@@ -30,6 +30,7 @@ CONTROLLER_COLOURS: dict[str, str] = {
     "clf-qp": "#e377c2",
     "mpc": "#17becf",
     "ppo": "#ff7f0e",
+    "ppo-pixels": "#a65000",
     "sac": "#bcbd22",
     "td3": "#7f7f7f",
     "tuned": "#08306b",
