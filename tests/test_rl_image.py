@@ -266,3 +266,12 @@ def test_ppo_pixels_agent_stacks_frames_like_vecframestack(tmp_path):
     np.testing.assert_allclose(u_full, pol.act(road_images(frame[None], (64, 32), 0.44)[0]), rtol=F32, atol=F32)
     with pytest.raises(ConfigError, match="needs an image model"):
         agents.make("ppo-pixels:" + str(ROOT / "agents" / "models" / "ppo_lanenav.zip"))
+
+
+def test_shipped_pixel_policy_loads():
+    pol = agents.make("ppo-pixels")
+    assert isinstance(pol, SB3ImagePolicy) and pol.obs_kind == "image" and pol.name == "ppo-pixels"
+    assert pol.camera_shape == (32, 64, 3) and pol.frame_stack == 2 and pol.grayscale
+    assert (ROOT / "agents" / "models" / "ppo_pixels.zip").stat().st_size < 5 * 2**20
+    u = pol.act(np.zeros((2,) + FRAME, np.uint8))     # full camera frames are cut to the road crop
+    assert u.shape == (2, 2) and np.isfinite(u).all()
