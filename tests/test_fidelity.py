@@ -11,6 +11,7 @@ import pytest
 import agents
 from lanenav_gym.errors import ConfigError
 from lanenav_gym.sim import BatchSim, SimConfig
+from lanenav_gym.sim.config import REWARD_V0
 from lanenav_gym.sim.obs import OBS_OMEGA
 
 DATA = Path(__file__).parent / "data"
@@ -32,7 +33,7 @@ def test_ideal_profile_reproduces_the_pre_fidelity_core_bit_for_bit(case):
     rec = _reference_cases()
     kw, steps = rec.CASES[case]
     ref = np.load(DATA / "ideal_reference.npz")
-    out = rec.run(case, dict(kw, profile="ideal"), steps)
+    out = rec.run(case, dict(kw, profile="ideal", reward=REWARD_V0), steps)  # the reward before issue 11
     for key, val in out.items():
         np.testing.assert_array_equal(val, ref[key], err_msg=key)
 

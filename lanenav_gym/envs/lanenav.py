@@ -20,12 +20,18 @@ target speed v_t [m/s], lane-line flags 0/1. ``obs="image"``: the camera image (
 mode); ``obs="dict"``: ``{"vector": ..., "image": ...}``.
 
 ## Rewards
-Per step ``r = w_p ds/(v_t dt) - w_l (e_y/(W/2))^2 - w_h (e_psi/0.5)^2 - w_s |domega_cmd|/omega_max
-- w_d [off road] - w_v ((v - v_t)/v_t)^2``: progress along the path normalised to 1 per step at the
-target speed, minus lateral (W = lane width) and heading penalties, a smoothness penalty on the yaw-rate
-command, a one-off departure penalty, and an optional speed-tracking penalty (w_v = 0 by default).
-Defaults w_p = 1, w_l = 0.5, w_h = 0.2, w_s = 0.05, w_d = 50. Progress is signed, so driving backwards or circling earns nothing and standing still
-earns only penalties. Terms are in ``info["reward_terms"]``; weights in ``RewardWeights``.
+Per step ``r = w_p min(ds, c v_t dt)/(v_t dt) - w_l (e_y/tol)^2 - w_h (e_psi/0.5)^2
+- w_s |domega_cmd|/omega_max - w_d [off road] - w_v ((v - v_t)/v_t)^2``: progress along the path normalised
+to 1 per step at the target speed and capped there (c = ``progress_cap`` = 1: driving faster than v_t ends
+the lap sooner and so earns less), minus the lateral error over a tolerance (tol = ``lateral_tolerance_m``
+= 0.25 m), a heading penalty, a smoothness penalty on the yaw-rate command, a one-off departure penalty
+and a speed-tracking penalty on the measured speed v. Defaults w_p = 1, w_l = 0.5, w_h = 0.2,
+w_s = 0.05, w_d = 50, w_v = 1. A lap's return ranks controllers as their lap metrics do (lateral error
+and speed tracking; ``tests/test_reward.py``). Progress is signed, so driving backwards or circling
+earns nothing and standing still earns only penalties. Every step's info carries the terms
+(``info["reward_terms"]``: progress, lateral, heading, smoothness, departure, speed; they sum to r);
+weights in ``RewardWeights``; ``reward=lanenav_gym.sim.config.REWARD_V0`` gives the reward before
+issue 11 (uncapped progress, tol = half the lane width, w_v = 0).
 
 ## Starting state
 At ``track.start_s`` on the lane centre, heading along the path, at rest (``initial_speed``); optional

@@ -31,25 +31,41 @@ def default_time_limit_s(distance_m: float, target_speed: float) -> float:
 class RewardWeights:
     """Per-step reward ``r = progress - lateral - heading - smoothness - departure - speed`` (envs docs).
 
+    The default ranks lane keeping: progress pays at most 1 per step (``min(ds, progress_cap v_t dt) /
+    (v_t dt)``), so driving faster than v_t ends the lap sooner and earns less; the lateral error is
+    scaled by a tolerance of 0.25 m (not half a lane), and a speed-tracking term penalises both speeding
+    and dawdling. ``REWARD_V0`` holds the weights of the reward before issue 11 (uncapped progress,
+    lateral error over half a lane, no speed term), which reproduce its values bit for bit.
+
     Attributes:
-        progress: weight of the normalised progress ``ds / (v_t dt)`` (1 per step at target speed).
-        lateral: weight of ``(e_y / half lane width)^2``.
+        progress: weight of the normalised progress ``min(ds, progress_cap v_t dt) / (v_t dt)``.
+        progress_cap: cap of the normalised progress per step (1 = the progress at v_t; a large value
+            such as 1e6 removes the cap).
+        lateral: weight of ``(e_y / lateral_tolerance_m)^2``.
+        lateral_tolerance_m: lateral error [m] that costs ``lateral`` per step; None = half the lane width.
         heading: weight of ``(e_psi / 0.5 rad)^2``.
         smoothness: weight of ``|omega_cmd - omega_cmd_prev| / omega_max``.
         departure: one-off penalty when the robot leaves the road (episode terminates).
-        speed: weight of ``((v - v_t) / v_t)^2`` (speed tracking; 0 by default: the progress term already
-            pays for driving, and the action bound v <= v_t + 0.25 caps speeding).
+        speed: weight of ``((v - v_t) / v_t)^2`` (speed tracking, v the measured speed).
     """
 
     progress: float = param(1.0, lo=0.0, hi=1e6, doc="weight of the normalised progress")
+    progress_cap: float = param(1.0, lo=0.0, hi=1e6, lo_open=True, doc="cap of the normalised progress per step")
     lateral: float = param(0.5, lo=0.0, hi=1e6, doc="weight of the lateral penalty")
+    lateral_tolerance_m: float | None = param(0.25, kind="float", lo=0.0, hi=10.0, lo_open=True, optional=True,
+                                              unit="m", doc="lateral error scale (None: half the lane width)")
     heading: float = param(0.2, lo=0.0, hi=1e6, doc="weight of the heading penalty")
     smoothness: float = param(0.05, lo=0.0, hi=1e6, doc="weight of the yaw-rate command change penalty")
     departure: float = param(50.0, lo=0.0, hi=1e6, doc="one-off penalty for leaving the road")
-    speed: float = param(0.0, lo=0.0, hi=1e6, doc="weight of the speed-tracking penalty")
+    speed: float = param(1.0, lo=0.0, hi=1e6, doc="weight of the speed-tracking penalty")
 
     def __post_init__(self) -> None:
         validate(self)
+
+
+#: the reward of LaneNav before issue 11 (``SimConfig(reward=REWARD_V0)``): uncapped progress, lateral
+#: error over half the lane, no speed term
+REWARD_V0: dict[str, Any] = {"progress_cap": 1e6, "lateral_tolerance_m": None, "speed": 0.0}
 
 
 @dataclass(frozen=True, kw_only=True)

@@ -209,6 +209,8 @@ class BatchSim:
         P[:, _P_WPROG], P[:, _P_WLAT], P[:, _P_WHEAD] = rw.progress, rw.lateral, rw.heading
         P[:, _P_WSMOOTH], P[:, _P_WDEP], P[:, _P_WSPEED] = rw.smoothness, rw.departure, rw.speed
         P[:, _P_HALFLANE] = 0.5 * float(self.track.lane_width)
+        P[:, _P_PCAP] = rw.progress_cap
+        P[:, _P_LATTOL] = P[:, _P_HALFLANE] if rw.lateral_tolerance_m is None else rw.lateral_tolerance_m
         P[:, _P_VMIN], P[:, _P_VMAXCMD] = cfg.v_min, cfg.v_max
         P[:, _P_WINDOW] = max(1, int(round(2.0 / self.track.ds)))
         qlen = (raw["robot.latency_steps"].astype(np.int64) * n_sub
@@ -493,8 +495,8 @@ _NB = 4
  _P_WPROG, _P_WLAT, _P_WHEAD, _P_WSMOOTH, _P_WDEP, _P_HALFLANE, _P_VMIN, _P_VMAXCMD, _P_WINDOW,
  _P_WSPEED, _P_ACCDOWN, _P_AV, _P_AW, _P_VGAIN, _P_WGAIN, _P_WBIAS, _P_QLEN, _P_PC, _P_LS, _P_GYRO, _P_GNSS,
  _P_GBIAS, _P_GDECAY, _P_GSQ, _P_HNOISE, _P_HBIAS, _P_TNOISE, _P_PDROP, _P_CAMYAW, _P_CAMPITCH,
- _P_NOISE_ON) = range(43)
-_NP = 43
+ _P_NOISE_ON, _P_PCAP, _P_LATTOL) = range(45)
+_NP = 45
 
 
 # ---------------------------------------------------------------------- per-row generator (splitmix64)
@@ -734,8 +736,9 @@ def _post_row(i, st, p, length, ds, road_l, road_r, targets, cmd, left, right, o
     k = int(st[i, _S] / ds) % m
     off = ey > road_l[k] or -ey > road_r[k]
     half_lane = p[_P_HALFLANE]
-    r_prog = p[_P_WPROG] * f[i, _R_PROG] / (p[_P_VT] * p[_P_DT])
-    r_lat = p[_P_WLAT] * (ey / half_lane) ** 2
+    step_t = p[_P_VT] * p[_P_DT]
+    r_prog = p[_P_WPROG] * min(f[i, _R_PROG], p[_P_PCAP] * step_t) / step_t
+    r_lat = p[_P_WLAT] * (ey / p[_P_LATTOL]) ** 2
     r_head = p[_P_WHEAD] * (e_psi / 0.5) ** 2
     r_smooth = p[_P_WSMOOTH] * abs(cmd[i, 1] - st[i, _PW]) / p[_P_WMAX]
     r_dep = p[_P_WDEP] if off else 0.0
