@@ -100,8 +100,9 @@ def register(sub) -> None:
                    help="--obs image: integer block-average factor of the 200x320 camera image (default 4: 50x80)")
     p.add_argument("--grayscale", action="store_true", help="--obs image: one luma channel instead of RGB")
     p.add_argument("--speed", type=SPEED, default=2.0, help="target speed v_t [m/s] (default 2.0)")
-    p.add_argument("--speed-range", type=SPEED, nargs=2, metavar=("LOW", "HIGH"), default=None,
-                   help="train on v_t drawn in [LOW, HIGH] m/s (one policy for all speeds)")
+    p.add_argument("--speeds", "--speed-range", dest="speed_range", type=SPEED, nargs=2, metavar=("LOW", "HIGH"),
+                   default=None, help="train on v_t drawn per episode block in [LOW, HIGH] m/s and read from the "
+                                      "observation (one policy for every speed in the range)")
     p.add_argument("--timesteps", type=Bounded(int, 1, 10**9, "env steps"), default=None, help="total env steps (default 300000)")
     p.add_argument("--out", default=None, help="run folder (checkpoints, best/final model, logs)")
     p.add_argument("--resume", default=None, metavar="DIR", help="continue the run in DIR from its last checkpoint")
@@ -116,14 +117,14 @@ def register(sub) -> None:
                    help="v_t of the evaluation laps (default --speed, or the ends of --speed-range)")
     p.add_argument("--eval-freq", type=Bounded(int, 1, 10**9, "env steps"), default=None, help="env steps between evaluations (default 50000)")
     p.add_argument("--checkpoint-freq", type=Bounded(int, 1, 10**9, "env steps"), default=None, help="env steps between checkpoints (default 50000)")
-    p.add_argument("--episode-time", type=Bounded(float, 0.0, 1e5, "s", lo_open=True), default=None, help="training episode limit [s] (default 30)")
+    p.add_argument("--episode-time", type=Bounded(float, 0.0, 1e5, "s", lo_open=True), default=None, help="training episode limit [s] (default 60)")
     p.add_argument("--hp", action="append", default=[], metavar="KEY=VALUE",
                    help="SB3 hyperparameter override, e.g. --hp learning_rate=1e-4 --hp n_steps=512")
     p.add_argument("--export", default=None, metavar="ZIP",
                    help="copy the best model (+ statistics, metadata) here at the end, e.g. agents/models/ppo_lanenav.zip")
     p.add_argument("--profile", default=None, metavar="NAME|PATH",
-                   help="robot profile of the training envs (default ideal: the RL hyperparameters and shipped "
-                        "models belong to its 0.02 s control period; field or a profile TOML file)")
+                   help="robot profile of the training and evaluation envs (default: the env's default, field; "
+                        "ideal or a profile TOML file)")
     p.add_argument("--no-progress", action="store_true", help="no progress bar")
     p.add_argument("--benchmark", action="store_true",
                    help="only measure training throughput (env steps/s) for --timesteps steps (default 16384)")

@@ -111,8 +111,8 @@ class TrainConfig:
         eval_speeds: v_t of the evaluation laps [m/s]; default ``(speed,)`` or the ends of speed_range.
         episode_time_s: training episode time limit [s]; switch_every_s: a group's track/speed block [s].
         start_offset_m, start_heading_rad, wheel_noise_std_mps: start and actuator randomisation.
-        profile: robot profile of the training and evaluation envs (default ``"ideal"``: the hyperparameters
-            and the shipped models belong to the 0.02 s control period; ``"field"`` or a TOML path).
+        profile: robot profile of the training and evaluation envs (default the env's, ``"field"``;
+            ``"ideal"`` or a TOML path).
         eval_freq, checkpoint_freq: in env steps. n_eval_episodes: default one lap per eval speed.
         hyperparams: SB3 keyword overrides (e.g. ``{"learning_rate": 1e-4}``).
         progress_bar: SB3's tqdm/rich bar.
@@ -134,12 +134,12 @@ class TrainConfig:
     train_tracks: tuple[str, ...] = DEFAULT_TRAIN_TRACKS
     eval_track: str = "ai-formula"
     eval_speeds: tuple[float, ...] | None = None
-    episode_time_s: float = param(30.0, kind="float", lo=0.0, hi=100000.0, unit="s", lo_open=True)
+    episode_time_s: float = param(60.0, kind="float", lo=0.0, hi=100000.0, unit="s", lo_open=True)
     switch_every_s: float | None = param(60.0, kind="float", lo=0.0, hi=1000000.0, unit="s", lo_open=True, optional=True)
     start_offset_m: float = param(0.5, kind="float", lo=0.0, hi=10.0, unit="m")
     start_heading_rad: float = param(0.2, kind="float", lo=0.0, hi=3.14159, unit="rad")
     wheel_noise_std_mps: float = param(0.02, kind="float", lo=0.0, hi=2.0, unit="m/s")
-    profile: str = "ideal"
+    profile: str = field(default_factory=lambda: _default_profile())
     eval_freq: int = param(50_000, kind="int", lo=1, hi=1000000000, unit="env steps")
     checkpoint_freq: int = param(50_000, kind="int", lo=1, hi=1000000000, unit="env steps")
     n_eval_episodes: int | None = param(None, kind="int", lo=1, hi=1000, optional=True)
@@ -248,6 +248,12 @@ class TrainConfig:
             if kw.get(k) is not None:
                 kw[k] = tuple(kw[k])
         return cls(**kw)
+
+
+def _default_profile() -> str:
+    from lanenav_gym.profiles import DEFAULT
+
+    return DEFAULT
 
 
 def _allowed_hyperparams(algo: str) -> set[str]:
