@@ -132,10 +132,13 @@ def _rebase(config: SimConfig, profile: Any) -> dict[str, Any]:
 
 def observation_spaces(cfg: SimConfig, image_shape: tuple[int, int, int] | None) -> spaces.Space:
     """The single-robot observation space of a config."""
-    low = np.array([-POINT_BOUND] * 6 + [-10.0, -10.0, 0.0, 0.0, 0.0], dtype=np.float32)
-    high = np.array([POINT_BOUND] * 6 + [10.0, 10.0, 10.0, 1.0, 1.0], dtype=np.float32)
-    vec = spaces.Box(low, high, dtype=np.float32)
-    if cfg.obs == "vector":
+    low = [-POINT_BOUND] * 6 + [-10.0, -10.0, 0.0, 0.0, 0.0]
+    high = [POINT_BOUND] * 6 + [10.0, 10.0, 10.0, 1.0, 1.0]
+    if cfg.obs == "extended":   # last command, actuator reference and body-lag states, targets' age [s]
+        low += [-10.0] * 6 + [0.0]
+        high += [10.0] * 6 + [1000.0]
+    vec = spaces.Box(np.array(low, dtype=np.float32), np.array(high, dtype=np.float32), dtype=np.float32)
+    if cfg.obs in ("vector", "extended"):
         return vec
     img = spaces.Box(0, 255, image_shape, dtype=np.uint8)
     return img if cfg.obs == "image" else spaces.Dict({"vector": vec, "image": img})
@@ -148,9 +151,27 @@ def image_shape(sim: BatchSim) -> tuple[int, int, int] | None:
 
 
 def action_space(cfg: SimConfig) -> spaces.Box:
-    """The single-robot action space (v [m/s], omega [rad/s])."""
+    """The single-robot action space: (v [m/s], omega [rad/s]), or [-1, 1]^2 with ``action="normalized"``."""
+    if cfg.action == "normalized":
+        return spaces.Box(-1.0, 1.0, (2,), dtype=np.float32)
     return spaces.Box(np.array([cfg.v_min, -cfg.omega_max], dtype=np.float32),
                       np.array([cfg.v_max, cfg.omega_max], dtype=np.float32), dtype=np.float32)
+
+
+def to_physical(cfg: SimConfig, a: NDArray) -> NDArray[np.float64]:
+    """Actions (..., 2) in the env's action space -> physical (v [m/s], omega [rad/s]).
+
+    ``action="normalized"``: ``v = v_min + (a0 + 1)/2 (v_max - v_min)``, ``omega = a1 omega_max`` with a0, a1
+    clipped to [-1, 1] and v_max = the highest target speed + v_max_offset (the map does not depend on the
+    episode's v_t); ``"physical"``: unchanged.
+    """
+    if cfg.action != "normalized":
+        return a
+    a = np.clip(a, -1.0, 1.0)
+    out = np.empty_like(a)
+    out[..., 0] = cfg.v_min + 0.5 * (a[..., 0] + 1.0) * (cfg.v_max - cfg.v_min)
+    out[..., 1] = a[..., 1] * cfg.omega_max
+    return out
 
 
 # info key -> (StepInfo field, Python type of the single env's value); one table for both front ends
@@ -172,7 +193,7 @@ def info_row(sim: BatchSim, info: StepInfo, i: int) -> dict[str, Any]:
     out["action_clipped"] = bool(info.v_limit[i] or info.omega_limit[i])
     for k, key in enumerate(_HIT_KEYS):
         out[key] = int(hits[k])
-    out["lap_completed"] = bool(info.progress[i] >= sim.cfg.laps * sim.length)
+    out["lap_completed"] = bool(info.progress[i] >= sim.goal[i])
     out["pose"] = sim.pose[i].copy()
     out["reward_terms"] = {k: float(v[i]) for k, v in info.reward_terms.items()}
     return out
@@ -232,7 +253,7 @@ def vector_infos(sim: BatchSim, info: StepInfo, stepped: NDArray[np.bool_]) -> d
     bo = np.empty((len(_BOOL_KEYS), n), dtype=np.bool_)
     bo[:_N_BOOL] = _GET_BOOL(info)
     np.logical_or(info.v_limit, info.omega_limit, out=bo[_N_BOOL])
-    np.greater_equal(info.progress, sim.cfg.laps * sim.length, out=bo[_N_BOOL + 1])
+    np.greater_equal(info.progress, sim.goal, out=bo[_N_BOOL + 1])
     terms = info.reward_terms
     rt = np.array(list(terms.values()), dtype=np.float64)
     out: dict[str, Any] = dict(zip(_FLOAT_KEYS, fl))
@@ -287,11 +308,12 @@ class LaneNavEnv(gym.Env):
         self.observation_space = observation_spaces(self.cfg, image_shape(self.sim))
         self.action_space = action_space(self.cfg)
         self._renderer = None
+        self._renderer_track = None
         self._trace: list[np.ndarray] = []
 
     def _obs(self):
         vec = self.sim.obs[0].copy()
-        if self.cfg.obs == "vector":
+        if self.cfg.obs in ("vector", "extended"):
             return vec
         img = self.sim.images[0].copy()
         return img if self.cfg.obs == "image" else {"vector": vec, "image": img}
@@ -313,6 +335,9 @@ class LaneNavEnv(gym.Env):
         a = np.asarray(action, dtype=np.float64)
         if a.shape != (2,):
             raise ValueError(f"action must be (v [m/s], omega [rad/s]) of shape (2,), got shape {a.shape}")
+        if self.cfg.action == "normalized":
+            self.sim.check_actions(a[None])   # NaN/inf raise before the map
+            a = to_physical(self.cfg, a)
         _, reward, term, trunc, info = self.sim.step(a[None])
         if self.render_mode is not None:
             self._trace.append(self.sim.pose[0, :2].copy())
@@ -323,10 +348,11 @@ class LaneNavEnv(gym.Env):
             return None
         from lanenav_gym.envs.render import render_frame
 
-        if self._renderer is None:
+        if self._renderer is None or self._renderer_track is not self.sim.row_track(0):
             from lanenav_gym.envs.render import TopDownRenderer
 
-            self._renderer = TopDownRenderer(self.sim.track)
+            self._renderer_track = self.sim.row_track(0)
+            self._renderer = TopDownRenderer(self._renderer_track)
         return render_frame(self._renderer, self.sim, 0, np.asarray(self._trace))
 
 
@@ -353,7 +379,7 @@ class LaneNavVectorEnv(gym.vector.VectorEnv):
 
     def _obs(self):
         vec = self.sim.obs.copy()
-        if self.cfg.obs == "vector":
+        if self.cfg.obs in ("vector", "extended"):
             return vec
         img = self.sim.images.copy()
         return img if self.cfg.obs == "image" else {"vector": vec, "image": img}
@@ -403,6 +429,8 @@ class LaneNavVectorEnv(gym.vector.VectorEnv):
         Returns copies (obs, rewards float64, terminated, truncated, infos in the Gymnasium vector layout
         with the keys of the single env's info; see ``vector_infos``).
         """
+        if self.cfg.action == "normalized":
+            actions = to_physical(self.cfg, self.sim.check_actions(actions))
         reset_rows = self._autoreset.copy()
         if reset_rows.any():
             self.sim.reset(mask=reset_rows)

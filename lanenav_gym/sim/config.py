@@ -15,7 +15,8 @@ from lanenav_gym.spec import Spec, check_choice, check_numbers, check_type, para
 
 MODES = ("preset", "vision")
 PERCEPTIONS = ("net", "classical", "oracle")
-OBS_KINDS = ("vector", "image", "dict")
+OBS_KINDS = ("vector", "extended", "image", "dict")
+ACTIONS = ("physical", "normalized")
 #: bounds that keep a run finite: physics substeps per control period, control steps per episode
 MAX_SUBSTEPS = 1000
 MAX_EPISODE_STEPS = 10_000_000
@@ -76,8 +77,21 @@ class SimConfig:
         track: a built-in track name (``lanenav_gym.tracks.names()``), a CSV path, or a Track object.
         mode: ``"preset"`` (ground-truth targets) or ``"vision"`` (camera + lane pipeline).
         perception: lane segmentation in vision mode: ``"net"``, ``"classical"`` or ``"oracle"``.
-        obs: observation kind: ``"vector"`` (11 floats), ``"image"`` (camera, vision mode) or ``"dict"``.
-        target_speed: v_t [m/s], also the observation's v_t.
+        obs: observation kind: ``"vector"`` (11 floats), ``"extended"`` (18 floats: the vector plus the last
+            command, the actuator state and the targets' age; ``lanenav_gym.sim.obs``), ``"image"`` (camera,
+            vision mode) or ``"dict"``.
+        action: ``"physical"`` (v [m/s], omega [rad/s], v bounded by [v_min, v_t + v_max_offset]) or
+            ``"normalized"`` ([-1, 1]^2 mapped linearly to [v_min, v_max] x [-omega_max, omega_max], v_max =
+            the highest v_t + v_max_offset: the map and the bound do not move with the episode's v_t).
+        target_speed: v_t [m/s], also the observation's v_t; ``(low, high)`` draws v_t uniformly per
+            episode and row (``speed_range``; ``target_speed`` is then the high end, which sizes the bounds).
+        speed_range: ``(low, high)`` [m/s] or None (set through ``target_speed=(low, high)``).
+        tracks: a pool of tracks drawn uniformly per episode and row (names, paths, Track objects, and
+            ``"random"`` = a fresh procedural track whose seed is drawn from the row's generator);
+            empty = always ``track``. Preset mode only.
+        param_ranges: per-episode uniform draws of row parameters, ``{"sensors.gnss_noise_std_m": (0.0,
+            0.05), ...}`` (dotted names of ``BatchSim.set_row_params``; each end inside the parameter's
+            declared range); stored as a sorted tuple of (name, low, high).
         profile: the robot profile (default ``"field"``, ``lanenav_gym.profiles.DEFAULT``), the base layer of
             ``robot``, ``timing``, ``sensors``, ``dt``, ``v_min`` and ``omega_max``: a built-in name
             (``lanenav_gym.profiles.names()``: ``"ideal"`` = the simulator before issue 9, ``"field"``),
@@ -105,7 +119,11 @@ class SimConfig:
     mode: str = "preset"
     perception: str = "net"
     obs: str = "vector"
+    action: str = "physical"
     target_speed: float = param(1.5, lo=0.0, hi=10.0, lo_open=True, unit="m/s", doc="target speed v_t")
+    speed_range: tuple[float, float] | None = None
+    tracks: tuple[Any, ...] = ()
+    param_ranges: Any = ()
     profile: Any = field(default_factory=lambda: _default_profile())
     dt: float = param(None, kind="float", lo=0.001, hi=1.0, optional=True, unit="s", doc="control period")
     lookahead_m: tuple[float, ...] = (2.0, 2.5, 3.0)
@@ -131,20 +149,26 @@ class SimConfig:
     def __post_init__(self) -> None:
         from lanenav_gym.track import Track
 
+        self._episode_ranges()
         self._resolve_profile()
         check_choice("SimConfig.mode", self.mode, MODES)
         check_choice("SimConfig.perception", self.perception, PERCEPTIONS)
         check_choice("SimConfig.obs", self.obs, OBS_KINDS)
+        check_choice("SimConfig.action", self.action, ACTIONS)
         check_type("SimConfig.track", self.track, (str, os.PathLike, Track),
                    "a track name (lanenav_gym.tracks.names()), a CSV path or a Track")
         check_type("SimConfig.robot", self.robot, DiffDriveParams, "a DiffDriveParams (or a mapping of its fields)")
         check_type("SimConfig.reward", self.reward, RewardWeights, "a RewardWeights (or a mapping of its fields)")
-        if self.obs != "vector" and self.mode != "vision":
+        if self.obs in ("image", "dict") and self.mode != "vision":
             raise ConfigError(f"obs={self.obs!r} needs mode='vision' (a camera), got mode={self.mode!r}")
         validate(self)
         if self.v_min >= self.v_max:
             raise ConfigError(
                 f"v_min ({self.v_min}) must be below v_max = target_speed + v_max_offset ({self.v_max})")
+        if self.speed_range is not None and self.speed_range[0] + self.v_max_offset <= self.v_min:
+            raise ConfigError(f"speed_range low {self.speed_range[0]} m/s + v_max_offset {self.v_max_offset} must "
+                              f"exceed v_min {self.v_min} m/s")
+        self._check_param_ranges()
         if self.target_speed > self.robot.max_wheel_speed_mps:
             raise ConfigError(f"target_speed {self.target_speed} m/s exceeds the wheel-speed limit "
                               f"{self.robot.max_wheel_speed_mps} m/s (robot.max_wheel_speed_mps)")
@@ -161,6 +185,78 @@ class SimConfig:
             raise ConfigError(f"max_time_s / dt = {self.max_time_s:g} / {self.dt:g} = "
                               f"{self.max_time_s / self.dt:.3g} control steps per episode; allowed at most "
                               f"{MAX_EPISODE_STEPS:.0e} (lower max_time_s or raise dt)")
+
+    def _episode_ranges(self) -> None:
+        """Normalise target_speed=(lo, hi) / speed_range, tracks and param_ranges."""
+        ts = self.target_speed
+        if isinstance(ts, (tuple, list)):
+            if self.speed_range is not None and tuple(self.speed_range) != tuple(ts):
+                raise ConfigError(f"target_speed={ts!r} and speed_range={self.speed_range!r} disagree; give one")
+            object.__setattr__(self, "speed_range", tuple(ts))
+        if self.speed_range is not None:
+            rng = check_numbers("SimConfig.speed_range", self.speed_range,
+                                Spec(lo=0.0, hi=10.0, lo_open=True, unit="m/s"), length=2)
+            if rng[0] > rng[1]:
+                raise ConfigError(f"SimConfig.speed_range must be (low, high) with low <= high [m/s], got {rng!r}")
+            object.__setattr__(self, "speed_range", tuple(rng))
+            if isinstance(ts, (tuple, list)) or ts != rng[1]:
+                if not isinstance(ts, (tuple, list)) and ts != SimConfig.__dataclass_fields__["target_speed"].default:
+                    raise ConfigError(f"target_speed {ts!r} must be the high end of speed_range {rng!r} (or "
+                                      f"give target_speed=(low, high))")
+                object.__setattr__(self, "target_speed", rng[1])
+        from lanenav_gym.track import Track
+
+        if isinstance(self.tracks, (str, os.PathLike, Track)):
+            object.__setattr__(self, "tracks", (self.tracks,))
+        try:
+            pool = tuple(self.tracks)
+        except TypeError:
+            raise ConfigError(f"SimConfig.tracks must be a list of track names, paths or Tracks, "
+                              f"got {self.tracks!r}") from None
+        for t in pool:
+            check_type("SimConfig.tracks entry", t, (str, os.PathLike, Track),
+                       "a track name (lanenav_gym.tracks.names()), 'random', a CSV path or a Track")
+        object.__setattr__(self, "tracks", pool)
+        pr = self.param_ranges
+        if isinstance(pr, Mapping):
+            items = []
+            for name, val in pr.items():
+                try:
+                    lo, hi = val
+                except (TypeError, ValueError):
+                    raise ConfigError(f"SimConfig.param_ranges[{name!r}] must be (low, high), got {val!r}") from None
+                items.append((str(name), lo, hi))
+            pr = tuple(sorted(items))
+        elif pr is None:
+            pr = ()
+        else:
+            try:
+                pr = tuple(sorted((str(a), b, c) for a, b, c in pr))
+            except (TypeError, ValueError):
+                raise ConfigError(f"SimConfig.param_ranges must map parameter names to (low, high), "
+                                  f"got {self.param_ranges!r}") from None
+        object.__setattr__(self, "param_ranges", pr)
+
+    def _check_param_ranges(self) -> None:
+        from lanenav_gym import profiles
+        from lanenav_gym.spec import check_value
+
+        allowed = [k for k in profiles.parameters() if not k.startswith("sim.")]
+        check_known_keys("SimConfig.param_ranges parameter", [n for n, _, _ in self.param_ranges], allowed)
+        decl = profiles.parameters()
+        out = []
+        for name, lo, hi in self.param_ranges:
+            spec = decl[name][1]
+            if spec.kind != "float":
+                raise ConfigError(f"SimConfig.param_ranges[{name!r}]: only real-valued parameters can be drawn "
+                                  f"per episode ({name} is {spec.kind})")
+            lo = check_value(f"SimConfig.param_ranges[{name!r}] low", lo, spec)
+            hi = check_value(f"SimConfig.param_ranges[{name!r}] high", hi, spec)
+            if lo > hi:
+                raise ConfigError(f"SimConfig.param_ranges[{name!r}] must be (low, high) with low <= high, "
+                                  f"got ({lo}, {hi})")
+            out.append((name, float(lo), float(hi)))
+        object.__setattr__(self, "param_ranges", tuple(out))
 
     def time_limit_s(self, length_m: float) -> float:
         """Episode time limit [s] on a track of lap length ``length_m`` [m]: ``max_time_s``, or when None
@@ -233,6 +329,10 @@ class SimConfig:
         if not isinstance(self.track, str):
             d["track"] = getattr(self.track, "name", str(self.track))
         d["lookahead_m"] = list(self.lookahead_m)
+        d["tracks"] = [t if isinstance(t, str) else getattr(t, "name", os.fspath(t) if isinstance(t, os.PathLike)
+                                                             else str(t)) for t in self.tracks]
+        d["speed_range"] = None if self.speed_range is None else list(self.speed_range)
+        d["param_ranges"] = {n: [lo, hi] for n, lo, hi in self.param_ranges}
         return d
 
 

@@ -46,7 +46,7 @@ from lanenav_gym.robot.drive import drive_row, lag_coefficient
 from lanenav_gym.track.core import check_drivable
 from lanenav_gym.track.kernels import lookahead_row, project_row
 from lanenav_gym.sim.config import SimConfig
-from lanenav_gym.sim.obs import OBS_SIZE
+from lanenav_gym.sim.obs import OBS_EXT_SIZE, OBS_SIZE
 
 
 @dataclass
@@ -122,6 +122,24 @@ class BatchSim:
         self.num = n = int(num)
         self.track = track if track is not None else resolve_track(cfg)
         check_drivable(self.track, cfg.v_min, cfg.omega_max)   # TrackError: corner tighter than v_min/omega_max
+        # per-row tracks: every track in use is one slice of the stacked kernel arrays (row i drives
+        # self._tracks[self.track_id[i]]); index 0 is the config's track
+        self._tracks: list = [self.track]
+        self.track_id = np.zeros(n, dtype=np.int64)
+        self._pool: list[int | None] = []          # cfg.tracks as indices into _tracks (None: fresh random)
+        for entry in cfg.tracks:
+            if isinstance(entry, str) and entry.strip().lower() == "random":
+                self._pool.append(None)
+                continue
+            from lanenav_gym import tracks as _tracks_mod
+
+            t = _tracks_mod.load(entry)
+            check_drivable(t, cfg.v_min, cfg.omega_max)
+            self._tracks.append(t)
+            self._pool.append(len(self._tracks) - 1)
+        self._vt = np.full(n, float(cfg.target_speed))   # per-row target speed [m/s] (drawn per episode)
+        if self._pool and cfg.mode != "preset":
+            raise ConfigError(f"SimConfig.tracks (a track per episode) needs mode='preset', got mode={cfg.mode!r}")
         self.perception = perception if perception is not None else make_perception(cfg)
         self.dt = cfg.dt
         self.length = float(self.track.length)
@@ -156,9 +174,8 @@ class BatchSim:
         self._cap_n = np.zeros(n, dtype=np.int64)
         from lanenav_gym.track.kernels import LOOKAHEAD_STRIDE, kernel_arrays, lookahead_steps
 
-        self._geo = kernel_arrays(self.track)
-        self._road = (np.ascontiguousarray(self.track.road_left), np.ascontiguousarray(self.track.road_right))
         self._dist = np.asarray(cfg.lookahead_m, dtype=np.float64)
+        self._stack()
         self._la = (LOOKAHEAD_STRIDE, lookahead_steps(float(self.track.ds), float(self._dist[-1])))
         # preset mode: the ground-truth look-ahead runs inside the compiled step (same kernel as the
         # Track method the perception stage calls)
@@ -166,11 +183,19 @@ class BatchSim:
                        and tuple(self.perception.distances) == tuple(self._dist))
         vals = cfg.profile_values()
         self._raw = {k: np.full(n, float(vals[k])) for k in row_param_names()}
+        self._floor = (0, 0, 0)   # buffer sizes at least these (per-episode parameter ranges)
+        if cfg.param_ranges:
+            saved = {k: v.copy() for k, v in self._raw.items()}
+            for name, _lo, hi in cfg.param_ranges:
+                self._raw[name][:] = hi
+            self._build_params()
+            self._floor = (self.cq.shape[1], self._fifo_rel.shape[1], self._cap.shape[1])
+            self._raw = saved
         self._build_params()
         self.done = np.zeros(n, dtype=bool)
         self.rngs: list[np.random.Generator] = [np.random.default_rng() for _ in range(n)]
         self.last: PerceptionResult | None = None
-        self.obs = np.zeros((n, OBS_SIZE), dtype=np.float32)
+        self.obs = np.zeros((n, OBS_EXT_SIZE if cfg.obs == "extended" else OBS_SIZE), dtype=np.float32)
         self.targets = np.zeros((n, 3, 2))
         self.left_seen = np.ones(n, dtype=bool)
         self.right_seen = np.ones(n, dtype=bool)
@@ -202,17 +227,13 @@ class BatchSim:
         P[:, _P_WGAIN] = raw["robot.yaw_rate_gain"]
         P[:, _P_WBIAS] = raw["robot.yaw_rate_bias_radps"]
         P[:, _P_DT] = dt
-        P[:, _P_VT] = cfg.target_speed
         P[:, _P_WMAX] = cfg.omega_max
-        P[:, _P_GOAL] = cfg.laps * self.length
-        P[:, _P_TMAX] = self.max_time
         P[:, _P_WPROG], P[:, _P_WLAT], P[:, _P_WHEAD] = rw.progress, rw.lateral, rw.heading
         P[:, _P_WSMOOTH], P[:, _P_WDEP], P[:, _P_WSPEED] = rw.smoothness, rw.departure, rw.speed
-        P[:, _P_HALFLANE] = 0.5 * float(self.track.lane_width)
         P[:, _P_PCAP] = rw.progress_cap
-        P[:, _P_LATTOL] = P[:, _P_HALFLANE] if rw.lateral_tolerance_m is None else rw.lateral_tolerance_m
-        P[:, _P_VMIN], P[:, _P_VMAXCMD] = cfg.v_min, cfg.v_max
-        P[:, _P_WINDOW] = max(1, int(round(2.0 / self.track.ds)))
+        P[:, _P_VMIN] = cfg.v_min
+        self._params = P
+        self._episode_columns(self._rows)
         qlen = (raw["robot.latency_steps"].astype(np.int64) * n_sub
                 + np.round(raw["timing.command_latency_s"] / h).astype(np.int64) + 1)
         period = raw["timing.perception_period_s"]
@@ -240,12 +261,12 @@ class BatchSim:
         self._has_wheel_noise = bool((self._wheel_std > 0).any())
         self._noise[self._wheel_std <= 0] = 0.0
         # buffers sized for the largest row
-        qmax = int(qlen.max())
+        qmax = max(int(qlen.max()), self._floor[0])
         if getattr(self, "cq", None) is None or self.cq.shape[1] != qmax:
             self.cq = np.zeros((n, qmax, 2))             # command delay lines (substep resolution)
             self.qpos[:] = 0
-        fmax = int((ls // pc).max()) + 3
-        cmax = int((n_sub // pc).max()) + 2
+        fmax = max(int((ls // pc).max()) + 3, self._floor[1])
+        cmax = max(int((n_sub // pc).max()) + 2, self._floor[2])
         if getattr(self, "_fifo_rel", None) is None or self._fifo_rel.shape[1] != fmax:
             self._fifo_rel = np.zeros((n, fmax), dtype=np.int64)
             self._fifo_tg = np.zeros((n, fmax, len(self._dist), 2))
@@ -256,6 +277,102 @@ class BatchSim:
             self._cap = np.zeros((n, cmax, 5))
             self._cap_n[:] = 0
         self._cam_offsets = bool((P[:, _P_CAMYAW] != 0).any() or (P[:, _P_CAMPITCH] != 0).any())
+
+    def _stack(self) -> None:
+        """Concatenate the kernel arrays of the tracks in use (one slice per track, offsets per row)."""
+        from lanenav_gym.track.kernels import kernel_arrays
+
+        geos = [kernel_arrays(t) for t in self._tracks]
+        roads = [(np.ascontiguousarray(t.road_left), np.ascontiguousarray(t.road_right)) for t in self._tracks]
+        if len(geos) == 1:
+            self._geo, self._road = geos[0], roads[0]
+        else:
+            self._geo = tuple(np.concatenate([g[k] for g in geos]) for k in range(6))
+            self._road = tuple(np.concatenate([r[k] for r in roads]) for k in range(2))
+        sizes = np.array([len(t.s) for t in self._tracks], dtype=np.int64)
+        self._track_off = np.concatenate([[0], np.cumsum(sizes)[:-1]]).astype(np.int64)
+
+    def _episode_columns(self, rows: NDArray) -> None:
+        """The parameter columns of the rows' track and target speed (set at reset when drawn per episode)."""
+        from lanenav_gym.sim.config import default_time_limit_s
+        from lanenav_gym.track.kernels import lookahead_steps
+
+        cfg, P = self.cfg, self._params
+        rows = np.asarray(rows, dtype=np.int64)
+        vt = self._vt[rows]
+        P[rows, _P_VT] = vt
+        P[rows, _P_VMAXCMD] = cfg.v_max if cfg.action == "normalized" else vt + cfg.v_max_offset
+        tol = cfg.reward.lateral_tolerance_m
+        for tid in np.unique(self.track_id[rows]):
+            tr = self._tracks[tid]
+            sel = rows[self.track_id[rows] == tid]
+            length, ds = float(tr.length), float(tr.ds)
+            P[sel, _P_TOFF] = self._track_off[tid]
+            P[sel, _P_TM] = len(tr.s)
+            P[sel, _P_DS] = ds
+            P[sel, _P_LEN] = length
+            P[sel, _P_LASTEPS] = lookahead_steps(ds, float(self._dist[-1]))
+            P[sel, _P_WINDOW] = max(1, int(round(2.0 / ds)))
+            P[sel, _P_HALFLANE] = 0.5 * float(tr.lane_width)
+            P[sel, _P_LATTOL] = P[sel, _P_HALFLANE] if tol is None else tol
+            P[sel, _P_GOAL] = cfg.laps * length
+            if cfg.max_time_s is not None:
+                P[sel, _P_TMAX] = float(cfg.max_time_s)
+            else:
+                P[sel, _P_TMAX] = [default_time_limit_s(cfg.laps * length, v) for v in self._vt[sel]]
+
+    def _draw_episodes(self, idx: NDArray) -> None:
+        """Per-episode randomisation of the rows in ``idx`` from their own generators (in this order: the
+        track of ``cfg.tracks``, v_t in ``cfg.speed_range``, the ``cfg.param_ranges`` values)."""
+        cfg = self.cfg
+        restack = False
+        for i in idx:
+            rng = self.rngs[i]
+            if self._pool:
+                k = int(rng.integers(len(self._pool)))
+                tid = self._pool[k]
+                if tid is None:   # a fresh procedural track, its seed drawn from the row's generator
+                    from lanenav_gym import tracks as _tracks_mod
+
+                    t = _tracks_mod.load(f"random:{int(rng.integers(2**31))}")
+                    check_drivable(t, cfg.v_min, cfg.omega_max)
+                    ids = [j for j, x in enumerate(self._tracks) if x is t]
+                    if ids:
+                        tid = ids[0]
+                    else:
+                        self._tracks.append(t)
+                        tid = len(self._tracks) - 1
+                        restack = True
+                self.track_id[i] = tid
+            if cfg.speed_range is not None:
+                self._vt[i] = rng.uniform(cfg.speed_range[0], cfg.speed_range[1])
+            for name, lo, hi in cfg.param_ranges:
+                self._raw[name][i] = rng.uniform(lo, hi)
+        if restack:   # drop the fresh tracks no row drives any more, then rebuild the stack
+            keep = sorted({0, *[t for t in self._pool if t is not None], *self.track_id.tolist()})
+            remap = {old: new for new, old in enumerate(keep)}
+            self._tracks = [self._tracks[j] for j in keep]
+            self._pool = [None if t is None else remap[t] for t in self._pool]
+            self.track_id[:] = [remap[t] for t in self.track_id.tolist()]
+            self._stack()
+        if cfg.param_ranges:
+            self._build_params()
+        else:
+            self._episode_columns(self._rows if restack else idx)
+
+    def row_track(self, i: int):
+        """The Track row i drives this episode (``cfg.tracks`` draws one per episode)."""
+        return self._tracks[int(self.track_id[i])]
+
+    @property
+    def target_speeds(self) -> NDArray[np.float64]:
+        """(N,) target speed v_t [m/s] of each row this episode (a copy)."""
+        return self._params[:, _P_VT].copy()
+
+    @property
+    def goal(self) -> NDArray[np.float64]:
+        """(N,) distance [m] that ends each row's episode (laps x the row's lap length; a view)."""
+        return self._params[:, _P_GOAL]
 
     def set_row_params(self, values: Mapping[str, Any]) -> None:
         """Give rows their own parameters: ``{"robot.yaw_time_constant_s": (N,) or scalar, ...}``.
@@ -304,15 +421,18 @@ class BatchSim:
         No physics is stepped. The observation is perceived at the start pose without delay or sensor
         noise; it stays the observation until the first capture after the reset is released.
         """
-        cfg, tr = self.cfg, self.track
+        cfg = self.cfg
         idx = np.arange(self.num) if mask is None else np.flatnonzero(mask)
         if seeds is not None:
             for i, sd in zip(idx, seeds):
                 self.rngs[i] = np.random.default_rng(sd)
+        if self._pool or cfg.speed_range is not None or cfg.param_ranges:
+            self._draw_episodes(idx)
         noisy = self._params[:, _P_NOISE_ON] > 0
         for i in idx:
             rng = self.rngs[i]
-            s0 = rng.uniform(0.0, self.length) if cfg.random_start else float(tr.start_s)
+            tr = self._tracks[self.track_id[i]]
+            s0 = rng.uniform(0.0, float(tr.length)) if cfg.random_start else float(tr.start_s)
             off = rng.uniform(-cfg.start_offset_m, cfg.start_offset_m) if cfg.start_offset_m else 0.0
             dpsi = rng.uniform(-cfg.start_heading_rad, cfg.start_heading_rad) if cfg.start_heading_rad else 0.0
             x, y, h = tr.pose_at(np.array([s0]), np.array([off]))
@@ -331,9 +451,11 @@ class BatchSim:
         self.steps[idx] = 0
         self.done[idx] = False
         self.hit_counts[idx] = 0
-        s, e_y, href = tr.project(self.drive.pose[idx, :2], self.s[idx])
-        self.s[idx], self.e_y[idx] = s, e_y
-        self.e_psi[idx] = wrap_angle(self.drive.pose[idx, 2] - href)
+        for tid in np.unique(self.track_id[idx]):
+            sel = idx[self.track_id[idx] == tid]
+            s, e_y, href = self._tracks[tid].project(self.drive.pose[sel, :2], self.s[sel])
+            self.s[sel], self.e_y[sel] = s, e_y
+            self.e_psi[sel] = wrap_angle(self.drive.pose[sel, 2] - href)
         self.perception.reset(np.isin(np.arange(self.num), idx))
         self._observe(None if mask is None else idx)
         return self.obs
@@ -384,14 +506,14 @@ class BatchSim:
         f, b = self._f, self._b
         xs, ys, hd, kp, ch, sh = self._geo
         fifo = (self._fifo_rel, self._fifo_tg, self._fifo_seen, self._fifo_head, self._fifo_cnt)
-        _step_kernel(rows, self.state, a, self.act_low, self.act_high, self._tol, self._params, self.cq,
-                     self.qpos, self.substep, self._rng, noise, has_noise, xs, ys, hd, kp, ch, sh, self.track.ds,
-                     self.length, self._road[0], self._road[1], self._dist, self._la[0], self._la[1], fused,
+        _step_kernel(rows, self.state, a, self._params, self.cq,
+                     self.qpos, self.substep, self._rng, noise, has_noise, xs, ys, hd, kp, ch, sh,
+                     self._road[0], self._road[1], self._dist, self._la[0], fused,
                      self.targets, self.left_seen, self.right_seen, *fifo, self._cap, self._cap_n, self._cmd,
                      self._lim, self.hit_counts, self.obs, f, b)
         if not fused:
             self._perceive_captures(rows)
-            _post_kernel(rows, self.state, self._params, self.substep, self._rng, self.length, self.track.ds,
+            _post_kernel(rows, self.state, self._params, self.substep, self._rng,
                          self._road[0], self._road[1], self.targets, self.left_seen, self.right_seen, *fifo,
                          self._cmd, self.obs, f, b)
         if idx is None:
@@ -456,11 +578,17 @@ class BatchSim:
     def _observe(self, idx: NDArray | None = None) -> None:
         """Perceive at the current poses of all rows (idx None) or some rows and fill the observations
         (the reset observation: no delay, no sensor noise)."""
+        if len(self._tracks) > 1 and len(np.unique(self.track_id if idx is None else self.track_id[idx])) > 1:
+            rows = self._rows if idx is None else np.asarray(idx)
+            for tid in np.unique(self.track_id[rows]):   # rows on several tracks: one call per track
+                self._observe(rows[self.track_id[rows] == tid])
+            return
+        track = self._tracks[int(self.track_id[0 if idx is None or len(idx) == 0 else idx[0]])]
         if idx is None:
-            res = self.perception.observe(self.track, self.drive.pose, self.s, self.rngs)
+            res = self.perception.observe(track, self.drive.pose, self.s, self.rngs)
             sel = slice(None)
         else:
-            res = self.perception.observe(self.track, self.drive.pose[idx], self.s[idx],
+            res = self.perception.observe(track, self.drive.pose[idx], self.s[idx],
                                           [self.rngs[i] for i in idx])
             sel = idx
         self.last = res
@@ -483,8 +611,8 @@ class BatchSim:
 
 # columns of the state matrix
 (_X, _Y, _PHI, _VREF, _WREF, _VL, _VR, _S, _PROG, _T, _EY, _EPSI, _PV, _PW, _VB, _WB, _BX, _BY,
- _GYRO) = range(19)
-_NS = 19
+ _GYRO, _TREL, _TAGE) = range(21)
+_NS = 21
 # columns of the float / bool step outputs
 (_REWARD, _R_PROG, _R_LAT, _R_HEAD, _R_SMOOTH, _R_DEP, _RHO, _ALPHA, _BETA, _V, _OMEGA, _R_SPEED) = range(12)
 _NF = 12
@@ -495,8 +623,8 @@ _NB = 4
  _P_WPROG, _P_WLAT, _P_WHEAD, _P_WSMOOTH, _P_WDEP, _P_HALFLANE, _P_VMIN, _P_VMAXCMD, _P_WINDOW,
  _P_WSPEED, _P_ACCDOWN, _P_AV, _P_AW, _P_VGAIN, _P_WGAIN, _P_WBIAS, _P_QLEN, _P_PC, _P_LS, _P_GYRO, _P_GNSS,
  _P_GBIAS, _P_GDECAY, _P_GSQ, _P_HNOISE, _P_HBIAS, _P_TNOISE, _P_PDROP, _P_CAMYAW, _P_CAMPITCH,
- _P_NOISE_ON, _P_PCAP, _P_LATTOL) = range(45)
-_NP = 45
+ _P_NOISE_ON, _P_PCAP, _P_LATTOL, _P_TOFF, _P_TM, _P_DS, _P_LEN, _P_LASTEPS) = range(50)
+_NP = 50
 
 
 # ---------------------------------------------------------------------- per-row generator (splitmix64)
@@ -540,6 +668,8 @@ def _reset_kernel(rows, st, P, cq, qpos, substep, rng, fifo_head, fifo_cnt, cap_
         st[i, _GYRO] = 0.0
         st[i, _BX] = 0.0
         st[i, _BY] = 0.0
+        st[i, _TREL] = P[i, _P_LS]   # the reset targets count as captured at substep 0
+        st[i, _TAGE] = 0.0
         if P[i, _P_GBIAS] > 0:
             st[i, _BX] = P[i, _P_GBIAS] * _normal(rng, i)
             st[i, _BY] = P[i, _P_GBIAS] * _normal(rng, i)
@@ -595,9 +725,10 @@ def _capture(i, x, y, phi, s, m, p, fused, st, rng, dist, xs, ys, hd, kp, ch, sh
 
 
 @njit(cache=True, nogil=True, error_model="numpy", inline="always")
-def _release(i, m, targets, left_seen, right_seen, fifo_rel, fifo_tg, fifo_seen, fifo_head,
+def _release(i, m, st, p, targets, left_seen, right_seen, fifo_rel, fifo_tg, fifo_seen, fifo_head,
              fifo_cnt):  # pragma: no cover - compiled
-    """Pop every FIFO entry released by substep m; the newest becomes the row's targets."""
+    """Pop every FIFO entry released by substep m; the newest becomes the row's targets (their age [s]
+    since capture goes to the state column _TAGE)."""
     cap = fifo_rel.shape[1]
     nk = targets.shape[1]
     while fifo_cnt[i] > 0 and fifo_rel[i, fifo_head[i]] <= m:
@@ -607,30 +738,43 @@ def _release(i, m, targets, left_seen, right_seen, fifo_rel, fifo_tg, fifo_seen,
             targets[i, k, 1] = fifo_tg[i, slot, k, 1]
         left_seen[i] = fifo_seen[i, slot, 0]
         right_seen[i] = fifo_seen[i, slot, 1]
+        st[i, _TREL] = fifo_rel[i, slot]
         fifo_head[i] = (slot + 1) % cap
         fifo_cnt[i] -= 1
+    st[i, _TAGE] = (m - st[i, _TREL] + p[_P_LS]) * p[_P_H]
 
 
 @njit(cache=True, nogil=True, error_model="numpy")
-def _step_kernel(rows, st, a, low, high, tol, P, cq, qpos, substep, rng, noise, has_noise, xs, ys, hd, kp, ch, sh,
-                 ds, length, road_l, road_r, dist, la_stride, la_steps, fused, targets, left_seen, right_seen,
+def _step_kernel(rows, st, a, P, cq, qpos, substep, rng, noise, has_noise, xs_all, ys_all, hd_all, kp_all, ch_all,
+                 sh_all, road_l_all, road_r_all, dist, la_stride, fused, targets, left_seen, right_seen,
                  fifo_rel, fifo_tg, fifo_seen, fifo_head, fifo_cnt, cap, cap_n, cmd, lim, hit_counts, obs, f,
                  b):  # pragma: no cover - compiled
     """One control period for the given rows: clip, hold, physics substeps (delay line and ``drive_row``)
     with captures at the perception instants, project (and, when ``fused``, release the targets, rewards
-    and observations). Rows are independent."""
+    and observations). Rows are independent; each drives its own slice of the stacked track arrays
+    (offset, samples, ds, length and look-ahead steps in its parameter row) and has its own bounds."""
     for r in range(rows.shape[0]):
         i = rows[r]
         p = P[i]
+        o = int(p[_P_TOFF])
+        e = o + int(p[_P_TM])
+        xs, ys, hd, kp, ch, sh = xs_all[o:e], ys_all[o:e], hd_all[o:e], kp_all[o:e], ch_all[o:e], sh_all[o:e]
+        road_l, road_r = road_l_all[o:e], road_r_all[o:e]
+        ds = p[_P_DS]
+        length = p[_P_LEN]
+        la_steps = int(p[_P_LASTEPS])
         n_sub = int(p[_P_NSUB])
         window = int(p[_P_WINDOW])
         pc = int(p[_P_PC])
         qlen = int(p[_P_QLEN])
+        v_lo, v_hi, w_hi = p[_P_VMIN], p[_P_VMAXCMD], p[_P_WMAX]
+        tol_v = 1e-9 + 1e-9 * abs(v_hi)
+        tol_w = 1e-9 + 1e-9 * abs(w_hi)
         v, w = a[i, 0], a[i, 1]
-        lim[i, 0] = v <= low[0] + tol[0] or v >= high[0] - tol[0]
-        lim[i, 1] = abs(w) >= high[1] - tol[1]
-        v = min(max(v, low[0]), high[0])
-        w = min(max(w, low[1]), high[1])
+        lim[i, 0] = v <= v_lo + tol_v or v >= v_hi - tol_v
+        lim[i, 1] = abs(w) >= w_hi - tol_w
+        v = min(max(v, v_lo), v_hi)
+        w = min(max(w, -w_hi), w_hi)
         cmd[i, 0], cmd[i, 1] = v, w
         nl = noise[i, 0] if has_noise else 0.0
         nr = noise[i, 1] if has_noise else 0.0
@@ -684,7 +828,7 @@ def _step_kernel(rows, st, a, low, high, tol, P, cq, qpos, substep, rng, noise, 
                      ch, sh, ds, length, la_stride, la_steps, fifo_rel, fifo_tg, fifo_seen, fifo_head, fifo_cnt,
                      cap, cap_n)
         if fused:
-            _release(i, m, targets, left_seen, right_seen, fifo_rel, fifo_tg, fifo_seen, fifo_head, fifo_cnt)
+            _release(i, m, st, p, targets, left_seen, right_seen, fifo_rel, fifo_tg, fifo_seen, fifo_head, fifo_cnt)
             if p[_P_GYRO] > 0:
                 st[i, _GYRO] = p[_P_GYRO] * _normal(rng, i)
             _post_row(i, st, p, length, ds, road_l, road_r, targets, cmd, left_seen[i], right_seen[i], obs, f, b)
@@ -714,13 +858,18 @@ def _push_kernel(crow, ck, res_targets, res_left, res_right, cap, P, rng, fifo_r
 
 
 @njit(cache=True, nogil=True, error_model="numpy")
-def _post_kernel(rows, st, P, substep, rng, length, ds, road_l, road_r, targets, left_seen, right_seen, fifo_rel,
+def _post_kernel(rows, st, P, substep, rng, road_l_all, road_r_all, targets, left_seen, right_seen, fifo_rel,
                  fifo_tg, fifo_seen, fifo_head, fifo_cnt, cmd, obs, f, b):  # pragma: no cover - compiled
     """Release targets, rewards, termination and observations after a separate perception stage."""
     for r in range(rows.shape[0]):
         i = rows[r]
         p = P[i]
-        _release(i, substep[i], targets, left_seen, right_seen, fifo_rel, fifo_tg, fifo_seen, fifo_head, fifo_cnt)
+        o = int(p[_P_TOFF])
+        e = o + int(p[_P_TM])
+        road_l, road_r = road_l_all[o:e], road_r_all[o:e]
+        length, ds = p[_P_LEN], p[_P_DS]
+        _release(i, substep[i], st, p, targets, left_seen, right_seen, fifo_rel, fifo_tg, fifo_seen, fifo_head,
+                 fifo_cnt)
         if p[_P_GYRO] > 0:
             st[i, _GYRO] = p[_P_GYRO] * _normal(rng, i)
         _post_row(i, st, p, length, ds, road_l, road_r, targets, cmd, left_seen[i], right_seen[i], obs, f, b)
@@ -780,6 +929,15 @@ def _obs_row(i, st, p, targets, left, right, obs):  # pragma: no cover - compile
     obs[i, 2 * nk + 2] = p[_P_VT]
     obs[i, 2 * nk + 3] = 1.0 if left else 0.0
     obs[i, 2 * nk + 4] = 1.0 if right else 0.0
+    if obs.shape[1] > 2 * nk + 5:   # obs="extended" (layout in lanenav_gym.sim.obs)
+        j = 2 * nk + 5
+        obs[i, j] = st[i, _PV]
+        obs[i, j + 1] = st[i, _PW]
+        obs[i, j + 2] = st[i, _VREF]
+        obs[i, j + 3] = st[i, _WREF]
+        obs[i, j + 4] = st[i, _VB]
+        obs[i, j + 5] = st[i, _WB]
+        obs[i, j + 6] = st[i, _TAGE]
 
 
 @njit(cache=True, nogil=True, error_model="numpy")
