@@ -1,6 +1,7 @@
 """lanenav_gym: vision-based lane navigation of a differential-drive robot (Honda AI Formula).
 
-Importing this package registers ``LaneNav-v0`` with Gymnasium; it loads no torch, cvxpy, OpenCV or
+Importing this package registers ``LaneNav-v0`` and the training preset ``LaneNav-train-v0``
+(``TRAIN_PRESET``, ``max_episode_steps=TRAIN_MAX_EPISODE_STEPS``) with Gymnasium; it loads no torch, cvxpy, OpenCV or
 stable-baselines3 (those are imported lazily where needed).
 
 Example:
@@ -20,12 +21,35 @@ from lanenav_gym.errors import ConfigError, LanenavError, TrackError
 
 __version__ = "0.1.0"
 
+#: keyword arguments of ``LaneNav-train-v0``, the documented training preset (docs/rl.md): normalized actions,
+#: the extended observation, 60 s episodes from random stations and offsets, a track and a target speed in
+#: [1, 3] m/s drawn per episode and row, sensor noise levels drawn per episode
+TRAIN_PRESET: dict = {
+    "action": "normalized", "obs": "extended", "target_speed": (1.0, 3.0),
+    "tracks": tuple(f"random:{i}" for i in range(1, 9)), "random_start": True, "start_offset_m": 0.5,
+    "start_heading_rad": 0.2, "max_time_s": 60.0,
+    "param_ranges": {"sensors.gnss_noise_std_m": (0.0, 0.05), "sensors.gyro_noise_std_radps": (0.0, 0.02),
+                     "sensors.heading_noise_std_rad": (0.0, 0.01)},
+}
+#: control steps of a LaneNav-train-v0 episode (60 s at the default profile's 0.1 s control period)
+TRAIN_MAX_EPISODE_STEPS = 600
+
 if "LaneNav-v0" not in registry:
     register(
         id="LaneNav-v0",
         entry_point="lanenav_gym.envs.lanenav:LaneNavEnv",
-        vector_entry_point="lanenav_gym.envs.lanenav:LaneNavVectorEnv",
+        vector_entry_point="lanenav_gym.envs.lanenav:make_vector_env",
+        disable_env_checker=False,
+    )
+if "LaneNav-train-v0" not in registry:
+    register(
+        id="LaneNav-train-v0",
+        entry_point="lanenav_gym.envs.lanenav:LaneNavEnv",
+        vector_entry_point="lanenav_gym.envs.lanenav:make_vector_env",
+        max_episode_steps=TRAIN_MAX_EPISODE_STEPS,
+        kwargs=TRAIN_PRESET,
         disable_env_checker=False,
     )
 
-__all__ = ["ConfigError", "LanenavError", "TrackError", "__version__", "tracks"]
+__all__ = ["ConfigError", "LanenavError", "TRAIN_MAX_EPISODE_STEPS", "TRAIN_PRESET", "TrackError", "__version__",
+           "tracks"]

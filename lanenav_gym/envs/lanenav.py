@@ -362,10 +362,15 @@ class LaneNavVectorEnv(gym.vector.VectorEnv):
     metadata = {"render_modes": ["rgb_array"], "autoreset_mode": gym.vector.AutoresetMode.NEXT_STEP}
 
     def __init__(self, num_envs: int = 1, config: SimConfig | dict | None = None,
-                 render_mode: str | None = None, **kwargs: Any) -> None:
+                 render_mode: str | None = None, max_episode_steps: int | None = None, **kwargs: Any) -> None:
         check_render_mode(render_mode, self.metadata["render_modes"])
         if not isinstance(num_envs, (int, np.integer)) or isinstance(num_envs, bool) or num_envs < 1:
             raise ConfigError(f"num_envs must be an integer >= 1, got {num_envs!r}")
+        if max_episode_steps is not None and (not isinstance(max_episode_steps, (int, np.integer))
+                                              or isinstance(max_episode_steps, bool) or max_episode_steps < 1):
+            raise ConfigError(f"max_episode_steps must be an integer >= 1 or None, got {max_episode_steps!r}")
+        #: rows are truncated after this many steps, as gym.make's TimeLimit truncates the single env
+        self.max_episode_steps = None if max_episode_steps is None else int(max_episode_steps)
         self.cfg = make_config(config, **kwargs)
         self.num_envs = int(num_envs)
         self.sim = BatchSim(self.cfg, self.num_envs)
@@ -376,6 +381,7 @@ class LaneNavVectorEnv(gym.vector.VectorEnv):
         self.action_space = batch_space(self.single_action_space, self.num_envs)
         self._autoreset = np.zeros(self.num_envs, dtype=bool)
         self._renderer = None
+        self._renderer_track = None
 
     def _obs(self):
         vec = self.sim.obs.copy()
@@ -437,6 +443,8 @@ class LaneNavVectorEnv(gym.vector.VectorEnv):
             _, reward, term, trunc, info = self.sim.step(actions, active=~reset_rows)
         else:
             _, reward, term, trunc, info = self.sim.step(actions)
+        if self.max_episode_steps is not None:   # TimeLimit semantics: truncated once the step count is reached
+            trunc = trunc | (self.sim.steps >= self.max_episode_steps) & ~reset_rows
         self._autoreset = term | trunc
         infos = vector_infos(self.sim, info, ~reset_rows)
         return self._obs(), reward.astype(np.float64), term.copy(), trunc.copy(), infos
@@ -446,6 +454,26 @@ class LaneNavVectorEnv(gym.vector.VectorEnv):
             return None
         from lanenav_gym.envs.render import TopDownRenderer, render_frame
 
-        if self._renderer is None:
-            self._renderer = TopDownRenderer(self.sim.track)
+        if self._renderer is None or self._renderer_track is not self.sim.row_track(0):
+            self._renderer_track = self.sim.row_track(0)
+            self._renderer = TopDownRenderer(self._renderer_track)
         return render_frame(self._renderer, self.sim, 0, None)
+
+
+def make_vector_env(num_envs: int = 1, vector_wrappers: Any = (), **kwargs: Any) -> gym.vector.VectorEnv:
+    """The vector entry point of ``gym.make_vec`` (``vectorization_mode="vector_entry_point"``): a
+    :class:`LaneNavVectorEnv` of ``num_envs`` rows, then each of ``vector_wrappers`` (callables
+    ``VectorEnv -> VectorEnv``, e.g. ``gymnasium.wrappers.vector.NormalizeObservation``) applied in order.
+
+    Gymnasium's ``make_vec`` refuses its ``wrappers=`` argument (single-env wrappers) in this mode before
+    the entry point is called, so batched wrappers are passed as ``vector_wrappers=[...]``; single-env
+    wrappers need ``vectorization_mode="sync"`` (N single envs, no batching).
+    """
+    env: gym.vector.VectorEnv = LaneNavVectorEnv(num_envs=num_envs, **kwargs)
+    if callable(vector_wrappers):
+        vector_wrappers = (vector_wrappers,)
+    for w in vector_wrappers or ():
+        if not callable(w):
+            raise ConfigError(f"vector_wrappers must be callables VectorEnv -> VectorEnv, got {w!r}")
+        env = w(env)
+    return env
