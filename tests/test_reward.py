@@ -26,7 +26,7 @@ def test_following_beats_standing_still_and_circling():
     k = iter(range(10**9))
     r_zigzag = episode_return(env, lambda o: np.array([1.5, 0.4 if (next(k) // 25) % 2 else -0.4]))
     assert r_still <= 0.0
-    assert r_follow > 0.8 * 1500  # about 1 per step at the target speed
+    assert r_follow > 0.7 * 1500  # about 1 per step at the target speed, less its speed penalty (+9 %)
     assert r_circle < 0.1 * r_follow
     assert r_zigzag < r_follow
 
@@ -48,7 +48,7 @@ def test_optional_speed_term_penalises_speeding():
     assert abs(info["reward_terms"]["speed"]) < 1e-3
     for _ in range(100):
         _, _, _, _, info = env.step(np.array([1.75, 0.0]))
-    assert info["reward_terms"]["speed"] < -0.04  # ((1.75 - 1.5) / 1.5)^2 * 2 = 0.056
+    assert info["reward_terms"]["speed"] < -0.3  # |1.75 - 1.5| / 1.5 * 2 = 0.33
 
 
 def _lap(env, policy, transform=lambda o: o):

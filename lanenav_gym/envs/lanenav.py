@@ -21,7 +21,7 @@ mode); ``obs="dict"``: ``{"vector": ..., "image": ...}``.
 
 ## Rewards
 Per step ``r = w_p min(ds, c v_t dt)/(v_t dt) - w_l (e_y/tol)^2 - w_h (e_psi/0.5)^2
-- w_s |domega_cmd|/omega_max - w_d [off road] - w_v ((v - v_t)/v_t)^2``: progress along the path normalised
+- w_s |domega_cmd|/omega_max - w_d [off road] - w_v |v - v_t|/v_t``: progress along the path normalised
 to 1 per step at the target speed and capped there (c = ``progress_cap`` = 1: driving faster than v_t ends
 the lap sooner and so earns less), minus the lateral error over a tolerance (tol = ``lateral_tolerance_m``
 = 0.25 m), a heading penalty, a smoothness penalty on the yaw-rate command, a one-off departure penalty

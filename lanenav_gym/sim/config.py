@@ -47,7 +47,8 @@ class RewardWeights:
         heading: weight of ``(e_psi / 0.5 rad)^2``.
         smoothness: weight of ``|omega_cmd - omega_cmd_prev| / omega_max``.
         departure: one-off penalty when the robot leaves the road (episode terminates).
-        speed: weight of ``((v - v_t) / v_t)^2`` (speed tracking, v the measured speed).
+        speed: weight of ``|v - v_t| / v_t`` (speed tracking, v the measured speed; linear, so that a 5 %
+            error still costs 0.05 per step).
     """
 
     progress: float = param(1.0, lo=0.0, hi=1e6, doc="weight of the normalised progress")

@@ -892,7 +892,7 @@ def _post_row(i, st, p, length, ds, road_l, road_r, targets, cmd, left, right, o
     r_smooth = p[_P_WSMOOTH] * abs(cmd[i, 1] - st[i, _PW]) / p[_P_WMAX]
     r_dep = p[_P_WDEP] if off else 0.0
     v_now = 0.5 * (st[i, _VL] + st[i, _VR])
-    r_speed = p[_P_WSPEED] * ((v_now - p[_P_VT]) / p[_P_VT]) ** 2
+    r_speed = p[_P_WSPEED] * abs(v_now - p[_P_VT]) / p[_P_VT]
     st[i, _PV], st[i, _PW] = cmd[i, 0], cmd[i, 1]
     f[i, _REWARD] = r_prog - r_lat - r_head - r_smooth - r_dep - r_speed
     f[i, _R_PROG], f[i, _R_LAT], f[i, _R_HEAD], f[i, _R_SMOOTH], f[i, _R_DEP], f[i, _R_SPEED] = (
