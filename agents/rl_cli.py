@@ -44,7 +44,9 @@ TABLE_COLUMNS = (
 )
 BAR_METRICS = ("mae_lateral_m", "mae_heading_rad", "completion_time_s", "speed_std_mps")
 #: metrics of the pooled significance table (paired over seeds and tracks)
-TEST_METRICS = ("mae_lateral_m", "max_abs_lateral_m", "mae_heading_rad", "completion_time_s",
+#: a row whose mean speed is further than this from v_t [%] is flagged: its errors are not those at v_t
+SPEED_FLAG_PCT = 5.0
+TEST_METRICS = ("mean_speed_mps", "mae_lateral_m", "max_abs_lateral_m", "mae_heading_rad", "completion_time_s",
                 "mean_abs_yaw_rate_radps", "speed_std_mps")
 
 
@@ -403,6 +405,18 @@ def _verdict(rows: list[dict[str, Any]], ref: str, other: str, key: str):
     return paired_test(*_matched(rows, ref, other, key))
 
 
+def _off(row: dict[str, Any]) -> bool | None:
+    """True when the lap's mean speed is more than SPEED_FLAG_PCT % away from its v_t."""
+    off = speed_offset_pct([row], float(row["speed"]))
+    return None if off is None else abs(off) > SPEED_FLAG_PCT
+
+
+def speed_offset_pct(rows: list[dict[str, Any]], v_t: float) -> float | None:
+    """Mean speed of the rows relative to v_t [%] (positive: faster than v_t); None without a speed."""
+    m = _mean([r.get("mean_speed_mps") for r in rows])
+    return None if m is None else (m - v_t) / v_t * 100.0
+
+
 def markdown_tables(rows: list[dict[str, Any]], controllers: Sequence[str], speeds: Sequence[float],
                     tracks: Sequence[str]) -> str:
     """Thesis-style tables (one per track and speed, a row per controller: mean ± 95 % t-interval over
@@ -419,7 +433,8 @@ def markdown_tables(rows: list[dict[str, Any]], controllers: Sequence[str], spee
              "(a lap that was not completed has no time). "
              f"`(n.s.)`: not significantly different from `{labels[ref]}` (two-sided paired t-test over "
              "matched seeds, p >= 0.05); no mark on the first controller or without a test (fewer than 2 "
-             "pairs).", ""]
+             f"pairs). `mean v` is beside every error metric: **off x %** marks a controller whose mean speed "
+             f"is more than {SPEED_FLAG_PCT:g} % away from v_t (its errors are not those of driving at v_t).", ""]
     groups: dict[tuple, set] = {}
     for r in rows:
         groups.setdefault((r["controller"], r["track"], r["speed"]), set()).add(r.get("mae_lateral_m"))
@@ -445,6 +460,10 @@ def markdown_tables(rows: list[dict[str, Any]], controllers: Sequence[str], spee
                     cell = _cell(sel, key)
                     if c != ref and cell != "-" and _verdict(sub, ref, c, key).significant is False:
                         cell += " (n.s.)"
+                    if key == "mean_speed_mps":
+                        off = speed_offset_pct(sel, float(v))
+                        if off is not None and abs(off) > SPEED_FLAG_PCT:
+                            cell += f" **off {off:+.1f} %**"
                     cells.append(cell)
                 lines.append(f"| {labels[c]} | " + " | ".join(cells) + " |")
             lines.append("")
@@ -502,7 +521,8 @@ def write_outputs(rows: list[dict[str, Any]], out: Path, controllers: Sequence[s
 
     out.mkdir(parents=True, exist_ok=True)
     labels = entry_labels(controllers)
-    flat = [dict(_flat(r), label=labels.get(r["controller"], r["controller"])) for r in rows]
+    flat = [dict(_flat(r), label=labels.get(r["controller"], r["controller"]),
+                 speed_off_target=_off(r)) for r in rows]
     keys: list[str] = []
     for r in flat:
         keys += [k for k in r if k not in keys]

@@ -403,3 +403,23 @@ def test_shipped_ppo_completes_ai_formula_laps(speed, track):
     pol = agents.make("ppo")
     m = run_episodes(pol, SimConfig(track=track, target_speed=speed), num=1, seed=0).metrics[0]
     assert m["lap_completed"] and m["lane_departures"] == 0
+
+
+def test_compare_tables_put_mean_speed_beside_the_errors_and_flag_rows_off_v_t():
+    from agents.rl_cli import TEST_METRICS, _off, markdown_tables
+
+    def row(c, v):
+        return {"controller": c, "speed": 2.0, "track": "ai-formula", "seed": 0, "lap_completed": True,
+                "mean_speed_mps": v, "mae_lateral_m": 0.05, "completion_time_s": 100.0}
+
+    rows = [row("thesis", 2.09), row("ppo", 2.11), row("pure-pursuit", 1.80)]
+    md = markdown_tables(rows, ["thesis", "ppo", "pure-pursuit"], [2.0], ["ai-formula"])
+    lines: dict[str, str] = {}
+    for ln in md.splitlines():   # the per-track table comes first
+        if ln.startswith("| ") and "mean v" not in ln:
+            lines.setdefault(ln.split("|")[1].strip(), ln)
+    assert "off" not in lines["thesis"]                      # +4.5 %: within 5 %
+    assert "**off +5.5 %**" in lines["ppo"]
+    assert "**off -10.0 %**" in lines["pure-pursuit"]
+    assert [_off(r) for r in rows] == [False, True, True]
+    assert TEST_METRICS[0] == "mean_speed_mps"               # the paired differences show it too
