@@ -8,15 +8,21 @@ a rendered forward camera image through the lane pipeline (segmentation, ground-
 fit) as in the thesis.
 
 ## Action space
-``Box([v_min, -omega_max], [v_t + v_max_offset, omega_max])`` float32: speed v [m/s] and yaw rate
-omega [rad/s] (defaults v in [0.6, v_t + 0.25], |omega| <= 0.4 as on the real robot). NaN/inf raise
-``ValueError``; out-of-range values are clipped; ``info["v_limit_hits"]`` etc. count commands at or
-beyond the bounds.
+``action="physical"`` (default, what the controllers use): ``Box([v_min, -omega_max], [v_t + v_max_offset,
+omega_max])`` float32: speed v [m/s] and yaw rate omega [rad/s] (defaults v in [0.6, v_t + 0.25],
+|omega| <= 0.4 as on the real robot). ``action="normalized"`` (for RL): ``Box(-1, 1, (2,))`` mapped
+linearly to ``[v_min, v_max] x [-omega_max, omega_max]`` with v_max = the highest target speed +
+v_max_offset, the same map and bound for every episode whatever its v_t (``to_physical``; the reward,
+not the bound, discourages speeding). NaN/inf raise ``ValueError``; out-of-range values are clipped;
+``info["v_limit_hits"]`` etc. count commands at or beyond the bounds.
 
 ## Observation space
 ``obs="vector"`` (default), float32 (11,): ``[A_x, A_y, B_x, B_y, C_x, C_y, v, omega, v_t, left_seen,
 right_seen]``; points in the robot frame (x forward, y left) [m], measured v [m/s] and omega [rad/s],
-target speed v_t [m/s], lane-line flags 0/1. ``obs="image"``: the camera image (H, W, 3) uint8 (vision
+target speed v_t [m/s], lane-line flags 0/1. ``obs="extended"``, float32 (18,): the same 11, then the last
+command, the actuation model's reference and body-lag states and the age of the targets [s], so that the
+process is Markov under the profile's lags and delays (layout and what stays hidden:
+``lanenav_gym.sim.obs``). ``obs="image"``: the camera image (H, W, 3) uint8 (vision
 mode); ``obs="dict"``: ``{"vector": ..., "image": ...}``.
 
 ## Rewards
@@ -38,6 +44,17 @@ At ``track.start_s`` on the lane centre, heading along the path, at rest (``init
 uniform start offset, heading error and random start station (``start_offset_m``, ``start_heading_rad``,
 ``random_start``) drawn from the env's seeded generator.
 
+## Per-episode randomisation
+Drawn at every reset, per row, from the row's own seeded generator (so row i of the vector env seeded
+``s + i`` equals the single env seeded ``s + i``): ``tracks=[...]`` (a pool: names, paths, Tracks and
+``"random"`` = a fresh procedural track whose seed is drawn; ``BatchSim`` drives rows on different tracks
+in one batch, preset mode only; a fresh procedural track costs ~0.25 s to build, a named pool is built
+once), ``target_speed=(low, high)`` (v_t uniform per episode, seen in the observation; the config's
+``target_speed`` is then ``high``), ``param_ranges={"sensors.gnss_noise_std_m": (0, 0.05), ...}``
+(uniform draws of any real-valued robot/timing/sensor parameter), and the start (``random_start``,
+``start_offset_m``, ``start_heading_rad``). ``LaneNav-train-v0`` turns them on (``lanenav_gym.TRAIN_PRESET``:
+normalized actions, extended observation, 60 s episodes, ``max_episode_steps=600``).
+
 ## Episode end
 Terminated when the robot centre leaves the road (beyond the road edge at that station). Truncated when
 ``laps`` laps are done (``info["lap_completed"]``) or at the time limit ``max_time_s``.
@@ -50,7 +67,10 @@ sensor parameters and control period ``dt`` are the base that the other keywords
 mappings such as ``robot={"tread_m": 0.5}`` merge onto it). One ``step()`` is one control period.
 
 ## Vectorized environment
-``gym.make_vec("LaneNav-v0", num_envs=N)`` runs one batched core (autoreset ``NEXT_STEP``); element i
+``gym.make_vec("LaneNav-v0", num_envs=N)`` (``vectorization_mode="vector_entry_point"``, the default) runs
+one batched core (autoreset ``NEXT_STEP``); ``max_episode_steps`` truncates rows as ``TimeLimit`` does, and
+``vector_wrappers=[...]`` applies Gymnasium vector wrappers (its ``wrappers=`` takes single-env wrappers and
+is refused by Gymnasium in this mode: use ``vectorization_mode="sync"`` for those); element i
 seeded ``seed + i`` equals a single env seeded ``seed + i``. Observations, rewards and infos are copies;
 infos use Gymnasium's vector layout (``infos[key]`` (N, ...) and the mask ``infos["_" + key]``, nested for
 ``reward_terms``) with the single env's keys, exactly as ``SyncVectorEnv`` of single envs reports them.
@@ -58,7 +78,9 @@ infos use Gymnasium's vector layout (``infos[key]`` (N, ...) and the mask ``info
 ``s + i``); other option keys raise ``ConfigError``.
 
 ## Version history
-- v0: initial version.
+- v0: initial version. Issue 11 changed the default reward (capped progress, 0.25 m lateral tolerance,
+  speed tracking; ``REWARD_V0`` restores the old one) and added ``action``, ``obs="extended"``, ``tracks``,
+  ``target_speed=(lo, hi)``, ``param_ranges`` and ``LaneNav-train-v0``.
 """
 
 from __future__ import annotations
