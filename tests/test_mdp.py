@@ -193,3 +193,23 @@ def test_vector_env_truncates_at_max_episode_steps_like_time_limit():
 def test_bad_randomisation_options_name_the_value_and_what_is_allowed(kw, match):
     with pytest.raises(ConfigError, match=match):
         LaneNavEnv(**kw)
+
+
+def test_sb3_trains_on_the_train_preset_through_gym_make():
+    """Real SB3: check_env passes (normalized Box actions) and PPO learns a few thousand steps."""
+    pytest.importorskip("stable_baselines3")
+    import warnings
+
+    from stable_baselines3 import PPO
+    from stable_baselines3.common.env_checker import check_env
+
+    env = gym.make("LaneNav-train-v0")
+    with warnings.catch_warnings():
+        warnings.simplefilter("error")   # no "use a symmetric and normalized Box action space" warning
+        check_env(env.unwrapped)
+    model = PPO("MlpPolicy", env, n_steps=512, batch_size=128, n_epochs=2, seed=0, device="cpu")
+    model.learn(2048)
+    assert model.num_timesteps >= 2048
+    obs, _ = env.reset(seed=1)
+    a, _ = model.predict(obs, deterministic=True)
+    assert a.shape == (2,) and env.action_space.contains(a.astype(np.float32))
