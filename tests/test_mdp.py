@@ -195,6 +195,7 @@ def test_bad_randomisation_options_name_the_value_and_what_is_allowed(kw, match)
         LaneNavEnv(**kw)
 
 
+@pytest.mark.slow
 def test_sb3_trains_on_the_train_preset_through_gym_make():
     """Real SB3: check_env passes (normalized Box actions) and PPO learns a few thousand steps."""
     pytest.importorskip("stable_baselines3")
