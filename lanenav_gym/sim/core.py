@@ -99,6 +99,9 @@ def resolve_track(cfg: SimConfig):
     return cfg.track
 
 
+#: parameters whose smaller values need larger delay-line / FIFO / capture buffers
+_SHORTER_IS_LARGER = ("timing.perception_period_s", "robot.physics_dt_s")
+
 #: robots in one batch at most (2^18: a few hundred MB of state and traces, not gigabytes)
 MAX_ROBOTS = 1 << 18
 
@@ -186,8 +189,8 @@ class BatchSim:
         self._floor = (0, 0, 0)   # buffer sizes at least these (per-episode parameter ranges)
         if cfg.param_ranges:
             saved = {k: v.copy() for k, v in self._raw.items()}
-            for name, _lo, hi in cfg.param_ranges:
-                self._raw[name][:] = hi
+            for name, lo, hi in cfg.param_ranges:   # the end of each range that needs the largest buffers
+                self._raw[name][:] = lo if name in _SHORTER_IS_LARGER else hi
             self._build_params()
             self._floor = (self.cq.shape[1], self._fifo_rel.shape[1], self._cap.shape[1])
             self._raw = saved
