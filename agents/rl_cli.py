@@ -44,7 +44,9 @@ TABLE_COLUMNS = (
 )
 BAR_METRICS = ("mae_lateral_m", "mae_heading_rad", "completion_time_s", "speed_std_mps")
 #: metrics of the pooled significance table (paired over seeds and tracks)
-TEST_METRICS = ("mae_lateral_m", "max_abs_lateral_m", "mae_heading_rad", "completion_time_s",
+#: a row whose mean speed is further than this from v_t [%] is flagged: its errors are not those at v_t
+SPEED_FLAG_PCT = 5.0
+TEST_METRICS = ("mean_speed_mps", "mae_lateral_m", "max_abs_lateral_m", "mae_heading_rad", "completion_time_s",
                 "mean_abs_yaw_rate_radps", "speed_std_mps")
 
 
@@ -105,8 +107,9 @@ def register(sub) -> None:
     p.add_argument("--frame-stack", type=Bounded(int, 1, 16, "frames"), default=None,
                    help="--obs image: image observations stacked along the channels (default 2)")
     p.add_argument("--speed", type=SPEED, default=2.0, help="target speed v_t [m/s] (default 2.0)")
-    p.add_argument("--speed-range", type=SPEED, nargs=2, metavar=("LOW", "HIGH"), default=None,
-                   help="train on v_t drawn in [LOW, HIGH] m/s (one policy for all speeds)")
+    p.add_argument("--speeds", "--speed-range", dest="speed_range", type=SPEED, nargs=2, metavar=("LOW", "HIGH"),
+                   default=None, help="train on v_t drawn per episode block in [LOW, HIGH] m/s and read from the "
+                                      "observation (one policy for every speed in the range)")
     p.add_argument("--timesteps", type=Bounded(int, 1, 10**9, "env steps"), default=None, help="total env steps (default 300000)")
     p.add_argument("--out", default=None, help="run folder (checkpoints, best/final model, logs)")
     p.add_argument("--resume", default=None, metavar="DIR", help="continue the run in DIR from its last checkpoint")
@@ -121,14 +124,14 @@ def register(sub) -> None:
                    help="v_t of the evaluation laps (default --speed, or the ends of --speed-range)")
     p.add_argument("--eval-freq", type=Bounded(int, 1, 10**9, "env steps"), default=None, help="env steps between evaluations (default 50000)")
     p.add_argument("--checkpoint-freq", type=Bounded(int, 1, 10**9, "env steps"), default=None, help="env steps between checkpoints (default 50000)")
-    p.add_argument("--episode-time", type=Bounded(float, 0.0, 1e5, "s", lo_open=True), default=None, help="training episode limit [s] (default 30)")
+    p.add_argument("--episode-time", type=Bounded(float, 0.0, 1e5, "s", lo_open=True), default=None, help="training episode limit [s] (default 60)")
     p.add_argument("--hp", action="append", default=[], metavar="KEY=VALUE",
                    help="SB3 hyperparameter override, e.g. --hp learning_rate=1e-4 --hp n_steps=512")
     p.add_argument("--export", default=None, metavar="ZIP",
                    help="copy the best model (+ statistics, metadata) here at the end, e.g. agents/models/ppo_lanenav.zip")
     p.add_argument("--profile", default=None, metavar="NAME|PATH",
-                   help="robot profile of the training envs (default ideal: the RL hyperparameters and shipped "
-                        "models belong to its 0.02 s control period; field or a profile TOML file)")
+                   help="robot profile of the training and evaluation envs (default: the env's default, field; "
+                        "ideal or a profile TOML file)")
     p.add_argument("--no-progress", action="store_true", help="no progress bar")
     p.add_argument("--benchmark", action="store_true",
                    help="only measure training throughput (env steps/s) for --timesteps steps (default 16384)")
@@ -412,6 +415,18 @@ def _verdict(rows: list[dict[str, Any]], ref: str, other: str, key: str):
     return paired_test(*_matched(rows, ref, other, key))
 
 
+def _off(row: dict[str, Any]) -> bool | None:
+    """True when the lap's mean speed is more than SPEED_FLAG_PCT % away from its v_t."""
+    off = speed_offset_pct([row], float(row["speed"]))
+    return None if off is None else abs(off) > SPEED_FLAG_PCT
+
+
+def speed_offset_pct(rows: list[dict[str, Any]], v_t: float) -> float | None:
+    """Mean speed of the rows relative to v_t [%] (positive: faster than v_t); None without a speed."""
+    m = _mean([r.get("mean_speed_mps") for r in rows])
+    return None if m is None else (m - v_t) / v_t * 100.0
+
+
 def markdown_tables(rows: list[dict[str, Any]], controllers: Sequence[str], speeds: Sequence[float],
                     tracks: Sequence[str]) -> str:
     """Thesis-style tables (one per track and speed, a row per controller: mean ± 95 % t-interval over
@@ -428,7 +443,8 @@ def markdown_tables(rows: list[dict[str, Any]], controllers: Sequence[str], spee
              "(a lap that was not completed has no time). "
              f"`(n.s.)`: not significantly different from `{labels[ref]}` (two-sided paired t-test over "
              "matched seeds, p >= 0.05); no mark on the first controller or without a test (fewer than 2 "
-             "pairs).", ""]
+             f"pairs). `mean v` is beside every error metric: **off x %** marks a controller whose mean speed "
+             f"is more than {SPEED_FLAG_PCT:g} % away from v_t (its errors are not those of driving at v_t).", ""]
     groups: dict[tuple, set] = {}
     for r in rows:
         groups.setdefault((r["controller"], r["track"], r["speed"]), set()).add(r.get("mae_lateral_m"))
@@ -454,6 +470,10 @@ def markdown_tables(rows: list[dict[str, Any]], controllers: Sequence[str], spee
                     cell = _cell(sel, key)
                     if c != ref and cell != "-" and _verdict(sub, ref, c, key).significant is False:
                         cell += " (n.s.)"
+                    if key == "mean_speed_mps":
+                        off = speed_offset_pct(sel, float(v))
+                        if off is not None and abs(off) > SPEED_FLAG_PCT:
+                            cell += f" **off {off:+.1f} %**"
                     cells.append(cell)
                 lines.append(f"| {labels[c]} | " + " | ".join(cells) + " |")
             lines.append("")
@@ -511,7 +531,8 @@ def write_outputs(rows: list[dict[str, Any]], out: Path, controllers: Sequence[s
 
     out.mkdir(parents=True, exist_ok=True)
     labels = entry_labels(controllers)
-    flat = [dict(_flat(r), label=labels.get(r["controller"], r["controller"])) for r in rows]
+    flat = [dict(_flat(r), label=labels.get(r["controller"], r["controller"]),
+                 speed_off_target=_off(r)) for r in rows]
     keys: list[str] = []
     for r in flat:
         keys += [k for k in r if k not in keys]

@@ -8,32 +8,55 @@ a rendered forward camera image through the lane pipeline (segmentation, ground-
 fit) as in the thesis.
 
 ## Action space
-``Box([v_min, -omega_max], [v_t + v_max_offset, omega_max])`` float32: speed v [m/s] and yaw rate
-omega [rad/s] (defaults v in [0.6, v_t + 0.25], |omega| <= 0.4 as on the real robot). NaN/inf raise
-``ValueError``; out-of-range values are clipped; ``info["v_limit_hits"]`` etc. count commands at or
-beyond the bounds.
+``action="physical"`` (default, what the controllers use): ``Box([v_min, -omega_max], [v_t + v_max_offset,
+omega_max])`` float32: speed v [m/s] and yaw rate omega [rad/s] (defaults v in [0.6, v_t + 0.25],
+|omega| <= 0.4 as on the real robot). ``action="normalized"`` (for RL): ``Box(-1, 1, (2,))`` mapped
+linearly to ``[v_min, v_max] x [-omega_max, omega_max]`` with v_max = the highest target speed +
+v_max_offset, the same map and bound for every episode whatever its v_t (``to_physical``; the reward,
+not the bound, discourages speeding). NaN/inf raise ``ValueError``; out-of-range values are clipped;
+``info["v_limit_hits"]`` etc. count commands at or beyond the bounds.
 
 ## Observation space
 ``obs="vector"`` (default), float32 (11,): ``[A_x, A_y, B_x, B_y, C_x, C_y, v, omega, v_t, left_seen,
 right_seen]``; points in the robot frame (x forward, y left) [m], measured v [m/s] and omega [rad/s],
-target speed v_t [m/s], lane-line flags 0/1. ``obs="image"``: the road part of the camera frame (no sky)
+target speed v_t [m/s], lane-line flags 0/1. ``obs="extended"``, float32 (18,): the same 11, then the last
+command, the actuation model's reference and body-lag states and the age of the targets [s], so that the
+process is Markov under the profile's lags and delays (layout and what stays hidden:
+``lanenav_gym.sim.obs``). ``obs="image"``: the road part of the camera frame (no sky)
 rendered directly at ``(image_height, image_width, 3)`` uint8 (default 64 x 128; vision mode); no lane
 net runs, and the info fields derived from the targets (rho, alpha, beta, lines_seen) are ground truth.
 ``obs="dict"``: ``{"vector": ..., "image": ...}`` (the lane pipeline runs on the full frame; the image is
 its road part area-resampled to the same size).
 
 ## Rewards
-Per step ``r = w_p ds/(v_t dt) - w_l (e_y/(W/2))^2 - w_h (e_psi/0.5)^2 - w_s |domega_cmd|/omega_max
-- w_d [off road] - w_v ((v - v_t)/v_t)^2``: progress along the path normalised to 1 per step at the
-target speed, minus lateral (W = lane width) and heading penalties, a smoothness penalty on the yaw-rate
-command, a one-off departure penalty, and an optional speed-tracking penalty (w_v = 0 by default).
-Defaults w_p = 1, w_l = 0.5, w_h = 0.2, w_s = 0.05, w_d = 50. Progress is signed, so driving backwards or circling earns nothing and standing still
-earns only penalties. Terms are in ``info["reward_terms"]``; weights in ``RewardWeights``.
+Per step ``r = w_p min(ds, c v_t dt)/(v_t dt) - w_l (e_y/tol)^2 - w_h (e_psi/0.5)^2
+- w_s |domega_cmd|/omega_max - w_d [off road] - w_v |v - v_t|/v_t``: progress along the path normalised
+to 1 per step at the target speed and capped there (c = ``progress_cap`` = 1: driving faster than v_t ends
+the lap sooner and so earns less), minus the lateral error over a tolerance (tol = ``lateral_tolerance_m``
+= 0.25 m), a heading penalty, a smoothness penalty on the yaw-rate command, a one-off departure penalty
+and a speed-tracking penalty on the measured speed v. Defaults w_p = 1, w_l = 0.5, w_h = 0.2,
+w_s = 0.05, w_d = 50, w_v = 1. A lap's return ranks controllers as their lap metrics do (lateral error
+and speed tracking; ``tests/test_reward.py``). Progress is signed, so driving backwards or circling
+earns nothing and standing still earns only penalties. Every step's info carries the terms
+(``info["reward_terms"]``: progress, lateral, heading, smoothness, departure, speed; they sum to r);
+weights in ``RewardWeights``; ``reward=lanenav_gym.sim.config.REWARD_V0`` gives the reward before
+issue 11 (uncapped progress, tol = half the lane width, w_v = 0).
 
 ## Starting state
 At ``track.start_s`` on the lane centre, heading along the path, at rest (``initial_speed``); optional
 uniform start offset, heading error and random start station (``start_offset_m``, ``start_heading_rad``,
 ``random_start``) drawn from the env's seeded generator.
+
+## Per-episode randomisation
+Drawn at every reset, per row, from the row's own seeded generator (so row i of the vector env seeded
+``s + i`` equals the single env seeded ``s + i``): ``tracks=[...]`` (a pool: names, paths, Tracks and
+``"random"`` = a fresh procedural track whose seed is drawn; ``BatchSim`` drives rows on different tracks
+in one batch, preset mode only; a fresh procedural track costs ~0.25 s to build, a named pool is built
+once), ``target_speed=(low, high)`` (v_t uniform per episode, seen in the observation; the config's
+``target_speed`` is then ``high``), ``param_ranges={"sensors.gnss_noise_std_m": (0, 0.05), ...}``
+(uniform draws of any real-valued robot/timing/sensor parameter), and the start (``random_start``,
+``start_offset_m``, ``start_heading_rad``). ``LaneNav-train-v0`` turns them on (``lanenav_gym.TRAIN_PRESET``:
+normalized actions, extended observation, 60 s episodes, ``max_episode_steps=600``).
 
 ## Episode end
 Terminated when the robot centre leaves the road (beyond the road edge at that station). Truncated when
@@ -47,7 +70,10 @@ sensor parameters and control period ``dt`` are the base that the other keywords
 mappings such as ``robot={"tread_m": 0.5}`` merge onto it). One ``step()`` is one control period.
 
 ## Vectorized environment
-``gym.make_vec("LaneNav-v0", num_envs=N)`` runs one batched core (autoreset ``NEXT_STEP``); element i
+``gym.make_vec("LaneNav-v0", num_envs=N)`` (``vectorization_mode="vector_entry_point"``, the default) runs
+one batched core (autoreset ``NEXT_STEP``); ``max_episode_steps`` truncates rows as ``TimeLimit`` does, and
+``vector_wrappers=[...]`` applies Gymnasium vector wrappers (its ``wrappers=`` takes single-env wrappers and
+is refused by Gymnasium in this mode: use ``vectorization_mode="sync"`` for those); element i
 seeded ``seed + i`` equals a single env seeded ``seed + i``. Observations, rewards and infos are copies;
 infos use Gymnasium's vector layout (``infos[key]`` (N, ...) and the mask ``infos["_" + key]``, nested for
 ``reward_terms``) with the single env's keys, exactly as ``SyncVectorEnv`` of single envs reports them.
@@ -55,7 +81,9 @@ infos use Gymnasium's vector layout (``infos[key]`` (N, ...) and the mask ``info
 ``s + i``); other option keys raise ``ConfigError``.
 
 ## Version history
-- v0: initial version.
+- v0: initial version. Issue 11 changed the default reward (capped progress, 0.25 m lateral tolerance,
+  speed tracking; ``REWARD_V0`` restores the old one) and added ``action``, ``obs="extended"``, ``tracks``,
+  ``target_speed=(lo, hi)``, ``param_ranges`` and ``LaneNav-train-v0``.
 """
 
 from __future__ import annotations
@@ -129,10 +157,13 @@ def _rebase(config: SimConfig, profile: Any) -> dict[str, Any]:
 
 def observation_spaces(cfg: SimConfig, image_shape: tuple[int, int, int] | None) -> spaces.Space:
     """The single-robot observation space of a config."""
-    low = np.array([-POINT_BOUND] * 6 + [-10.0, -10.0, 0.0, 0.0, 0.0], dtype=np.float32)
-    high = np.array([POINT_BOUND] * 6 + [10.0, 10.0, 10.0, 1.0, 1.0], dtype=np.float32)
-    vec = spaces.Box(low, high, dtype=np.float32)
-    if cfg.obs == "vector":
+    low = [-POINT_BOUND] * 6 + [-10.0, -10.0, 0.0, 0.0, 0.0]
+    high = [POINT_BOUND] * 6 + [10.0, 10.0, 10.0, 1.0, 1.0]
+    if cfg.obs == "extended":   # last command, actuator reference and body-lag states, targets' age [s]
+        low += [-10.0] * 6 + [0.0]
+        high += [10.0] * 6 + [1000.0]
+    vec = spaces.Box(np.array(low, dtype=np.float32), np.array(high, dtype=np.float32), dtype=np.float32)
+    if cfg.obs in ("vector", "extended"):
         return vec
     img = spaces.Box(0, 255, image_shape, dtype=np.uint8)
     return img if cfg.obs == "image" else spaces.Dict({"vector": vec, "image": img})
@@ -145,9 +176,27 @@ def image_shape(sim: BatchSim) -> tuple[int, int, int] | None:
 
 
 def action_space(cfg: SimConfig) -> spaces.Box:
-    """The single-robot action space (v [m/s], omega [rad/s])."""
+    """The single-robot action space: (v [m/s], omega [rad/s]), or [-1, 1]^2 with ``action="normalized"``."""
+    if cfg.action == "normalized":
+        return spaces.Box(-1.0, 1.0, (2,), dtype=np.float32)
     return spaces.Box(np.array([cfg.v_min, -cfg.omega_max], dtype=np.float32),
                       np.array([cfg.v_max, cfg.omega_max], dtype=np.float32), dtype=np.float32)
+
+
+def to_physical(cfg: SimConfig, a: NDArray) -> NDArray[np.float64]:
+    """Actions (..., 2) in the env's action space -> physical (v [m/s], omega [rad/s]).
+
+    ``action="normalized"``: ``v = v_min + (a0 + 1)/2 (v_max - v_min)``, ``omega = a1 omega_max`` with a0, a1
+    clipped to [-1, 1] and v_max = the highest target speed + v_max_offset (the map does not depend on the
+    episode's v_t); ``"physical"``: unchanged.
+    """
+    if cfg.action != "normalized":
+        return a
+    a = np.clip(a, -1.0, 1.0)
+    out = np.empty_like(a)
+    out[..., 0] = cfg.v_min + 0.5 * (a[..., 0] + 1.0) * (cfg.v_max - cfg.v_min)
+    out[..., 1] = a[..., 1] * cfg.omega_max
+    return out
 
 
 # info key -> (StepInfo field, Python type of the single env's value); one table for both front ends
@@ -169,7 +218,7 @@ def info_row(sim: BatchSim, info: StepInfo, i: int) -> dict[str, Any]:
     out["action_clipped"] = bool(info.v_limit[i] or info.omega_limit[i])
     for k, key in enumerate(_HIT_KEYS):
         out[key] = int(hits[k])
-    out["lap_completed"] = bool(info.progress[i] >= sim.cfg.laps * sim.length)
+    out["lap_completed"] = bool(info.progress[i] >= sim.goal[i])
     out["pose"] = sim.pose[i].copy()
     out["reward_terms"] = {k: float(v[i]) for k, v in info.reward_terms.items()}
     return out
@@ -229,7 +278,7 @@ def vector_infos(sim: BatchSim, info: StepInfo, stepped: NDArray[np.bool_]) -> d
     bo = np.empty((len(_BOOL_KEYS), n), dtype=np.bool_)
     bo[:_N_BOOL] = _GET_BOOL(info)
     np.logical_or(info.v_limit, info.omega_limit, out=bo[_N_BOOL])
-    np.greater_equal(info.progress, sim.cfg.laps * sim.length, out=bo[_N_BOOL + 1])
+    np.greater_equal(info.progress, sim.goal, out=bo[_N_BOOL + 1])
     terms = info.reward_terms
     rt = np.array(list(terms.values()), dtype=np.float64)
     out: dict[str, Any] = dict(zip(_FLOAT_KEYS, fl))
@@ -284,11 +333,12 @@ class LaneNavEnv(gym.Env):
         self.observation_space = observation_spaces(self.cfg, image_shape(self.sim))
         self.action_space = action_space(self.cfg)
         self._renderer = None
+        self._renderer_track = None
         self._trace: list[np.ndarray] = []
 
     def _obs(self):
         vec = self.sim.obs[0].copy()
-        if self.cfg.obs == "vector":
+        if self.cfg.obs in ("vector", "extended"):
             return vec
         img = self.sim.images[0].copy()
         return img if self.cfg.obs == "image" else {"vector": vec, "image": img}
@@ -310,6 +360,9 @@ class LaneNavEnv(gym.Env):
         a = np.asarray(action, dtype=np.float64)
         if a.shape != (2,):
             raise ValueError(f"action must be (v [m/s], omega [rad/s]) of shape (2,), got shape {a.shape}")
+        if self.cfg.action == "normalized":
+            self.sim.check_actions(a[None])   # NaN/inf raise before the map
+            a = to_physical(self.cfg, a)
         _, reward, term, trunc, info = self.sim.step(a[None])
         if self.render_mode is not None:
             self._trace.append(self.sim.pose[0, :2].copy())
@@ -320,10 +373,11 @@ class LaneNavEnv(gym.Env):
             return None
         from lanenav_gym.envs.render import render_frame
 
-        if self._renderer is None:
+        if self._renderer is None or self._renderer_track is not self.sim.row_track(0):
             from lanenav_gym.envs.render import TopDownRenderer
 
-            self._renderer = TopDownRenderer(self.sim.track)
+            self._renderer_track = self.sim.row_track(0)
+            self._renderer = TopDownRenderer(self._renderer_track)
         return render_frame(self._renderer, self.sim, 0, np.asarray(self._trace))
 
 
@@ -333,10 +387,15 @@ class LaneNavVectorEnv(gym.vector.VectorEnv):
     metadata = {"render_modes": ["rgb_array"], "autoreset_mode": gym.vector.AutoresetMode.NEXT_STEP}
 
     def __init__(self, num_envs: int = 1, config: SimConfig | dict | None = None,
-                 render_mode: str | None = None, **kwargs: Any) -> None:
+                 render_mode: str | None = None, max_episode_steps: int | None = None, **kwargs: Any) -> None:
         check_render_mode(render_mode, self.metadata["render_modes"])
         if not isinstance(num_envs, (int, np.integer)) or isinstance(num_envs, bool) or num_envs < 1:
             raise ConfigError(f"num_envs must be an integer >= 1, got {num_envs!r}")
+        if max_episode_steps is not None and (not isinstance(max_episode_steps, (int, np.integer))
+                                              or isinstance(max_episode_steps, bool) or max_episode_steps < 1):
+            raise ConfigError(f"max_episode_steps must be an integer >= 1 or None, got {max_episode_steps!r}")
+        #: rows are truncated after this many steps, as gym.make's TimeLimit truncates the single env
+        self.max_episode_steps = None if max_episode_steps is None else int(max_episode_steps)
         self.cfg = make_config(config, **kwargs)
         self.num_envs = int(num_envs)
         self.sim = BatchSim(self.cfg, self.num_envs)
@@ -347,10 +406,11 @@ class LaneNavVectorEnv(gym.vector.VectorEnv):
         self.action_space = batch_space(self.single_action_space, self.num_envs)
         self._autoreset = np.zeros(self.num_envs, dtype=bool)
         self._renderer = None
+        self._renderer_track = None
 
     def _obs(self):
         vec = self.sim.obs.copy()
-        if self.cfg.obs == "vector":
+        if self.cfg.obs in ("vector", "extended"):
             return vec
         img = self.sim.images.copy()
         return img if self.cfg.obs == "image" else {"vector": vec, "image": img}
@@ -400,12 +460,16 @@ class LaneNavVectorEnv(gym.vector.VectorEnv):
         Returns copies (obs, rewards float64, terminated, truncated, infos in the Gymnasium vector layout
         with the keys of the single env's info; see ``vector_infos``).
         """
+        if self.cfg.action == "normalized":
+            actions = to_physical(self.cfg, self.sim.check_actions(actions))
         reset_rows = self._autoreset.copy()
         if reset_rows.any():
             self.sim.reset(mask=reset_rows)
             _, reward, term, trunc, info = self.sim.step(actions, active=~reset_rows)
         else:
             _, reward, term, trunc, info = self.sim.step(actions)
+        if self.max_episode_steps is not None:   # TimeLimit semantics: truncated once the step count is reached
+            trunc = trunc | (self.sim.steps >= self.max_episode_steps) & ~reset_rows
         self._autoreset = term | trunc
         infos = vector_infos(self.sim, info, ~reset_rows)
         return self._obs(), reward.astype(np.float64), term.copy(), trunc.copy(), infos
@@ -415,6 +479,26 @@ class LaneNavVectorEnv(gym.vector.VectorEnv):
             return None
         from lanenav_gym.envs.render import TopDownRenderer, render_frame
 
-        if self._renderer is None:
-            self._renderer = TopDownRenderer(self.sim.track)
+        if self._renderer is None or self._renderer_track is not self.sim.row_track(0):
+            self._renderer_track = self.sim.row_track(0)
+            self._renderer = TopDownRenderer(self._renderer_track)
         return render_frame(self._renderer, self.sim, 0, None)
+
+
+def make_vector_env(num_envs: int = 1, vector_wrappers: Any = (), **kwargs: Any) -> gym.vector.VectorEnv:
+    """The vector entry point of ``gym.make_vec`` (``vectorization_mode="vector_entry_point"``): a
+    :class:`LaneNavVectorEnv` of ``num_envs`` rows, then each of ``vector_wrappers`` (callables
+    ``VectorEnv -> VectorEnv``, e.g. ``gymnasium.wrappers.vector.NormalizeObservation``) applied in order.
+
+    Gymnasium's ``make_vec`` refuses its ``wrappers=`` argument (single-env wrappers) in this mode before
+    the entry point is called, so batched wrappers are passed as ``vector_wrappers=[...]``; single-env
+    wrappers need ``vectorization_mode="sync"`` (N single envs, no batching).
+    """
+    env: gym.vector.VectorEnv = LaneNavVectorEnv(num_envs=num_envs, **kwargs)
+    if callable(vector_wrappers):
+        vector_wrappers = (vector_wrappers,)
+    for w in vector_wrappers or ():
+        if not callable(w):
+            raise ConfigError(f"vector_wrappers must be callables VectorEnv -> VectorEnv, got {w!r}")
+        env = w(env)
+    return env
