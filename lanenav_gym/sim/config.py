@@ -83,6 +83,8 @@ class SimConfig:
         random_start: draw the start station uniformly over the lap (else ``track.start_s``).
         initial_speed: initial speed [m/s] (0 = from rest, as the real robot).
         track_seed: seed of a procedural track when ``track == "random"``.
+        obstacles: world objects (issue 12): None (none, no cost), a built-in scenario name
+            (``lanenav_gym.world.scenario.BUILTINS``), a scenario TOML path or a ``Scenario``.
     """
 
     track: Any = "ai-formula"
@@ -111,6 +113,7 @@ class SimConfig:
     initial_speed: float = param(0.0, lo=0.0, hi=10.0, unit="m/s", doc="initial speed (0 = from rest)")
     track_seed: int | None = param(None, kind="int", lo=0, hi=2**32 - 1, optional=True,
                                    doc="seed of a procedural track when track == 'random'")
+    obstacles: Any = None
 
     def __post_init__(self) -> None:
         from lanenav_gym.track import Track
@@ -123,8 +126,14 @@ class SimConfig:
                    "a track name (lanenav_gym.tracks.names()), a CSV path or a Track")
         check_type("SimConfig.robot", self.robot, DiffDriveParams, "a DiffDriveParams (or a mapping of its fields)")
         check_type("SimConfig.reward", self.reward, RewardWeights, "a RewardWeights (or a mapping of its fields)")
-        if self.obs != "vector" and self.mode != "vision":
-            raise ConfigError(f"obs={self.obs!r} needs mode='vision' (a camera), got mode={self.mode!r}")
+        if self.obstacles is not None:
+            from lanenav_gym.world.scenario import resolve
+
+            resolve(self.obstacles)   # ConfigError now for an unknown name or a bad file
+        if self.obs == "image" and self.mode != "vision" or (
+                self.obs == "dict" and self.mode != "vision" and self.obstacles is None):
+            raise ConfigError(f"obs={self.obs!r} needs mode='vision' (a camera) or, for obs='dict', obstacles, "
+                              f"got mode={self.mode!r}")
         validate(self)
         if self.v_min >= self.v_max:
             raise ConfigError(
@@ -217,6 +226,9 @@ class SimConfig:
         if not isinstance(self.track, str):
             d["track"] = getattr(self.track, "name", str(self.track))
         d["lookahead_m"] = list(self.lookahead_m)
+        if self.obstacles is not None and not isinstance(self.obstacles, str):
+            d["obstacles"] = (self.obstacles.to_dict() if hasattr(self.obstacles, "to_dict")
+                              else os.fspath(self.obstacles))
         return d
 
 

@@ -74,6 +74,7 @@ class StepInfo:
     lines_seen: NDArray     # int 0/1/2
     t: NDArray              # time since reset [s]
     reward_terms: dict[str, NDArray]
+    world: dict[str, NDArray] | None = None   # world objects (issue 12): ObjectWorld.info(), else None
 
 
 def make_perception(cfg: SimConfig) -> PerceptionStage:
@@ -178,6 +179,12 @@ class BatchSim:
         self.hit_counts = np.zeros((n, 3), dtype=np.int64)  # v, omega, accel limit hits since reset
         self._m = len(self.track.s)
         self._inv_ds = 1.0 / float(self.track.ds)
+        self.world = None   # world objects (lanenav_gym.world.sim.ObjectWorld) when cfg.obstacles is set
+        if cfg.obstacles is not None:
+            from lanenav_gym.world.scenario import resolve
+            from lanenav_gym.world.sim import ObjectWorld
+
+            self.world = ObjectWorld(resolve(cfg.obstacles), self.track, n)
 
     # ------------------------------------------------------------------ per-row parameters
     def _build_params(self) -> None:
@@ -333,6 +340,8 @@ class BatchSim:
         self.s[idx], self.e_y[idx] = s, e_y
         self.e_psi[idx] = wrap_angle(self.drive.pose[idx, 2] - href)
         self.perception.reset(np.isin(np.arange(self.num), idx))
+        if self.world is not None:   # layouts drawn after the start pose, from the same row generators
+            self.world.reset(idx, [self.rngs[i] for i in idx], self.state)
         self._observe(None if mask is None else idx)
         return self.obs
 
@@ -382,6 +391,7 @@ class BatchSim:
         f, b = self._f, self._b
         xs, ys, hd, kp, ch, sh = self._geo
         fifo = (self._fifo_rel, self._fifo_tg, self._fifo_seen, self._fifo_head, self._fifo_cnt)
+        s_prev = None if self.world is None else self.s[rows].copy()
         _step_kernel(rows, self.state, a, self.act_low, self.act_high, self._tol, self._params, self.cq,
                      self.qpos, self.substep, self._rng, noise, has_noise, xs, ys, hd, kp, ch, sh, self.track.ds,
                      self.length, self._road[0], self._road[1], self._dist, self._la[0], self._la[1], fused,
@@ -392,6 +402,8 @@ class BatchSim:
             _post_kernel(rows, self.state, self._params, self.substep, self._rng, self.length, self.track.ds,
                          self._road[0], self._road[1], self.targets, self.left_seen, self.right_seen, *fifo,
                          self._cmd, self.obs, f, b)
+        if self.world is not None:
+            self.world.step(rows, self.state, s_prev, self._params, f, b)
         if idx is None:
             self.steps += 1
         else:
@@ -413,10 +425,12 @@ class BatchSim:
             progress=self.progress, e_y=self.e_y, e_psi=self.e_psi, rho=f[:, _RHO], alpha=f[:, _ALPHA],
             beta=f[:, _BETA], v=f[:, _V], omega=f[:, _OMEGA], v_cmd=self._cmd[:, 0], omega_cmd=self._cmd[:, 1],
             v_limit=self._lim[:, 0], omega_limit=self._lim[:, 1], accel_limit=self._lim[:, 2],
-            wheel_limit=b[:, _WHEEL], off_road=b[:, _TERM], in_lane=b[:, _IN_LANE], lines_seen=lines,
+            wheel_limit=b[:, _WHEEL],
+            off_road=b[:, _TERM] if self.world is None else b[:, _TERM] & ~self.world.collision, in_lane=b[:, _IN_LANE], lines_seen=lines,
             t=self.t, reward_terms={"progress": f[:, _R_PROG], "lateral": f[:, _R_LAT], "heading": f[:, _R_HEAD],
                                     "smoothness": f[:, _R_SMOOTH], "departure": f[:, _R_DEP],
-                                    "speed": f[:, _R_SPEED]})
+                                    "speed": f[:, _R_SPEED]},
+            world=None if self.world is None else self.world.info())
         return self.obs, f[:, _REWARD], terminated, truncated, info
 
     # ------------------------------------------------------------------ observe

@@ -1,0 +1,311 @@
+"""The objects of a batch: per-row layouts, their motion, collision checks and the obstacle observation.
+
+``ObjectWorld`` belongs to a ``BatchSim`` built with ``SimConfig(obstacles=...)`` (None: no world and no
+cost). After each control period the core calls ``step``: one compiled pass per row that moves the objects
+to the new time (slow robots: pure pursuit at 2 m on their lane, 5 Euler substeps per period;
+pedestrians and signals: closed-form functions of time), measures the clearance between the robot
+footprint (``Scenario.robot_length_m`` x ``robot_width_m``, centred on the robot frame origin, oriented
+with the heading) and each blocking object's footprint (``lanenav_gym.world.geometry``), ends the episode
+on contact (terminated, the departure penalty as reward term), detects stop-line crossings on red, and
+fills the observation parts.
+
+Observation parts (float32):
+
+- ``obstacles`` (N, K_OBS, OBSTACLE_FIELDS): the ``K_OBS`` nearest blocking objects (by centre distance),
+  rows ``[x, y, yaw, length, width, class, seen, speed, ds, d]``: centre (x forward, y left) [m] and yaw
+  [rad] in the robot frame, footprint [m], class id, seen flag (0: empty row, all zeros), speed [m/s],
+  station distance ahead of the robot ``ds`` [m] (wrapped to (-L/2, L/2]) and the object's lateral offset
+  ``d`` from the reference [m] (left positive);
+- ``scene`` (N, SCENE_FIELDS): ``[signal_present, signal_red, stop_dist_m, signal_switch_s, zebra_present,
+  zebra_dist_m, zebra_occupied, alt_lane_m]``: distances [m] from the robot's front (s + half length) to
+  the stop line and to the start of the zebra (negative once passed), time [s] to the next signal change,
+  ``zebra_occupied`` 1 when a pedestrian is on the road at the crossing, ``alt_lane_m`` the offset [m] of
+  the neighbouring lane 8 m ahead (-lane width for a lane on the right, +lane width on the left, 0: none).
+
+A signal violation is the robot's front crossing the stop line's station while the signal is red, with the
+robot in the stop line's lateral span.
+"""
+
+from __future__ import annotations
+
+import math
+
+import numpy as np
+from numba import njit
+from numpy.typing import NDArray
+
+from lanenav_gym.sim.core import (_EY, _NB, _NF, _NP, _P_DT, _P_HALFLANE, _P_WDEP, _PHI, _R_DEP, _REWARD, _S,
+                                  _T, _TERM, _TRUNC, _X, _Y)
+from lanenav_gym.track.kernels import kernel_arrays, point_at, project_row
+from lanenav_gym.world.geometry import BLOCKING, SHAPE_IS_CIRCLE, footprint_distance
+from lanenav_gym.world.objects import OBJ_FIELDS
+from lanenav_gym.world.scenario import (M_D, M_D0, M_D1, M_DNOW, M_GREEN, M_PERIOD, M_RED, M_S, M_SPEED, M_T0,
+                                        M_TYPE, M_WAIT, MOT_FIELDS, MOT_FOLLOW, MOT_PEDESTRIAN, MOT_SIGNAL,
+                                        Scenario)
+
+K_OBS = 8
+OBSTACLE_FIELDS = 10
+OBSTACLE_NAMES = ("x", "y", "yaw", "length", "width", "class", "seen", "speed", "ds", "d")
+(SC_SIGNAL, SC_RED, SC_STOP_DIST, SC_SWITCH, SC_ZEBRA, SC_ZEBRA_DIST, SC_ZEBRA_OCC, SC_ALT_LANE) = range(8)
+SCENE_FIELDS = 8
+SCENE_NAMES = ("signal_present", "signal_red", "stop_dist_m", "signal_switch_s", "zebra_present",
+               "zebra_dist_m", "zebra_occupied", "alt_lane_m")
+FOLLOW_LOOKAHEAD_M = 2.0
+FOLLOW_SUBSTEPS = 5
+NONE_DIST = 1000.0   # distance reported when there is no stop line / zebra
+
+
+class ObjectWorld:
+    """The objects of N rows (every row has the scenario's K objects, each row its own seeded layout)."""
+
+    def __init__(self, scenario: Scenario, track, num: int, k_obs: int = K_OBS) -> None:
+        scenario.check(track)
+        self.scenario = scenario
+        self.track = track
+        self.num = n = num
+        self.k = K = len(scenario)
+        self.objects = np.zeros((n, K, OBJ_FIELDS))
+        self.motion = np.zeros((n, K, 12))
+        assert MOT_FIELDS == 12
+        self.speed = np.zeros((n, K))
+        self.obstacles = np.zeros((n, k_obs, OBSTACLE_FIELDS), dtype=np.float32)
+        self.scene = np.zeros((n, SCENE_FIELDS), dtype=np.float32)
+        self.clearance = np.full(n, np.inf)
+        self.min_clearance = np.full(n, np.inf)
+        self.collision = np.zeros(n, dtype=bool)
+        self.violation = np.zeros(n, dtype=bool)
+        self.violations = np.zeros(n, dtype=np.int64)
+        self._geo = kernel_arrays(track)
+        self._road = (np.ascontiguousarray(track.road_left, dtype=np.float64),
+                      np.ascontiguousarray(track.road_right, dtype=np.float64))
+        W = float(track.lane_width)
+        alt = np.where(self._road[1] >= 1.5 * W - 0.05, -W, np.where(self._road[0] >= 1.5 * W - 0.05, W, 0.0))
+        self._alt = np.ascontiguousarray(alt, dtype=np.float64)
+        z = track.markings.zebras[0] if track.markings.zebras else None
+        if z is not None:
+            self._zebra = np.array([1.0, float(z.s_start) % track.length, float(z.s_end) % track.length])
+        else:
+            peds = [o for o in scenario.objects if o.kind == "pedestrian"]
+            if peds:
+                s0 = scenario.realise(track, None)[1][scenario.objects.index(peds[0]), M_S]
+                self._zebra = np.array([1.0, (s0 - 2.0) % track.length, (s0 + 2.0) % track.length])
+            else:
+                self._zebra = np.zeros(3)
+        self._circle = SHAPE_IS_CIRCLE.copy()
+        self._blocking = BLOCKING.copy()
+        self._robot = np.array([0.5 * scenario.robot_length_m, 0.5 * scenario.robot_width_m])
+
+    def reset(self, idx: NDArray[np.int64], rngs: list[np.random.Generator], state: NDArray) -> None:
+        """New layouts for rows ``idx`` (drawn from their generators) and their reset observation."""
+        for i, rng in zip(idx, rngs):
+            self.objects[i], self.motion[i] = self.scenario.realise(self.track, rng)
+        self.speed[idx] = 0.0
+        self.clearance[idx] = np.inf
+        self.min_clearance[idx] = np.inf
+        self.collision[idx] = False
+        self.violation[idx] = False
+        self.violations[idx] = 0
+        self._run(np.asarray(idx, dtype=np.int64), state, state[:, _S].copy(), None, None, None, False)
+
+    def step(self, rows: NDArray[np.int64], state: NDArray, s_prev: NDArray, params: NDArray, f: NDArray,
+             b: NDArray) -> None:
+        """Objects to the new time, collisions (terminate), violations, observation parts (rows only)."""
+        full = np.zeros(self.num)
+        full[rows] = s_prev
+        self._run(np.asarray(rows, dtype=np.int64), state, full, params, f, b, True)
+
+    def _run(self, rows, state, s_prev, params, f, b, move) -> None:
+        xs, ys, hd, kp, ch, sh = self._geo
+        tr = self.track
+        if params is None:
+            params = np.zeros((self.num, _NP))
+            f = np.zeros((self.num, _NF))
+            b = np.zeros((self.num, _NB), dtype=np.bool_)
+        _world_kernel(rows, state, s_prev, self.objects, self.motion, self.speed, self._robot, self._circle,
+                      self._blocking, xs, ys, hd, kp, ch, sh, float(tr.ds), float(tr.length), self._road[0],
+                      self._road[1], self._alt, self._zebra, params, f, b, move, self.clearance, self.min_clearance,
+                      self.collision, self.violation, self.violations, self.obstacles, self.scene)
+
+    def info(self) -> dict[str, NDArray]:
+        """Per-row step diagnostics (views): collision, clearance_m, min_clearance_m (episode),
+        signal_violation (this step), signal_violations (episode count)."""
+        return {"collision": self.collision, "clearance_m": self.clearance, "min_clearance_m": self.min_clearance,
+                "signal_violation": self.violation, "signal_violations": self.violations}
+
+
+@njit(cache=True, nogil=True, inline="always")
+def _wrap(x, length):  # pragma: no cover - compiled
+    return (x + 0.5 * length) % length - 0.5 * length
+
+
+@njit(cache=True, nogil=True, error_model="numpy")
+def _world_kernel(rows, st, s_prev, objs, mot, speed, robot, circle, blocking, xs, ys, hd, kp, ch, sh, ds, length,
+                  road_l, road_r, alt, zebra, P, f, b, move, clear, min_clear, coll, viol, nviol, obs,
+                  scene):  # pragma: no cover - compiled
+    X, Y, PHI, S, T, EY = _X, _Y, _PHI, _S, _T, _EY   # core state / output columns (lanenav_gym.sim.core)
+    REWARD, R_DEP, TERM, TRUNC, P_DT, P_WDEP, P_HALFLANE = _REWARD, _R_DEP, _TERM, _TRUNC, _P_DT, _P_WDEP, _P_HALFLANE
+    m = road_l.shape[0]
+    K = objs.shape[1]
+    KO = obs.shape[1]
+    a_r, b_r = robot[0], robot[1]
+    r_robot = math.hypot(a_r, b_r)
+    dist = np.empty(K)
+    for r in range(rows.shape[0]):
+        i = rows[r]
+        t = st[i, T]
+        x, y, phi, s_r = st[i, X], st[i, Y], st[i, PHI], st[i, S]
+        dt = P[i, P_DT]
+        # ---- objects to time t
+        for k in range(K):
+            mo = mot[i, k]
+            typ = int(mo[M_TYPE])
+            o = objs[i, k]
+            if typ == MOT_FOLLOW and move:
+                v = mo[M_SPEED]
+                h = dt / FOLLOW_SUBSTEPS
+                for _ in range(FOLLOW_SUBSTEPS):
+                    px, py, ph = point_at(xs, ys, hd, kp, ch, sh, ds, length, mo[M_S] + FOLLOW_LOOKAHEAD_M)
+                    tx = px - math.sin(ph) * mo[M_D] - o[0]
+                    ty = py + math.cos(ph) * mo[M_D] - o[1]
+                    yl = -math.sin(o[2]) * tx + math.cos(o[2]) * ty
+                    d2 = tx * tx + ty * ty
+                    kap = 2.0 * yl / max(d2, 1e-6)
+                    o[2] += v * kap * h
+                    o[0] += v * math.cos(o[2]) * h
+                    o[1] += v * math.sin(o[2]) * h
+                    s_o, e_o, _h = project_row(o[0], o[1], mo[M_S], xs, ys, hd, kp, ch, sh, ds, length, 20)
+                    mo[M_S] = s_o
+                    mo[M_DNOW] = e_o
+                speed[i, k] = v
+            elif typ == MOT_PEDESTRIAN:
+                v = mo[M_SPEED]
+                d0, d1 = mo[M_D0], mo[M_D1]
+                tc = abs(d1 - d0) / v
+                tau = t - mo[M_T0]
+                sp = 0.0
+                if tau < 0.0:
+                    d = d0
+                    sgn = 1.0
+                else:
+                    tau = tau % mo[M_PERIOD]
+                    w = mo[M_WAIT]
+                    if tau < tc:
+                        d = d0 + (d1 - d0) * tau / tc
+                        sp = v
+                        sgn = 1.0
+                    elif tau < tc + w:
+                        d = d1
+                        sgn = -1.0
+                    elif tau < 2.0 * tc + w:
+                        d = d1 + (d0 - d1) * (tau - tc - w) / tc
+                        sp = v
+                        sgn = -1.0
+                    else:
+                        d = d0
+                        sgn = 1.0
+                px, py, ph = point_at(xs, ys, hd, kp, ch, sh, ds, length, mo[M_S])
+                o[0] = px - math.sin(ph) * d
+                o[1] = py + math.cos(ph) * d
+                o[2] = ph + (0.5 * math.pi if (d1 - d0) * sgn > 0 else -0.5 * math.pi)
+                mo[M_DNOW] = d
+                speed[i, k] = sp
+        # ---- clearance and collision
+        best = 1e300
+        for k in range(K):
+            o = objs[i, k]
+            cid = int(o[6])
+            dist[k] = math.hypot(o[0] - x, o[1] - y)
+            if blocking[cid] == 0.0:
+                continue
+            bound = dist[k] - r_robot - 0.5 * math.hypot(o[3], o[4])
+            if bound >= best:
+                continue
+            dd = footprint_distance(x, y, phi, a_r, b_r, o, circle[cid] > 0.0)
+            if dd < best:
+                best = dd
+        clear[i] = best if best < 1e300 else np.inf
+        if clear[i] < min_clear[i]:
+            min_clear[i] = clear[i]
+        hit = move and best <= 0.0
+        coll[i] = hit
+        if hit:
+            if not b[i, TERM]:
+                f[i, R_DEP] = -P[i, P_WDEP]
+                f[i, REWARD] -= P[i, P_WDEP]
+            b[i, TERM] = True
+            b[i, TRUNC] = False
+        # ---- signals
+        sc = scene[i]
+        sc[SC_SIGNAL] = 0.0
+        sc[SC_RED] = 0.0
+        sc[SC_STOP_DIST] = NONE_DIST
+        sc[SC_SWITCH] = 0.0
+        viol[i] = False
+        front = s_r + a_r
+        best_d = 1e300
+        for k in range(K):
+            mo = mot[i, k]
+            if int(mo[M_TYPE]) != MOT_SIGNAL:
+                continue
+            cyc = mo[M_RED] + mo[M_GREEN]
+            ph_t = (t + mo[M_T0]) % cyc
+            red = ph_t < mo[M_RED]
+            d_new = _wrap(mo[M_S] - front, length)
+            if move and red and abs(st[i, EY]) <= P[i, P_HALFLANE] + 0.5:
+                d_old = _wrap(mo[M_S] - (s_prev[i] + a_r), length)
+                if d_old > 0.0 and d_new <= 0.0 and d_old - d_new < 0.25 * length:
+                    viol[i] = True
+                    nviol[i] += 1
+            key = d_new if d_new > -2.0 else d_new + length
+            if key < best_d:
+                best_d = key
+                sc[SC_SIGNAL] = 1.0
+                sc[SC_RED] = 1.0 if red else 0.0
+                sc[SC_STOP_DIST] = d_new
+                sc[SC_SWITCH] = (mo[M_RED] - ph_t) if red else (cyc - ph_t)
+        # ---- zebra
+        sc[SC_ZEBRA] = zebra[0]
+        sc[SC_ZEBRA_DIST] = _wrap(zebra[1] - front, length) if zebra[0] > 0 else NONE_DIST
+        occ = 0.0
+        if zebra[0] > 0:
+            span = (zebra[2] - zebra[1]) % length
+            for k in range(K):
+                mo = mot[i, k]
+                if int(mo[M_TYPE]) != MOT_PEDESTRIAN:
+                    continue
+                j = int(mo[M_S] / ds) % m
+                if (mo[M_S] - zebra[1]) % length <= span + 1.0 and -road_r[j] - 0.3 <= mo[M_DNOW] <= road_l[j] + 0.3:
+                    occ = 1.0
+        sc[SC_ZEBRA_OCC] = occ
+        sc[SC_ALT_LANE] = alt[int(((s_r + 8.0) % length) / ds) % m]
+        # ---- the K_OBS nearest blocking objects, robot frame
+        c, sn = math.cos(phi), math.sin(phi)
+        for q in range(KO):
+            for j in range(obs.shape[2]):
+                obs[i, q, j] = 0.0
+        used = 0
+        taken = np.zeros(K, dtype=np.bool_)
+        while used < KO:
+            kb = -1
+            for k in range(K):
+                if taken[k] or blocking[int(objs[i, k, 6])] == 0.0:
+                    continue
+                if kb < 0 or dist[k] < dist[kb]:
+                    kb = k
+            if kb < 0:
+                break
+            taken[kb] = True
+            o = objs[i, kb]
+            dx, dy = o[0] - x, o[1] - y
+            ob = obs[i, used]
+            ob[0] = c * dx + sn * dy
+            ob[1] = -sn * dx + c * dy
+            ob[2] = (o[2] - phi + math.pi) % (2.0 * math.pi) - math.pi
+            ob[3] = o[3]
+            ob[4] = o[4]
+            ob[5] = o[6]
+            ob[6] = 1.0
+            ob[7] = speed[i, kb]
+            ob[8] = _wrap(mot[i, kb, M_S] - s_r, length)
+            ob[9] = mot[i, kb, M_DNOW]
+            used += 1
