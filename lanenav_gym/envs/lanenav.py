@@ -17,7 +17,9 @@ beyond the bounds.
 ``obs="vector"`` (default), float32 (11,): ``[A_x, A_y, B_x, B_y, C_x, C_y, v, omega, v_t, left_seen,
 right_seen]``; points in the robot frame (x forward, y left) [m], measured v [m/s] and omega [rad/s],
 target speed v_t [m/s], lane-line flags 0/1. ``obs="image"``: the camera image (H, W, 3) uint8 (vision
-mode); ``obs="dict"``: ``{"vector": ..., "image": ...}``.
+mode); ``obs="dict"``: ``{"vector": ..., "image": ...}``; with ``obstacles=`` (world objects, issue 12; any mode)
+also ``"obstacles"`` (K, 10) and ``"scene"`` (8) (layout in ``lanenav_gym.world.sim``), and
+``obs="extended"`` is the vector followed by both parts flattened. The default 11 floats are unchanged.
 
 ## Rewards
 Per step ``r = w_p ds/(v_t dt) - w_l (e_y/(W/2))^2 - w_h (e_psi/0.5)^2 - w_s |domega_cmd|/omega_max
@@ -33,7 +35,9 @@ uniform start offset, heading error and random start station (``start_offset_m``
 ``random_start``) drawn from the env's seeded generator.
 
 ## Episode end
-Terminated when the robot centre leaves the road (beyond the road edge at that station). Truncated when
+Terminated when the robot centre leaves the road (beyond the road edge at that station), or, with
+``obstacles=``, when the robot's footprint touches a blocking object (``info["collision"]``; info also has
+``clearance_m``, ``min_clearance_m``, ``signal_violation`` and ``signal_violations``). Truncated when
 ``laps`` laps are done (``info["lap_completed"]``) or at the time limit ``max_time_s``.
 
 ## Arguments
@@ -131,6 +135,17 @@ def observation_spaces(cfg: SimConfig, image_shape: tuple[int, int, int] | None)
     vec = spaces.Box(low, high, dtype=np.float32)
     if cfg.obs == "vector":
         return vec
+    if cfg.obs in ("dict", "extended") and cfg.obstacles is not None:
+        from lanenav_gym.world import sim as world
+
+        if cfg.obs == "extended":
+            return spaces.Box(-np.inf, np.inf, (world.extended_size(),), dtype=np.float32)
+        parts = {"vector": vec,
+                 "obstacles": spaces.Box(-np.inf, np.inf, (world.K_OBS, world.OBSTACLE_FIELDS), dtype=np.float32),
+                 "scene": spaces.Box(-np.inf, np.inf, (world.SCENE_FIELDS,), dtype=np.float32)}
+        if image_shape is not None:
+            parts["image"] = spaces.Box(0, 255, image_shape, dtype=np.uint8)
+        return spaces.Dict(parts)
     img = spaces.Box(0, 255, image_shape, dtype=np.uint8)
     return img if cfg.obs == "image" else spaces.Dict({"vector": vec, "image": img})
 
@@ -169,6 +184,8 @@ def info_row(sim: BatchSim, info: StepInfo, i: int) -> dict[str, Any]:
     out["lap_completed"] = bool(info.progress[i] >= sim.cfg.laps * sim.length)
     out["pose"] = sim.pose[i].copy()
     out["reward_terms"] = {k: float(v[i]) for k, v in info.reward_terms.items()}
+    if info.world is not None:   # world objects: collision, clearance_m, min_clearance_m, signal_violation(s)
+        out.update({k: v[i].item() for k, v in info.world.items()})
     return out
 
 
@@ -233,6 +250,8 @@ def vector_infos(sim: BatchSim, info: StepInfo, stepped: NDArray[np.bool_]) -> d
     out.update(zip(_INT_KEYS, it))
     out.update(zip(_BOOL_KEYS, bo))
     out["pose"] = sim.pose.copy()
+    if info.world is not None:
+        out.update({k: v.copy() for k, v in info.world.items()})
     mask = stepped.copy()
     mask.flags.writeable = False
     nested: dict[str, Any] = dict(zip(terms, rt))
@@ -252,11 +271,17 @@ def vector_infos(sim: BatchSim, info: StepInfo, stepped: NDArray[np.bool_]) -> d
             arr[:, rows] = 0
         fl[np.ix_(_NOT_RESET_FLOAT, rows)] = 0.0
         out.update(dict.fromkeys(_MASK_KEYS, mask))
+        if info.world is not None:
+            for k in info.world:
+                out[k][rows] = 0
+                out["_" + k] = mask
         reset_mask = np.ones(n, dtype=bool)
         reset_mask.flags.writeable = False
         out.update(dict.fromkeys(_RESET_MASK_KEYS, reset_mask))
         return out
     out.update(dict.fromkeys(_MASK_KEYS, mask))
+    if info.world is not None:
+        out.update(dict.fromkeys(["_" + k for k in info.world], mask))
     return out
 
 
@@ -287,6 +312,12 @@ class LaneNavEnv(gym.Env):
         vec = self.sim.obs[0].copy()
         if self.cfg.obs == "vector":
             return vec
+        if self.sim.world is not None and self.cfg.obs in ("dict", "extended"):
+            from lanenav_gym.world import sim as world
+
+            if self.cfg.obs == "extended":
+                return world.extended(self.sim)[0]
+            return {k: v.copy() for k, v in world.obs_parts(self.sim, 0).items()}
         img = self.sim.images[0].copy()
         return img if self.cfg.obs == "image" else {"vector": vec, "image": img}
 
@@ -349,6 +380,12 @@ class LaneNavVectorEnv(gym.vector.VectorEnv):
         vec = self.sim.obs.copy()
         if self.cfg.obs == "vector":
             return vec
+        if self.sim.world is not None and self.cfg.obs in ("dict", "extended"):
+            from lanenav_gym.world import sim as world
+
+            if self.cfg.obs == "extended":
+                return world.extended(self.sim)
+            return {k: v.copy() for k, v in world.obs_parts(self.sim).items()}
         img = self.sim.images.copy()
         return img if self.cfg.obs == "image" else {"vector": vec, "image": img}
 

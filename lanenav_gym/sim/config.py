@@ -15,7 +15,7 @@ from lanenav_gym.spec import Spec, check_choice, check_numbers, check_type, para
 
 MODES = ("preset", "vision")
 PERCEPTIONS = ("net", "classical", "oracle")
-OBS_KINDS = ("vector", "image", "dict")
+OBS_KINDS = ("vector", "image", "dict", "extended")
 #: bounds that keep a run finite: physics substeps per control period, control steps per episode
 MAX_SUBSTEPS = 1000
 MAX_EPISODE_STEPS = 10_000_000
@@ -60,7 +60,8 @@ class SimConfig:
         track: a built-in track name (``lanenav_gym.tracks.names()``), a CSV path, or a Track object.
         mode: ``"preset"`` (ground-truth targets) or ``"vision"`` (camera + lane pipeline).
         perception: lane segmentation in vision mode: ``"net"``, ``"classical"`` or ``"oracle"``.
-        obs: observation kind: ``"vector"`` (11 floats), ``"image"`` (camera, vision mode) or ``"dict"``.
+        obs: observation kind: ``"vector"`` (11 floats), ``"image"`` (camera, vision mode), ``"dict"`` or
+            ``"extended"`` (the 11 floats, then the flattened obstacle and scene parts; needs obstacles).
         target_speed: v_t [m/s], also the observation's v_t.
         profile: the robot profile (default ``"field"``, ``lanenav_gym.profiles.DEFAULT``), the base layer of
             ``robot``, ``timing``, ``sensors``, ``dt``, ``v_min`` and ``omega_max``: a built-in name
@@ -130,6 +131,9 @@ class SimConfig:
             from lanenav_gym.world.scenario import resolve
 
             resolve(self.obstacles)   # ConfigError now for an unknown name or a bad file
+        if self.obs == "extended" and self.obstacles is None:
+            raise ConfigError("obs='extended' (vector + obstacle and scene parts) needs obstacles=... "
+                              "(a scenario name or TOML file)")
         if self.obs == "image" and self.mode != "vision" or (
                 self.obs == "dict" and self.mode != "vision" and self.obstacles is None):
             raise ConfigError(f"obs={self.obs!r} needs mode='vision' (a camera) or, for obs='dict', obstacles, "

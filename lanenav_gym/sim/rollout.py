@@ -114,7 +114,8 @@ def drive_episodes(sim: BatchSim, policy: ActsOnBatch, distance_m: float | None 
     """
     cfg = sim.cfg
     goal = cfg.laps * sim.length if distance_m is None else float(distance_m)
-    wants_images = getattr(policy, "obs_kind", "vector") == "image"
+    kind = getattr(policy, "obs_kind", "vector")
+    wants_images = kind == "image"
     obs = sim.reset()  # the core's observation buffer: refreshed in place by every step
     if wants_images and sim.images is None:
         raise ValueError(f"policy {getattr(policy, 'name', policy)!r} takes camera images: use mode='vision'")
@@ -124,7 +125,12 @@ def drive_episodes(sim: BatchSim, policy: ActsOnBatch, distance_m: float | None 
     covered = np.zeros(sim.num)
     steps = robot_steps = 0
     while active.any():
-        action = policy.act(sim.images if wants_images else obs)
+        if kind == "dict":   # e.g. a safety-filtered policy: vector + obstacle/scene parts (world.sim.obs_parts)
+            from lanenav_gym.world.sim import obs_parts
+
+            action = policy.act(obs_parts(sim))
+        else:
+            action = policy.act(sim.images if wants_images else obs)
         _, reward, term, trunc, info = sim.step(action, active=None if active.all() else active)
         acc.update(info, sim.pose, active, goal)
         covered = np.where(active, info.progress, covered)

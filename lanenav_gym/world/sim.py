@@ -133,6 +133,34 @@ class ObjectWorld:
                 "signal_violation": self.violation, "signal_violations": self.violations}
 
 
+def obs_parts(sim, rows=slice(None)) -> dict[str, NDArray]:
+    """The observation parts of a BatchSim's rows (views): ``vector`` (11), and with a world ``obstacles``
+    (K_OBS, OBSTACLE_FIELDS) and ``scene`` (SCENE_FIELDS); ``image`` when the sim renders frames.
+    This dict is what ``obs="dict"`` returns and what a policy with ``obs_kind = "dict"`` receives."""
+    out: dict[str, NDArray] = {"vector": sim.obs[rows]}
+    if sim.images is not None:
+        out["image"] = sim.images[rows]
+    if sim.world is not None:
+        out["obstacles"] = sim.world.obstacles[rows]
+        out["scene"] = sim.world.scene[rows]
+    return out
+
+
+def extended_size(k_obs: int = K_OBS) -> int:
+    """Length of the ``obs="extended"`` vector: 11 + k_obs * OBSTACLE_FIELDS + SCENE_FIELDS."""
+    from lanenav_gym.sim.obs import OBS_SIZE
+
+    return OBS_SIZE + k_obs * OBSTACLE_FIELDS + SCENE_FIELDS
+
+
+def extended(sim, rows=slice(None)) -> NDArray[np.float32]:
+    """``obs="extended"``: (N, extended_size()) float32, the vector then the flattened obstacles and scene."""
+    w = sim.world
+    obs = sim.obs[rows]
+    n = obs.shape[0]
+    return np.concatenate([obs, w.obstacles[rows].reshape(n, -1), w.scene[rows]], axis=1)
+
+
 @njit(cache=True, nogil=True, inline="always")
 def _wrap(x, length):  # pragma: no cover - compiled
     return (x + 0.5 * length) % length - 0.5 * length
