@@ -191,7 +191,17 @@ def make(name: str = DEFAULT, **kwargs: Any) -> Any:
     ``path=`` to a registered factory; ``"controller@schedule.json"`` is ``make(controller,
     schedule="schedule.json")`` (a gain schedule from ``lanenav tune``). Unknown names raise ValueError (listing names()), unknown keywords
     UnknownParameterError (a ConfigError and TypeError), bad values ConfigError.
+
+    ``safety_filter="cbf"`` (or ``"none"``: avoidance and stops only) wraps the policy in
+    ``agents.safety.FilteredPolicy`` (``safety_options={...}`` its options); it then takes the dict
+    observation (``obs_kind = "dict"``, issue 12).
     """
+    if "safety_filter" in kwargs or "safety_options" in kwargs:
+        sf = kwargs.pop("safety_filter", None)
+        opts = dict(kwargs.pop("safety_options", None) or {})
+        from agents.safety import wrap
+
+        return wrap(make(name, **kwargs), sf, **opts)
     if not isinstance(name, str):
         from agents.base import WrongTypeError
 

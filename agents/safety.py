@@ -1,0 +1,358 @@
+"""Safety filters for any policy: a control-barrier-function QP, lane-change avoidance, stops (issue 12).
+
+``agents.make(name, safety_filter="cbf", **kwargs)`` (CLI ``--safety-filter cbf``) wraps the policy ``name``
+(any controller or an SB3 agent ``ppo:PATH``) in a :class:`FilteredPolicy`. A filtered policy has
+``obs_kind = "dict"``: it receives the observation parts of ``lanenav_gym.world.sim.obs_parts``
+(``{"vector", "obstacles", "scene"}``; the env's ``obs="dict"`` and the rollout loop give exactly this),
+hands the 11-float ``vector`` to the inner policy and changes the command. Given a plain (N, 11) vector it
+is the inner policy (nothing to filter). Per call, per row:
+
+1. **Lane-change avoidance** (the thesis's A/B/C pipeline, shifted; the controller is unchanged): when a
+   blocking object (not a pedestrian: those are waited for) with ``-back < ds < ahead_m`` stands in the
+   own lane (``|d - 0| < 0.5 w_R + r_o + c_o + lane_margin_m``, ``r_o`` the object's half diagonal,
+   ``c_o`` its class clearance) and the neighbouring lane (``scene.alt_lane_m``) is free, the target offset
+   ``delta*`` becomes ``alt_lane_m`` (and stays while the own lane is blocked), else 0;
+   ``back = 0.5 (L_R + L_o) + back_margin_m`` (+ 3 m for moving objects). The targets A, B, C are moved
+   along the normal of the polyline A-B-C onto a transition from the robot's current offset ``e`` (the
+   line A-B extended back to the robot) to ``delta*``: the point ``x_k`` ahead gets the offset
+   ``e + clip(delta* - e, +-x_k lane_width_m / change_length_m)`` (a ramp the controller tracks: the
+   Lyapunov laws need small lateral target offsets, shifted points far off the robot's line they do not).
+2. **Stops**: a speed cap ``v <= -a tau + sqrt((a tau)^2 + 2 a (D - stop_margin_m))`` (a =
+   ``brake_decel_mps2``, tau = ``reaction_s``) for D = the distance to the stop line when the signal is red
+   (or turns red before the robot could clear the line and it can still stop), and D = the distance to
+   the zebra while a pedestrian is on the road there. At green / a free crossing the cap goes away.
+3. **CBF-QP** (cvxpy, one DPP problem, warm-started OSQP, Clarabel on failure)::
+
+       min_{v, omega, s}  (v - v_ref)^2 + w_omega (omega - omega_ref)^2 + rho |s|^2
+       s.t.  n_x v + l n_y omega + s_j >= n . v_o - gamma h_j,   s >= 0,
+             v_lo <= v <= v_hi,  |omega| <= omega_max
+
+   for each seen object and each of two points on the robot axis, ``p = (l, 0)``, ``l = +-point_m``
+   (robot frame; the two circles of radius ``r_R = hypot(L_R/2 - point_m, W_R/2)`` cover the footprint),
+   ``h = |p - o| - (r_R + r_o + c_o)`` the barrier, ``n = (p - o)/|p - o|``, ``v_o`` the object's velocity
+   (robot frame): the unicycle look-ahead-point form of ``dh/dt >= -gamma h``. When ``(v_ref, omega_ref)``
+   already satisfies every constraint it is the QP's solution and no solve is needed. Fallback (solver
+   failure): brake, ``(v_lo, clip(omega_ref))``. It always returns a command.
+
+The filter's state is the applied lane offset per row (``reset(mask)`` clears it).
+"""
+
+from __future__ import annotations
+
+import math
+import time
+import warnings
+from collections import deque
+from typing import Any
+
+import numpy as np
+from numpy.typing import NDArray
+
+from lanenav_gym.errors import ConfigError
+
+FILTERS = ("none", "cbf")
+
+
+class CbfFilter:
+    """The CBF-QP of the module docstring (one problem, solved per row that needs it)."""
+
+    def __init__(self, *, gamma: float = 0.8, point_m: float = 0.25, robot_length_m: float = 1.0,
+                 robot_width_m: float = 0.7, w_omega: float = 1.0, slack_cost: float = 1e4,
+                 v_lo: float = 0.0, v_hi: float = 10.0, omega_max: float = 0.4, max_objects: int = 8,
+                 consider_m: float = 8.0, solver: str = "OSQP") -> None:
+        from agents.convex import import_cvxpy
+
+        for name, val in (("gamma", gamma), ("slack_cost", slack_cost), ("omega_max", omega_max),
+                          ("w_omega", w_omega)):
+            if not (isinstance(val, (int, float)) and not isinstance(val, bool) and math.isfinite(val) and val > 0):
+                raise ConfigError(f"cbf {name} must be a finite number > 0, got {val!r}")
+        if not 0.0 <= v_lo < v_hi:
+            raise ConfigError(f"cbf speed bounds must satisfy 0 <= v_lo < v_hi, got v_lo={v_lo}, v_hi={v_hi}")
+        cp = import_cvxpy()
+        if solver.upper() not in cp.installed_solvers():
+            raise ConfigError(f"cbf solver {solver!r} is not installed; installed: {', '.join(cp.installed_solvers())}")
+        self.cp = cp
+        self.gamma, self.point_m, self.consider_m = float(gamma), float(point_m), float(consider_m)
+        self.r_robot = math.hypot(0.5 * robot_length_m - point_m, 0.5 * robot_width_m)
+        self.v_lo, self.v_hi, self.omega_max = float(v_lo), float(v_hi), float(omega_max)
+        self.solver = solver.upper()
+        M = 2 * int(max_objects)
+        self.M = M
+        self._u = cp.Variable(2, name="u")
+        self._s = cp.Variable(M, name="slack", nonneg=True)
+        self._A = cp.Parameter((M, 2), name="A")
+        self._b = cp.Parameter(M, name="b")
+        self._ref = cp.Parameter(2, name="u_ref")
+        self._vlo = cp.Parameter(name="v_lo")
+        self._vhi = cp.Parameter(name="v_hi")
+        wv = np.array([1.0, math.sqrt(w_omega)])
+        cost = cp.sum_squares(cp.multiply(wv, self._u - self._ref)) + slack_cost * cp.sum_squares(self._s)
+        cons = [self._A @ self._u + self._s >= self._b, self._u[0] >= self._vlo, self._u[0] <= self._vhi,
+                cp.abs(self._u[1]) <= self.omega_max]
+        self.problem = cp.Problem(cp.Minimize(cost), cons)
+        if not self.problem.is_dpp():  # pragma: no cover - guards against edits breaking DPP
+            raise RuntimeError("cbf problem is not DPP")
+        self.times: deque[float] = deque(maxlen=10000)
+        self.solves = 0
+        self.failures = 0
+        self.active_rows = 0
+
+    def constraints(self, obstacles: NDArray, clearance: NDArray) -> tuple[NDArray, NDArray, NDArray]:
+        """(A (N, M, 2), b (N, M), h (N, M)) of the barrier constraints ``A u >= b`` (unused rows: 0 >= -1)."""
+        ob = np.asarray(obstacles, dtype=np.float64)
+        n, K = ob.shape[0], min(ob.shape[1], self.M // 2)
+        A = np.zeros((n, self.M, 2))
+        b = np.full((n, self.M), -1.0)
+        h = np.full((n, self.M), np.inf)
+        from lanenav_gym.world.geometry import SHAPE_IS_CIRCLE
+
+        for k in range(K):
+            o = ob[:, k]
+            seen = o[:, 6] > 0.5
+            cid = np.clip(o[:, 5].astype(np.int64), 0, len(clearance) - 1)
+            circ = SHAPE_IS_CIRCLE[cid] > 0
+            r_o = np.where(circ, 0.5 * np.maximum(o[:, 3], o[:, 4]), 0.5 * np.hypot(o[:, 3], o[:, 4]))
+            r = self.r_robot + r_o + clearance[cid]
+            vo = np.stack([o[:, 7] * np.cos(o[:, 2]), o[:, 7] * np.sin(o[:, 2])], axis=1)
+            for j, l in enumerate((self.point_m, -self.point_m)):
+                rx, ry = l - o[:, 0], -o[:, 1]
+                dist = np.maximum(np.hypot(rx, ry), 1e-6)
+                nx, ny = rx / dist, ry / dist
+                hj = dist - r
+                use = seen & (hj < self.consider_m)
+                m = 2 * k + j
+                A[use, m, 0] = nx[use]
+                A[use, m, 1] = (l * ny)[use]
+                b[use, m] = (nx * vo[:, 0] + ny * vo[:, 1] - self.gamma * hj)[use]
+                h[use, m] = hj[use]
+        return A, b, h
+
+    def __call__(self, u_ref: NDArray, obstacles: NDArray, clearance: NDArray) -> NDArray:
+        """The filtered commands (N, 2) for reference commands ``u_ref`` (N, 2)."""
+        u = np.array(u_ref, dtype=np.float64, copy=True)
+        u[:, 0] = np.clip(u[:, 0], self.v_lo, self.v_hi)
+        u[:, 1] = np.clip(u[:, 1], -self.omega_max, self.omega_max)
+        A, b, _h = self.constraints(obstacles, clearance)
+        ok = (np.einsum("nmk,nk->nm", A, u) >= b - 1e-9).all(axis=1) | ~np.isfinite(u).all(axis=1)
+        for i in np.flatnonzero(~ok):
+            self.active_rows += 1
+            u[i] = self._solve(u[i], A[i], b[i])
+        return u
+
+    def _solve(self, ref: NDArray, A: NDArray, b: NDArray) -> NDArray:
+        cp = self.cp
+        self._A.value, self._b.value, self._ref.value = A, b, ref
+        self._vlo.value, self._vhi.value = self.v_lo, self.v_hi
+        t0 = time.perf_counter()
+        out = None
+        for solver in dict.fromkeys((self.solver, "CLARABEL")):
+            try:
+                with warnings.catch_warnings():
+                    warnings.simplefilter("ignore", UserWarning)
+                    if solver == "OSQP":
+                        self.problem.solve(solver=solver, warm_start=True, eps_abs=1e-7, eps_rel=1e-7, max_iter=8000)
+                    else:
+                        self.problem.solve(solver=solver)
+            except (cp.error.SolverError, ValueError, ArithmeticError):
+                continue
+            val = self._u.value
+            if self.problem.status in ("optimal", "optimal_inaccurate") and val is not None and np.isfinite(val).all():
+                out = np.array([min(max(val[0], self.v_lo), self.v_hi),
+                                min(max(val[1], -self.omega_max), self.omega_max)])
+                break
+        self.times.append(time.perf_counter() - t0)
+        self.solves += 1
+        if out is None:   # braking fallback
+            self.failures += 1
+            out = np.array([self.v_lo, min(max(ref[1], -self.omega_max), self.omega_max)])
+        return out
+
+    def stats(self) -> dict[str, float]:
+        """Rows filtered, QP solves, failures (braking fallbacks), mean / max solve time [ms]."""
+        t = np.asarray(self.times) * 1e3
+        return {"active_rows": float(self.active_rows), "solves": float(self.solves), "failures": float(self.failures),
+                "mean_ms": float(t.mean()) if t.size else float("nan"),
+                "max_ms": float(t.max()) if t.size else float("nan")}
+
+
+class FilteredPolicy:
+    """A policy with lane-change avoidance, stops and a safety filter (module docstring).
+
+    Args:
+        inner: any policy (``act(obs (N, 11)) -> (N, 2)``).
+        filter: ``"cbf"`` (the QP) or ``"none"`` (avoidance and stops only).
+        avoid, stop: enable lane-change avoidance / stops.
+        change_length_m: distance [m] over which the target offset moves by one lane.
+        ahead_m: a lane counts as blocked by objects up to this far ahead [m].
+        lane_margin_m, back_margin_m: margins [m] of the blocking test.
+        brake_decel_mps2, reaction_s, stop_margin_m: the stopping profile.
+        dt: control period [s] (for the offset ramp).
+        **cbf: ``CbfFilter`` options (gamma, point_m, w_omega, slack_cost, v_lo, v_hi, omega_max, solver).
+    """
+
+    obs_kind = "dict"
+
+    def __init__(self, inner: Any, filter: str = "cbf", *, avoid: bool = True, stop: bool = True,
+                 change_length_m: float = 10.0, lane_width_m: float = 3.5, ahead_m: float = 16.0, lane_margin_m: float = 0.3,
+                 back_margin_m: float = 1.5, brake_decel_mps2: float = 0.8, reaction_s: float = 0.5,
+                 stop_margin_m: float = 0.6, dt: float = 0.1, robot_length_m: float = 1.0,
+                 robot_width_m: float = 0.7, **cbf: Any) -> None:
+        if filter not in FILTERS:
+            raise ConfigError(f"safety_filter must be one of {', '.join(FILTERS)}, got {filter!r}")
+        from lanenav_gym.world.geometry import CLEARANCE
+
+        self.inner = inner
+        self.name = f"{getattr(inner, 'name', 'policy')}+{filter}"
+        self.filter_name = filter
+        self.avoid, self.stop = bool(avoid), bool(stop)
+        self.change_length_m, self.ahead_m = float(change_length_m), float(ahead_m)
+        self.lane_width_m = float(lane_width_m)
+        self.lane_margin_m, self.back_margin_m = float(lane_margin_m), float(back_margin_m)
+        self.brake, self.reaction, self.stop_margin = float(brake_decel_mps2), float(reaction_s), float(stop_margin_m)
+        self.dt = float(dt)
+        self.robot_length_m, self.robot_width_m = float(robot_length_m), float(robot_width_m)
+        self.clearance = CLEARANCE.copy()
+        self.cbf = (CbfFilter(robot_length_m=robot_length_m, robot_width_m=robot_width_m, **cbf)
+                    if filter == "cbf" else None)
+        self._delta: NDArray[np.float64] | None = None
+
+    def reset(self, mask: Any = None) -> None:
+        if hasattr(self.inner, "reset"):
+            self.inner.reset(mask)
+        if self._delta is not None:
+            if mask is None:
+                self._delta[:] = 0.0
+            else:
+                self._delta[np.asarray(mask, dtype=bool)] = 0.0
+
+    def predict(self, observation, state=None, episode_start=None, deterministic=True):
+        """SB3-style ``predict``: (actions, state)."""
+        return self.act(observation), state
+
+    # ---------------------------------------------------------------- pieces
+    def _blocked(self, obstacles: NDArray, lane: NDArray) -> NDArray[np.bool_]:
+        """(N,) whether the lane at offset ``lane`` (N,) [m] is blocked ahead (pedestrians excluded)."""
+        from lanenav_gym.world.objects import class_id
+
+        o = np.asarray(obstacles, dtype=np.float64)
+        seen = o[..., 6] > 0.5
+        cid = np.clip(o[..., 5].astype(np.int64), 0, len(self.clearance) - 1)
+        r_o = 0.5 * np.hypot(o[..., 3], o[..., 4])
+        half = 0.5 * self.robot_width_m + r_o + self.clearance[cid] + self.lane_margin_m
+        back = 0.5 * (self.robot_length_m + o[..., 3]) + self.back_margin_m + np.where(o[..., 7] > 0.05, 3.0, 0.0)
+        ds, d = o[..., 8], o[..., 9]
+        hit = (seen & (cid != class_id("pedestrian")) & (ds > -back) & (ds < self.ahead_m)
+               & (np.abs(d - lane[:, None]) < half))
+        return hit.any(axis=1)
+
+    def _shift(self, vec: NDArray, e_now: NDArray, target: NDArray) -> NDArray:
+        """Targets A, B, C moved along the normal (left) of the polyline A-B-C onto the transition from the
+        robot's offset ``e_now`` [m] to ``target`` [m]: target point k at ``x_k`` ahead gets the offset
+        ``e_now + clip(target - e_now, +-x_k |lane| / change_length_m)``."""
+        out = vec.copy()
+        P = vec[:, :6].reshape(-1, 3, 2)
+        slope = self.lane_width_m / self.change_length_m
+        x = np.maximum(P[..., 0], 0.0)
+        delta = e_now[:, None] + np.clip((target - e_now)[:, None], -slope * x, slope * x)
+        tang = np.stack([P[:, 1] - P[:, 0], P[:, 2] - P[:, 0], P[:, 2] - P[:, 1]], axis=1)
+        norm = np.linalg.norm(tang, axis=2, keepdims=True)
+        tang = np.where(norm > 1e-9, tang / np.maximum(norm, 1e-9), np.array([1.0, 0.0]))
+        nrm = np.stack([-tang[..., 1], tang[..., 0]], axis=2)
+        out[:, :6] = (P + delta[..., None] * nrm).reshape(-1, 6)
+        return out
+
+    def _stop_cap(self, scene: NDArray, v: NDArray) -> NDArray:
+        """(N,) speed cap [m/s] for red signals and occupied zebras (inf: none)."""
+        from lanenav_gym.world.sim import (SC_RED, SC_SIGNAL, SC_STOP_DIST, SC_SWITCH, SC_ZEBRA, SC_ZEBRA_DIST,
+                                           SC_ZEBRA_OCC)
+
+        sc = np.asarray(scene, dtype=np.float64)
+        a, tau = self.brake, self.reaction
+
+        def profile(dist):
+            room = np.maximum(dist - self.stop_margin, 0.0)
+            return -a * tau + np.sqrt((a * tau) ** 2 + 2.0 * a * room)
+
+        cap = np.full(sc.shape[0], np.inf)
+        d = sc[:, SC_STOP_DIST]
+        vv = np.maximum(v, 0.1)
+        stop_dist_needed = vv * tau + vv ** 2 / (2.0 * a) + self.stop_margin
+        can_stop = stop_dist_needed <= d + 0.3
+        turns_red = (sc[:, SC_RED] < 0.5) & (sc[:, SC_SWITCH] < (d + self.robot_length_m) / vv + tau) & can_stop
+        red = (sc[:, SC_SIGNAL] > 0.5) & (d > -0.05) & (d < 60.0) & ((sc[:, SC_RED] > 0.5) | turns_red)
+        cap = np.where(red, np.minimum(cap, profile(d)), cap)
+        dz = sc[:, SC_ZEBRA_DIST]
+        zebra = (sc[:, SC_ZEBRA] > 0.5) & (sc[:, SC_ZEBRA_OCC] > 0.5) & (dz > -0.05) & (dz < 60.0)
+        return np.where(zebra, np.minimum(cap, profile(dz)), cap)
+
+    # ---------------------------------------------------------------- act
+    def act(self, obs: Any) -> NDArray[np.float64]:
+        """Commands (N, 2) (or (2,)) for a dict observation (``obs_parts``) or a plain vector (no filter)."""
+        if not isinstance(obs, dict):
+            return self.inner.act(obs)
+        vec = np.asarray(obs["vector"], dtype=np.float64)
+        single = vec.ndim == 1
+        vec = np.atleast_2d(vec)
+        if "obstacles" not in obs:
+            out = self.inner.act(vec)
+            return out[0] if single else out
+        ob = np.asarray(obs["obstacles"], dtype=np.float64).reshape(vec.shape[0], -1, 10)
+        sc = np.asarray(obs["scene"], dtype=np.float64).reshape(vec.shape[0], -1)
+        n = vec.shape[0]
+        if self._delta is None or self._delta.shape[0] != n:
+            self._delta = np.zeros(n)
+        from lanenav_gym.sim.obs import OBS_V
+        from lanenav_gym.world.sim import SC_ALT_LANE
+
+        v_meas = vec[:, OBS_V]
+        if self.avoid:
+            alt = sc[:, SC_ALT_LANE]
+            own = self._blocked(ob, np.zeros(n))
+            other = self._blocked(ob, alt)
+            target = np.where(own & ~other & (alt != 0.0), alt, 0.0)
+            # stay in the other lane while the own lane is still blocked
+            target = np.where((self._delta != 0.0) & own, self._delta, target)
+            self._delta = target
+            e_est = _offset_estimate(vec)
+            if np.any((target != 0.0) | (np.abs(e_est) > 0.5)):
+                vec = self._shift(vec, e_est, target)
+        u = np.array(np.atleast_2d(self.inner.act(vec)), dtype=np.float64)
+        if self.stop:
+            u[:, 0] = np.minimum(u[:, 0], self._stop_cap(sc, v_meas))
+        if self.cbf is not None:
+            u = self.cbf(u, ob, self.clearance)
+        else:
+            u[:, 0] = np.maximum(u[:, 0], 0.0)
+        bad = ~np.isfinite(vec).all(axis=1)
+        u[bad] = np.nan
+        return u[0] if single else u
+
+
+def _offset_estimate(vec: NDArray) -> NDArray:
+    """The robot's lateral offset from the reference [m] (left positive), from the line A-B extended back
+    to the robot (x = 0) in the robot frame."""
+    ax, ay, bx, by = vec[:, 0], vec[:, 1], vec[:, 2], vec[:, 3]
+    dx = np.where(np.abs(bx - ax) > 1e-6, bx - ax, 1e-6)
+    slope = (by - ay) / dx
+    return -(ay - ax * slope) / np.sqrt(1.0 + slope ** 2)
+
+
+def wrap(policy: Any, safety_filter: str | None, **options: Any) -> Any:
+    """``policy`` wrapped in a :class:`FilteredPolicy` (``safety_filter`` None: unchanged)."""
+    if safety_filter is None:
+        return policy
+    if not isinstance(safety_filter, str) or safety_filter not in FILTERS:
+        raise ConfigError(f"safety_filter must be one of {', '.join(FILTERS)} or None, got {safety_filter!r}")
+    dt = getattr(policy, "dt", None)
+    if dt is not None and "dt" not in options:
+        options["dt"] = float(dt)
+    sat = getattr(policy, "saturation", None)
+    if sat is not None and safety_filter == "cbf" and np.ndim(sat.omega_max) == 0:
+        options.setdefault("omega_max", float(sat.omega_max))
+    if safety_filter == "none":
+        options = {k: v for k, v in options.items() if k in _WRAP_KEYS}
+    return FilteredPolicy(policy, safety_filter, **options)
+
+
+_WRAP_KEYS = ("avoid", "stop", "change_length_m", "lane_width_m", "ahead_m", "lane_margin_m", "back_margin_m", "brake_decel_mps2",
+              "reaction_s", "stop_margin_m", "dt", "robot_length_m", "robot_width_m")
