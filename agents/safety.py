@@ -127,22 +127,26 @@ class CbfFilter:
                 h[use, m] = hj[use]
         return A, b, h
 
-    def __call__(self, u_ref: NDArray, obstacles: NDArray, clearance: NDArray) -> NDArray:
-        """The filtered commands (N, 2) for reference commands ``u_ref`` (N, 2)."""
+    def __call__(self, u_ref: NDArray, obstacles: NDArray, clearance: NDArray,
+                 v_hi: NDArray | None = None) -> NDArray:
+        """The filtered commands (N, 2) for reference commands ``u_ref`` (N, 2); ``v_hi`` (N,) per-row upper
+        speed bounds [m/s] (default: the filter's ``v_hi``)."""
         u = np.array(u_ref, dtype=np.float64, copy=True)
-        u[:, 0] = np.clip(u[:, 0], self.v_lo, self.v_hi)
+        n = u.shape[0]
+        vh = np.full(n, self.v_hi) if v_hi is None else np.minimum(np.asarray(v_hi, dtype=np.float64), self.v_hi)
+        u[:, 0] = np.clip(u[:, 0], self.v_lo, vh)
         u[:, 1] = np.clip(u[:, 1], -self.omega_max, self.omega_max)
         A, b, _h = self.constraints(obstacles, clearance)
         ok = (np.einsum("nmk,nk->nm", A, u) >= b - 1e-9).all(axis=1) | ~np.isfinite(u).all(axis=1)
         for i in np.flatnonzero(~ok):
             self.active_rows += 1
-            u[i] = self._solve(u[i], A[i], b[i])
+            u[i] = self._solve(u[i], A[i], b[i], max(float(vh[i]), self.v_lo + 1e-6))
         return u
 
-    def _solve(self, ref: NDArray, A: NDArray, b: NDArray) -> NDArray:
+    def _solve(self, ref: NDArray, A: NDArray, b: NDArray, v_hi: float) -> NDArray:
         cp = self.cp
         self._A.value, self._b.value, self._ref.value = A, b, ref
-        self._vlo.value, self._vhi.value = self.v_lo, self.v_hi
+        self._vlo.value, self._vhi.value = self.v_lo, v_hi
         t0 = time.perf_counter()
         out = None
         for solver in dict.fromkeys((self.solver, "CLARABEL")):
@@ -157,7 +161,7 @@ class CbfFilter:
                 continue
             val = self._u.value
             if self.problem.status in ("optimal", "optimal_inaccurate") and val is not None and np.isfinite(val).all():
-                out = np.array([min(max(val[0], self.v_lo), self.v_hi),
+                out = np.array([min(max(val[0], self.v_lo), v_hi),
                                 min(max(val[1], -self.omega_max), self.omega_max)])
                 break
         self.times.append(time.perf_counter() - t0)
@@ -196,7 +200,7 @@ class FilteredPolicy:
                  change_length_m: float = 10.0, lane_width_m: float = 3.5, ahead_m: float = 16.0, lane_margin_m: float = 0.3,
                  back_margin_m: float = 1.5, brake_decel_mps2: float = 0.8, reaction_s: float = 0.5,
                  stop_margin_m: float = 0.6, dt: float = 0.1, robot_length_m: float = 1.0,
-                 robot_width_m: float = 0.7, **cbf: Any) -> None:
+                 robot_width_m: float = 0.7, v_max_offset: float = 0.25, **cbf: Any) -> None:
         if filter not in FILTERS:
             raise ConfigError(f"safety_filter must be one of {', '.join(FILTERS)}, got {filter!r}")
         from lanenav_gym.world.geometry import CLEARANCE
@@ -210,6 +214,7 @@ class FilteredPolicy:
         self.lane_margin_m, self.back_margin_m = float(lane_margin_m), float(back_margin_m)
         self.brake, self.reaction, self.stop_margin = float(brake_decel_mps2), float(reaction_s), float(stop_margin_m)
         self.dt = float(dt)
+        self.v_max_offset = float(v_max_offset)   # the QP's upper speed bound is v_t + v_max_offset
         self.robot_length_m, self.robot_width_m = float(robot_length_m), float(robot_width_m)
         self.clearance = CLEARANCE.copy()
         self.cbf = (CbfFilter(robot_length_m=robot_length_m, robot_width_m=robot_width_m, **cbf)
@@ -320,7 +325,9 @@ class FilteredPolicy:
         if self.stop:
             u[:, 0] = np.minimum(u[:, 0], self._stop_cap(sc, v_meas))
         if self.cbf is not None:
-            u = self.cbf(u, ob, self.clearance)
+            from lanenav_gym.sim.obs import OBS_VT
+
+            u = self.cbf(u, ob, self.clearance, vec[:, OBS_VT] + self.v_max_offset)
         else:
             u[:, 0] = np.maximum(u[:, 0], 0.0)
         bad = ~np.isfinite(vec).all(axis=1)
@@ -349,10 +356,12 @@ def wrap(policy: Any, safety_filter: str | None, **options: Any) -> Any:
     sat = getattr(policy, "saturation", None)
     if sat is not None and safety_filter == "cbf" and np.ndim(sat.omega_max) == 0:
         options.setdefault("omega_max", float(sat.omega_max))
+    if sat is not None and np.ndim(sat.v_max_offset) == 0:
+        options.setdefault("v_max_offset", float(sat.v_max_offset))
     if safety_filter == "none":
         options = {k: v for k, v in options.items() if k in _WRAP_KEYS}
     return FilteredPolicy(policy, safety_filter, **options)
 
 
-_WRAP_KEYS = ("avoid", "stop", "change_length_m", "lane_width_m", "ahead_m", "lane_margin_m", "back_margin_m", "brake_decel_mps2",
+_WRAP_KEYS = ("v_max_offset", "avoid", "stop", "change_length_m", "lane_width_m", "ahead_m", "lane_margin_m", "back_margin_m", "brake_decel_mps2",
               "reaction_s", "stop_margin_m", "dt", "robot_length_m", "robot_width_m")

@@ -13,8 +13,9 @@ Kinds (``ObjectSpec.kind``) and their motion:
 - ``slow-robot``: an AI Formula robot driving ahead at ``speed_mps`` with its own pure-pursuit lane
   follower on the lane at ``offset_m`` (look-ahead 2 m); it passes through other objects (a ghost for
   them, not for the ego robot);
-- ``pedestrian``: crosses the road at station ``s`` from one curb to the other at ``speed_mps``, waits
-  ``wait_s``, walks back; the first start is at ``phase_s`` (+ jitter) [s] after the reset. ``s`` None: the
+- ``pedestrian``: waits ``CURB_M`` = 2.5 m beyond one road edge, crosses the road at station ``s`` to the
+  same place beyond the other edge at ``speed_mps``, waits ``wait_s``, walks back, waits ``wait_s``, ...;
+  the first start is at ``phase_s`` (+ jitter) [s] after the reset. ``s`` None: the
   centre of the track's first zebra crossing (the course's ``ZebraCrossing``), else half a lap;
 - ``signal``: a signal at the stop line station ``s`` (None: the first ``StopLine`` across the driving
   lane, else the start station): red for ``red_s``, then green for ``green_s``, cycle offset ``phase_s``
@@ -64,8 +65,8 @@ MOT_STATIC, MOT_FOLLOW, MOT_PEDESTRIAN, MOT_SIGNAL = range(4)
 MOT_FIELDS = 12
 #: how far beyond the road edge [m] an object's centre may stand (signals, waiting pedestrians)
 OFF_COURSE_M = 1.0
-#: where a waiting pedestrian stands, beyond the road edge [m]
-CURB_M = 0.8
+#: where a pedestrian waits between crossings, beyond the road edge [m]
+CURB_M = 2.5
 
 
 @dataclass(frozen=True)
@@ -155,7 +156,7 @@ class Scenario:
                 raise ConfigError(f"scenario {self.name!r}: object {o.label} (#{k}) at s = {o.s} m is off the "
                                   f"course: stations are in [0, {L:.2f}) m on track {track.name!r}")
             s, d0, d1 = _nominal(o, track)
-            for d in (d0, d1):
+            for d in (() if o.kind == "pedestrian" else (d0,)):   # pedestrians wait beyond the curbs
                 j = int(s / track.ds) % len(track.s)
                 left, right = float(track.road_left[j]), float(track.road_right[j])
                 if d > left + OFF_COURSE_M + 1e-9 or -d > right + OFF_COURSE_M + 1e-9:

@@ -19,7 +19,8 @@ Observation parts (float32):
 - ``scene`` (N, SCENE_FIELDS): ``[signal_present, signal_red, stop_dist_m, signal_switch_s, zebra_present,
   zebra_dist_m, zebra_occupied, alt_lane_m]``: distances [m] from the robot's front (s + half length) to
   the stop line and to the start of the zebra (negative once passed), time [s] to the next signal change,
-  ``zebra_occupied`` 1 when a pedestrian is on the road at the crossing, ``alt_lane_m`` the offset [m] of
+  ``zebra_occupied`` 1 when a pedestrian is on the road at the crossing or walking within OCCUPY_M = 2 m
+  of it, ``alt_lane_m`` the offset [m] of
   the neighbouring lane 8 m ahead (-lane width for a lane on the right, +lane width on the left, 0: none).
 
 A signal violation is the robot's front crossing the stop line's station while the signal is red, with the
@@ -52,7 +53,9 @@ SCENE_NAMES = ("signal_present", "signal_red", "stop_dist_m", "signal_switch_s",
                "zebra_dist_m", "zebra_occupied", "alt_lane_m")
 FOLLOW_LOOKAHEAD_M = 2.0
 FOLLOW_SUBSTEPS = 5
-NONE_DIST = 1000.0   # distance reported when there is no stop line / zebra
+NONE_DIST = 1000.0
+#: a walking pedestrian this close to the road [m] (or on it) occupies the crossing
+OCCUPY_M = 2.0   # distance reported when there is no stop line / zebra
 
 
 class ObjectWorld:
@@ -302,7 +305,10 @@ def _world_kernel(rows, st, s_prev, objs, mot, speed, robot, circle, blocking, x
                 if int(mo[M_TYPE]) != MOT_PEDESTRIAN:
                     continue
                 j = int(mo[M_S] / ds) % m
-                if (mo[M_S] - zebra[1]) % length <= span + 1.0 and -road_r[j] - 0.3 <= mo[M_DNOW] <= road_l[j] + 0.3:
+                dn = mo[M_DNOW]
+                on_road = -road_r[j] - 0.3 <= dn <= road_l[j] + 0.3
+                coming = speed[i, k] > 0.0 and -road_r[j] - OCCUPY_M <= dn <= road_l[j] + OCCUPY_M
+                if (mo[M_S] - zebra[1]) % length <= span + 1.0 and (on_road or coming):
                     occ = 1.0
         sc[SC_ZEBRA_OCC] = occ
         sc[SC_ALT_LANE] = alt[int(((s_r + 8.0) % length) / ds) % m]
