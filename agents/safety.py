@@ -19,7 +19,8 @@ is the inner policy (nothing to filter). Per call, per row:
    Lyapunov laws need small lateral target offsets, shifted points far off the robot's line they do not).
 2. **Stops**: a speed cap ``v <= -a tau + sqrt((a tau)^2 + 2 a (D - stop_margin_m))`` (a =
    ``brake_decel_mps2``, tau = ``reaction_s``) for D = the distance to the stop line when the signal is red
-   (or turns red before the robot could clear the line and it can still stop), and D = the distance to
+   (or turns red before the robot's front would reach the line and it can still stop; the decision holds
+   until a fresh green), and D = the distance to
    the zebra while a pedestrian is on the road there. At green / a free crossing the cap goes away.
 3. **CBF-QP** (cvxpy, one DPP problem, warm-started OSQP, Clarabel on failure)::
 
@@ -225,10 +226,9 @@ class FilteredPolicy:
         if hasattr(self.inner, "reset"):
             self.inner.reset(mask)
         if self._delta is not None:
-            if mask is None:
-                self._delta[:] = 0.0
-            else:
-                self._delta[np.asarray(mask, dtype=bool)] = 0.0
+            sel = slice(None) if mask is None else np.asarray(mask, dtype=bool)
+            self._delta[sel] = 0.0
+            self._hold[sel] = False
 
     def predict(self, observation, state=None, episode_start=None, deterministic=True):
         """SB3-style ``predict``: (actions, state)."""
@@ -266,7 +266,7 @@ class FilteredPolicy:
         out[:, :6] = (P + delta[..., None] * nrm).reshape(-1, 6)
         return out
 
-    def _stop_cap(self, scene: NDArray, v: NDArray) -> NDArray:
+    def _stop_cap(self, scene: NDArray, v: NDArray, vt: NDArray) -> NDArray:
         """(N,) speed cap [m/s] for red signals and occupied zebras (inf: none)."""
         from lanenav_gym.world.sim import (SC_RED, SC_SIGNAL, SC_STOP_DIST, SC_SWITCH, SC_ZEBRA, SC_ZEBRA_DIST,
                                            SC_ZEBRA_OCC)
@@ -281,10 +281,16 @@ class FilteredPolicy:
         cap = np.full(sc.shape[0], np.inf)
         d = sc[:, SC_STOP_DIST]
         vv = np.maximum(v, 0.1)
-        stop_dist_needed = vv * tau + vv ** 2 / (2.0 * a) + self.stop_margin
-        can_stop = stop_dist_needed <= d + 0.3
-        turns_red = (sc[:, SC_RED] < 0.5) & (sc[:, SC_SWITCH] < (d + self.robot_length_m) / vv + tau) & can_stop
-        red = (sc[:, SC_SIGNAL] > 0.5) & (d > -0.05) & (d < 60.0) & ((sc[:, SC_RED] > 0.5) | turns_red)
+        can_stop = vv * tau + vv ** 2 / (2.0 * a) + self.stop_margin <= d + 0.3
+        ahead = (sc[:, SC_SIGNAL] > 0.5) & (d > -0.05) & (d < 60.0)
+        green = sc[:, SC_RED] < 0.5
+        # the front would reach the line after the signal turns red, and the robot can still stop
+        turns_red = green & (sc[:, SC_SWITCH] < d / vv + 0.3) & can_stop
+        want = ahead & (~green | turns_red)
+        # a decision to stop holds until a fresh green (long enough to arrive at the target speed)
+        fresh = green & (sc[:, SC_SWITCH] > d / np.maximum(vt, 0.5) + tau + 1.0)
+        self._hold = (self._hold | want) & ahead & ~fresh
+        red = want | self._hold
         cap = np.where(red, np.minimum(cap, profile(d)), cap)
         dz = sc[:, SC_ZEBRA_DIST]
         zebra = (sc[:, SC_ZEBRA] > 0.5) & (sc[:, SC_ZEBRA_OCC] > 0.5) & (dz > -0.05) & (dz < 60.0)
@@ -306,6 +312,7 @@ class FilteredPolicy:
         n = vec.shape[0]
         if self._delta is None or self._delta.shape[0] != n:
             self._delta = np.zeros(n)
+            self._hold = np.zeros(n, dtype=bool)
         from lanenav_gym.sim.obs import OBS_V
         from lanenav_gym.world.sim import SC_ALT_LANE
 
@@ -323,7 +330,9 @@ class FilteredPolicy:
                 vec = self._shift(vec, e_est, target)
         u = np.array(np.atleast_2d(self.inner.act(vec)), dtype=np.float64)
         if self.stop:
-            u[:, 0] = np.minimum(u[:, 0], self._stop_cap(sc, v_meas))
+            from lanenav_gym.sim.obs import OBS_VT as _VT
+
+            u[:, 0] = np.minimum(u[:, 0], self._stop_cap(sc, v_meas, vec[:, _VT]))
         if self.cbf is not None:
             from lanenav_gym.sim.obs import OBS_VT
 
