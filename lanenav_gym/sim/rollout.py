@@ -81,7 +81,11 @@ def run_episodes(
     out = None
     if traces is not None:
         out = [{k: np.asarray(v) for k, v in tr.items()} for tr in traces]
-    return Rollout(ep.accumulator.results(step_ms), out, wall, ep.robot_steps, config)
+    metrics = ep.accumulator.results(step_ms)
+    if ep.world is not None:   # obstacle metrics (lanenav_gym.metrics.obstacles) join the lap metrics
+        for m, w in zip(metrics, ep.world.results()):
+            m.update(w)
+    return Rollout(metrics, out, wall, ep.robot_steps, config)
 
 
 @dataclass
@@ -99,6 +103,7 @@ class Episodes:
     covered_m: NDArray[np.float64]
     robot_steps: int
     steps: int
+    world: Any = None   # lanenav_gym.metrics.obstacles.ObstacleAccumulator when the sim has world objects
 
 
 def drive_episodes(sim: BatchSim, policy: ActsOnBatch, distance_m: float | None = None,
@@ -121,6 +126,11 @@ def drive_episodes(sim: BatchSim, policy: ActsOnBatch, distance_m: float | None 
         raise ValueError(f"policy {getattr(policy, 'name', policy)!r} takes camera images: use mode='vision'")
     policy.reset()
     acc = LapAccumulator(sim.pose, cfg.target_speed, cfg.dt)
+    wacc = None
+    if sim.world is not None:
+        from lanenav_gym.metrics.obstacles import ObstacleAccumulator
+
+        wacc = ObstacleAccumulator(sim.num, cfg.dt)
     active = np.ones(sim.num, dtype=bool)
     covered = np.zeros(sim.num)
     steps = robot_steps = 0
@@ -133,13 +143,15 @@ def drive_episodes(sim: BatchSim, policy: ActsOnBatch, distance_m: float | None 
             action = policy.act(sim.images if wants_images else obs)
         _, reward, term, trunc, info = sim.step(action, active=None if active.all() else active)
         acc.update(info, sim.pose, active, goal)
+        if wacc is not None:
+            wacc.update(info, active)
         covered = np.where(active, info.progress, covered)
         robot_steps += int(active.sum())
         steps += 1
         if on_step is not None:
             on_step(steps, info, reward, active)
         active = active & ~(term | trunc | (info.progress >= goal))
-    return Episodes(acc, covered, robot_steps, steps)
+    return Episodes(acc, covered, robot_steps, steps, wacc)
 
 
 def _record(traces, sim: BatchSim, info, reward, active) -> None:

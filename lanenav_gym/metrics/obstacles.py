@@ -1,0 +1,63 @@
+"""Obstacle metrics (issue 12), per robot over the control steps k = 1..n of an episode with world objects.
+
+- ``collisions``: 1 if the episode ended by the robot's footprint touching a blocking object, else 0
+  (``info["collision"]``; a collision terminates, so at most one per episode).
+- ``min_clearance_m``: min_k c_k, c_k the distance [m] between the robot footprint and the nearest blocking
+  object's footprint after step k (``lanenav_gym.world.geometry``: exact rectangle-rectangle /
+  rectangle-circle distances); None without blocking objects.
+- ``signal_violations``: stop-line crossings of the robot's front while the signal is red.
+- ``stops``: entries into v_k < ``STOP_SPEED`` = 0.05 m/s after the robot first reached 0.5 m/s (the launch
+  from rest is not a stop); ``stopped_time_s`` = dt x the number of such steps with v_k < STOP_SPEED [s].
+- ``time_lost_s`` (computed by the callers that also run the obstacle-free lap, ``time_lost``):
+  T_obstacles - T_free, the completion times of the same controller, seed and config with and without the
+  objects [s]; None unless both laps were completed.
+"""
+
+from __future__ import annotations
+
+from typing import Any
+
+import numpy as np
+
+STOP_SPEED = 0.05
+MOVING_SPEED = 0.5
+OBSTACLE_KEYS = ("collisions", "min_clearance_m", "signal_violations", "stops", "stopped_time_s")
+
+
+class ObstacleAccumulator:
+    """Accumulates the obstacle metrics of N rows from ``StepInfo.world`` (only rows in ``active``)."""
+
+    def __init__(self, n: int, dt: float) -> None:
+        self.dt = float(dt)
+        self.collision = np.zeros(n, dtype=bool)
+        self.min_clear = np.full(n, np.inf)
+        self.violations = np.zeros(n, dtype=np.int64)
+        self.stops = np.zeros(n, dtype=np.int64)
+        self.stopped_steps = np.zeros(n, dtype=np.int64)
+        self._moved = np.zeros(n, dtype=bool)
+        self._stopped = np.zeros(n, dtype=bool)
+
+    def update(self, info, active) -> None:
+        w = info.world
+        a = np.asarray(active, dtype=bool)
+        self.collision |= a & w["collision"]
+        self.min_clear = np.where(a, np.minimum(self.min_clear, w["clearance_m"]), self.min_clear)
+        self.violations = np.where(a, w["signal_violations"], self.violations)
+        v = np.asarray(info.v)
+        slow = a & self._moved & (v < STOP_SPEED)
+        self.stops += slow & ~self._stopped
+        self.stopped_steps += slow
+        self._stopped = np.where(a, slow, self._stopped)
+        self._moved |= a & (v >= MOVING_SPEED)
+
+    def results(self) -> list[dict[str, Any]]:
+        return [{"collisions": int(self.collision[i]),
+                 "min_clearance_m": None if not np.isfinite(self.min_clear[i]) else float(self.min_clear[i]),
+                 "signal_violations": int(self.violations[i]), "stops": int(self.stops[i]),
+                 "stopped_time_s": float(self.stopped_steps[i] * self.dt)} for i in range(len(self.collision))]
+
+
+def time_lost(with_obstacles: dict[str, Any], free: dict[str, Any]) -> float | None:
+    """T_obstacles - T_free [s] from two lap-metric dicts (None unless both completed)."""
+    a, b = with_obstacles.get("completion_time_s"), free.get("completion_time_s")
+    return None if a is None or b is None else float(a) - float(b)
