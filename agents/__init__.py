@@ -192,7 +192,7 @@ def make(name: str = DEFAULT, **kwargs: Any) -> Any:
     schedule="schedule.json")`` (a gain schedule from ``lanenav tune``). Unknown names raise ValueError (listing names()), unknown keywords
     UnknownParameterError (a ConfigError and TypeError), bad values ConfigError.
 
-    ``safety_filter="cbf"`` (or ``"none"``: avoidance and stops only) wraps the policy in
+    ``safety_filter="cbf"`` (or ``"avoid"``: avoidance and stops only, no QP) wraps the policy in
     ``agents.safety.FilteredPolicy`` (``safety_options={...}`` its options); it then takes the dict
     observation (``obs_kind = "dict"``, issue 12).
     """

@@ -51,7 +51,7 @@ from numpy.typing import NDArray
 
 from lanenav_gym.errors import ConfigError
 
-FILTERS = ("none", "cbf")
+FILTERS = ("avoid", "cbf")
 
 
 class CbfFilter:
@@ -185,7 +185,7 @@ class FilteredPolicy:
 
     Args:
         inner: any policy (``act(obs (N, 11)) -> (N, 2)``).
-        filter: ``"cbf"`` (the QP) or ``"none"`` (avoidance and stops only).
+        filter: ``"cbf"`` (avoidance, stops and the QP) or ``"avoid"`` (avoidance and stops only).
         avoid, stop: enable lane-change avoidance / stops.
         change_length_m: distance [m] over which the target offset moves by one lane.
         ahead_m: a lane counts as blocked by objects up to this far ahead [m].
@@ -367,7 +367,7 @@ def wrap(policy: Any, safety_filter: str | None, **options: Any) -> Any:
         options.setdefault("omega_max", float(sat.omega_max))
     if sat is not None and np.ndim(sat.v_max_offset) == 0:
         options.setdefault("v_max_offset", float(sat.v_max_offset))
-    if safety_filter == "none":
+    if safety_filter == "avoid":
         options = {k: v for k, v in options.items() if k in _WRAP_KEYS}
     return FilteredPolicy(policy, safety_filter, **options)
 

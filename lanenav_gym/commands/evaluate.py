@@ -32,6 +32,7 @@ def register(sub) -> None:
                    help="controller name (lanenav_gym agents: thesis, huang2009, pure-pursuit, ...) or "
                         "ppo:PATH / sac:PATH / td3:PATH for a trained model zip")
     p.add_argument("--schedule", default=None, help="gain schedule JSON from 'lanenav tune' (default: none)")
+    add_obstacle_args(p)
     p.add_argument("--json", default=None, help="write {'metrics': ..., 'config': ...} to this file (default: none)")
     p.add_argument("--out", default=None,
                    help=f"folder for trace.csv, metrics.json and figures; {OUT_DIR_RULE} (default: none)")
@@ -46,17 +47,47 @@ def register(sub) -> None:
     p.set_defaults(func=run)
 
 
+def add_obstacle_args(p) -> None:
+    """--obstacles NAME|FILE.toml and --safety-filter cbf|avoid (issue 12)."""
+    from lanenav_gym.world.scenario import BUILTINS
+
+    p.add_argument("--obstacles", default=None, metavar="NAME|FILE.toml",
+                   help=f"world objects: a built-in scenario ({', '.join(BUILTINS)}) or a scenario TOML file; "
+                        "sets v_min = 0 (the robot may stop) unless --set v_min=... (default: none)")
+    p.add_argument("--safety-filter", default=None, choices=("cbf", "avoid"),
+                   help="wrap the policy: cbf = lane-change avoidance, stops and the CBF-QP safety filter; "
+                        "avoid = avoidance and stops only (agents.safety; default: none)")
+
+
+def obstacle_config(cfg, args):
+    """``cfg`` with ``args.obstacles`` (and v_min = 0 unless the user set it)."""
+    from lanenav_gym.envs.lanenav import make_config
+
+    if not getattr(args, "obstacles", None):
+        return cfg
+    over = {"obstacles": args.obstacles}
+    if not any(s.split("=", 1)[0].strip() == "v_min" for s in getattr(args, "set", [])):
+        over["v_min"] = 0.0
+    return make_config(cfg, **over)
+
+
 def evaluate(controller: str, cfg, seed: int = 0, schedule: str | None = None, record: bool = True,
-             video: str | None = None, video_seconds: float | None = None, progress: bool = False):
+             video: str | None = None, video_seconds: float | None = None, progress: bool = False,
+             safety_filter: str | None = None):
     """Run one episode; returns the Rollout (metrics of row 0 in ``.metrics[0]``).
 
     ``video``: MP4 path (H.264, one frame per control step, the first ``video_seconds`` s of the lap);
-    ``progress``: a progress bar over the course on stderr (shown on a terminal only).
+    ``progress``: a progress bar over the course on stderr (shown on a terminal only);
+    ``safety_filter``: "cbf" / "avoid" wraps the policy (``agents.safety``).
     """
     from lanenav_gym.sim.core import BatchSim
     from lanenav_gym.sim.rollout import run_episodes
 
     policy = make_policy(controller, cfg, schedule)
+    if safety_filter is not None:
+        from agents.safety import wrap
+
+        policy = wrap(policy, safety_filter)
     sim = BatchSim(cfg, 1)
     hooks = []
     writer = VideoRecorder(video, sim, max_seconds=video_seconds) if video else None
@@ -147,13 +178,27 @@ def run(args: argparse.Namespace) -> int:
             if key in seen:
                 raise UsageError(f"{flag} and {seen[key]} would write the same file {path}")
             seen[key] = flag
-    cfg = sim_config(args)
+    cfg = obstacle_config(sim_config(args), args)
     roll = evaluate(args.controller, cfg, seed=args.seed, schedule=args.schedule, video=args.video,
-                    video_seconds=args.video_seconds, progress=True)
+                    video_seconds=args.video_seconds, progress=True, safety_filter=args.safety_filter)
     m = roll.metrics[0]
+    if cfg.obstacles is not None:   # time lost against the same lap without the objects
+        from lanenav_gym.envs.lanenav import make_config
+        from lanenav_gym.metrics.obstacles import time_lost
+
+        free = evaluate(args.controller, make_config(cfg, obstacles=None), seed=args.seed, schedule=args.schedule,
+                        record=False, safety_filter=None)
+        m["time_lost_s"] = time_lost(m, free.metrics[0])
     metrics_table([(args.controller, m)], title=f"{cfg.mode} mode, {getattr(cfg.track, 'name', cfg.track)}, "
                                                  f"v_t = {cfg.target_speed} m/s, profile {cfg.profile_name}")
-    conf = cfg.to_dict() | {"controller": args.controller, "seed": args.seed, "schedule": args.schedule}
+    if cfg.obstacles is not None:
+        mc = m["min_clearance_m"]
+        tl = m.get("time_lost_s")
+        print(f"obstacles {args.obstacles} (filter {args.safety_filter or 'none'}): collisions {m['collisions']}, "
+              f"min clearance {'-' if mc is None else f'{mc:.2f}'} m, red-signal violations "
+              f"{m['signal_violations']}, stops {m['stops']}, time lost {'-' if tl is None else f'{tl:.1f}'} s")
+    conf = cfg.to_dict() | {"controller": args.controller, "seed": args.seed, "schedule": args.schedule,
+                            "safety_filter": args.safety_filter}
     if args.json:
         write_json(args.json, {"metrics": m, "config": conf, "profile": profile_record(cfg)})
     if args.out:

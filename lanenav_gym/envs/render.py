@@ -1,4 +1,5 @@
-"""Top-down view of the course with the robot, its trace and the target points (OpenCV, no window)."""
+"""Top-down view of the course with the robot, its trace, the target points and the world objects
+(OpenCV, no window)."""
 
 from __future__ import annotations
 
@@ -62,10 +63,35 @@ class TopDownRenderer:
         v = self.size[1] - (xy[:, 1] - self.lo[1]) * self.scale
         return np.stack([u, v], axis=1).round().astype(np.int32).reshape(-1, 1, 2)
 
-    def frame(self, pose: NDArray, trace: NDArray | None, targets_world: NDArray | None) -> NDArray[np.uint8]:
-        """RGB frame (H, W, 3) uint8 for one robot pose (x, y, phi)."""
+    def draw_objects(self, img: NDArray[np.uint8], objects: NDArray, signal_red: bool | None = None) -> None:
+        """World objects (K, 7) state rows (``lanenav_gym.world.objects``) into ``img``: footprints in the
+        class colour (cones and people as discs, at least 2 px), signals as a red or green disc."""
+        from lanenav_gym.world.objects import OBJECT_CLASSES
+
+        cv2 = self.cv2
+        for o in np.asarray(objects):
+            cls = OBJECT_CLASSES[int(o[6])]
+            centre = tuple(int(q) for q in self._px(o[None, :2]).reshape(2))
+            if cls.shape == "signal":
+                colour = (230, 30, 30) if signal_red else (40, 200, 60)
+                cv2.circle(img, centre, max(3, int(round(0.5 * self.scale))), colour, -1, cv2.LINE_AA)
+                continue
+            if cls.shape in ("cone", "person"):
+                r = max(2, int(round(0.5 * max(o[3], o[4]) * self.scale)))
+                cv2.circle(img, centre, r, cls.colour_rgb, -1, cv2.LINE_AA)
+                continue
+            a, b = 0.5 * o[3], 0.5 * o[4]
+            c, s = np.cos(o[2]), np.sin(o[2])
+            corners = np.array([[a, b], [-a, b], [-a, -b], [a, -b]]) @ np.array([[c, s], [-s, c]]) + o[:2]
+            cv2.fillPoly(img, [self._px(corners)], cls.colour_rgb, cv2.LINE_AA)
+
+    def frame(self, pose: NDArray, trace: NDArray | None, targets_world: NDArray | None,
+              objects: NDArray | None = None, signal_red: bool | None = None) -> NDArray[np.uint8]:
+        """RGB frame (H, W, 3) uint8 for one robot pose (x, y, phi), with world objects (K, 7) if given."""
         cv2 = self.cv2
         img = self.background.copy()
+        if objects is not None and len(objects):
+            self.draw_objects(img, objects, signal_red)
         if trace is not None and len(trace) > 1:
             cv2.polylines(img, [self._px(trace)], False, (255, 200, 0), 1, cv2.LINE_AA)
         if targets_world is not None:
@@ -85,7 +111,12 @@ def render_frame(renderer: TopDownRenderer, sim, i: int, trace: NDArray | None) 
     c, s = np.cos(pose[2]), np.sin(pose[2])
     tg = sim.targets[i]
     world = np.stack([pose[0] + c * tg[:, 0] - s * tg[:, 1], pose[1] + s * tg[:, 0] + c * tg[:, 1]], axis=1)
-    top = renderer.frame(pose, trace, world)
+    if sim.world is not None:
+        from lanenav_gym.world.sim import SC_RED
+
+        top = renderer.frame(pose, trace, world, sim.world.objects[i], bool(sim.world.scene[i, SC_RED] > 0.5))
+    else:
+        top = renderer.frame(pose, trace, world)
     if sim.images is None:
         return top
     import cv2
