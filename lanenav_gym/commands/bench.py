@@ -20,6 +20,9 @@ def register(sub) -> None:
     p.add_argument("--seconds", type=Bounded(float, 0.01, 60.0, "s"), default=1.0, help="time per measurement [s]")
     p.add_argument("--sizes", type=Bounded(int, 1, 65536, "robots"), nargs="+", default=[1, 4, 16, 64, 256, 1024, 4096], help="batch sizes of the batched-core measurement")
     p.add_argument("--vision", action="store_true", help="also benchmark vision mode stages")
+    p.add_argument("--obstacles", action="store_true",
+                   help="only the world-object measurement: single env and BatchSim with and without 10 objects "
+                        "(the 'mixed' scenario plus a cone; issue 12)")
     p.add_argument("--json", default=None, help="also write the numbers to this JSON file")
     p.set_defaults(func=run)
 
@@ -192,6 +195,37 @@ def vector_env_rate(n: int, seconds: float, **kw) -> float:
     return _rate(f, seconds, 10 * n)
 
 
+def ten_objects():
+    """The benchmark scenario: the built-in 'mixed' (a slow robot, a pedestrian, a signal, cones, a box, a
+    parked robot) plus one cone beside the lane: 10 objects."""
+    from lanenav_gym.world.scenario import ObjectSpec, Scenario, builtin
+
+    mixed = builtin("mixed")
+    return Scenario("bench-10", mixed.objects + (ObjectSpec("cone", s_frac=0.9, offset_m=2.7, name="cone-x"),))
+
+
+def obstacle_rates(track: str, seconds: float, con, profile: str | None = None) -> dict:
+    """Steps/s of the unwrapped single env and robot-steps/s of BatchSim N=256, without and with 10 objects."""
+    from rich.table import Table
+
+    scen = ten_objects()
+    out: dict = {"objects": len(scen)}
+    t = Table(title=f"world objects ({len(scen)} objects, preset mode, constant action)")
+    t.add_column("what")
+    t.add_column("no objects", justify="right")
+    t.add_column(f"{len(scen)} objects", justify="right")
+    _, free = single_env_rate(seconds, track=track, profile=profile)
+    _, objs = single_env_rate(seconds, track=track, profile=profile, obstacles=scen)
+    out["single_env_steps_per_s"] = {"none": free, "objects": objs}
+    t.add_row("single env (unwrapped) steps/s", f"{free:,.0f}", f"{objs:,.0f}")
+    b0 = batch_rate(256, seconds, track=track, profile=profile)
+    b1 = batch_rate(256, seconds, track=track, profile=profile, obstacles=scen)
+    out["batch256_robot_steps_per_s"] = {"none": b0, "objects": b1}
+    t.add_row("BatchSim N=256 robot-steps/s", f"{b0:,.0f}", f"{b1:,.0f}")
+    con.print(t)
+    return out
+
+
 def run(args: argparse.Namespace) -> int:
     import numpy as np
     from rich.table import Table
@@ -207,6 +241,11 @@ def run(args: argparse.Namespace) -> int:
     from lanenav_gym.sim import SimConfig
 
     con = console()
+    if args.obstacles:
+        res = {"profile": args.profile, "obstacles": obstacle_rates(args.track, args.seconds, con, args.profile)}
+        if args.json:
+            write_json(args.json, res)
+        return 0
     names = agents.names()
     total = 2 + 3 * len(args.sizes) + len(names) + 1 + (3 if args.vision else 0)
     bar = tqdm(total=total, desc="bench", unit="measurement", disable=None, leave=False)

@@ -391,7 +391,7 @@ class BatchSim:
         f, b = self._f, self._b
         xs, ys, hd, kp, ch, sh = self._geo
         fifo = (self._fifo_rel, self._fifo_tg, self._fifo_seen, self._fifo_head, self._fifo_cnt)
-        s_prev = None if self.world is None else self.s[rows].copy()
+        s_prev = None if self.world is None else self.s.copy()
         _step_kernel(rows, self.state, a, self.act_low, self.act_high, self._tol, self._params, self.cq,
                      self.qpos, self.substep, self._rng, noise, has_noise, xs, ys, hd, kp, ch, sh, self.track.ds,
                      self.length, self._road[0], self._road[1], self._dist, self._la[0], self._la[1], fused,

@@ -212,10 +212,13 @@ class Scenario:
                 m[M_TYPE] = MOT_SIGNAL
                 m[M_RED], m[M_GREEN] = o.red_s, o.green_s
                 m[M_T0] = (o.phase_s + jit(o.phase_jitter_s)) % (o.red_s + o.green_s)
-            x, y, h = track.pose_at(np.array([s]), np.array([d0]))
-            st[k, OBJ_X], st[k, OBJ_Y], st[k, OBJ_YAW] = float(x[0]), float(y[0]), float(h[0]) + yaw
+            st[k, OBJ_YAW] = yaw
             st[k, OBJ_L], st[k, OBJ_W], st[k, OBJ_H] = ln, wd, ht
             st[k, OBJ_CLASS] = o.cls
+        if K:
+            x, y, h = track.pose_at(mot[:, M_S], mot[:, M_DNOW])
+            st[:, OBJ_X], st[:, OBJ_Y] = x, y
+            st[:, OBJ_YAW] += h
         return st, mot
 
     def to_dict(self) -> dict[str, Any]:

@@ -67,16 +67,17 @@ class ObjectWorld:
         self.track = track
         self.num = n = num
         self.k = K = len(scenario)
-        self.objects = np.zeros((n, K, OBJ_FIELDS))
-        self.motion = np.zeros((n, K, 12))
-        assert MOT_FIELDS == 12
-        self.speed = np.zeros((n, K))
+        # packed buffers (few kernel arguments); the public attributes are views of them
+        self._all = np.zeros((n, K, OBJ_FIELDS + MOT_FIELDS + 1))
+        self.objects = self._all[:, :, :OBJ_FIELDS]                         # (N, K, 7) world state rows
+        self.motion = self._all[:, :, OBJ_FIELDS:OBJ_FIELDS + MOT_FIELDS]   # (N, K, MOT_FIELDS)
+        self.speed = self._all[:, :, -1]                                    # (N, K) [m/s]
         self.obstacles = np.zeros((n, k_obs, OBSTACLE_FIELDS), dtype=np.float32)
         self.scene = np.zeros((n, SCENE_FIELDS), dtype=np.float32)
-        self.clearance = np.full(n, np.inf)
-        self.min_clearance = np.full(n, np.inf)
-        self.collision = np.zeros(n, dtype=bool)
-        self.violation = np.zeros(n, dtype=bool)
+        self._cl = np.full((n, 2), np.inf)
+        self.clearance, self.min_clearance = self._cl[:, 0], self._cl[:, 1]
+        self._flags = np.zeros((n, 2), dtype=bool)
+        self.collision, self.violation = self._flags[:, 0], self._flags[:, 1]
         self.violations = np.zeros(n, dtype=np.int64)
         self._geo = kernel_arrays(track)
         self._road = (np.ascontiguousarray(track.road_left, dtype=np.float64),
@@ -97,6 +98,14 @@ class ObjectWorld:
         self._circle = SHAPE_IS_CIRCLE.copy()
         self._blocking = BLOCKING.copy()
         self._robot = np.array([0.5 * scenario.robot_length_m, 0.5 * scenario.robot_width_m])
+        geo = np.ascontiguousarray(np.stack(list(self._geo) + [self._road[0], self._road[1], self._alt]))
+        consts = np.concatenate([self._robot, [float(track.ds), float(track.length)], self._zebra, self._circle,
+                                 self._blocking])
+        self._args = (self._all, geo, consts, self._cl, self._flags, self.violations, self.obstacles, self.scene,
+                      np.zeros((2, self.k)))
+        self._info = {"collision": self.collision, "clearance_m": self.clearance,
+                      "min_clearance_m": self.min_clearance, "signal_violation": self.violation,
+                      "signal_violations": self.violations}
 
     def reset(self, idx: NDArray[np.int64], rngs: list[np.random.Generator], state: NDArray) -> None:
         """New layouts for rows ``idx`` (drawn from their generators) and their reset observation."""
@@ -112,28 +121,21 @@ class ObjectWorld:
 
     def step(self, rows: NDArray[np.int64], state: NDArray, s_prev: NDArray, params: NDArray, f: NDArray,
              b: NDArray) -> None:
-        """Objects to the new time, collisions (terminate), violations, observation parts (rows only)."""
-        full = np.zeros(self.num)
-        full[rows] = s_prev
-        self._run(np.asarray(rows, dtype=np.int64), state, full, params, f, b, True)
+        """Objects to the new time, collisions (terminate), violations, observation parts (rows only;
+        ``s_prev`` (N,) the stations before the step)."""
+        _world_kernel(rows, state, s_prev, params, f, b, True, *self._args)
 
     def _run(self, rows, state, s_prev, params, f, b, move) -> None:
-        xs, ys, hd, kp, ch, sh = self._geo
-        tr = self.track
         if params is None:
             params = np.zeros((self.num, _NP))
             f = np.zeros((self.num, _NF))
             b = np.zeros((self.num, _NB), dtype=np.bool_)
-        _world_kernel(rows, state, s_prev, self.objects, self.motion, self.speed, self._robot, self._circle,
-                      self._blocking, xs, ys, hd, kp, ch, sh, float(tr.ds), float(tr.length), self._road[0],
-                      self._road[1], self._alt, self._zebra, params, f, b, move, self.clearance, self.min_clearance,
-                      self.collision, self.violation, self.violations, self.obstacles, self.scene)
+        _world_kernel(rows, state, s_prev, params, f, b, move, *self._args)
 
     def info(self) -> dict[str, NDArray]:
         """Per-row step diagnostics (views): collision, clearance_m, min_clearance_m (episode),
         signal_violation (this step), signal_violations (episode count)."""
-        return {"collision": self.collision, "clearance_m": self.clearance, "min_clearance_m": self.min_clearance,
-                "signal_violation": self.violation, "signal_violations": self.violations}
+        return self._info
 
 
 def obs_parts(sim, rows=slice(None)) -> dict[str, NDArray]:
@@ -170,9 +172,21 @@ def _wrap(x, length):  # pragma: no cover - compiled
 
 
 @njit(cache=True, nogil=True, error_model="numpy")
-def _world_kernel(rows, st, s_prev, objs, mot, speed, robot, circle, blocking, xs, ys, hd, kp, ch, sh, ds, length,
-                  road_l, road_r, alt, zebra, P, f, b, move, clear, min_clear, coll, viol, nviol, obs,
-                  scene):  # pragma: no cover - compiled
+def _world_kernel(rows, st, s_prev, P, f, b, move, allo, geo, consts, cl, flags, nviol, obs,
+                  scene, scratch):  # pragma: no cover - compiled
+    """Unpack the packed buffers (ObjectWorld.__init__) and run the rows."""
+    nf = OBJ_FIELDS + MOT_FIELDS
+    nc = (consts.shape[0] - 7) // 2
+    _world_rows(rows, st, s_prev, allo[:, :, :OBJ_FIELDS], allo[:, :, OBJ_FIELDS:nf], allo[:, :, nf], consts[0:2],
+                consts[7:7 + nc], consts[7 + nc:7 + 2 * nc], geo[0], geo[1], geo[2], geo[3], geo[4], geo[5],
+                consts[2], consts[3], geo[6], geo[7], geo[8], consts[4:7], P, f, b, move, cl[:, 0], cl[:, 1],
+                flags[:, 0], flags[:, 1], nviol, obs, scene, scratch[0], scratch[1])
+
+
+@njit(cache=True, nogil=True, error_model="numpy")
+def _world_rows(rows, st, s_prev, objs, mot, speed, robot, circle, blocking, xs, ys, hd, kp, ch, sh, ds, length,
+                road_l, road_r, alt, zebra, P, f, b, move, clear, min_clear, coll, viol, nviol, obs, scene, dist,
+                taken):  # pragma: no cover - compiled
     X, Y, PHI, S, T, EY = _X, _Y, _PHI, _S, _T, _EY   # core state / output columns (lanenav_gym.sim.core)
     REWARD, R_DEP, TERM, TRUNC, P_DT, P_WDEP, P_HALFLANE = _REWARD, _R_DEP, _TERM, _TRUNC, _P_DT, _P_WDEP, _P_HALFLANE
     m = road_l.shape[0]
@@ -180,7 +194,6 @@ def _world_kernel(rows, st, s_prev, objs, mot, speed, robot, circle, blocking, x
     KO = obs.shape[1]
     a_r, b_r = robot[0], robot[1]
     r_robot = math.hypot(a_r, b_r)
-    dist = np.empty(K)
     for r in range(rows.shape[0]):
         i = rows[r]
         t = st[i, T]
@@ -318,17 +331,18 @@ def _world_kernel(rows, st, s_prev, objs, mot, speed, robot, circle, blocking, x
             for j in range(obs.shape[2]):
                 obs[i, q, j] = 0.0
         used = 0
-        taken = np.zeros(K, dtype=np.bool_)
+        for k in range(K):
+            taken[k] = 0.0
         while used < KO:
             kb = -1
             for k in range(K):
-                if taken[k] or blocking[int(objs[i, k, 6])] == 0.0:
+                if taken[k] > 0.0 or blocking[int(objs[i, k, 6])] == 0.0:
                     continue
                 if kb < 0 or dist[k] < dist[kb]:
                     kb = k
             if kb < 0:
                 break
-            taken[kb] = True
+            taken[kb] = 1.0
             o = objs[i, kb]
             dx, dy = o[0] - x, o[1] - y
             ob = obs[i, used]
