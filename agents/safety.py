@@ -21,7 +21,7 @@ is the inner policy (nothing to filter). Per call, per row:
    ``brake_decel_mps2``, tau = ``reaction_s``) for D = the distance to the stop line when the signal is red
    (or turns red before the robot's front would reach the line and it can still stop; the decision holds
    until a fresh green), and D = the distance to
-   the zebra while a pedestrian is on the road there. At green / a free crossing the cap goes away.
+   the zebra while a pedestrian is on the road there (D = 0 up to ``ZEBRA_HOLD_M`` past its start). At green / a free crossing the cap goes away.
 3. **CBF-QP** (cvxpy, one DPP problem, warm-started OSQP, Clarabel on failure)::
 
        min_{v, omega, s}  (v - v_ref)^2 + w_omega (omega - omega_ref)^2 + rho |s|^2
@@ -52,6 +52,8 @@ from numpy.typing import NDArray
 from lanenav_gym.errors import ConfigError
 
 FILTERS = ("avoid", "cbf")
+#: a robot whose front is at most this far past the start of an occupied zebra [m] still stops there
+ZEBRA_HOLD_M = 1.0
 
 
 class CbfFilter:
@@ -293,8 +295,9 @@ class FilteredPolicy:
         red = want | self._hold
         cap = np.where(red, np.minimum(cap, profile(d)), cap)
         dz = sc[:, SC_ZEBRA_DIST]
-        zebra = (sc[:, SC_ZEBRA] > 0.5) & (sc[:, SC_ZEBRA_OCC] > 0.5) & (dz > -0.05) & (dz < 60.0)
-        return np.where(zebra, np.minimum(cap, profile(dz)), cap)
+        # an overshoot of up to ZEBRA_HOLD_M past the zebra's start still waits (the walkway is further in)
+        zebra = (sc[:, SC_ZEBRA] > 0.5) & (sc[:, SC_ZEBRA_OCC] > 0.5) & (dz > -ZEBRA_HOLD_M) & (dz < 60.0)
+        return np.where(zebra, np.minimum(cap, profile(np.maximum(dz, 0.0))), cap)
 
     # ---------------------------------------------------------------- act
     def act(self, obs: Any) -> NDArray[np.float64]:

@@ -177,49 +177,69 @@ class Scenario:
                     raise ConfigError(f"scenario {self.name!r}: objects {oa.label} (#{ka}, s = {sa:.2f} m) and "
                                       f"{ob.label} (#{kb}, s = {sb:.2f} m) overlap; move them apart")
 
-    def realise(self, track, rng: np.random.Generator | None) -> tuple[NDArray[np.float64], NDArray[np.float64]]:
-        """One layout: ``(objects (K, 7) world state rows, motion (K, MOT_FIELDS))``; jitter drawn from
-        ``rng`` in object order (None: the nominal layout)."""
+    def realise(self, track, rng: np.random.Generator | None,
+                table: tuple[NDArray, NDArray, NDArray] | None = None) -> tuple[NDArray[np.float64], NDArray[np.float64]]:
+        """One layout: ``(objects (K, 7) world state rows, motion (K, MOT_FIELDS))``. The jitters are one
+        draw ``rng.uniform(-1, 1, (K, 5))`` (station, offset, yaw, speed, phase; None: the nominal layout).
+        ``table``: ``self.table(track)``, precomputed (what a simulation does once)."""
+        st, mot, jit_w = self.table(track) if table is None else table
+        st, mot = st.copy(), mot.copy()
+        K = st.shape[0]
+        if K == 0:
+            return st, mot
+        u = np.zeros((K, 5)) if rng is None else rng.uniform(-1.0, 1.0, (K, 5))
+        j = u * jit_w
+        L = float(track.length)
+        mot[:, M_S] = (mot[:, M_S] + j[:, 0]) % L
+        mot[:, M_D] += j[:, 1]
+        mot[:, M_DNOW] = np.where(mot[:, M_TYPE] == MOT_PEDESTRIAN, mot[:, M_D0], mot[:, M_D])
+        st[:, OBJ_YAW] += j[:, 2]
+        moving = (mot[:, M_TYPE] == MOT_FOLLOW) | (mot[:, M_TYPE] == MOT_PEDESTRIAN)
+        mot[:, M_SPEED] = np.where(moving, np.maximum(0.05, mot[:, M_SPEED] + j[:, 3]), 0.0)
+        ped = mot[:, M_TYPE] == MOT_PEDESTRIAN
+        sig = mot[:, M_TYPE] == MOT_SIGNAL
+        cyc = mot[:, M_RED] + mot[:, M_GREEN]
+        mot[:, M_T0] = np.where(ped, np.maximum(0.0, mot[:, M_T0] + j[:, 4]),
+                                np.where(sig, (mot[:, M_T0] + j[:, 4]) % np.where(sig, cyc, 1.0), 0.0))
+        cross = np.abs(mot[:, M_D1] - mot[:, M_D0]) / np.where(ped, mot[:, M_SPEED], 1.0)
+        mot[:, M_PERIOD] = np.where(ped, 2.0 * (cross + mot[:, M_WAIT]), 0.0)
+        x, y, h = track.pose_at(mot[:, M_S], mot[:, M_DNOW])
+        st[:, OBJ_X], st[:, OBJ_Y] = x, y
+        st[:, OBJ_YAW] += h
+        return st, mot
+
+    def table(self, track) -> tuple[NDArray, NDArray, NDArray]:
+        """The nominal layout on ``track`` before placement: (state rows (K, 7) with size, class and the
+        yaw relative to the path; motion rows (K, MOT_FIELDS); jitter widths (K, 5))."""
         K = len(self.objects)
         st = np.zeros((K, OBJ_FIELDS))
         mot = np.zeros((K, MOT_FIELDS))
-        L = float(track.length)
-
-        def jit(width: float) -> float:
-            return 0.0 if rng is None or width == 0 else float(rng.uniform(-width, width))
-
+        jw = np.zeros((K, 5))
         for k, o in enumerate(self.objects):
             s, d0, d1 = _nominal(o, track)
-            s = (s + jit(o.s_jitter_m)) % L
-            if o.kind not in ("pedestrian", "signal"):
-                d0 = d0 + jit(o.offset_jitter_m)
-            yaw = o.yaw_rad + jit(o.yaw_jitter_rad)
-            ln, wd, ht = o.size()
             m = mot[k]
             m[M_S], m[M_D], m[M_DNOW] = s, d0, d0
+            jw[k] = (o.s_jitter_m, 0.0 if o.kind in ("pedestrian", "signal") else o.offset_jitter_m,
+                     o.yaw_jitter_rad, o.speed_jitter_mps, o.phase_jitter_s)
+            yaw = o.yaw_rad
+            m[M_SPEED] = o.speed_mps
             if o.kind == "slow-robot":
                 m[M_TYPE] = MOT_FOLLOW
-                m[M_SPEED] = max(0.05, o.speed_mps + jit(o.speed_jitter_mps))
             elif o.kind == "pedestrian":
                 m[M_TYPE] = MOT_PEDESTRIAN
-                m[M_SPEED] = max(0.05, o.speed_mps + jit(o.speed_jitter_mps))
                 m[M_D0], m[M_D1] = d0, d1
-                m[M_T0] = max(0.0, o.phase_s + jit(o.phase_jitter_s))
+                m[M_T0] = o.phase_s
                 m[M_WAIT] = o.wait_s
-                m[M_PERIOD] = 2.0 * (abs(d1 - d0) / m[M_SPEED] + o.wait_s)
                 yaw = math.pi / 2 if d1 > d0 else -math.pi / 2
+                jw[k, 2] = 0.0
             elif o.kind == "signal":
                 m[M_TYPE] = MOT_SIGNAL
                 m[M_RED], m[M_GREEN] = o.red_s, o.green_s
-                m[M_T0] = (o.phase_s + jit(o.phase_jitter_s)) % (o.red_s + o.green_s)
+                m[M_T0] = o.phase_s
             st[k, OBJ_YAW] = yaw
-            st[k, OBJ_L], st[k, OBJ_W], st[k, OBJ_H] = ln, wd, ht
+            st[k, OBJ_L], st[k, OBJ_W], st[k, OBJ_H] = o.size()
             st[k, OBJ_CLASS] = o.cls
-        if K:
-            x, y, h = track.pose_at(mot[:, M_S], mot[:, M_DNOW])
-            st[:, OBJ_X], st[:, OBJ_Y] = x, y
-            st[:, OBJ_YAW] += h
-        return st, mot
+        return st, mot, jw
 
     def to_dict(self) -> dict[str, Any]:
         return {"name": self.name, "robot_length_m": self.robot_length_m, "robot_width_m": self.robot_width_m,

@@ -64,6 +64,7 @@ class ObjectWorld:
     def __init__(self, scenario: Scenario, track, num: int, k_obs: int = K_OBS) -> None:
         scenario.check(track)
         self.scenario = scenario
+        self._table = scenario.table(track)
         self.track = track
         self.num = n = num
         self.k = K = len(scenario)
@@ -110,7 +111,7 @@ class ObjectWorld:
     def reset(self, idx: NDArray[np.int64], rngs: list[np.random.Generator], state: NDArray) -> None:
         """New layouts for rows ``idx`` (drawn from their generators) and their reset observation."""
         for i, rng in zip(idx, rngs):
-            self.objects[i], self.motion[i] = self.scenario.realise(self.track, rng)
+            self.objects[i], self.motion[i] = self.scenario.realise(self.track, rng, self._table)
         self.speed[idx] = 0.0
         self.clearance[idx] = np.inf
         self.min_clearance[idx] = np.inf
