@@ -35,6 +35,9 @@ def register(sub) -> None:
     p.add_argument("--overwrite", action="store_true",
                    help="write into an existing non-empty --out folder (default: refuse)")
     p.add_argument("--workers", type=Bounded(int, 1, 256, "processes"), default=2, help="laps run in parallel processes (default 2)")
+    from lanenav_gym.commands import obstacles
+
+    obstacles.add_args(p)
     p.set_defaults(func=run)
 
 
@@ -99,6 +102,10 @@ def zone_table(track, traces: dict) -> str:
 
 
 def run(args: argparse.Namespace) -> int:
+    if getattr(args, "obstacles", False):   # the obstacle table (lanenav_gym.commands.obstacles)
+        from lanenav_gym.commands.obstacles import run as run_obstacles
+
+        return run_obstacles(args)
     from tqdm import tqdm
 
     from lanenav_gym.cli import write_json

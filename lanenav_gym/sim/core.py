@@ -184,7 +184,9 @@ class BatchSim:
             from lanenav_gym.world.scenario import resolve
             from lanenav_gym.world.sim import ObjectWorld
 
-            self.world = ObjectWorld(resolve(cfg.obstacles), self.track, n)
+            from lanenav_gym.world.sensor import make_sensor
+
+            self.world = ObjectWorld(resolve(cfg.obstacles), self.track, n, sensor=make_sensor(cfg))
 
     # ------------------------------------------------------------------ per-row parameters
     def _build_params(self) -> None:
@@ -403,6 +405,7 @@ class BatchSim:
                          self._road[0], self._road[1], self.targets, self.left_seen, self.right_seen, *fifo,
                          self._cmd, self.obs, f, b)
         if self.world is not None:
+            self.world.images = self.images
             self.world.step(rows, self.state, s_prev, self._params, f, b)
         if idx is None:
             self.steps += 1

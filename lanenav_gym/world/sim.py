@@ -61,10 +61,15 @@ OCCUPY_M = 2.0   # distance reported when there is no stop line / zebra
 class ObjectWorld:
     """The objects of N rows (every row has the scenario's K objects, each row its own seeded layout)."""
 
-    def __init__(self, scenario: Scenario, track, num: int, k_obs: int = K_OBS) -> None:
+    def __init__(self, scenario: Scenario, track, num: int, k_obs: int = K_OBS, sensor=None) -> None:
+        from lanenav_gym.world.sensor import GroundTruthObstacleSensor
+
         scenario.check(track)
+        #: where the obstacle part comes from (lanenav_gym.world.sensor); None = the kernel's ground truth
+        self.sensor = None if sensor is None or isinstance(sensor, GroundTruthObstacleSensor) else sensor
         self.scenario = scenario
         self._table = scenario.table(track)
+        self.images = None   # the camera frames of the period (set by the core in vision mode), for a sensor
         self.track = track
         self.num = n = num
         self.k = K = len(scenario)
@@ -119,12 +124,16 @@ class ObjectWorld:
         self.violation[idx] = False
         self.violations[idx] = 0
         self._run(np.asarray(idx, dtype=np.int64), state, state[:, _S].copy(), None, None, None, False)
+        if self.sensor is not None:
+            self.sensor.observe(self, state, np.asarray(idx, dtype=np.int64), self.images)
 
     def step(self, rows: NDArray[np.int64], state: NDArray, s_prev: NDArray, params: NDArray, f: NDArray,
              b: NDArray) -> None:
         """Objects to the new time, collisions (terminate), violations, observation parts (rows only;
         ``s_prev`` (N,) the stations before the step)."""
         _world_kernel(rows, state, s_prev, params, f, b, True, *self._args)
+        if self.sensor is not None:
+            self.sensor.observe(self, state, rows, self.images)
 
     def _run(self, rows, state, s_prev, params, f, b, move) -> None:
         if params is None:
