@@ -15,7 +15,9 @@ Kinds (``ObjectSpec.kind``) and their motion:
   them, not for the ego robot);
 - ``pedestrian``: waits ``CURB_M`` = 2.5 m beyond one road edge, crosses the road at station ``s`` to the
   same place beyond the other edge at ``speed_mps``, waits ``wait_s``, walks back, waits ``wait_s``, ...;
-  the first start is at ``phase_s`` (+ jitter) [s] after the reset. ``s`` None: the
+  the first start is at ``phase_s`` (+ jitter) [s] after the reset. A pedestrian does not step off the
+  curb while the robot is on the crossing or less than 3 m before it (``world.sim.YIELD_M``; the start
+  waits), as people at a zebra do; ``s`` None: the
   centre of the track's first zebra crossing (the course's ``ZebraCrossing``), else half a lap;
 - ``signal``: a signal at the stop line station ``s`` (None: the first ``StopLine`` across the driving
   lane, else the start station): red for ``red_s``, then green for ``green_s``, cycle offset ``phase_s``

@@ -55,7 +55,9 @@ FOLLOW_LOOKAHEAD_M = 2.0
 FOLLOW_SUBSTEPS = 5
 NONE_DIST = 1000.0
 #: a walking pedestrian this close to the road [m] (or on it) occupies the crossing
-OCCUPY_M = 2.0   # distance reported when there is no stop line / zebra
+OCCUPY_M = 2.0
+#: a pedestrian does not start to cross while the robot's front is less than this before the zebra [m] or on it
+YIELD_M = 3.0   # distance reported when there is no stop line / zebra
 
 
 class ObjectWorld:
@@ -236,6 +238,15 @@ def _world_rows(rows, st, s_prev, objs, mot, speed, robot, circle, blocking, xs,
                 d0, d1 = mo[M_D0], mo[M_D1]
                 tc = abs(d1 - d0) / v
                 tau = t - mo[M_T0]
+                if move and zebra[0] > 0 and tau >= 0.0:
+                    # a pedestrian does not step off the curb while the robot is on the crossing or less
+                    # than YIELD_M before it: the start is put off by one period
+                    zd = _wrap(zebra[1] - (s_r + a_r), length)
+                    if -((zebra[2] - zebra[1]) % length) - 2.0 * a_r < zd < YIELD_M:
+                        tm = tau % mo[M_PERIOD]
+                        if tm < dt or (tc + mo[M_WAIT] <= tm < tc + mo[M_WAIT] + dt):
+                            mo[M_T0] += dt
+                            tau -= dt
                 sp = 0.0
                 if tau < 0.0:
                     d = d0
