@@ -21,7 +21,9 @@ Observation parts (float32):
   the stop line and to the start of the zebra (negative once passed), time [s] to the next signal change,
   ``zebra_occupied`` 1 when a pedestrian is on the road at the crossing or walking within OCCUPY_M = 2 m
   of it, ``alt_lane_m`` the offset [m] of
-  the neighbouring lane 8 m ahead (-lane width for a lane on the right, +lane width on the left, 0: none).
+  the neighbouring lane 8 m ahead (-lane width for a lane on the right, +lane width on the left; on a road
+  without a second lane the shift towards the wider side that keeps the robot centre SQUEEZE_EDGE_M = 1 m
+  inside the edge; 0: no room).
 
 A signal violation is the robot's front crossing the stop line's station while the signal is red, with the
 robot in the stop line's lateral span.
@@ -56,6 +58,8 @@ FOLLOW_SUBSTEPS = 5
 NONE_DIST = 1000.0
 #: a walking pedestrian this close to the road [m] (or on it) occupies the crossing
 OCCUPY_M = 2.0
+#: how far inside the road edge [m] a lane-change target stays on a road without a second lane
+SQUEEZE_EDGE_M = 1.0
 #: a pedestrian does not start to cross while the robot's front is less than this before the zebra [m] or on it
 YIELD_M = 3.0   # distance reported when there is no stop line / zebra
 
@@ -91,7 +95,12 @@ class ObjectWorld:
         self._road = (np.ascontiguousarray(track.road_left, dtype=np.float64),
                       np.ascontiguousarray(track.road_right, dtype=np.float64))
         W = float(track.lane_width)
-        alt = np.where(self._road[1] >= 1.5 * W - 0.05, -W, np.where(self._road[0] >= 1.5 * W - 0.05, W, 0.0))
+        left, right = self._road
+        # a full neighbouring lane (right first, as on the course); else a shift towards the wider side that
+        # keeps the robot centre SQUEEZE_EDGE_M inside the road edge (none if that is under 1 m)
+        squeeze = np.where(right >= left, -(right - SQUEEZE_EDGE_M), left - SQUEEZE_EDGE_M)
+        squeeze = np.where(np.abs(squeeze) >= 1.0, squeeze, 0.0)
+        alt = np.where(right >= 1.5 * W - 0.05, -W, np.where(left >= 1.5 * W - 0.05, W, squeeze))
         self._alt = np.ascontiguousarray(alt, dtype=np.float64)
         z = track.markings.zebras[0] if track.markings.zebras else None
         if z is not None:
