@@ -11,6 +11,7 @@ import agents
 from lanenav_gym.errors import ConfigError
 from lanenav_gym.sim import BatchSim, SimConfig
 from lanenav_gym.world.geometry import rect_circle_distance, rect_rect_distance
+from lanenav_gym.world.objects import OBJECT_CLASSES, class_id
 from lanenav_gym.world.scenario import BUILTINS, ObjectSpec, Scenario, builtin, from_dict, load, resolve
 from lanenav_gym.world.sim import K_OBS, OBSTACLE_FIELDS, SC_RED, SC_STOP_DIST, SCENE_FIELDS, obs_parts
 
@@ -259,3 +260,30 @@ def test_cli_bad_scenario(capsys):
     assert main(["evaluate", "--obstacles", "conez"]) == 2
     err = capsys.readouterr().err
     assert err.startswith("lanenav: error:") and "conez" in err and "Traceback" not in err
+
+
+def test_vector_env_world_infos_and_dict_obs():
+    import gymnasium as gym
+
+    import lanenav_gym  # noqa: F401
+
+    env = gym.make_vec("LaneNav-v0", num_envs=2, obstacles="cones", obs="dict")
+    obs, _ = env.reset(seed=4)
+    assert obs["obstacles"].shape == (2, K_OBS, OBSTACLE_FIELDS) and obs["vector"].shape == (2, 11)
+    _, _, _, _, infos = env.step(np.tile([1.5, 0.0], (2, 1)).astype(np.float32))
+    assert infos["collision"].shape == (2,) and infos["_collision"].all()
+    assert np.isfinite(infos["min_clearance_m"]).all()
+
+
+def test_topdown_render_draws_objects():
+    pytest.importorskip("cv2")
+    from lanenav_gym.envs.render import TopDownRenderer, render_frame
+
+    sim = BatchSim(SimConfig(obstacles=Scenario("box", (ObjectSpec("box", s=12.0, length_m=3.0, width_m=3.0),))), 1)
+    sim.seed(0)
+    sim.reset()
+    ren = TopDownRenderer(sim.track)
+    with_objects = render_frame(ren, sim, 0, None)
+    without = ren.frame(sim.pose[0], None, None)
+    colour = np.array(OBJECT_CLASSES[class_id("box")].colour_rgb)
+    assert (with_objects == colour).all(axis=2).sum() > 10 and (without == colour).all(axis=2).sum() == 0
