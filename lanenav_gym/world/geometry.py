@@ -71,8 +71,12 @@ def _separated(pa, pb):  # pragma: no cover - compiled
 @njit(cache=True, nogil=True)
 def rect_rect_distance(x1, y1, yaw1, a1, b1, x2, y2, yaw2, a2, b2):  # pragma: no cover - compiled
     """Distance [m] between two oriented rectangles (0 if they touch or overlap)."""
-    pa = np.empty((4, 2))
-    pb = np.empty((4, 2))
+    return rect_rect_distance_buf(x1, y1, yaw1, a1, b1, x2, y2, yaw2, a2, b2, np.empty((4, 2)), np.empty((4, 2)))
+
+
+@njit(cache=True, nogil=True)
+def rect_rect_distance_buf(x1, y1, yaw1, a1, b1, x2, y2, yaw2, a2, b2, pa, pb):  # pragma: no cover - compiled
+    """``rect_rect_distance`` with caller-provided corner buffers ``pa``, ``pb`` (4, 2) (no allocation)."""
     rect_corners(x1, y1, yaw1, a1, b1, pa)
     rect_corners(x2, y2, yaw2, a2, b2, pb)
     if not _separated(pa, pb):
@@ -102,9 +106,9 @@ def rect_circle_distance(x, y, yaw, a, b, cx, cy, r):  # pragma: no cover - comp
 
 
 @njit(cache=True, nogil=True)
-def footprint_distance(x, y, yaw, a, b, obj, circle):  # pragma: no cover - compiled
+def footprint_distance(x, y, yaw, a, b, obj, circle, pa, pb):  # pragma: no cover - compiled
     """Distance [m] from the rectangle (x, y, yaw, a, b) to object state row ``obj`` (layout of
-    ``lanenav_gym.world.objects``), a circle when ``circle``."""
+    ``lanenav_gym.world.objects``), a circle when ``circle``; ``pa``, ``pb`` (4, 2) scratch buffers."""
     if circle:
         return rect_circle_distance(x, y, yaw, a, b, obj[0], obj[1], 0.5 * max(obj[3], obj[4]))
-    return rect_rect_distance(x, y, yaw, a, b, obj[0], obj[1], obj[2], 0.5 * obj[3], 0.5 * obj[4])
+    return rect_rect_distance_buf(x, y, yaw, a, b, obj[0], obj[1], obj[2], 0.5 * obj[3], 0.5 * obj[4], pa, pb)

@@ -2,7 +2,7 @@
 
 ``ObjectWorld`` belongs to a ``BatchSim`` built with ``SimConfig(obstacles=...)`` (None: no world and no
 cost). After each control period the core calls ``step``: one compiled pass per row that moves the objects
-to the new time (slow robots: pure pursuit at 2 m on their lane, 5 Euler substeps per period;
+to the new time (slow robots: pure pursuit at 2 m on their lane, 2 Euler substeps per period;
 pedestrians and signals: closed-form functions of time), measures the clearance between the robot
 footprint (``Scenario.robot_length_m`` x ``robot_width_m``, centred on the robot frame origin, oriented
 with the heading) and each blocking object's footprint (``lanenav_gym.world.geometry``), ends the episode
@@ -54,7 +54,7 @@ SCENE_FIELDS = 8
 SCENE_NAMES = ("signal_present", "signal_red", "stop_dist_m", "signal_switch_s", "zebra_present",
                "zebra_dist_m", "zebra_occupied", "alt_lane_m")
 FOLLOW_LOOKAHEAD_M = 2.0
-FOLLOW_SUBSTEPS = 5
+FOLLOW_SUBSTEPS = 2
 NONE_DIST = 1000.0
 #: a walking pedestrian this close to the road [m] (or on it) occupies the crossing
 OCCUPY_M = 2.0
@@ -215,6 +215,8 @@ def _world_rows(rows, st, s_prev, objs, mot, speed, robot, circle, blocking, xs,
     KO = obs.shape[1]
     a_r, b_r = robot[0], robot[1]
     r_robot = math.hypot(a_r, b_r)
+    pa = np.empty((4, 2))
+    pb = np.empty((4, 2))
     for r in range(rows.shape[0]):
         i = rows[r]
         t = st[i, T]
@@ -238,9 +240,10 @@ def _world_rows(rows, st, s_prev, objs, mot, speed, robot, circle, blocking, xs,
                     o[2] += v * kap * h
                     o[0] += v * math.cos(o[2]) * h
                     o[1] += v * math.sin(o[2]) * h
-                    s_o, e_o, _h = project_row(o[0], o[1], mo[M_S], xs, ys, hd, kp, ch, sh, ds, length, 20)
-                    mo[M_S] = s_o
-                    mo[M_DNOW] = e_o
+                    mo[M_S] += v * h   # station estimate for the next look-ahead point; projected below
+                s_o, e_o, _h = project_row(o[0], o[1], mo[M_S], xs, ys, hd, kp, ch, sh, ds, length, 20)
+                mo[M_S] = s_o
+                mo[M_DNOW] = e_o
                 speed[i, k] = v
             elif typ == MOT_PEDESTRIAN:
                 v = mo[M_SPEED]
@@ -294,7 +297,7 @@ def _world_rows(rows, st, s_prev, objs, mot, speed, robot, circle, blocking, xs,
             bound = dist[k] - r_robot - 0.5 * math.hypot(o[3], o[4])
             if bound >= best:
                 continue
-            dd = footprint_distance(x, y, phi, a_r, b_r, o, circle[cid] > 0.0)
+            dd = footprint_distance(x, y, phi, a_r, b_r, o, circle[cid] > 0.0, pa, pb)
             if dd < best:
                 best = dd
         clear[i] = best if best < 1e300 else np.inf
