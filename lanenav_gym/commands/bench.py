@@ -22,7 +22,7 @@ def register(sub) -> None:
     p.add_argument("--vision", action="store_true", help="also benchmark vision mode stages")
     p.add_argument("--obstacles", action="store_true",
                    help="only the world-object measurement: single env and BatchSim with and without 10 objects "
-                        "(the 'mixed' scenario plus a cone; issue 12)")
+                        "(every kind, none in the driven lane: commands.bench.ten_objects; issue 12)")
     p.add_argument("--json", default=None, help="also write the numbers to this JSON file")
     p.set_defaults(func=run)
 
@@ -196,12 +196,19 @@ def vector_env_rate(n: int, seconds: float, **kw) -> float:
 
 
 def ten_objects():
-    """The benchmark scenario: the built-in 'mixed' (a slow robot, a pedestrian, a signal, cones, a box, a
-    parked robot) plus one cone beside the lane: 10 objects."""
-    from lanenav_gym.world.scenario import ObjectSpec, Scenario, builtin
+    """The benchmark scenario, 10 objects of every kind: 7 static ones at the far edge of the road (cones, boxes, a
+    parked robot), a slow robot in the other lane, a pedestrian at the zebra and a signal. Nothing stands in
+    the driven lane, so the constant-action robots end their episodes as often as without objects and the
+    rates compare the per-step cost (a collision would add a reset)."""
+    from lanenav_gym.world.scenario import ObjectSpec as O
+    from lanenav_gym.world.scenario import Scenario
 
-    mixed = builtin("mixed")
-    return Scenario("bench-10", mixed.objects + (ObjectSpec("cone", s_frac=0.9, offset_m=2.7, name="cone-x"),))
+    beside = [O(kind, s_frac=f, offset_m=-5.5, name=f"{kind}-{k}")
+              for k, (kind, f) in enumerate([("cone", 0.1), ("box", 0.2), ("cone", 0.3), ("parked", 0.45),
+                                             ("cone", 0.6), ("box", 0.7), ("cone", 0.8)])]
+    return Scenario("bench-10", tuple(beside) + (
+        O("slow-robot", s_frac=0.05, offset_m=-3.5, speed_mps=1.0, name="slow"),
+        O("pedestrian", speed_mps=1.2, phase_s=5.0, name="pedestrian"), O("signal", name="signal")))
 
 
 def obstacle_rates(track: str, seconds: float, con, profile: str | None = None) -> dict:

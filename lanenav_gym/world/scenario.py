@@ -184,30 +184,40 @@ class Scenario:
         """One layout: ``(objects (K, 7) world state rows, motion (K, MOT_FIELDS))``. The jitters are one
         draw ``rng.uniform(-1, 1, (K, 5))`` (station, offset, yaw, speed, phase; None: the nominal layout).
         ``table``: ``self.table(track)``, precomputed (what a simulation does once)."""
-        st, mot, jit_w = self.table(track) if table is None else table
-        st, mot = st.copy(), mot.copy()
-        K = st.shape[0]
+        st, mot = self.realise_many(track, [rng], table)
+        return st[0], mot[0]
+
+    def realise_many(self, track, rngs: list[np.random.Generator | None],
+                     table: tuple[NDArray, NDArray, NDArray] | None = None) -> tuple[NDArray, NDArray]:
+        """Layouts for several rows at once, ``(n, K, 7)`` and ``(n, K, MOT_FIELDS)``; row r draws from
+        ``rngs[r]`` exactly what ``realise(track, rngs[r])`` draws."""
+        st0, mot0, jit_w = self.table(track) if table is None else table
+        n, K = len(rngs), st0.shape[0]
+        st = np.repeat(st0[None], n, axis=0)
+        mot = np.repeat(mot0[None], n, axis=0)
         if K == 0:
             return st, mot
-        u = np.zeros((K, 5)) if rng is None else rng.uniform(-1.0, 1.0, (K, 5))
+        u = np.stack([np.zeros((K, 5)) if rng is None else rng.uniform(-1.0, 1.0, (K, 5)) for rng in rngs])
         j = u * jit_w
         L = float(track.length)
-        mot[:, M_S] = (mot[:, M_S] + j[:, 0]) % L
-        mot[:, M_D] += j[:, 1]
-        mot[:, M_DNOW] = np.where(mot[:, M_TYPE] == MOT_PEDESTRIAN, mot[:, M_D0], mot[:, M_D])
-        st[:, OBJ_YAW] += j[:, 2]
-        moving = (mot[:, M_TYPE] == MOT_FOLLOW) | (mot[:, M_TYPE] == MOT_PEDESTRIAN)
-        mot[:, M_SPEED] = np.where(moving, np.maximum(0.05, mot[:, M_SPEED] + j[:, 3]), 0.0)
-        ped = mot[:, M_TYPE] == MOT_PEDESTRIAN
-        sig = mot[:, M_TYPE] == MOT_SIGNAL
-        cyc = mot[:, M_RED] + mot[:, M_GREEN]
-        mot[:, M_T0] = np.where(ped, np.maximum(0.0, mot[:, M_T0] + j[:, 4]),
-                                np.where(sig, (mot[:, M_T0] + j[:, 4]) % np.where(sig, cyc, 1.0), 0.0))
-        cross = np.abs(mot[:, M_D1] - mot[:, M_D0]) / np.where(ped, mot[:, M_SPEED], 1.0)
-        mot[:, M_PERIOD] = np.where(ped, 2.0 * (cross + mot[:, M_WAIT]), 0.0)
-        x, y, h = track.pose_at(mot[:, M_S], mot[:, M_DNOW])
-        st[:, OBJ_X], st[:, OBJ_Y] = x, y
-        st[:, OBJ_YAW] += h
+        typ = mot[..., M_TYPE]
+        mot[..., M_S] = (mot[..., M_S] + j[..., 0]) % L
+        mot[..., M_D] += j[..., 1]
+        ped = typ == MOT_PEDESTRIAN
+        sig = typ == MOT_SIGNAL
+        mot[..., M_DNOW] = np.where(ped, mot[..., M_D0], mot[..., M_D])
+        st[..., OBJ_YAW] += j[..., 2]
+        moving = (typ == MOT_FOLLOW) | ped
+        mot[..., M_SPEED] = np.where(moving, np.maximum(0.05, mot[..., M_SPEED] + j[..., 3]), 0.0)
+        cyc = np.where(sig, mot[..., M_RED] + mot[..., M_GREEN], 1.0)
+        mot[..., M_T0] = np.where(ped, np.maximum(0.0, mot[..., M_T0] + j[..., 4]),
+                                  np.where(sig, (mot[..., M_T0] + j[..., 4]) % cyc, 0.0))
+        cross = np.abs(mot[..., M_D1] - mot[..., M_D0]) / np.where(ped, mot[..., M_SPEED], 1.0)
+        mot[..., M_PERIOD] = np.where(ped, 2.0 * (cross + mot[..., M_WAIT]), 0.0)
+        x, y, h = track.pose_at(mot[..., M_S].ravel(), mot[..., M_DNOW].ravel())
+        st[..., OBJ_X] = x.reshape(n, K)
+        st[..., OBJ_Y] = y.reshape(n, K)
+        st[..., OBJ_YAW] += h.reshape(n, K)
         return st, mot
 
     def table(self, track) -> tuple[NDArray, NDArray, NDArray]:

@@ -126,8 +126,8 @@ class ObjectWorld:
 
     def reset(self, idx: NDArray[np.int64], rngs: list[np.random.Generator], state: NDArray) -> None:
         """New layouts for rows ``idx`` (drawn from their generators) and their reset observation."""
-        for i, rng in zip(idx, rngs):
-            self.objects[i], self.motion[i] = self.scenario.realise(self.track, rng, self._table)
+        idx = np.asarray(idx, dtype=np.int64)
+        self.objects[idx], self.motion[idx] = self.scenario.realise_many(self.track, list(rngs), self._table)
         self.speed[idx] = 0.0
         self.clearance[idx] = np.inf
         self.min_clearance[idx] = np.inf
