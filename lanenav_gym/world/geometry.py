@@ -106,9 +106,9 @@ def rect_circle_distance(x, y, yaw, a, b, cx, cy, r):  # pragma: no cover - comp
 
 
 @njit(cache=True, nogil=True)
-def footprint_distance(x, y, yaw, a, b, obj, circle, pa, pb):  # pragma: no cover - compiled
-    """Distance [m] from the rectangle (x, y, yaw, a, b) to object state row ``obj`` (layout of
-    ``lanenav_gym.world.objects``), a circle when ``circle``; ``pa``, ``pb`` (4, 2) scratch buffers."""
+def footprint_distance(x, y, yaw, a, b, ox, oy, oyaw, olen, owid, circle, pa, pb):  # pragma: no cover - compiled
+    """Distance [m] from the rectangle (x, y, yaw, a, b) to an object footprint (centre ``ox, oy``, yaw,
+    length, width; a circle of radius max(length, width)/2 when ``circle``); ``pa``, ``pb`` (4, 2) scratch."""
     if circle:
-        return rect_circle_distance(x, y, yaw, a, b, obj[0], obj[1], 0.5 * max(obj[3], obj[4]))
-    return rect_rect_distance_buf(x, y, yaw, a, b, obj[0], obj[1], obj[2], 0.5 * obj[3], 0.5 * obj[4], pa, pb)
+        return rect_circle_distance(x, y, yaw, a, b, ox, oy, 0.5 * max(olen, owid))
+    return rect_rect_distance_buf(x, y, yaw, a, b, ox, oy, oyaw, 0.5 * olen, 0.5 * owid, pa, pb)

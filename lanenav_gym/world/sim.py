@@ -224,48 +224,46 @@ def _world_rows(rows, st, s_prev, objs, mot, speed, robot, circle, blocking, xs,
         dt = P[i, P_DT]
         # ---- objects to time t
         for k in range(K):
-            mo = mot[i, k]
-            typ = int(mo[M_TYPE])
-            o = objs[i, k]
+            typ = int(mot[i, k, M_TYPE])
             if typ == MOT_FOLLOW and move:
-                v = mo[M_SPEED]
+                v = mot[i, k, M_SPEED]
                 h = dt / FOLLOW_SUBSTEPS
                 for _ in range(FOLLOW_SUBSTEPS):
-                    px, py, ph = point_at(xs, ys, hd, kp, ch, sh, ds, length, mo[M_S] + FOLLOW_LOOKAHEAD_M)
-                    tx = px - math.sin(ph) * mo[M_D] - o[0]
-                    ty = py + math.cos(ph) * mo[M_D] - o[1]
-                    yl = -math.sin(o[2]) * tx + math.cos(o[2]) * ty
+                    px, py, ph = point_at(xs, ys, hd, kp, ch, sh, ds, length, mot[i, k, M_S] + FOLLOW_LOOKAHEAD_M)
+                    tx = px - math.sin(ph) * mot[i, k, M_D] - objs[i, k, 0]
+                    ty = py + math.cos(ph) * mot[i, k, M_D] - objs[i, k, 1]
+                    yl = -math.sin(objs[i, k, 2]) * tx + math.cos(objs[i, k, 2]) * ty
                     d2 = tx * tx + ty * ty
                     kap = 2.0 * yl / max(d2, 1e-6)
-                    o[2] += v * kap * h
-                    o[0] += v * math.cos(o[2]) * h
-                    o[1] += v * math.sin(o[2]) * h
-                    mo[M_S] += v * h   # station estimate for the next look-ahead point; projected below
-                s_o, e_o, _h = project_row(o[0], o[1], mo[M_S], xs, ys, hd, kp, ch, sh, ds, length, 20)
-                mo[M_S] = s_o
-                mo[M_DNOW] = e_o
+                    objs[i, k, 2] += v * kap * h
+                    objs[i, k, 0] += v * math.cos(objs[i, k, 2]) * h
+                    objs[i, k, 1] += v * math.sin(objs[i, k, 2]) * h
+                    mot[i, k, M_S] += v * h   # station estimate for the next look-ahead point; projected below
+                s_o, e_o, _h = project_row(objs[i, k, 0], objs[i, k, 1], mot[i, k, M_S], xs, ys, hd, kp, ch, sh, ds, length, 20)
+                mot[i, k, M_S] = s_o
+                mot[i, k, M_DNOW] = e_o
                 speed[i, k] = v
             elif typ == MOT_PEDESTRIAN:
-                v = mo[M_SPEED]
-                d0, d1 = mo[M_D0], mo[M_D1]
+                v = mot[i, k, M_SPEED]
+                d0, d1 = mot[i, k, M_D0], mot[i, k, M_D1]
                 tc = abs(d1 - d0) / v
-                tau = t - mo[M_T0]
+                tau = t - mot[i, k, M_T0]
                 if move and zebra[0] > 0 and tau >= 0.0:
                     # a pedestrian does not step off the curb while the robot is on the crossing or less
                     # than YIELD_M before it: the start is put off by one period
                     zd = _wrap(zebra[1] - (s_r + a_r), length)
                     if -((zebra[2] - zebra[1]) % length) - 2.0 * a_r < zd < YIELD_M:
-                        tm = tau % mo[M_PERIOD]
-                        if tm < dt or (tc + mo[M_WAIT] <= tm < tc + mo[M_WAIT] + dt):
-                            mo[M_T0] += dt
+                        tm = tau % mot[i, k, M_PERIOD]
+                        if tm < dt or (tc + mot[i, k, M_WAIT] <= tm < tc + mot[i, k, M_WAIT] + dt):
+                            mot[i, k, M_T0] += dt
                             tau -= dt
                 sp = 0.0
                 if tau < 0.0:
                     d = d0
                     sgn = 1.0
                 else:
-                    tau = tau % mo[M_PERIOD]
-                    w = mo[M_WAIT]
+                    tau = tau % mot[i, k, M_PERIOD]
+                    w = mot[i, k, M_WAIT]
                     if tau < tc:
                         d = d0 + (d1 - d0) * tau / tc
                         sp = v
@@ -280,24 +278,23 @@ def _world_rows(rows, st, s_prev, objs, mot, speed, robot, circle, blocking, xs,
                     else:
                         d = d0
                         sgn = 1.0
-                px, py, ph = point_at(xs, ys, hd, kp, ch, sh, ds, length, mo[M_S])
-                o[0] = px - math.sin(ph) * d
-                o[1] = py + math.cos(ph) * d
-                o[2] = ph + (0.5 * math.pi if (d1 - d0) * sgn > 0 else -0.5 * math.pi)
-                mo[M_DNOW] = d
+                px, py, ph = point_at(xs, ys, hd, kp, ch, sh, ds, length, mot[i, k, M_S])
+                objs[i, k, 0] = px - math.sin(ph) * d
+                objs[i, k, 1] = py + math.cos(ph) * d
+                objs[i, k, 2] = ph + (0.5 * math.pi if (d1 - d0) * sgn > 0 else -0.5 * math.pi)
+                mot[i, k, M_DNOW] = d
                 speed[i, k] = sp
         # ---- clearance and collision
         best = 1e300
         for k in range(K):
-            o = objs[i, k]
-            cid = int(o[6])
-            dist[k] = math.hypot(o[0] - x, o[1] - y)
+            cid = int(objs[i, k, 6])
+            dist[k] = math.hypot(objs[i, k, 0] - x, objs[i, k, 1] - y)
             if blocking[cid] == 0.0:
                 continue
-            bound = dist[k] - r_robot - 0.5 * math.hypot(o[3], o[4])
+            bound = dist[k] - r_robot - 0.5 * math.hypot(objs[i, k, 3], objs[i, k, 4])
             if bound >= best:
                 continue
-            dd = footprint_distance(x, y, phi, a_r, b_r, o, circle[cid] > 0.0, pa, pb)
+            dd = footprint_distance(x, y, phi, a_r, b_r, objs[i, k, 0], objs[i, k, 1], objs[i, k, 2], objs[i, k, 3], objs[i, k, 4], circle[cid] > 0.0, pa, pb)
             if dd < best:
                 best = dd
         clear[i] = best if best < 1e300 else np.inf
@@ -312,52 +309,49 @@ def _world_rows(rows, st, s_prev, objs, mot, speed, robot, circle, blocking, xs,
             b[i, TERM] = True
             b[i, TRUNC] = False
         # ---- signals
-        sc = scene[i]
-        sc[SC_SIGNAL] = 0.0
-        sc[SC_RED] = 0.0
-        sc[SC_STOP_DIST] = NONE_DIST
-        sc[SC_SWITCH] = 0.0
+        scene[i, SC_SIGNAL] = 0.0
+        scene[i, SC_RED] = 0.0
+        scene[i, SC_STOP_DIST] = NONE_DIST
+        scene[i, SC_SWITCH] = 0.0
         viol[i] = False
         front = s_r + a_r
         best_d = 1e300
         for k in range(K):
-            mo = mot[i, k]
-            if int(mo[M_TYPE]) != MOT_SIGNAL:
+            if int(mot[i, k, M_TYPE]) != MOT_SIGNAL:
                 continue
-            cyc = mo[M_RED] + mo[M_GREEN]
-            ph_t = (t + mo[M_T0]) % cyc
-            red = ph_t < mo[M_RED]
-            d_new = _wrap(mo[M_S] - front, length)
+            cyc = mot[i, k, M_RED] + mot[i, k, M_GREEN]
+            ph_t = (t + mot[i, k, M_T0]) % cyc
+            red = ph_t < mot[i, k, M_RED]
+            d_new = _wrap(mot[i, k, M_S] - front, length)
             if move and red and abs(st[i, EY]) <= P[i, P_HALFLANE] + 0.5:
-                d_old = _wrap(mo[M_S] - (s_prev[i] + a_r), length)
+                d_old = _wrap(mot[i, k, M_S] - (s_prev[i] + a_r), length)
                 if d_old > 0.0 and d_new <= 0.0 and d_old - d_new < 0.25 * length:
                     viol[i] = True
                     nviol[i] += 1
             key = d_new if d_new > -2.0 else d_new + length
             if key < best_d:
                 best_d = key
-                sc[SC_SIGNAL] = 1.0
-                sc[SC_RED] = 1.0 if red else 0.0
-                sc[SC_STOP_DIST] = d_new
-                sc[SC_SWITCH] = (mo[M_RED] - ph_t) if red else (cyc - ph_t)
+                scene[i, SC_SIGNAL] = 1.0
+                scene[i, SC_RED] = 1.0 if red else 0.0
+                scene[i, SC_STOP_DIST] = d_new
+                scene[i, SC_SWITCH] = (mot[i, k, M_RED] - ph_t) if red else (cyc - ph_t)
         # ---- zebra
-        sc[SC_ZEBRA] = zebra[0]
-        sc[SC_ZEBRA_DIST] = _wrap(zebra[1] - front, length) if zebra[0] > 0 else NONE_DIST
+        scene[i, SC_ZEBRA] = zebra[0]
+        scene[i, SC_ZEBRA_DIST] = _wrap(zebra[1] - front, length) if zebra[0] > 0 else NONE_DIST
         occ = 0.0
         if zebra[0] > 0:
             span = (zebra[2] - zebra[1]) % length
             for k in range(K):
-                mo = mot[i, k]
-                if int(mo[M_TYPE]) != MOT_PEDESTRIAN:
+                if int(mot[i, k, M_TYPE]) != MOT_PEDESTRIAN:
                     continue
-                j = int(mo[M_S] / ds) % m
-                dn = mo[M_DNOW]
+                j = int(mot[i, k, M_S] / ds) % m
+                dn = mot[i, k, M_DNOW]
                 on_road = -road_r[j] - 0.3 <= dn <= road_l[j] + 0.3
                 coming = speed[i, k] > 0.0 and -road_r[j] - OCCUPY_M <= dn <= road_l[j] + OCCUPY_M
-                if (mo[M_S] - zebra[1]) % length <= span + 1.0 and (on_road or coming):
+                if (mot[i, k, M_S] - zebra[1]) % length <= span + 1.0 and (on_road or coming):
                     occ = 1.0
-        sc[SC_ZEBRA_OCC] = occ
-        sc[SC_ALT_LANE] = alt[int(((s_r + 8.0) % length) / ds) % m]
+        scene[i, SC_ZEBRA_OCC] = occ
+        scene[i, SC_ALT_LANE] = alt[int(((s_r + 8.0) % length) / ds) % m]
         # ---- the K_OBS nearest blocking objects, robot frame
         c, sn = math.cos(phi), math.sin(phi)
         for q in range(KO):
@@ -376,17 +370,15 @@ def _world_rows(rows, st, s_prev, objs, mot, speed, robot, circle, blocking, xs,
             if kb < 0:
                 break
             taken[kb] = 1.0
-            o = objs[i, kb]
-            dx, dy = o[0] - x, o[1] - y
-            ob = obs[i, used]
-            ob[0] = c * dx + sn * dy
-            ob[1] = -sn * dx + c * dy
-            ob[2] = (o[2] - phi + math.pi) % (2.0 * math.pi) - math.pi
-            ob[3] = o[3]
-            ob[4] = o[4]
-            ob[5] = o[6]
-            ob[6] = 1.0
-            ob[7] = speed[i, kb]
-            ob[8] = _wrap(mot[i, kb, M_S] - s_r, length)
-            ob[9] = mot[i, kb, M_DNOW]
+            dx, dy = objs[i, kb, 0] - x, objs[i, kb, 1] - y
+            obs[i, used, 0] = c * dx + sn * dy
+            obs[i, used, 1] = -sn * dx + c * dy
+            obs[i, used, 2] = (objs[i, kb, 2] - phi + math.pi) % (2.0 * math.pi) - math.pi
+            obs[i, used, 3] = objs[i, kb, 3]
+            obs[i, used, 4] = objs[i, kb, 4]
+            obs[i, used, 5] = objs[i, kb, 6]
+            obs[i, used, 6] = 1.0
+            obs[i, used, 7] = speed[i, kb]
+            obs[i, used, 8] = _wrap(mot[i, kb, M_S] - s_r, length)
+            obs[i, used, 9] = mot[i, kb, M_DNOW]
             used += 1
