@@ -287,3 +287,19 @@ def test_topdown_render_draws_objects():
     without = ren.frame(sim.pose[0], None, None)
     colour = np.array(OBJECT_CLASSES[class_id("box")].colour_rgb)
     assert (with_objects == colour).all(axis=2).sum() > 10 and (without == colour).all(axis=2).sum() == 0
+
+
+def test_sb3_agent_with_filter():
+    pytest.importorskip("stable_baselines3")
+    pytest.importorskip("cvxpy")
+    from pathlib import Path
+
+    from lanenav_gym.sim.rollout import run_episodes
+
+    model = Path(agents.__file__).parent / "models" / "ppo_lanenav.zip"
+    if not model.is_file():
+        pytest.skip("no bundled PPO model")
+    pol = agents.make(f"ppo:{model}", safety_filter="cbf")
+    cfg = SimConfig(obstacles=HEAD_ON, target_speed=1.5, v_min=0.0, max_time_s=30.0)
+    m = run_episodes(pol, cfg, 1, seed=0).metrics[0]
+    assert pol.obs_kind == "dict" and m["collisions"] == 0
