@@ -182,9 +182,8 @@ class BatchSim:
         self.world = None   # world objects (lanenav_gym.world.sim.ObjectWorld) when cfg.obstacles is set
         if cfg.obstacles is not None:
             from lanenav_gym.world.scenario import resolve
-            from lanenav_gym.world.sim import ObjectWorld
-
             from lanenav_gym.world.sensor import make_sensor
+            from lanenav_gym.world.sim import ObjectWorld
 
             self.world = ObjectWorld(resolve(cfg.obstacles), self.track, n, sensor=make_sensor(cfg))
 
@@ -428,8 +427,8 @@ class BatchSim:
             progress=self.progress, e_y=self.e_y, e_psi=self.e_psi, rho=f[:, _RHO], alpha=f[:, _ALPHA],
             beta=f[:, _BETA], v=f[:, _V], omega=f[:, _OMEGA], v_cmd=self._cmd[:, 0], omega_cmd=self._cmd[:, 1],
             v_limit=self._lim[:, 0], omega_limit=self._lim[:, 1], accel_limit=self._lim[:, 2],
-            wheel_limit=b[:, _WHEEL],
-            off_road=b[:, _TERM] if self.world is None else b[:, _TERM] & ~self.world.collision, in_lane=b[:, _IN_LANE], lines_seen=lines,
+            wheel_limit=b[:, _WHEEL], off_road=b[:, _TERM] if self.world is None else self.world.off_road(b[:, _TERM]),
+            in_lane=b[:, _IN_LANE], lines_seen=lines,
             t=self.t, reward_terms={"progress": f[:, _R_PROG], "lateral": f[:, _R_LAT], "heading": f[:, _R_HEAD],
                                     "smoothness": f[:, _R_SMOOTH], "departure": f[:, _R_DEP],
                                     "speed": f[:, _R_SPEED]},
