@@ -22,6 +22,9 @@ def register(sub) -> None:
     p.add_argument("--vision", action="store_true", help="also benchmark vision mode stages")
     p.add_argument("--num-envs", type=Bounded(int, 1, 1024, "robots"), default=16,
                    help="--vision: robots of the batched vision measurements")
+    p.add_argument("--obstacles", action="store_true",
+                   help="only the world-object measurement: single env and BatchSim with and without 10 objects "
+                        "(every kind, none in the driven lane: commands.bench.ten_objects; issue 12)")
     p.add_argument("--json", default=None, help="also write the numbers to this JSON file")
     p.set_defaults(func=run)
 
@@ -251,6 +254,44 @@ def vector_env_rate(n: int, seconds: float, **kw) -> float:
     return _rate(f, seconds, 10 * n)
 
 
+def ten_objects():
+    """The benchmark scenario, 10 objects of every kind: 7 static ones at the far edge of the road (cones, boxes, a
+    parked robot), a slow robot in the other lane, a pedestrian at the zebra and a signal. Nothing stands in
+    the driven lane, so the constant-action robots end their episodes as often as without objects and the
+    rates compare the per-step cost (a collision would add a reset)."""
+    from lanenav_gym.world.scenario import ObjectSpec as O
+    from lanenav_gym.world.scenario import Scenario
+
+    beside = [O(kind, s_frac=f, offset_m=-5.5, name=f"{kind}-{k}")
+              for k, (kind, f) in enumerate([("cone", 0.1), ("box", 0.2), ("cone", 0.3), ("parked", 0.45),
+                                             ("cone", 0.6), ("box", 0.7), ("cone", 0.8)])]
+    return Scenario("bench-10", tuple(beside) + (
+        O("slow-robot", s_frac=0.05, offset_m=-3.5, speed_mps=1.0, name="slow"),
+        O("pedestrian", speed_mps=1.2, phase_s=5.0, name="pedestrian"), O("signal", name="signal")))
+
+
+def obstacle_rates(track: str, seconds: float, con, profile: str | None = None) -> dict:
+    """Steps/s of the unwrapped single env and robot-steps/s of BatchSim N=256, without and with 10 objects."""
+    from rich.table import Table
+
+    scen = ten_objects()
+    out: dict = {"objects": len(scen)}
+    t = Table(title=f"world objects ({len(scen)} objects, preset mode, constant action)")
+    t.add_column("what")
+    t.add_column("no objects", justify="right")
+    t.add_column(f"{len(scen)} objects", justify="right")
+    _, free = single_env_rate(seconds, track=track, profile=profile)
+    _, objs = single_env_rate(seconds, track=track, profile=profile, obstacles=scen)
+    out["single_env_steps_per_s"] = {"none": free, "objects": objs}
+    t.add_row("single env (unwrapped) steps/s", f"{free:,.0f}", f"{objs:,.0f}")
+    b0 = batch_rate(256, seconds, track=track, profile=profile)
+    b1 = batch_rate(256, seconds, track=track, profile=profile, obstacles=scen)
+    out["batch256_robot_steps_per_s"] = {"none": b0, "objects": b1}
+    t.add_row("BatchSim N=256 robot-steps/s", f"{b0:,.0f}", f"{b1:,.0f}")
+    con.print(t)
+    return out
+
+
 def run(args: argparse.Namespace) -> int:
     import numpy as np
     from rich.table import Table
@@ -266,6 +307,11 @@ def run(args: argparse.Namespace) -> int:
     from lanenav_gym.sim import SimConfig
 
     con = console()
+    if args.obstacles:
+        res = {"profile": args.profile, "obstacles": obstacle_rates(args.track, args.seconds, con, args.profile)}
+        if args.json:
+            write_json(args.json, res)
+        return 0
     names = agents.names()
     total = 2 + 3 * len(args.sizes) + len(names) + 1 + (6 if args.vision else 0)
     bar = tqdm(total=total, desc="bench", unit="measurement", disable=None, leave=False)

@@ -27,6 +27,9 @@ rendered directly at ``(image_height, image_width, 3)`` uint8 (default 64 x 128;
 net runs, and the info fields derived from the targets (rho, alpha, beta, lines_seen) are ground truth.
 ``obs="dict"``: ``{"vector": ..., "image": ...}`` (the lane pipeline runs on the full frame; the image is
 its road part area-resampled to the same size).
+With ``obstacles=`` (world objects, issue 12; any mode) ``obs="dict"`` also has ``"obstacles"`` (K, 10) and
+``"scene"`` (8) (layout in ``lanenav_gym.world.sim``), and ``obs="extended"`` appends both parts flattened
+after its 18 floats. The default 11 floats are unchanged.
 
 ## Rewards
 Per step ``r = w_p min(ds, c v_t dt)/(v_t dt) - w_l (e_y/tol)^2 - w_h (e_psi/0.5)^2
@@ -59,7 +62,9 @@ once), ``target_speed=(low, high)`` (v_t uniform per episode, seen in the observ
 normalized actions, extended observation, 60 s episodes, ``max_episode_steps=600``).
 
 ## Episode end
-Terminated when the robot centre leaves the road (beyond the road edge at that station). Truncated when
+Terminated when the robot centre leaves the road (beyond the road edge at that station), or, with
+``obstacles=``, when the robot's footprint touches a blocking object (``info["collision"]``; info also has
+``clearance_m``, ``min_clearance_m``, ``signal_violation`` and ``signal_violations``). Truncated when
 ``laps`` laps are done (``info["lap_completed"]``) or at the time limit ``max_time_s``.
 
 ## Arguments
@@ -163,6 +168,17 @@ def observation_spaces(cfg: SimConfig, image_shape: tuple[int, int, int] | None)
         low += [-10.0] * 6 + [0.0]
         high += [10.0] * 6 + [1000.0]
     vec = spaces.Box(np.array(low, dtype=np.float32), np.array(high, dtype=np.float32), dtype=np.float32)
+    if cfg.obs in ("dict", "extended") and cfg.obstacles is not None:
+        from lanenav_gym.world import sim as world
+
+        if cfg.obs == "extended":
+            return spaces.Box(-np.inf, np.inf, (world.extended_size(),), dtype=np.float32)
+        parts = {"vector": vec,
+                 "obstacles": spaces.Box(-np.inf, np.inf, (world.K_OBS, world.OBSTACLE_FIELDS), dtype=np.float32),
+                 "scene": spaces.Box(-np.inf, np.inf, (world.SCENE_FIELDS,), dtype=np.float32)}
+        if image_shape is not None:
+            parts["image"] = spaces.Box(0, 255, image_shape, dtype=np.uint8)
+        return spaces.Dict(parts)
     if cfg.obs in ("vector", "extended"):
         return vec
     img = spaces.Box(0, 255, image_shape, dtype=np.uint8)
@@ -221,6 +237,8 @@ def info_row(sim: BatchSim, info: StepInfo, i: int) -> dict[str, Any]:
     out["lap_completed"] = bool(info.progress[i] >= sim.goal[i])
     out["pose"] = sim.pose[i].copy()
     out["reward_terms"] = {k: float(v[i]) for k, v in info.reward_terms.items()}
+    if info.world is not None:   # world objects: collision, clearance_m, min_clearance_m, signal_violation(s)
+        out.update({k: v[i].item() for k, v in info.world.items()})
     return out
 
 
@@ -285,6 +303,8 @@ def vector_infos(sim: BatchSim, info: StepInfo, stepped: NDArray[np.bool_]) -> d
     out.update(zip(_INT_KEYS, it))
     out.update(zip(_BOOL_KEYS, bo))
     out["pose"] = sim.pose.copy()
+    if info.world is not None:
+        out.update({k: v.copy() for k, v in info.world.items()})
     mask = stepped.copy()
     mask.flags.writeable = False
     nested: dict[str, Any] = dict(zip(terms, rt))
@@ -304,11 +324,17 @@ def vector_infos(sim: BatchSim, info: StepInfo, stepped: NDArray[np.bool_]) -> d
             arr[:, rows] = 0
         fl[np.ix_(_NOT_RESET_FLOAT, rows)] = 0.0
         out.update(dict.fromkeys(_MASK_KEYS, mask))
+        if info.world is not None:
+            for k in info.world:
+                out[k][rows] = 0
+                out["_" + k] = mask
         reset_mask = np.ones(n, dtype=bool)
         reset_mask.flags.writeable = False
         out.update(dict.fromkeys(_RESET_MASK_KEYS, reset_mask))
         return out
     out.update(dict.fromkeys(_MASK_KEYS, mask))
+    if info.world is not None:
+        out.update(dict.fromkeys(["_" + k for k in info.world], mask))
     return out
 
 
@@ -338,6 +364,12 @@ class LaneNavEnv(gym.Env):
 
     def _obs(self):
         vec = self.sim.obs[0].copy()
+        if self.sim.world is not None and self.cfg.obs in ("dict", "extended"):
+            from lanenav_gym.world import sim as world
+
+            if self.cfg.obs == "extended":
+                return world.extended(self.sim)[0]
+            return {k: v.copy() for k, v in world.obs_parts(self.sim, 0).items()}
         if self.cfg.obs in ("vector", "extended"):
             return vec
         img = self.sim.images[0].copy()
@@ -410,6 +442,12 @@ class LaneNavVectorEnv(gym.vector.VectorEnv):
 
     def _obs(self):
         vec = self.sim.obs.copy()
+        if self.sim.world is not None and self.cfg.obs in ("dict", "extended"):
+            from lanenav_gym.world import sim as world
+
+            if self.cfg.obs == "extended":
+                return world.extended(self.sim)
+            return {k: v.copy() for k, v in world.obs_parts(self.sim).items()}
         if self.cfg.obs in ("vector", "extended"):
             return vec
         img = self.sim.images.copy()

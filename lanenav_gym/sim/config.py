@@ -81,7 +81,8 @@ class SimConfig:
         perception: lane segmentation in vision mode: ``"net"``, ``"classical"`` or ``"oracle"``.
         obs: observation kind: ``"vector"`` (11 floats), ``"extended"`` (18 floats: the vector plus the last
             command, the actuator state and the targets' age; ``lanenav_gym.sim.obs``), ``"image"`` (camera,
-            vision mode) or ``"dict"``.
+            vision mode) or ``"dict"``; with ``obstacles``, ``"dict"`` adds the obstacle and scene parts and
+            ``"extended"`` appends them flattened (``lanenav_gym.world.sim``).
         action: ``"physical"`` (v [m/s], omega [rad/s], v bounded by [v_min, v_t + v_max_offset]) or
             ``"normalized"`` ([-1, 1]^2 mapped linearly to [v_min, v_max] x [-omega_max, omega_max], v_max =
             the highest v_t + v_max_offset: the map and the bound do not move with the episode's v_t).
@@ -122,6 +123,8 @@ class SimConfig:
             lane net's crop, 0.44).
         effects: renderer effects preset of vision mode (``"default"``; ``"dr"`` = domain randomisation:
             lighting, colours, camera perturbation; ``"none"``, ``"glare"``, ``"shadows"``).
+        obstacles: world objects (issue 12): None (none, no cost), a built-in scenario name
+            (``lanenav_gym.world.scenario.BUILTINS``), a scenario TOML path or a ``Scenario``.
     """
 
     track: Any = "ai-formula"
@@ -158,6 +161,7 @@ class SimConfig:
     image_height: int = param(64, kind="int", lo=16, hi=1024, unit="px", doc="image observation height")
     image_crop_top: float = param(0.44, lo=0.0, hi=0.9, unit="1", doc="camera rows above the image obs (fraction)")
     effects: str = "default"
+    obstacles: Any = None
 
     def __post_init__(self) -> None:
         from lanenav_gym.track import Track
@@ -173,8 +177,17 @@ class SimConfig:
                    "a track name (lanenav_gym.tracks.names()), a CSV path or a Track")
         check_type("SimConfig.robot", self.robot, DiffDriveParams, "a DiffDriveParams (or a mapping of its fields)")
         check_type("SimConfig.reward", self.reward, RewardWeights, "a RewardWeights (or a mapping of its fields)")
-        if self.obs in ("image", "dict") and self.mode != "vision":
-            raise ConfigError(f"obs={self.obs!r} needs mode='vision' (a camera), got mode={self.mode!r}")
+        if self.obstacles is not None:
+            from lanenav_gym.world.scenario import resolve
+
+            resolve(self.obstacles)   # ConfigError now for an unknown name or a bad file
+            if self.tracks:
+                raise ConfigError(f"obstacles={self.obstacles!r} needs one track; got a per-episode pool "
+                                  f"tracks={list(self.tracks)!r} (obstacles on per-row tracks are not supported)")
+        if self.obs == "image" and self.mode != "vision" or (
+                self.obs == "dict" and self.mode != "vision" and self.obstacles is None):
+            raise ConfigError(f"obs={self.obs!r} needs mode='vision' (a camera) or, for obs='dict', obstacles, "
+                              f"got mode={self.mode!r}")
         validate(self)
         if self.v_min >= self.v_max:
             raise ConfigError(
@@ -347,6 +360,9 @@ class SimConfig:
                                                              else str(t)) for t in self.tracks]
         d["speed_range"] = None if self.speed_range is None else list(self.speed_range)
         d["param_ranges"] = {n: [lo, hi] for n, lo, hi in self.param_ranges}
+        if self.obstacles is not None and not isinstance(self.obstacles, str):
+            d["obstacles"] = (self.obstacles.to_dict() if hasattr(self.obstacles, "to_dict")
+                              else os.fspath(self.obstacles))
         return d
 
 
