@@ -44,7 +44,7 @@ from lanenav_gym.perception.base import GroundTruthPerception, PerceptionResult,
 from lanenav_gym.robot import DriveState
 from lanenav_gym.robot.drive import drive_row, lag_coefficient
 from lanenav_gym.track.core import check_drivable
-from lanenav_gym.track.kernels import lookahead_row, project_row
+from lanenav_gym.track.kernels import imod, lookahead_row, pmod, project_row
 from lanenav_gym.sim.config import SimConfig
 from lanenav_gym.sim.obs import OBS_SIZE
 
@@ -178,6 +178,11 @@ class BatchSim:
         self.hit_counts = np.zeros((n, 3), dtype=np.int64)  # v, omega, accel limit hits since reset
         self._m = len(self.track.s)
         self._inv_ds = 1.0 / float(self.track.ds)
+        self._lap = np.zeros(n, dtype=np.int64)            # StepInfo.lap / lines_seen, filled by the kernels
+        self._lines = np.zeros(n, dtype=np.int64)
+        self._ashape = (n, 2)
+        self._kargs: tuple | None = None                   # the step kernel's fixed arguments (after a, rows)
+        self._info_template: dict[str, Any] | None = None  # StepInfo fields: views of the step buffers
 
     # ------------------------------------------------------------------ per-row parameters
     def _build_params(self) -> None:
@@ -254,6 +259,7 @@ class BatchSim:
             self._cap = np.zeros((n, cmax, 5))
             self._cap_n[:] = 0
         self._cam_offsets = bool((P[:, _P_CAMYAW] != 0).any() or (P[:, _P_CAMPITCH] != 0).any())
+        self._kargs = None  # buffers may have been resized: rebuilt by the next step
 
     def set_row_params(self, values: Mapping[str, Any]) -> None:
         """Give rows their own parameters: ``{"robot.yaw_time_constant_s": (N,) or scalar, ...}``.
@@ -307,17 +313,33 @@ class BatchSim:
         if seeds is not None:
             for i, sd in zip(idx, seeds):
                 self.rngs[i] = np.random.default_rng(sd)
-        noisy = self._params[:, _P_NOISE_ON] > 0
-        for i in idx:
-            rng = self.rngs[i]
-            s0 = rng.uniform(0.0, self.length) if cfg.random_start else float(tr.start_s)
-            off = rng.uniform(-cfg.start_offset_m, cfg.start_offset_m) if cfg.start_offset_m else 0.0
-            dpsi = rng.uniform(-cfg.start_heading_rad, cfg.start_heading_rad) if cfg.start_heading_rad else 0.0
-            x, y, h = tr.pose_at(np.array([s0]), np.array([off]))
-            self.drive.pose[i] = (float(x[0]), float(y[0]), float(h[0]) + dpsi)
-            self.s[i] = s0
-            if noisy[i]:
-                self._rng[i] = np.uint64(rng.integers(2**63))
+        k = len(idx)
+        s0 = np.full(k, float(tr.start_s))
+        off = np.zeros(k)
+        dpsi = np.zeros(k)
+        noisy = self._params[idx, _P_NOISE_ON] > 0
+        draws = bool(cfg.random_start or cfg.start_offset_m or cfg.start_heading_rad)
+        if draws or noisy.any():
+            # each row draws from its own generator, in this order: start station, offset, heading, kernel seed
+            rngs, kseed = self.rngs, self._rng
+            lo_o, lo_h = -cfg.start_offset_m, -cfg.start_heading_rad
+            for j, i in enumerate(idx.tolist()):
+                rng = rngs[i]
+                if draws:
+                    if cfg.random_start:
+                        s0[j] = rng.uniform(0.0, self.length)
+                    if cfg.start_offset_m:
+                        off[j] = rng.uniform(lo_o, cfg.start_offset_m)
+                    if cfg.start_heading_rad:
+                        dpsi[j] = rng.uniform(lo_h, cfg.start_heading_rad)
+                if noisy[j]:
+                    kseed[i] = np.uint64(rng.integers(2**63))
+        x, y, h = tr.pose_at(s0, off)   # one compiled call for all rows (the same point_at per row)
+        pose = self.drive.pose
+        pose[idx, 0] = x
+        pose[idx, 1] = y
+        pose[idx, 2] = h + dpsi
+        self.s[idx] = s0
         v0 = cfg.initial_speed
         self.drive.ref[idx] = (v0, 0.0)
         self.drive.wheels[idx] = v0
@@ -332,25 +354,37 @@ class BatchSim:
         s, e_y, href = tr.project(self.drive.pose[idx, :2], self.s[idx])
         self.s[idx], self.e_y[idx] = s, e_y
         self.e_psi[idx] = wrap_angle(self.drive.pose[idx, 2] - href)
-        self.perception.reset(np.isin(np.arange(self.num), idx))
+        if mask is None:
+            sel = np.ones(self.num, dtype=bool)
+        else:
+            sel = np.zeros(self.num, dtype=bool)
+            sel[idx] = True
+        self.perception.reset(sel)
         self._observe(None if mask is None else idx)
         return self.obs
 
     # ------------------------------------------------------------------ step
     def check_actions(self, actions: Any) -> NDArray[np.float64]:
         """Actions as an (N, 2) float array; NaN/inf or a wrong shape raise ValueError."""
-        a = np.asarray(actions, dtype=np.float64)
-        if a.shape != (self.num, 2):
-            if a.size == 2 * self.num:
-                a = a.reshape(self.num, 2)
-            else:
-                raise ValueError(f"actions must have shape ({self.num}, 2) = (v [m/s], omega [rad/s]) per "
-                                 f"robot, got shape {np.shape(actions)}")
+        a = self._shaped_actions(actions)
         if not np.isfinite(a).all():
             bad = np.argwhere(~np.isfinite(a))[0]
             raise ValueError(f"action {a[bad[0]].tolist()} of robot {bad[0]} is not finite; (v, omega) must "
                              f"be finite numbers (v in [{self.act_low[0]}, {self.act_high[0]}] m/s, "
                              f"|omega| <= {self.act_high[1]} rad/s; larger values are clipped)")
+        return a
+
+    def _shaped_actions(self, actions: Any) -> NDArray[np.float64]:
+        """Actions as an (N, 2) float64 array (a wrong shape raises ValueError; finiteness is not checked)."""
+        if type(actions) is np.ndarray and actions.dtype is _F64 and actions.shape == self._ashape:
+            return actions
+        a = np.asarray(actions, dtype=np.float64)
+        if a.shape != self._ashape:
+            if a.size == 2 * self.num:
+                a = a.reshape(self.num, 2)
+            else:
+                raise ValueError(f"actions must have shape ({self.num}, 2) = (v [m/s], omega [rad/s]) per "
+                                 f"robot, got shape {np.shape(actions)}")
         return a
 
     def step(self, actions: Any, active: NDArray[np.bool_] | None = None,
@@ -363,61 +397,77 @@ class BatchSim:
         For speed the returned arrays (and the ``StepInfo`` fields) are views of internal buffers that
         the next ``step``/``reset`` overwrites; copy what you keep (the Gymnasium front ends do).
         """
-        a = self.check_actions(actions)
+        # the step kernel checks that every action is finite before it changes anything; the wheel noise
+        # is drawn before the kernel, so then the full check runs first (a bad action draws nothing)
+        a = self.check_actions(actions) if self._has_wheel_noise else self._shaped_actions(actions)
         if active is None or active.all():
             return self._step_rows(a, None)
         idx = np.flatnonzero(active)
         return self._step_rows(a, idx)
 
+    def _kernel_args(self) -> tuple:
+        """The step kernel's arguments after (rows, actions): the sim's buffers and constants."""
+        xs, ys, hd, kp, ch, sh = self._geo
+        self._kargs = (
+            self.state, self.act_low, self.act_high, self._tol, self._params, self.cq, self.qpos, self.substep,
+            self._rng, self._noise, self._has_wheel_noise, xs, ys, hd, kp, ch, sh, float(self.track.ds),
+            self.length, self._road[0], self._road[1], self._dist, self._la[0], self._la[1], self._fused,
+            self.targets, self.left_seen, self.right_seen, self._fifo_rel, self._fifo_tg, self._fifo_seen,
+            self._fifo_head, self._fifo_cnt, self._cap, self._cap_n, self._cmd, self._lim, self.hit_counts,
+            self.obs, self._f, self._b, self.steps, self._lap, self._lines, self.done)
+        return self._kargs
+
+    def _step_info(self) -> StepInfo:
+        """A StepInfo of views of the step buffers (a new object with its own ``reward_terms`` dict each
+        step; the arrays are the same views)."""
+        tpl = self._info_template
+        if tpl is None:
+            f, b, cmd, lim = self._f, self._b, self._cmd, self._lim
+            tpl = self._info_template = dict(
+                s=self.s, lap=self._lap, progress=self.progress, e_y=self.e_y, e_psi=self.e_psi, rho=f[:, _RHO],
+                alpha=f[:, _ALPHA], beta=f[:, _BETA], v=f[:, _V], omega=f[:, _OMEGA], v_cmd=cmd[:, 0],
+                omega_cmd=cmd[:, 1], v_limit=lim[:, 0], omega_limit=lim[:, 1], accel_limit=lim[:, 2],
+                wheel_limit=b[:, _WHEEL], off_road=b[:, _TERM], in_lane=b[:, _IN_LANE], lines_seen=self._lines,
+                t=self.t, reward_terms={"progress": f[:, _R_PROG], "lateral": f[:, _R_LAT],
+                                        "heading": f[:, _R_HEAD], "smoothness": f[:, _R_SMOOTH],
+                                        "departure": f[:, _R_DEP], "speed": f[:, _R_SPEED]})
+            self._step_out = (f[:, _REWARD], b[:, _TERM], b[:, _TRUNC])
+        info = _new_step_info(StepInfo)
+        d = info.__dict__
+        d.update(tpl)
+        d["reward_terms"] = tpl["reward_terms"].copy()
+        return info
+
     def _step_rows(self, a: NDArray, idx: NDArray | None):
         rows = self._rows if idx is None else idx
-        noise = self._noise
-        std = self._wheel_std
-        has_noise = self._has_wheel_noise
-        if has_noise:
+        if self._has_wheel_noise:
+            noise, std, rngs = self._noise, self._wheel_std, self.rngs
             for i in rows:
                 if std[i] > 0:
-                    noise[i] = self.rngs[i].normal(0.0, std[i], 2)
-        fused = self._fused
-        f, b = self._f, self._b
-        xs, ys, hd, kp, ch, sh = self._geo
-        fifo = (self._fifo_rel, self._fifo_tg, self._fifo_seen, self._fifo_head, self._fifo_cnt)
-        _step_kernel(rows, self.state, a, self.act_low, self.act_high, self._tol, self._params, self.cq,
-                     self.qpos, self.substep, self._rng, noise, has_noise, xs, ys, hd, kp, ch, sh, self.track.ds,
-                     self.length, self._road[0], self._road[1], self._dist, self._la[0], self._la[1], fused,
-                     self.targets, self.left_seen, self.right_seen, *fifo, self._cap, self._cap_n, self._cmd,
-                     self._lim, self.hit_counts, self.obs, f, b)
-        if not fused:
+                    noise[i] = rngs[i].normal(0.0, std[i], 2)
+        kargs = self._kargs or self._kernel_args()
+        if _step_kernel(rows, a, *kargs) >= 0:
+            self.check_actions(a)   # raises: an action is not finite (nothing was stepped)
+        if not self._fused:
             self._perceive_captures(rows)
             _post_kernel(rows, self.state, self._params, self.substep, self._rng, self.length, self.track.ds,
-                         self._road[0], self._road[1], self.targets, self.left_seen, self.right_seen, *fifo,
-                         self._cmd, self.obs, f, b)
-        if idx is None:
-            self.steps += 1
-        else:
-            self.steps[idx] += 1
+                         self._road[0], self._road[1], self.targets, self.left_seen, self.right_seen,
+                         self._fifo_rel, self._fifo_tg, self._fifo_seen, self._fifo_head, self._fifo_cnt,
+                         self._cmd, self.obs, self._f, self._b, self._lap, self._lines, self.done)
+        info = self._step_info()
+        if idx is not None:
+            f, b = self._f, self._b
             inactive = np.ones(self.num, dtype=bool)
             inactive[idx] = False
             f[inactive] = 0.0
             b[inactive] = False
             self._lim[inactive] = False
             self._cmd[inactive] = 0.0
-        terminated, truncated = b[:, _TERM], b[:, _TRUNC]
-        if idx is None:
-            self.done = terminated | truncated
-        else:
-            self.done[idx] = terminated[idx] | truncated[idx]
-        lines = self.left_seen.astype(np.int64) + self.right_seen
-        info = StepInfo(
-            s=self.s, lap=(np.maximum(self.progress, 0.0) // self.length).astype(np.int64),
-            progress=self.progress, e_y=self.e_y, e_psi=self.e_psi, rho=f[:, _RHO], alpha=f[:, _ALPHA],
-            beta=f[:, _BETA], v=f[:, _V], omega=f[:, _OMEGA], v_cmd=self._cmd[:, 0], omega_cmd=self._cmd[:, 1],
-            v_limit=self._lim[:, 0], omega_limit=self._lim[:, 1], accel_limit=self._lim[:, 2],
-            wheel_limit=b[:, _WHEEL], off_road=b[:, _TERM], in_lane=b[:, _IN_LANE], lines_seen=lines,
-            t=self.t, reward_terms={"progress": f[:, _R_PROG], "lateral": f[:, _R_LAT], "heading": f[:, _R_HEAD],
-                                    "smoothness": f[:, _R_SMOOTH], "departure": f[:, _R_DEP],
-                                    "speed": f[:, _R_SPEED]})
-        return self.obs, f[:, _REWARD], terminated, truncated, info
+            # rows not stepped: laps and lines from their current state (they may have been reset)
+            self._lap[inactive] = (np.maximum(self.progress[inactive], 0.0) // self.length).astype(np.int64)
+            self._lines[inactive] = self.left_seen[inactive].astype(np.int64) + self.right_seen[inactive]
+        reward, terminated, truncated = self._step_out
+        return self.obs, reward, terminated, truncated, info
 
     # ------------------------------------------------------------------ observe
     def _perceive_captures(self, rows: NDArray) -> None:
@@ -478,6 +528,9 @@ class BatchSim:
         return self.drive.pose
 
 
+
+_F64 = np.dtype(np.float64)
+_new_step_info = object.__new__
 
 # columns of the state matrix
 (_X, _Y, _PHI, _VREF, _WREF, _VL, _VR, _S, _PROG, _T, _EY, _EPSI, _PV, _PW, _VB, _WB, _BX, _BY,
@@ -610,13 +663,19 @@ def _release(i, m, targets, left_seen, right_seen, fifo_rel, fifo_tg, fifo_seen,
 
 
 @njit(cache=True, nogil=True, error_model="numpy")
-def _step_kernel(rows, st, a, low, high, tol, P, cq, qpos, substep, rng, noise, has_noise, xs, ys, hd, kp, ch, sh,
+def _step_kernel(rows, a, st, low, high, tol, P, cq, qpos, substep, rng, noise, has_noise, xs, ys, hd, kp, ch, sh,
                  ds, length, road_l, road_r, dist, la_stride, la_steps, fused, targets, left_seen, right_seen,
                  fifo_rel, fifo_tg, fifo_seen, fifo_head, fifo_cnt, cap, cap_n, cmd, lim, hit_counts, obs, f,
-                 b):  # pragma: no cover - compiled
+                 b, steps, lap, lines, done):  # pragma: no cover - compiled
     """One control period for the given rows: clip, hold, physics substeps (delay line and ``drive_row``)
     with captures at the perception instants, project (and, when ``fused``, release the targets, rewards
-    and observations). Rows are independent."""
+    and observations). Rows are independent.
+
+    Returns -1, or the first row of ``a`` (all N rows are checked, before anything changes) whose action
+    is not finite (then nothing was stepped)."""
+    for r in range(a.shape[0]):
+        if not (math.isfinite(a[r, 0]) and math.isfinite(a[r, 1])):
+            return r
     for r in range(rows.shape[0]):
         i = rows[r]
         p = P[i]
@@ -667,16 +726,17 @@ def _step_kernel(rows, st, a, low, high, tol, P, cq, qpos, substep, rng, noise, 
         lim[i, 2] = ah
         b[i, _WHEEL] = wh
         s_new, e_y, href = project_row(st[i, _X], st[i, _Y], s_old, xs, ys, hd, kp, ch, sh, ds, length, window)
-        ds_ = (s_new - s_old + 0.5 * length) % length - 0.5 * length
+        ds_ = pmod(s_new - s_old + 0.5 * length, length) - 0.5 * length
         st[i, _S] = s_new
         st[i, _EY] = e_y
-        st[i, _EPSI] = (st[i, _PHI] - href + math.pi) % (2.0 * math.pi) - math.pi
+        st[i, _EPSI] = pmod(st[i, _PHI] - href + math.pi, 2.0 * math.pi) - math.pi
         st[i, _PROG] += ds_
         st[i, _T] += p[_P_DT]
         f[i, _R_PROG] = ds_  # progress [m] this period; turned into the reward term by _post_row
         hit_counts[i, 0] += lim[i, 0]
         hit_counts[i, 1] += lim[i, 1]
         hit_counts[i, 2] += ah
+        steps[i] += 1
         if end_capture:
             _capture(i, st[i, _X], st[i, _Y], st[i, _PHI], s_new, m, p, fused, st, rng, dist, xs, ys, hd, kp,
                      ch, sh, ds, length, la_stride, la_steps, fifo_rel, fifo_tg, fifo_seen, fifo_head, fifo_cnt,
@@ -685,7 +745,9 @@ def _step_kernel(rows, st, a, low, high, tol, P, cq, qpos, substep, rng, noise, 
             _release(i, m, targets, left_seen, right_seen, fifo_rel, fifo_tg, fifo_seen, fifo_head, fifo_cnt)
             if p[_P_GYRO] > 0:
                 st[i, _GYRO] = p[_P_GYRO] * _normal(rng, i)
-            _post_row(i, st, p, length, ds, road_l, road_r, targets, cmd, left_seen[i], right_seen[i], obs, f, b)
+            _post_row(i, st, p, length, ds, road_l, road_r, targets, cmd, left_seen[i], right_seen[i], obs, f, b,
+                      lap, lines, done)
+    return -1
 
 
 @njit(cache=True, nogil=True, error_model="numpy")
@@ -713,7 +775,8 @@ def _push_kernel(crow, ck, res_targets, res_left, res_right, cap, P, rng, fifo_r
 
 @njit(cache=True, nogil=True, error_model="numpy")
 def _post_kernel(rows, st, P, substep, rng, length, ds, road_l, road_r, targets, left_seen, right_seen, fifo_rel,
-                 fifo_tg, fifo_seen, fifo_head, fifo_cnt, cmd, obs, f, b):  # pragma: no cover - compiled
+                 fifo_tg, fifo_seen, fifo_head, fifo_cnt, cmd, obs, f, b, lap, lines,
+                 done):  # pragma: no cover - compiled
     """Release targets, rewards, termination and observations after a separate perception stage."""
     for r in range(rows.shape[0]):
         i = rows[r]
@@ -721,17 +784,19 @@ def _post_kernel(rows, st, P, substep, rng, length, ds, road_l, road_r, targets,
         _release(i, substep[i], targets, left_seen, right_seen, fifo_rel, fifo_tg, fifo_seen, fifo_head, fifo_cnt)
         if p[_P_GYRO] > 0:
             st[i, _GYRO] = p[_P_GYRO] * _normal(rng, i)
-        _post_row(i, st, p, length, ds, road_l, road_r, targets, cmd, left_seen[i], right_seen[i], obs, f, b)
+        _post_row(i, st, p, length, ds, road_l, road_r, targets, cmd, left_seen[i], right_seen[i], obs, f, b,
+                  lap, lines, done)
 
 
 @njit(cache=True, nogil=True, error_model="numpy", inline="always")
-def _post_row(i, st, p, length, ds, road_l, road_r, targets, cmd, left, right, obs, f,
-              b):  # pragma: no cover - compiled
-    """Reward terms (formulas in lanenav_gym.envs.lanenav), termination, diagnostics, observation row."""
+def _post_row(i, st, p, length, ds, road_l, road_r, targets, cmd, left, right, obs, f, b, lap, lines,
+              done):  # pragma: no cover - compiled
+    """Reward terms (formulas in lanenav_gym.envs.lanenav), termination, diagnostics (completed laps, lines
+    seen, done), observation row."""
     m = road_l.shape[0]
     ey = st[i, _EY]
     e_psi = st[i, _EPSI]
-    k = int(st[i, _S] / ds) % m
+    k = imod(int(st[i, _S] / ds), m)
     off = ey > road_l[k] or -ey > road_r[k]
     half_lane = p[_P_HALFLANE]
     r_prog = p[_P_WPROG] * f[i, _R_PROG] / (p[_P_VT] * p[_P_DT])
@@ -751,7 +816,7 @@ def _post_row(i, st, p, length, ds, road_l, road_r, targets, cmd, left, right, o
     phi_t = math.atan2(by - ay, bx - ax)
     f[i, _RHO] = math.hypot(ax, ay)
     f[i, _ALPHA] = alpha
-    f[i, _BETA] = (alpha - phi_t + math.pi) % (2.0 * math.pi) - math.pi
+    f[i, _BETA] = pmod(alpha - phi_t + math.pi, 2.0 * math.pi) - math.pi
     v = 0.5 * (st[i, _VL] + st[i, _VR])
     om = (st[i, _VR] - st[i, _VL]) / (2.0 * p[_P_HALFTREAD])
     f[i, _V] = v
@@ -759,6 +824,10 @@ def _post_row(i, st, p, length, ds, road_l, road_r, targets, cmd, left, right, o
     b[i, _TERM] = off
     b[i, _TRUNC] = (not off) and (st[i, _PROG] >= p[_P_GOAL] or st[i, _T] >= p[_P_TMAX] - 1e-9)
     b[i, _IN_LANE] = abs(ey) <= half_lane
+    done[i] = b[i, _TERM] or b[i, _TRUNC]
+    prog = max(st[i, _PROG], 0.0)
+    lap[i] = 0 if prog < length else int(prog // length)  # == np.maximum(progress, 0) // length
+    lines[i] = (1 if left else 0) + (1 if right else 0)
     _obs_row(i, st, p, targets, left, right, obs)
 
 

@@ -21,16 +21,35 @@ LOOKAHEAD_STRIDE = 1
 
 
 @njit(cache=True, nogil=True, error_model="numpy", inline="always")
+def pmod(x, y):  # pragma: no cover - compiled
+    """``x % y`` (Python semantics) for a finite ``y > 0``, bit for bit, without the ``fmod`` call when
+    ``x`` lies within one period of ``[0, y)`` (the usual case: then fmod(x, y) is x exactly)."""
+    if 0.0 < x < y:
+        return x
+    if -y < x < 0.0:
+        return x + y
+    return x % y
+
+
+@njit(cache=True, nogil=True, error_model="numpy", inline="always")
+def imod(j, m):  # pragma: no cover - compiled
+    """``j % m`` (Python semantics) for ``m > 0``, without the division when ``0 <= j < m``."""
+    if 0 <= j < m:
+        return j
+    return j % m
+
+
+@njit(cache=True, nogil=True, error_model="numpy", inline="always")
 def point_at(xs, ys, hd, kp, ch, sh, ds, length, s):  # pragma: no cover - compiled
     """World (x, y, heading) of the reference at station s (osculating-circle model, s wrapped).
 
     ``ch``, ``sh`` are cos and sin of the sample headings ``hd`` (precomputed).
     """
     m = xs.shape[0]
-    u = (s % length) / ds
+    u = pmod(s, length) / ds
     jr = math.floor(u + 0.5)
     du = (u - jr) * ds
-    j = int(jr) % m
+    j = imod(int(jr), m)
     c, sn = ch[j], sh[j]
     k = kp[j]
     b = 0.5 * k * du * du
@@ -46,13 +65,17 @@ def project_row(x, y, s_guess, xs, ys, hd, kp, ch, sh, ds, length, window):  # p
     osculating circle gives (s [m] in [0, length), e_y [m] left positive, reference heading [rad]).
     """
     m = xs.shape[0]
-    jb = int((s_guess % length) / ds) % m
+    jb = imod(int(pmod(s_guess, length) / ds), m)
     dx, dy = xs[jb] - x, ys[jb] - y
     best = dx * dx + dy * dy
     for direction in (1, -1):
         moved = False
         for _ in range(window):
-            j = (jb + direction) % m
+            j = jb + direction  # (jb + direction) % m for jb in [0, m)
+            if j >= m:
+                j -= m
+            elif j < 0:
+                j += m
             dx, dy = xs[j] - x, ys[j] - y
             d2 = dx * dx + dy * dy
             if d2 < best:
@@ -72,7 +95,7 @@ def project_row(x, y, s_guess, xs, ys, hd, kp, ch, sh, ds, length, window):  # p
     elif u < -ds:
         u = -ds
     ku = k * u
-    return (jb * ds + u) % length, b - ku * (a - 0.5 * u), hd[jb] + ku
+    return pmod(jb * ds + u, length), b - ku * (a - 0.5 * u), hd[jb] + ku
 
 
 @njit(cache=True, nogil=True, error_model="numpy", inline="always")
@@ -88,14 +111,14 @@ def lookahead_row(px, py, phi, s, dist, xs, ys, hd, kp, ch, sh, ds, length, stri
     m = xs.shape[0]
     nk = dist.shape[0]
     c, sn = math.cos(phi), math.sin(phi)
-    j0 = int((s % length) / ds) % m
+    j0 = imod(int(pmod(s, length) / ds), m)
     gap = math.hypot(xs[j0] - px, ys[j0] - py)
     first = max(0, int((dist[0] - gap) / (ds * stride)) - 1)
     left = nk
     found = 0  # bit mask of the distances already found (K <= 62)
     xp = 0.0
     yp = 0.0
-    j = (j0 + first * stride) % m
+    j = imod(j0 + first * stride, m)
     for step in range(first, n_steps):
         dx, dy = xs[j] - px, ys[j] - py
         xr = c * dx + sn * dy
