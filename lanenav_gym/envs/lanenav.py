@@ -161,14 +161,13 @@ _HIT_KEYS = ("v_limit_hits", "omega_limit_hits", "accel_limit_hits")
 
 def info_row(sim: BatchSim, info: StepInfo, i: int) -> dict[str, Any]:
     """The info dict of row i (Python scalars, ``pose`` (3,) and the ``reward_terms`` dict are copies)."""
-    out: dict[str, Any] = {key: typ(getattr(info, field)[i]) for key, field, typ in _INFO_FIELDS}
-    hits = sim.hit_counts[i]
-    out["action_clipped"] = bool(info.v_limit[i] or info.omega_limit[i])
-    for k, key in enumerate(_HIT_KEYS):
-        out[key] = int(hits[k])
-    out["lap_completed"] = bool(info.progress[i] >= sim.cfg.laps * sim.length)
+    row = info.row(i)
+    out: dict[str, Any] = {key: typ(row[field]) for key, field, typ in _INFO_FIELDS}
+    out["action_clipped"] = bool(row["v_limit"] or row["omega_limit"])
+    out.update(zip(_HIT_KEYS, sim.hit_counts[i].tolist()))
+    out["lap_completed"] = bool(row["progress"] >= sim.cfg.laps * sim.length)
     out["pose"] = sim.pose[i].copy()
-    out["reward_terms"] = {k: float(v[i]) for k, v in info.reward_terms.items()}
+    out["reward_terms"] = row["reward_terms"]
     return out
 
 

@@ -75,6 +75,18 @@ class StepInfo:
     t: NDArray              # time since reset [s]
     reward_terms: dict[str, NDArray]
 
+    def row(self, i: int) -> dict[str, Any]:
+        """Row i as Python scalars: ``{field: float | int | bool, ..., "reward_terms": {term: float}}``."""
+        fast = self.__dict__.get("_row")  # set by BatchSim: reads the same buffers, one tolist() each
+        if fast is not None:
+            return fast(i)
+        out: dict[str, Any] = {f: getattr(self, f).item(i) for f in _STEP_FIELDS}
+        out["reward_terms"] = {k: v.item(i) for k, v in self.reward_terms.items()}
+        return out
+
+
+_STEP_FIELDS = tuple(f for f in StepInfo.__dataclass_fields__ if f != "reward_terms")
+
 
 def make_perception(cfg: SimConfig) -> PerceptionStage:
     """The perception stage a config asks for (vision stages are imported lazily)."""
@@ -432,11 +444,27 @@ class BatchSim:
                                         "heading": f[:, _R_HEAD], "smoothness": f[:, _R_SMOOTH],
                                         "departure": f[:, _R_DEP], "speed": f[:, _R_SPEED]})
             self._step_out = (f[:, _REWARD], b[:, _TERM], b[:, _TRUNC])
+            tpl["_row"] = self._info_row_values
         info = _new_step_info(StepInfo)
         d = info.__dict__
         d.update(tpl)
         d["reward_terms"] = tpl["reward_terms"].copy()
         return info
+
+    def _info_row_values(self, i: int) -> dict[str, Any]:
+        """``StepInfo.row(i)`` of the step buffers: one ``tolist()`` per buffer row."""
+        st = self.state[i].tolist()
+        f = self._f[i].tolist()
+        c = self._cmd[i].tolist()
+        lim = self._lim[i].tolist()
+        b = self._b[i].tolist()
+        return {"s": st[_S], "lap": self._lap.item(i), "progress": st[_PROG], "e_y": st[_EY], "e_psi": st[_EPSI],
+                "rho": f[_RHO], "alpha": f[_ALPHA], "beta": f[_BETA], "v": f[_V], "omega": f[_OMEGA],
+                "v_cmd": c[0], "omega_cmd": c[1], "v_limit": lim[0], "omega_limit": lim[1], "accel_limit": lim[2],
+                "wheel_limit": b[_WHEEL], "off_road": b[_TERM], "in_lane": b[_IN_LANE],
+                "lines_seen": self._lines.item(i), "t": st[_T],
+                "reward_terms": {"progress": f[_R_PROG], "lateral": f[_R_LAT], "heading": f[_R_HEAD],
+                                 "smoothness": f[_R_SMOOTH], "departure": f[_R_DEP], "speed": f[_R_SPEED]}}
 
     def _step_rows(self, a: NDArray, idx: NDArray | None):
         rows = self._rows if idx is None else idx
