@@ -125,12 +125,12 @@ def lag_coefficient(time_constant_s: float, h: float) -> float:
 
 
 @njit(cache=True, nogil=True, error_model="numpy", inline="always")
-def drive_row(x, y, phi, v_ref, w_ref, v_b, w_b, v_l, v_r, cq, qpos, qlen, vc, wc, noise_l, noise_r, n_sub, h,
+def drive_row(x, y, phi, v_ref, w_ref, v_b, w_b, v_l, v_r, cq, row, qpos, qlen, vc, wc, noise_l, noise_r, n_sub, h,
               acc_up, acc_down, acc_w, a_v, a_w, v_gain, w_gain, w_bias, half_tread, vmax,
               lag):  # pragma: no cover - compiled
     """``n_sub`` physics substeps of one robot (the model of the module docstring).
 
-    ``(vc, wc)`` is the held command; it enters the row's command delay line ``cq`` (a ring buffer of
+    ``(vc, wc)`` is the held command; it enters the row's command delay line ``cq[row]`` (a ring buffer of
     ``qlen`` entries at substep resolution, position ``qpos``) every substep and the entry ``qlen - 1``
     substeps old drives the substep (``qlen == 1``: no delay). ``acc_*`` are rate limits per substep
     [m/s, rad/s], ``a_v``/``a_w`` the body-lag coefficients (>= 1: no lag), ``lag`` the motor lag's.
@@ -143,13 +143,13 @@ def drive_row(x, y, phi, v_ref, w_ref, v_b, w_b, v_l, v_r, cq, qpos, qlen, vc, w
     wd = wc
     for _ in range(n_sub):
         if qlen > 1:
-            cq[qpos, 0] = vc
-            cq[qpos, 1] = wc
+            cq[row, qpos, 0] = vc
+            cq[row, qpos, 1] = wc
             qpos += 1
             if qpos >= qlen:
                 qpos = 0
-            vd = cq[qpos, 0]        # the oldest entry: the command of qlen - 1 substeps ago
-            wd = cq[qpos, 1]
+            vd = cq[row, qpos, 0]        # the oldest entry: the command of qlen - 1 substeps ago
+            wd = cq[row, qpos, 1]
         d = vd - v_ref
         if d > acc_up:
             d = acc_up

@@ -638,31 +638,31 @@ def _fifo_slot(i, release, fifo_rel, fifo_head, fifo_cnt):  # pragma: no cover -
 
 
 @njit(cache=True, nogil=True, error_model="numpy", inline="always")
-def _capture(i, x, y, phi, s, m, p, fused, st, rng, dist, xs, ys, hd, kp, ch, sh, ds, length, la_stride, la_steps,
+def _capture(i, x, y, phi, s, m, P, fused, st, rng, dist, xs, ys, hd, kp, ch, sh, ds, length, la_stride, la_steps,
              fifo_rel, fifo_tg, fifo_seen, fifo_head, fifo_cnt, cap, cap_n):  # pragma: no cover - compiled
     """A capture at substep m: preset mode perceives now (from the GNSS/INS estimate) into the FIFO;
     otherwise the pose is recorded for the perception stage (unless the frame is dropped)."""
     if fused:
         xe, ye, pe = x, y, phi
-        if p[_P_GBIAS] > 0:
-            st[i, _BX] = st[i, _BX] * p[_P_GDECAY] + p[_P_GSQ] * _normal(rng, i)
-            st[i, _BY] = st[i, _BY] * p[_P_GDECAY] + p[_P_GSQ] * _normal(rng, i)
+        if P[i, _P_GBIAS] > 0:
+            st[i, _BX] = st[i, _BX] * P[i, _P_GDECAY] + P[i, _P_GSQ] * _normal(rng, i)
+            st[i, _BY] = st[i, _BY] * P[i, _P_GDECAY] + P[i, _P_GSQ] * _normal(rng, i)
             xe += st[i, _BX]
             ye += st[i, _BY]
-        if p[_P_GNSS] > 0:
-            xe += p[_P_GNSS] * _normal(rng, i)
-            ye += p[_P_GNSS] * _normal(rng, i)
-        if p[_P_HBIAS] != 0.0:
-            pe += p[_P_HBIAS]
-        if p[_P_HNOISE] > 0:
-            pe += p[_P_HNOISE] * _normal(rng, i)
-        slot = _fifo_slot(i, m + int(p[_P_LS]), fifo_rel, fifo_head, fifo_cnt)
+        if P[i, _P_GNSS] > 0:
+            xe += P[i, _P_GNSS] * _normal(rng, i)
+            ye += P[i, _P_GNSS] * _normal(rng, i)
+        if P[i, _P_HBIAS] != 0.0:
+            pe += P[i, _P_HBIAS]
+        if P[i, _P_HNOISE] > 0:
+            pe += P[i, _P_HNOISE] * _normal(rng, i)
+        slot = _fifo_slot(i, m + int(P[i, _P_LS]), fifo_rel, fifo_head, fifo_cnt)
         lookahead_row(xe, ye, pe, s, dist, xs, ys, hd, kp, ch, sh, ds, length, la_stride, la_steps,
                       fifo_tg[i, slot])
         fifo_seen[i, slot, 0] = True
         fifo_seen[i, slot, 1] = True
     else:
-        if p[_P_PDROP] > 0 and _uniform(rng, i) <= p[_P_PDROP]:
+        if P[i, _P_PDROP] > 0 and _uniform(rng, i) <= P[i, _P_PDROP]:
             return
         k = cap_n[i]
         cap[i, k, 0] = x
@@ -706,11 +706,10 @@ def _step_kernel(rows, a, st, low, high, tol, P, cq, qpos, substep, rng, noise, 
             return r
     for r in range(rows.shape[0]):
         i = rows[r]
-        p = P[i]
-        n_sub = int(p[_P_NSUB])
-        window = int(p[_P_WINDOW])
-        pc = int(p[_P_PC])
-        qlen = int(p[_P_QLEN])
+        n_sub = int(P[i, _P_NSUB])
+        window = int(P[i, _P_WINDOW])
+        pc = int(P[i, _P_PC])
+        qlen = int(P[i, _P_QLEN])
         v, w = a[i, 0], a[i, 1]
         lim[i, 0] = v <= low[0] + tol[0] or v >= high[0] - tol[0]
         lim[i, 1] = abs(w) >= high[1] - tol[1]
@@ -734,8 +733,8 @@ def _step_kernel(rows, a, st, low, high, tol, P, cq, qpos, substep, rng, noise, 
             (st[i, _X], st[i, _Y], st[i, _PHI], st[i, _VREF], st[i, _WREF], st[i, _VB], st[i, _WB], st[i, _VL],
              st[i, _VR], q, ah1, wh1) = drive_row(
                 st[i, _X], st[i, _Y], st[i, _PHI], st[i, _VREF], st[i, _WREF], st[i, _VB], st[i, _WB], st[i, _VL],
-                st[i, _VR], cq[i], q, qlen, v, w, nl, nr, n, p[_P_H], p[_P_ACCV], p[_P_ACCDOWN], p[_P_ACCW],
-                p[_P_AV], p[_P_AW], p[_P_VGAIN], p[_P_WGAIN], p[_P_WBIAS], p[_P_HALFTREAD], p[_P_VMAX], p[_P_LAG])
+                st[i, _VR], cq, i, q, qlen, v, w, nl, nr, n, P[i, _P_H], P[i, _P_ACCV], P[i, _P_ACCDOWN], P[i, _P_ACCW],
+                P[i, _P_AV], P[i, _P_AW], P[i, _P_VGAIN], P[i, _P_WGAIN], P[i, _P_WBIAS], P[i, _P_HALFTREAD], P[i, _P_VMAX], P[i, _P_LAG])
             ah = ah or ah1
             wh = wh or wh1
             m += n
@@ -746,7 +745,7 @@ def _step_kernel(rows, a, st, low, high, tol, P, cq, qpos, substep, rng, noise, 
                 else:
                     s_c, _e, _h = project_row(st[i, _X], st[i, _Y], s_old, xs, ys, hd, kp, ch, sh, ds, length,
                                               window)
-                    _capture(i, st[i, _X], st[i, _Y], st[i, _PHI], s_c, m, p, fused, st, rng, dist, xs, ys, hd,
+                    _capture(i, st[i, _X], st[i, _Y], st[i, _PHI], s_c, m, P, fused, st, rng, dist, xs, ys, hd,
                              kp, ch, sh, ds, length, la_stride, la_steps, fifo_rel, fifo_tg, fifo_seen,
                              fifo_head, fifo_cnt, cap, cap_n)
         qpos[i] = q
@@ -759,21 +758,21 @@ def _step_kernel(rows, a, st, low, high, tol, P, cq, qpos, substep, rng, noise, 
         st[i, _EY] = e_y
         st[i, _EPSI] = pmod(st[i, _PHI] - href + math.pi, 2.0 * math.pi) - math.pi
         st[i, _PROG] += ds_
-        st[i, _T] += p[_P_DT]
+        st[i, _T] += P[i, _P_DT]
         f[i, _R_PROG] = ds_  # progress [m] this period; turned into the reward term by _post_row
         hit_counts[i, 0] += lim[i, 0]
         hit_counts[i, 1] += lim[i, 1]
         hit_counts[i, 2] += ah
         steps[i] += 1
         if end_capture:
-            _capture(i, st[i, _X], st[i, _Y], st[i, _PHI], s_new, m, p, fused, st, rng, dist, xs, ys, hd, kp,
+            _capture(i, st[i, _X], st[i, _Y], st[i, _PHI], s_new, m, P, fused, st, rng, dist, xs, ys, hd, kp,
                      ch, sh, ds, length, la_stride, la_steps, fifo_rel, fifo_tg, fifo_seen, fifo_head, fifo_cnt,
                      cap, cap_n)
         if fused:
             _release(i, m, targets, left_seen, right_seen, fifo_rel, fifo_tg, fifo_seen, fifo_head, fifo_cnt)
-            if p[_P_GYRO] > 0:
-                st[i, _GYRO] = p[_P_GYRO] * _normal(rng, i)
-            _post_row(i, st, p, length, ds, road_l, road_r, targets, cmd, left_seen[i], right_seen[i], obs, f, b,
+            if P[i, _P_GYRO] > 0:
+                st[i, _GYRO] = P[i, _P_GYRO] * _normal(rng, i)
+            _post_row(i, st, P, length, ds, road_l, road_r, targets, cmd, left_seen[i], right_seen[i], obs, f, b,
                       lap, lines, done)
     return -1
 
@@ -785,10 +784,9 @@ def _push_kernel(crow, ck, res_targets, res_left, res_right, cap, P, rng, fifo_r
     nk = res_targets.shape[1]
     for j in range(crow.shape[0]):
         i = crow[j]
-        p = P[i]
         m = int(cap[i, ck[j], 4])
-        slot = _fifo_slot(i, m + int(p[_P_LS]), fifo_rel, fifo_head, fifo_cnt)
-        sd = p[_P_TNOISE]
+        slot = _fifo_slot(i, m + int(P[i, _P_LS]), fifo_rel, fifo_head, fifo_cnt)
+        sd = P[i, _P_TNOISE]
         for k in range(nk):
             tx = res_targets[j, k, 0]
             ty = res_targets[j, k, 1]
@@ -808,16 +806,15 @@ def _post_kernel(rows, st, P, substep, rng, length, ds, road_l, road_r, targets,
     """Release targets, rewards, termination and observations after a separate perception stage."""
     for r in range(rows.shape[0]):
         i = rows[r]
-        p = P[i]
         _release(i, substep[i], targets, left_seen, right_seen, fifo_rel, fifo_tg, fifo_seen, fifo_head, fifo_cnt)
-        if p[_P_GYRO] > 0:
-            st[i, _GYRO] = p[_P_GYRO] * _normal(rng, i)
-        _post_row(i, st, p, length, ds, road_l, road_r, targets, cmd, left_seen[i], right_seen[i], obs, f, b,
+        if P[i, _P_GYRO] > 0:
+            st[i, _GYRO] = P[i, _P_GYRO] * _normal(rng, i)
+        _post_row(i, st, P, length, ds, road_l, road_r, targets, cmd, left_seen[i], right_seen[i], obs, f, b,
                   lap, lines, done)
 
 
 @njit(cache=True, nogil=True, error_model="numpy", inline="always")
-def _post_row(i, st, p, length, ds, road_l, road_r, targets, cmd, left, right, obs, f, b, lap, lines,
+def _post_row(i, st, P, length, ds, road_l, road_r, targets, cmd, left, right, obs, f, b, lap, lines,
               done):  # pragma: no cover - compiled
     """Reward terms (formulas in lanenav_gym.envs.lanenav), termination, diagnostics (completed laps, lines
     seen, done), observation row."""
@@ -826,14 +823,14 @@ def _post_row(i, st, p, length, ds, road_l, road_r, targets, cmd, left, right, o
     e_psi = st[i, _EPSI]
     k = imod(int(st[i, _S] / ds), m)
     off = ey > road_l[k] or -ey > road_r[k]
-    half_lane = p[_P_HALFLANE]
-    r_prog = p[_P_WPROG] * f[i, _R_PROG] / (p[_P_VT] * p[_P_DT])
-    r_lat = p[_P_WLAT] * (ey / half_lane) ** 2
-    r_head = p[_P_WHEAD] * (e_psi / 0.5) ** 2
-    r_smooth = p[_P_WSMOOTH] * abs(cmd[i, 1] - st[i, _PW]) / p[_P_WMAX]
-    r_dep = p[_P_WDEP] if off else 0.0
+    half_lane = P[i, _P_HALFLANE]
+    r_prog = P[i, _P_WPROG] * f[i, _R_PROG] / (P[i, _P_VT] * P[i, _P_DT])
+    r_lat = P[i, _P_WLAT] * (ey / half_lane) ** 2
+    r_head = P[i, _P_WHEAD] * (e_psi / 0.5) ** 2
+    r_smooth = P[i, _P_WSMOOTH] * abs(cmd[i, 1] - st[i, _PW]) / P[i, _P_WMAX]
+    r_dep = P[i, _P_WDEP] if off else 0.0
     v_now = 0.5 * (st[i, _VL] + st[i, _VR])
-    r_speed = p[_P_WSPEED] * ((v_now - p[_P_VT]) / p[_P_VT]) ** 2
+    r_speed = P[i, _P_WSPEED] * ((v_now - P[i, _P_VT]) / P[i, _P_VT]) ** 2
     st[i, _PV], st[i, _PW] = cmd[i, 0], cmd[i, 1]
     f[i, _REWARD] = r_prog - r_lat - r_head - r_smooth - r_dep - r_speed
     f[i, _R_PROG], f[i, _R_LAT], f[i, _R_HEAD], f[i, _R_SMOOTH], f[i, _R_DEP], f[i, _R_SPEED] = (
@@ -846,32 +843,32 @@ def _post_row(i, st, p, length, ds, road_l, road_r, targets, cmd, left, right, o
     f[i, _ALPHA] = alpha
     f[i, _BETA] = pmod(alpha - phi_t + math.pi, 2.0 * math.pi) - math.pi
     v = 0.5 * (st[i, _VL] + st[i, _VR])
-    om = (st[i, _VR] - st[i, _VL]) / (2.0 * p[_P_HALFTREAD])
+    om = (st[i, _VR] - st[i, _VL]) / (2.0 * P[i, _P_HALFTREAD])
     f[i, _V] = v
     f[i, _OMEGA] = om
     b[i, _TERM] = off
-    b[i, _TRUNC] = (not off) and (st[i, _PROG] >= p[_P_GOAL] or st[i, _T] >= p[_P_TMAX] - 1e-9)
+    b[i, _TRUNC] = (not off) and (st[i, _PROG] >= P[i, _P_GOAL] or st[i, _T] >= P[i, _P_TMAX] - 1e-9)
     b[i, _IN_LANE] = abs(ey) <= half_lane
     done[i] = b[i, _TERM] or b[i, _TRUNC]
     prog = max(st[i, _PROG], 0.0)
     lap[i] = 0 if prog < length else int(prog // length)  # == np.maximum(progress, 0) // length
     lines[i] = (1 if left else 0) + (1 if right else 0)
-    _obs_row(i, st, p, targets, left, right, obs)
+    _obs_row(i, st, P, targets, left, right, obs)
 
 
 @njit(cache=True, nogil=True, error_model="numpy", inline="always")
-def _obs_row(i, st, p, targets, left, right, obs):  # pragma: no cover - compiled
+def _obs_row(i, st, P, targets, left, right, obs):  # pragma: no cover - compiled
     """Observation row i (layout in lanenav_gym.sim.obs)."""
     nk = targets.shape[1]
     for k in range(nk):
         obs[i, 2 * k] = targets[i, k, 0]
         obs[i, 2 * k + 1] = targets[i, k, 1]
     obs[i, 2 * nk] = 0.5 * (st[i, _VL] + st[i, _VR])
-    om = (st[i, _VR] - st[i, _VL]) / (2.0 * p[_P_HALFTREAD])
+    om = (st[i, _VR] - st[i, _VL]) / (2.0 * P[i, _P_HALFTREAD])
     if st[i, _GYRO] != 0.0:
         om += st[i, _GYRO]  # gyro noise of this period (measured omega)
     obs[i, 2 * nk + 1] = om
-    obs[i, 2 * nk + 2] = p[_P_VT]
+    obs[i, 2 * nk + 2] = P[i, _P_VT]
     obs[i, 2 * nk + 3] = 1.0 if left else 0.0
     obs[i, 2 * nk + 4] = 1.0 if right else 0.0
 
@@ -880,4 +877,4 @@ def _obs_row(i, st, p, targets, left, right, obs):  # pragma: no cover - compile
 def _obs_kernel(rows, st, P, targets, left_seen, right_seen, obs):  # pragma: no cover - compiled
     for r in range(rows.shape[0]):
         i = rows[r]
-        _obs_row(i, st, P[i], targets, left_seen[i], right_seen[i], obs)
+        _obs_row(i, st, P, targets, left_seen[i], right_seen[i], obs)
