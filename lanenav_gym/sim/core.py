@@ -639,9 +639,10 @@ def _fifo_slot(i, release, fifo_rel, fifo_head, fifo_cnt):  # pragma: no cover -
 
 @njit(cache=True, nogil=True, error_model="numpy", inline="always")
 def _capture(i, x, y, phi, s, m, P, fused, st, rng, dist, xs, ys, hd, kp, ch, sh, ds, length, la_stride, la_steps,
-             fifo_rel, fifo_tg, fifo_seen, fifo_head, fifo_cnt, cap, cap_n):  # pragma: no cover - compiled
+             fifo_rel, fifo_tg3, fifo_seen, fifo_head, fifo_cnt, cap, cap_n):  # pragma: no cover - compiled
     """A capture at substep m: preset mode perceives now (from the GNSS/INS estimate) into the FIFO;
-    otherwise the pose is recorded for the perception stage (unless the frame is dropped)."""
+    otherwise the pose is recorded for the perception stage (unless the frame is dropped).
+    ``fifo_tg3`` is the FIFO targets (N, F, K, 2) seen as (N * F, K, 2)."""
     if fused:
         xe, ye, pe = x, y, phi
         if P[i, _P_GBIAS] > 0:
@@ -658,7 +659,7 @@ def _capture(i, x, y, phi, s, m, P, fused, st, rng, dist, xs, ys, hd, kp, ch, sh
             pe += P[i, _P_HNOISE] * _normal(rng, i)
         slot = _fifo_slot(i, m + int(P[i, _P_LS]), fifo_rel, fifo_head, fifo_cnt)
         lookahead_row(xe, ye, pe, s, dist, xs, ys, hd, kp, ch, sh, ds, length, la_stride, la_steps,
-                      fifo_tg[i, slot])
+                      fifo_tg3, i * fifo_rel.shape[1] + slot)
         fifo_seen[i, slot, 0] = True
         fifo_seen[i, slot, 1] = True
     else:
@@ -704,6 +705,7 @@ def _step_kernel(rows, a, st, low, high, tol, P, cq, qpos, substep, rng, noise, 
     for r in range(a.shape[0]):
         if not (math.isfinite(a[r, 0]) and math.isfinite(a[r, 1])):
             return r
+    fifo_tg3 = fifo_tg.reshape((fifo_tg.shape[0] * fifo_tg.shape[1], fifo_tg.shape[2], 2))
     for r in range(rows.shape[0]):
         i = rows[r]
         n_sub = int(P[i, _P_NSUB])
@@ -726,27 +728,31 @@ def _step_kernel(rows, a, st, low, high, tol, P, cq, qpos, substep, rng, noise, 
         wh = False
         end_capture = False
         cap_n[i] = 0
+        ph = m % pc  # phase in the perception period (m >= 0), kept up to date below without divisions
         while remaining > 0:
-            n = pc - m % pc
+            n = pc - ph
             if n > remaining:
                 n = remaining
             (st[i, _X], st[i, _Y], st[i, _PHI], st[i, _VREF], st[i, _WREF], st[i, _VB], st[i, _WB], st[i, _VL],
              st[i, _VR], q, ah1, wh1) = drive_row(
                 st[i, _X], st[i, _Y], st[i, _PHI], st[i, _VREF], st[i, _WREF], st[i, _VB], st[i, _WB], st[i, _VL],
-                st[i, _VR], cq, i, q, qlen, v, w, nl, nr, n, P[i, _P_H], P[i, _P_ACCV], P[i, _P_ACCDOWN], P[i, _P_ACCW],
-                P[i, _P_AV], P[i, _P_AW], P[i, _P_VGAIN], P[i, _P_WGAIN], P[i, _P_WBIAS], P[i, _P_HALFTREAD], P[i, _P_VMAX], P[i, _P_LAG])
+                st[i, _VR], cq, i, q, qlen, v, w, nl, nr, n, P[i, _P_H], P[i, _P_ACCV], P[i, _P_ACCDOWN],
+                P[i, _P_ACCW], P[i, _P_AV], P[i, _P_AW], P[i, _P_VGAIN], P[i, _P_WGAIN], P[i, _P_WBIAS],
+                P[i, _P_HALFTREAD], P[i, _P_VMAX], P[i, _P_LAG])
             ah = ah or ah1
             wh = wh or wh1
             m += n
             remaining -= n
-            if m % pc == 0:
+            ph += n
+            if ph == pc:  # m % pc == 0
+                ph = 0
                 if remaining == 0:
                     end_capture = True
                 else:
                     s_c, _e, _h = project_row(st[i, _X], st[i, _Y], s_old, xs, ys, hd, kp, ch, sh, ds, length,
                                               window)
                     _capture(i, st[i, _X], st[i, _Y], st[i, _PHI], s_c, m, P, fused, st, rng, dist, xs, ys, hd,
-                             kp, ch, sh, ds, length, la_stride, la_steps, fifo_rel, fifo_tg, fifo_seen,
+                             kp, ch, sh, ds, length, la_stride, la_steps, fifo_rel, fifo_tg3, fifo_seen,
                              fifo_head, fifo_cnt, cap, cap_n)
         qpos[i] = q
         substep[i] = m
@@ -766,7 +772,7 @@ def _step_kernel(rows, a, st, low, high, tol, P, cq, qpos, substep, rng, noise, 
         steps[i] += 1
         if end_capture:
             _capture(i, st[i, _X], st[i, _Y], st[i, _PHI], s_new, m, P, fused, st, rng, dist, xs, ys, hd, kp,
-                     ch, sh, ds, length, la_stride, la_steps, fifo_rel, fifo_tg, fifo_seen, fifo_head, fifo_cnt,
+                     ch, sh, ds, length, la_stride, la_steps, fifo_rel, fifo_tg3, fifo_seen, fifo_head, fifo_cnt,
                      cap, cap_n)
         if fused:
             _release(i, m, targets, left_seen, right_seen, fifo_rel, fifo_tg, fifo_seen, fifo_head, fifo_cnt)

@@ -99,8 +99,9 @@ def project_row(x, y, s_guess, xs, ys, hd, kp, ch, sh, ds, length, window):  # p
 
 
 @njit(cache=True, nogil=True, error_model="numpy", inline="always")
-def lookahead_row(px, py, phi, s, dist, xs, ys, hd, kp, ch, sh, ds, length, stride, n_steps, out):  # pragma: no cover
-    """Robot-frame points (``out`` (K, 2)) where the reference crosses x_robot = dist[k].
+def lookahead_row(px, py, phi, s, dist, xs, ys, hd, kp, ch, sh, ds, length, stride, n_steps, out,
+                  o):  # pragma: no cover - compiled
+    """Robot-frame points (``out[o]`` (K, 2) of ``out`` (R, K, 2)) where the reference crosses x_robot = dist[k].
 
     Searches forward from station s, every ``stride`` samples over ``n_steps`` steps, for the first
     sample pair with x_prev < d <= x_next and interpolates linearly; without a crossing, the reference
@@ -127,8 +128,8 @@ def lookahead_row(px, py, phi, s, dist, xs, ys, hd, kp, ch, sh, ds, length, stri
             for k in range(nk):
                 if not (found >> k) & 1 and xp < dist[k] <= xr:
                     t = (dist[k] - xp) / (xr - xp)
-                    out[k, 0] = dist[k]
-                    out[k, 1] = yp + t * (yr - yp)
+                    out[o, k, 0] = dist[k]
+                    out[o, k, 1] = yp + t * (yr - yp)
                     found |= 1 << k
                     left -= 1
             if left == 0:
@@ -141,8 +142,8 @@ def lookahead_row(px, py, phi, s, dist, xs, ys, hd, kp, ch, sh, ds, length, stri
         if not (found >> k) & 1:
             fx, fy, _ = point_at(xs, ys, hd, kp, ch, sh, ds, length, s + dist[k])
             dx, dy = fx - px, fy - py
-            out[k, 0] = c * dx + sn * dy
-            out[k, 1] = -sn * dx + c * dy
+            out[o, k, 0] = c * dx + sn * dy
+            out[o, k, 1] = -sn * dx + c * dy
 
 
 @njit(cache=True, nogil=True, error_model="numpy")
@@ -160,7 +161,7 @@ def lookahead_batch(pose, s, dist, xs, ys, hd, kp, ch, sh, ds, length, stride, n
     """``lookahead_row`` for every row of pose (N, 3)."""
     for i in range(pose.shape[0]):
         lookahead_row(pose[i, 0], pose[i, 1], pose[i, 2], s[i], dist, xs, ys, hd, kp, ch, sh, ds, length,
-                      stride, n_steps, out[i])
+                      stride, n_steps, out, i)
 
 
 @njit(cache=True, nogil=True, error_model="numpy")
