@@ -579,26 +579,38 @@ _NP = 43
 
 
 # ---------------------------------------------------------------------- per-row generator (splitmix64)
+# the helpers below touch the state array once per draw and do the arithmetic on scalars (every array an
+# inlined helper takes costs two atomic reference-count updates per call)
 @njit(cache=True, nogil=True, inline="always")
-def _next_u64(state, i):  # pragma: no cover - compiled
-    z = state[i] + np.uint64(0x9E3779B97F4A7C15)
-    state[i] = z
+def _mix64(z):  # pragma: no cover - compiled
+    """The splitmix64 output function of the advanced state z."""
     z = (z ^ (z >> np.uint64(30))) * np.uint64(0xBF58476D1CE4E5B9)
     z = (z ^ (z >> np.uint64(27))) * np.uint64(0x94D049BB133111EB)
     return z ^ (z >> np.uint64(31))
 
 
 @njit(cache=True, nogil=True, inline="always")
+def _unit(z):  # pragma: no cover - compiled
+    """Uniform in (0, 1] from the advanced state z."""
+    return (float(_mix64(z) >> np.uint64(11)) + 1.0) * (1.0 / 9007199254740992.0)
+
+
+@njit(cache=True, nogil=True, inline="always")
 def _uniform(state, i):  # pragma: no cover - compiled
     """Uniform in (0, 1]."""
-    return (float(_next_u64(state, i) >> np.uint64(11)) + 1.0) * (1.0 / 9007199254740992.0)
+    z = state[i] + np.uint64(0x9E3779B97F4A7C15)
+    state[i] = z
+    return _unit(z)
 
 
 @njit(cache=True, nogil=True, inline="always")
 def _normal(state, i):  # pragma: no cover - compiled
-    """Standard normal (Box-Muller, one value per call)."""
-    u1 = _uniform(state, i)
-    u2 = _uniform(state, i)
+    """Standard normal (Box-Muller, one value per call: two uniforms)."""
+    z1 = state[i] + np.uint64(0x9E3779B97F4A7C15)
+    z2 = z1 + np.uint64(0x9E3779B97F4A7C15)
+    state[i] = z2
+    u1 = _unit(z1)
+    u2 = _unit(z2)
     return math.sqrt(-2.0 * math.log(u1)) * math.cos(2.0 * math.pi * u2)
 
 
