@@ -19,24 +19,50 @@ def register(sub) -> None:
     add_profile_arg(p)
     p.add_argument("--seconds", type=Bounded(float, 0.01, 60.0, "s"), default=1.0, help="time per measurement [s]")
     p.add_argument("--sizes", type=Bounded(int, 1, 65536, "robots"), nargs="+", default=[1, 4, 16, 64, 256, 1024, 4096], help="batch sizes of the batched-core measurement")
+    p.add_argument("--repeat", type=Bounded(int, 1, 20, "runs"), default=1,
+        help="runs of the single-env and batched-core measurements (the median is reported; the machine may be noisy)")
     p.add_argument("--vision", action="store_true", help="also benchmark vision mode stages")
     p.add_argument("--json", default=None, help="also write the numbers to this JSON file")
     p.set_defaults(func=run)
 
 
-def _rate(fn, seconds: float, per_call: int = 1) -> float:
+#: issue 9 speed targets under the default (field) profile: (JSON key, what, target)
+TARGETS = (("single_env_gym_make", "single env step(), gym.make('LaneNav-v0') (control periods/s)", 20_000.0),
+           ("batch_n1024_constant", "batched core N=1024, constant action (robot-steps/s)", 1_500_000.0))
+
+
+def _median_rate(fn, repeat: int) -> tuple[float, list[float]]:
+    """The median of ``repeat`` calls of a rate measurement, and the runs."""
+    import statistics
+
+    runs = [fn() for _ in range(repeat)]
+    return statistics.median(runs), runs
+
+
+def _rate(fn, seconds: float, per_call: int = 1, clock=time.perf_counter) -> float:
+    """Calls of ``fn`` per second of ``clock`` (wall time; ``time.thread_time``: this thread's CPU time, which
+    other processes on a busy machine inflate much less) times ``per_call``."""
     fn()  # warm-up
-    n, t0 = 0, time.perf_counter()
+    n, t0 = 0, clock()
     while True:
         fn()
         n += 1
-        dt = time.perf_counter() - t0
+        dt = clock() - t0
         if dt >= seconds:
             return n * per_call / dt
 
 
-def single_env_rate(seconds: float, **kw) -> tuple[float, float]:
-    """Steps/s of gym.make('LaneNav-v0') (with Gymnasium's wrappers) and of the unwrapped env."""
+def _median_pair(fn, repeat: int) -> tuple[tuple[float, float], list[tuple[float, float]]]:
+    """Per-component medians of ``repeat`` calls returning (a, b), and the runs."""
+    import statistics
+
+    runs = [fn() for _ in range(repeat)]
+    return (statistics.median(r[0] for r in runs), statistics.median(r[1] for r in runs)), runs
+
+
+def single_env_rate(seconds: float, clock=time.perf_counter, **kw) -> tuple[float, float]:
+    """Steps/s of gym.make('LaneNav-v0') (with Gymnasium's wrappers) and of the unwrapped env (per second of
+    ``clock``)."""
     import gymnasium as gym
     import numpy as np
 
@@ -55,7 +81,7 @@ def single_env_rate(seconds: float, **kw) -> tuple[float, float]:
                 if term or trunc:
                     e.reset()
 
-        rates.append(_rate(f, seconds, 100))
+        rates.append(_rate(f, seconds, 100, clock))
     return rates[0], rates[1]
 
 
@@ -79,8 +105,9 @@ def policy_loop_rate(seconds: float, controller: str = "thesis", **kw) -> float:
     return _rate(f, seconds, 100)
 
 
-def batch_rate(n: int, seconds: float, policy=None, **kw) -> float:
-    """Robot-steps/s of BatchSim with N rows (constant action, or a policy's actions)."""
+def batch_rate(n: int, seconds: float, policy=None, clock=time.perf_counter, **kw) -> float:
+    """Robot-steps/s of BatchSim with N rows (constant action, or a policy's actions; per second of ``clock``;
+    rows that end are reset, as in a training loop)."""
     import numpy as np
 
     from lanenav_gym.sim import BatchSim, SimConfig
@@ -99,7 +126,7 @@ def batch_rate(n: int, seconds: float, policy=None, **kw) -> float:
             if done.any():
                 obs = sim.reset(mask=done)
 
-    return _rate(f, seconds, 10 * n)
+    return _rate(f, seconds, 10 * n, clock)
 
 
 def track_times(track: str, seconds: float) -> dict:
@@ -220,19 +247,32 @@ def run(args: argparse.Namespace) -> int:
         started[0] = True
         bar.set_description(f"bench: {desc}")
 
-    res: dict = {"profile": args.profile}
+    import os
+    import sys
+
+    res: dict = {"profile": args.profile, "command": "lanenav " + " ".join(sys.argv[1:]),
+                 "repeat": args.repeat, "load_average_1min": {"start": os.getloadavg()[0]}}
     dt = SimConfig(profile=args.profile).dt
-    con.print(f"profile {args.profile} (one env step = one control period of {dt} s)")
+    con.print(f"profile {args.profile} (one env step = one control period of {dt} s); "
+              f"load average {os.getloadavg()[0]:.2f} on {os.cpu_count()} cores"
+              + (f"; median of {args.repeat} runs" if args.repeat > 1 else ""))
     s = args.seconds
     try:
         step("single env")
-        wrapped, bare = single_env_rate(s, track=args.track, profile=args.profile)
+        (wrapped, bare), runs = _median_pair(lambda: single_env_rate(s, track=args.track, profile=args.profile),
+                                             args.repeat)
         res["single_env_steps_per_s"] = {"gym.make": wrapped, "unwrapped": bare}
+        if args.repeat > 1:
+            res["single_env_steps_per_s"]["runs"] = runs
+        (cw, cb), runs = _median_pair(lambda: single_env_rate(s, time.thread_time, track=args.track,
+                                                              profile=args.profile), args.repeat)
+        res["single_env_steps_per_cpu_s"] = {"gym.make": cw, "unwrapped": cb}
         t = Table(title="single env (preset mode, one core)")
         t.add_column("env")
         t.add_column("steps/s", justify="right")
-        t.add_row("gym.make('LaneNav-v0')", f"{wrapped:,.0f}")
-        t.add_row("env.unwrapped", f"{bare:,.0f}")
+        t.add_column("steps per CPU-second", justify="right")
+        t.add_row("gym.make('LaneNav-v0')", f"{wrapped:,.0f}", f"{cw:,.0f}")
+        t.add_row("env.unwrapped", f"{bare:,.0f}", f"{cb:,.0f}")
         con.print(t)
 
         t = Table(title="batched core: robot-steps/s")
@@ -243,13 +283,21 @@ def run(args: argparse.Namespace) -> int:
         res["batch_robot_steps_per_s"] = {}
         for n in args.sizes:
             step(f"BatchSim N={n}")
-            r0 = batch_rate(n, s, track=args.track, profile=args.profile)
+            r0, runs0 = _median_rate(lambda n=n: batch_rate(n, s, track=args.track, profile=args.profile),
+                                     args.repeat)
             step(f"gym.make_vec N={n}")
             rv = vector_env_rate(n, s, track=args.track, profile=args.profile)
             step(f"BatchSim + thesis N={n}")
             r1 = batch_rate(n, s, policy=agents.make("thesis", dt=dt), track=args.track,
                             profile=args.profile)
             res["batch_robot_steps_per_s"][n] = {"constant": r0, "vector_env": rv, "thesis": r1}
+            if args.repeat > 1:
+                res["batch_robot_steps_per_s"][n]["constant_runs"] = runs0
+            if n == 1024:
+                rc, _ = _median_rate(lambda: batch_rate(n, s, clock=time.thread_time, track=args.track,
+                                                        profile=args.profile), args.repeat)
+                res["batch_robot_steps_per_s"][n]["constant_per_cpu_s"] = rc
+                con.print(f"BatchSim N=1024, constant action: {rc:,.0f} robot-steps per CPU-second")
             t.add_row(str(n), f"{r0:,.0f}", f"{rv:,.0f}", f"{r1:,.0f}")
         con.print(t)
 
@@ -302,6 +350,21 @@ def run(args: argparse.Namespace) -> int:
             res["vision"] = vision_rates(args.track, max(s, 2.0), con, step, args.profile)
     finally:
         bar.close()
+    res["load_average_1min"]["end"] = os.getloadavg()[0]
+    b1024 = res.get("batch_robot_steps_per_s", {}).get(1024, {})
+    measured = {"single_env_gym_make": (res.get("single_env_steps_per_s", {}).get("gym.make"),
+                                        res.get("single_env_steps_per_cpu_s", {}).get("gym.make")),
+                "batch_n1024_constant": (b1024.get("constant"), b1024.get("constant_per_cpu_s"))}
+    res["targets"] = {}
+    for key, what, target in TARGETS:
+        got, cpu = measured[key]
+        res["targets"][key] = {"what": what, "target": target, "measured": got, "measured_per_cpu_s": cpu,
+                               "met": None if got is None else bool(got >= target)}
+        if got is None:
+            state = "not measured (--sizes without 1024)"
+        else:
+            state = f"{got:,.0f} per s ({'met' if got >= target else 'NOT met'}), {cpu:,.0f} per CPU-second"
+        con.print(f"target (profile {args.profile}): {what} >= {target:,.0f}: {state}")
     if args.json:
         write_json(args.json, res)
     return 0
