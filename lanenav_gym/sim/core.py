@@ -166,9 +166,9 @@ class BatchSim:
         self._fifo_head = np.zeros(n, dtype=np.int64)
         self._fifo_cnt = np.zeros(n, dtype=np.int64)
         self._cap_n = np.zeros(n, dtype=np.int64)
-        from lanenav_gym.track.kernels import LOOKAHEAD_STRIDE, kernel_arrays, lookahead_steps
+        from lanenav_gym.track.kernels import LOOKAHEAD_STRIDE, kernel_matrix, lookahead_steps
 
-        self._geo = kernel_arrays(self.track)
+        self._geo = kernel_matrix(self.track)   # (6, M) geometry matrix of the compiled kernels
         self._road = (np.ascontiguousarray(self.track.road_left), np.ascontiguousarray(self.track.road_right))
         self._dist = np.asarray(cfg.lookahead_m, dtype=np.float64)
         self._la = (LOOKAHEAD_STRIDE, lookahead_steps(float(self.track.ds), float(self._dist[-1])))
@@ -419,10 +419,9 @@ class BatchSim:
 
     def _kernel_args(self) -> tuple:
         """The step kernel's arguments after (rows, actions): the sim's buffers and constants."""
-        xs, ys, hd, kp, ch, sh = self._geo
         self._kargs = (
             self.state, self.act_low, self.act_high, self._tol, self._params, self.cq, self.qpos, self.substep,
-            self._rng, self._noise, self._has_wheel_noise, xs, ys, hd, kp, ch, sh, float(self.track.ds),
+            self._rng, self._noise, self._has_wheel_noise, self._geo, float(self.track.ds),
             self.length, self._road[0], self._road[1], self._dist, self._la[0], self._la[1], self._fused,
             self.targets, self.left_seen, self.right_seen, self._fifo_rel, self._fifo_tg, self._fifo_seen,
             self._fifo_head, self._fifo_cnt, self._cap, self._cap_n, self._cmd, self._lim, self.hit_counts,
@@ -650,7 +649,7 @@ def _fifo_slot(i, release, fifo_rel, fifo_head, fifo_cnt):  # pragma: no cover -
 
 
 @njit(cache=True, nogil=True, error_model="numpy", inline="always")
-def _capture(i, x, y, phi, s, m, P, fused, st, rng, dist, xs, ys, hd, kp, ch, sh, ds, length, la_stride, la_steps,
+def _capture(i, x, y, phi, s, m, P, fused, st, rng, dist, G, ds, length, la_stride, la_steps,
              fifo_rel, fifo_tg3, fifo_seen, fifo_head, fifo_cnt, cap, cap_n):  # pragma: no cover - compiled
     """A capture at substep m: preset mode perceives now (from the GNSS/INS estimate) into the FIFO;
     otherwise the pose is recorded for the perception stage (unless the frame is dropped).
@@ -670,7 +669,7 @@ def _capture(i, x, y, phi, s, m, P, fused, st, rng, dist, xs, ys, hd, kp, ch, sh
         if P[i, _P_HNOISE] > 0:
             pe += P[i, _P_HNOISE] * _normal(rng, i)
         slot = _fifo_slot(i, m + int(P[i, _P_LS]), fifo_rel, fifo_head, fifo_cnt)
-        lookahead_row(xe, ye, pe, s, dist, xs, ys, hd, kp, ch, sh, ds, length, la_stride, la_steps,
+        lookahead_row(xe, ye, pe, s, dist, G, ds, length, la_stride, la_steps,
                       fifo_tg3, i * fifo_rel.shape[1] + slot)
         fifo_seen[i, slot, 0] = True
         fifo_seen[i, slot, 1] = True
@@ -704,7 +703,7 @@ def _release(i, m, targets, left_seen, right_seen, fifo_rel, fifo_tg, fifo_seen,
 
 
 @njit(cache=True, nogil=True, error_model="numpy")
-def _step_kernel(rows, a, st, low, high, tol, P, cq, qpos, substep, rng, noise, has_noise, xs, ys, hd, kp, ch, sh,
+def _step_kernel(rows, a, st, low, high, tol, P, cq, qpos, substep, rng, noise, has_noise, G,
                  ds, length, road_l, road_r, dist, la_stride, la_steps, fused, targets, left_seen, right_seen,
                  fifo_rel, fifo_tg, fifo_seen, fifo_head, fifo_cnt, cap, cap_n, cmd, lim, hit_counts, obs, f,
                  b, steps, lap, lines, done):  # pragma: no cover - compiled
@@ -761,16 +760,14 @@ def _step_kernel(rows, a, st, low, high, tol, P, cq, qpos, substep, rng, noise, 
                 if remaining == 0:
                     end_capture = True
                 else:
-                    s_c, _e, _h = project_row(st[i, _X], st[i, _Y], s_old, xs, ys, hd, kp, ch, sh, ds, length,
-                                              window)
-                    _capture(i, st[i, _X], st[i, _Y], st[i, _PHI], s_c, m, P, fused, st, rng, dist, xs, ys, hd,
-                             kp, ch, sh, ds, length, la_stride, la_steps, fifo_rel, fifo_tg3, fifo_seen,
-                             fifo_head, fifo_cnt, cap, cap_n)
+                    s_c, _e, _h = project_row(st[i, _X], st[i, _Y], s_old, G, ds, length, window)
+                    _capture(i, st[i, _X], st[i, _Y], st[i, _PHI], s_c, m, P, fused, st, rng, dist, G, ds, length,
+                             la_stride, la_steps, fifo_rel, fifo_tg3, fifo_seen, fifo_head, fifo_cnt, cap, cap_n)
         qpos[i] = q
         substep[i] = m
         lim[i, 2] = ah
         b[i, _WHEEL] = wh
-        s_new, e_y, href = project_row(st[i, _X], st[i, _Y], s_old, xs, ys, hd, kp, ch, sh, ds, length, window)
+        s_new, e_y, href = project_row(st[i, _X], st[i, _Y], s_old, G, ds, length, window)
         ds_ = pmod(s_new - s_old + 0.5 * length, length) - 0.5 * length
         st[i, _S] = s_new
         st[i, _EY] = e_y
@@ -783,9 +780,8 @@ def _step_kernel(rows, a, st, low, high, tol, P, cq, qpos, substep, rng, noise, 
         hit_counts[i, 2] += ah
         steps[i] += 1
         if end_capture:
-            _capture(i, st[i, _X], st[i, _Y], st[i, _PHI], s_new, m, P, fused, st, rng, dist, xs, ys, hd, kp,
-                     ch, sh, ds, length, la_stride, la_steps, fifo_rel, fifo_tg3, fifo_seen, fifo_head, fifo_cnt,
-                     cap, cap_n)
+            _capture(i, st[i, _X], st[i, _Y], st[i, _PHI], s_new, m, P, fused, st, rng, dist, G, ds, length,
+                     la_stride, la_steps, fifo_rel, fifo_tg3, fifo_seen, fifo_head, fifo_cnt, cap, cap_n)
         if fused:
             _release(i, m, targets, left_seen, right_seen, fifo_rel, fifo_tg, fifo_seen, fifo_head, fifo_cnt)
             if P[i, _P_GYRO] > 0:

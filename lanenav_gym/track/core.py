@@ -21,7 +21,7 @@ from numpy.typing import ArrayLike, NDArray
 from lanenav_gym.errors import TrackError
 from lanenav_gym.track.kernels import (
     LOOKAHEAD_STRIDE,
-    kernel_arrays,
+    kernel_matrix,
     lookahead_batch,
     lookahead_steps,
     pose_batch,
@@ -256,8 +256,7 @@ class Track:
         s_a, off = np.broadcast_arrays(np.asarray(s, dtype=np.float64), np.asarray(offset, dtype=np.float64))
         shape = s_a.shape
         x, y, h = np.empty(s_a.size), np.empty(s_a.size), np.empty(s_a.size)
-        xs, ys, hd, kp, ch, sh = kernel_arrays(self)
-        pose_batch(np.ascontiguousarray(s_a).ravel(), np.ascontiguousarray(off).ravel(), xs, ys, hd, kp, ch, sh,
+        pose_batch(np.ascontiguousarray(s_a).ravel(), np.ascontiguousarray(off).ravel(), kernel_matrix(self),
                    self.ds, self.length, x, y, h)
         return x.reshape(shape), y.reshape(shape), h.reshape(shape)
 
@@ -363,8 +362,7 @@ class Track:
                                      "points") from None
             window = max(1, int(window_m * self._inv_ds + 0.5))
         out_s, out_e, out_h = np.empty(n), np.empty(n), np.empty(n)
-        xs, ys, hd, kp, ch, sh = kernel_arrays(self)
-        project_batch(p, sg, xs, ys, hd, kp, ch, sh, self.ds, self.length, window, out_s, out_e, out_h)
+        project_batch(p, sg, kernel_matrix(self), self.ds, self.length, window, out_s, out_e, out_h)
         return out_s, out_e, out_h
 
     def lookahead_points(self, pose: ArrayLike, s: ArrayLike, distances: Sequence[float] = (2.0, 2.5, 3.0)
@@ -389,8 +387,7 @@ class Track:
         if s_a.shape != (n,):
             s_a = np.broadcast_to(s_a, (n,))
         out = np.empty((n, len(dq), 2))
-        xs, ys, hd, kp, ch, sh = kernel_arrays(self)
-        lookahead_batch(pz, s_a, dq, xs, ys, hd, kp, ch, sh, self.ds, self.length, LOOKAHEAD_STRIDE,
+        lookahead_batch(pz, s_a, dq, kernel_matrix(self), self.ds, self.length, LOOKAHEAD_STRIDE,
                         lookahead_steps(self.ds, float(dq[-1])), out)
         return out
 

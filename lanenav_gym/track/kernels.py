@@ -40,33 +40,33 @@ def imod(j, m):  # pragma: no cover - compiled
 
 
 @njit(cache=True, nogil=True, error_model="numpy", inline="always")
-def point_at(xs, ys, hd, kp, ch, sh, ds, length, s):  # pragma: no cover - compiled
+def point_at(G, ds, length, s):  # pragma: no cover - compiled
     """World (x, y, heading) of the reference at station s (osculating-circle model, s wrapped).
 
-    ``ch``, ``sh`` are cos and sin of the sample headings ``hd`` (precomputed).
+    ``G`` is the (6, M) matrix of ``kernel_matrix``: rows x, y, heading, curvature, cos and sin heading.
     """
-    m = xs.shape[0]
+    m = G.shape[1]
     u = pmod(s, length) / ds
     jr = math.floor(u + 0.5)
     du = (u - jr) * ds
     j = imod(int(jr), m)
-    c, sn = ch[j], sh[j]
-    k = kp[j]
+    c, sn = G[4, j], G[5, j]
+    k = G[3, j]
     b = 0.5 * k * du * du
-    return xs[j] + c * du - sn * b, ys[j] + sn * du + c * b, hd[j] + k * du
+    return G[0, j] + c * du - sn * b, G[1, j] + sn * du + c * b, G[2, j] + k * du
 
 
 @njit(cache=True, nogil=True, error_model="numpy", inline="always")
-def project_row(x, y, s_guess, xs, ys, hd, kp, ch, sh, ds, length, window):  # pragma: no cover - compiled
+def project_row(x, y, s_guess, G, ds, length, window):  # pragma: no cover - compiled
     """Frenet coordinates of world point (x, y) near station ``s_guess``.
 
     The nearest sample is found by a descent from s_guess over at most ``window`` samples either way (so
     the local branch is kept where a track crosses itself), then the foot point on that sample's
     osculating circle gives (s [m] in [0, length), e_y [m] left positive, reference heading [rad]).
     """
-    m = xs.shape[0]
+    m = G.shape[1]
     jb = imod(int(pmod(s_guess, length) / ds), m)
-    dx, dy = xs[jb] - x, ys[jb] - y
+    dx, dy = G[0, jb] - x, G[1, jb] - y
     best = dx * dx + dy * dy
     for direction in (1, -1):
         moved = False
@@ -76,7 +76,7 @@ def project_row(x, y, s_guess, xs, ys, hd, kp, ch, sh, ds, length, window):  # p
                 j -= m
             elif j < 0:
                 j += m
-            dx, dy = xs[j] - x, ys[j] - y
+            dx, dy = G[0, j] - x, G[1, j] - y
             d2 = dx * dx + dy * dy
             if d2 < best:
                 best, jb, moved = d2, j, True
@@ -84,22 +84,22 @@ def project_row(x, y, s_guess, xs, ys, hd, kp, ch, sh, ds, length, window):  # p
                 break
         if moved:
             break
-    c, sn = ch[jb], sh[jb]
-    dx, dy = x - xs[jb], y - ys[jb]
+    c, sn = G[4, jb], G[5, jb]
+    dx, dy = x - G[0, jb], y - G[1, jb]
     a = c * dx + sn * dy
     b = -sn * dx + c * dy
-    k = kp[jb]
+    k = G[3, jb]
     u = a / max(1.0 - k * b, 0.5)
     if u > ds:
         u = ds
     elif u < -ds:
         u = -ds
     ku = k * u
-    return pmod(jb * ds + u, length), b - ku * (a - 0.5 * u), hd[jb] + ku
+    return pmod(jb * ds + u, length), b - ku * (a - 0.5 * u), G[2, jb] + ku
 
 
 @njit(cache=True, nogil=True, error_model="numpy", inline="always")
-def lookahead_row(px, py, phi, s, dist, xs, ys, hd, kp, ch, sh, ds, length, stride, n_steps, out,
+def lookahead_row(px, py, phi, s, dist, G, ds, length, stride, n_steps, out,
                   o):  # pragma: no cover - compiled
     """Robot-frame points (``out[o]`` (K, 2) of ``out`` (R, K, 2)) where the reference crosses x_robot = dist[k].
 
@@ -109,11 +109,11 @@ def lookahead_row(px, py, phi, s, dist, xs, ys, hd, kp, ch, sh, ds, length, stri
     sigma + |p(s) - robot|, no crossing can lie before sigma = dist[0] - |p(s) - robot|: the search
     starts there.
     """
-    m = xs.shape[0]
+    m = G.shape[1]
     nk = dist.shape[0]
     c, sn = math.cos(phi), math.sin(phi)
     j0 = imod(int(pmod(s, length) / ds), m)
-    gap = math.hypot(xs[j0] - px, ys[j0] - py)
+    gap = math.hypot(G[0, j0] - px, G[1, j0] - py)
     first = max(0, int((dist[0] - gap) / (ds * stride)) - 1)
     left = nk
     found = 0  # bit mask of the distances already found (K <= 62)
@@ -121,7 +121,7 @@ def lookahead_row(px, py, phi, s, dist, xs, ys, hd, kp, ch, sh, ds, length, stri
     yp = 0.0
     j = imod(j0 + first * stride, m)
     for step in range(first, n_steps):
-        dx, dy = xs[j] - px, ys[j] - py
+        dx, dy = G[0, j] - px, G[1, j] - py
         xr = c * dx + sn * dy
         yr = -sn * dx + c * dy
         if step > first:
@@ -140,36 +140,36 @@ def lookahead_row(px, py, phi, s, dist, xs, ys, hd, kp, ch, sh, ds, length, stri
             j -= m
     for k in range(nk):
         if not (found >> k) & 1:
-            fx, fy, _ = point_at(xs, ys, hd, kp, ch, sh, ds, length, s + dist[k])
+            fx, fy, _ = point_at(G, ds, length, s + dist[k])
             dx, dy = fx - px, fy - py
             out[o, k, 0] = c * dx + sn * dy
             out[o, k, 1] = -sn * dx + c * dy
 
 
 @njit(cache=True, nogil=True, error_model="numpy")
-def project_batch(xy, s_guess, xs, ys, hd, kp, ch, sh, ds, length, window, out_s, out_e,
+def project_batch(xy, s_guess, G, ds, length, window, out_s, out_e,
                   out_h):  # pragma: no cover - compiled
     """``project_row`` for every row of xy (N, 2)."""
     for i in range(xy.shape[0]):
-        out_s[i], out_e[i], out_h[i] = project_row(xy[i, 0], xy[i, 1], s_guess[i], xs, ys, hd, kp, ch, sh, ds,
+        out_s[i], out_e[i], out_h[i] = project_row(xy[i, 0], xy[i, 1], s_guess[i], G, ds,
                                                    length, window)
 
 
 @njit(cache=True, nogil=True, error_model="numpy")
-def lookahead_batch(pose, s, dist, xs, ys, hd, kp, ch, sh, ds, length, stride, n_steps,
+def lookahead_batch(pose, s, dist, G, ds, length, stride, n_steps,
                     out):  # pragma: no cover - compiled
     """``lookahead_row`` for every row of pose (N, 3)."""
     for i in range(pose.shape[0]):
-        lookahead_row(pose[i, 0], pose[i, 1], pose[i, 2], s[i], dist, xs, ys, hd, kp, ch, sh, ds, length,
+        lookahead_row(pose[i, 0], pose[i, 1], pose[i, 2], s[i], dist, G, ds, length,
                       stride, n_steps, out, i)
 
 
 @njit(cache=True, nogil=True, error_model="numpy")
-def pose_batch(s, offset, xs, ys, hd, kp, ch, sh, ds, length, out_x, out_y,
+def pose_batch(s, offset, G, ds, length, out_x, out_y,
                out_h):  # pragma: no cover - compiled
     """``point_at`` for every station, shifted ``offset`` [m] along the left normal."""
     for i in range(s.shape[0]):
-        x, y, h = point_at(xs, ys, hd, kp, ch, sh, ds, length, s[i])
+        x, y, h = point_at(G, ds, length, s[i])
         out_x[i] = x - offset[i] * math.sin(h)
         out_y[i] = y + offset[i] * math.cos(h)
         out_h[i] = h
@@ -189,4 +189,19 @@ def kernel_arrays(track) -> tuple[np.ndarray, ...]:
         got = (np.ascontiguousarray(track.xy[:, 0]), np.ascontiguousarray(track.xy[:, 1]), hd,
                np.ascontiguousarray(track.curvature, dtype=np.float64), np.cos(hd), np.sin(hd))
         track.__dict__["_kernel_arrays"] = got
+    return got
+
+
+#: rows of ``kernel_matrix``
+G_X, G_Y, G_HEADING, G_CURVATURE, G_COS, G_SIN = range(6)
+
+
+def kernel_matrix(track) -> np.ndarray:
+    """The ``kernel_arrays`` as one (6, M) C-contiguous float64 matrix, the geometry argument ``G`` of the
+    compiled kernels (one array argument instead of six: each array an inlined kernel takes costs two
+    atomic reference-count updates per call). Cached on the Track."""
+    got = track.__dict__.get("_kernel_matrix")
+    if got is None:
+        got = np.ascontiguousarray(np.stack(kernel_arrays(track)))
+        track.__dict__["_kernel_matrix"] = got
     return got
