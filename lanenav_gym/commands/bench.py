@@ -20,7 +20,7 @@ def register(sub) -> None:
     p.add_argument("--seconds", type=Bounded(float, 0.01, 60.0, "s"), default=1.0, help="time per measurement [s]")
     p.add_argument("--sizes", type=Bounded(int, 1, 65536, "robots"), nargs="+", default=[1, 4, 16, 64, 256, 1024, 4096], help="batch sizes of the batched-core measurement")
     p.add_argument("--repeat", type=Bounded(int, 1, 20, "runs"), default=1,
-        help="runs of the single-env and batched-core measurements (the median is reported; the machine may be noisy)")
+        help="runs of the single-env and batched-core measurements (their median is reported)")
     p.add_argument("--vision", action="store_true", help="also benchmark vision mode stages")
     p.add_argument("--json", default=None, help="also write the numbers to this JSON file")
     p.set_defaults(func=run)
@@ -259,8 +259,8 @@ def run(args: argparse.Namespace) -> int:
     s = args.seconds
     try:
         step("single env")
-        (wrapped, bare), runs = _median_pair(lambda: single_env_rate(s, track=args.track, profile=args.profile),
-                                             args.repeat)
+        (wrapped, bare), runs = _median_pair(
+            lambda: single_env_rate(s, track=args.track, profile=args.profile), args.repeat)
         res["single_env_steps_per_s"] = {"gym.make": wrapped, "unwrapped": bare}
         if args.repeat > 1:
             res["single_env_steps_per_s"]["runs"] = runs

@@ -125,8 +125,8 @@ def lag_coefficient(time_constant_s: float, h: float) -> float:
 
 
 @njit(cache=True, nogil=True, error_model="numpy", inline="always")
-def drive_row(x, y, phi, v_ref, w_ref, v_b, w_b, v_l, v_r, cq, row, qpos, qlen, vc, wc, noise_l, noise_r, n_sub, h,
-              acc_up, acc_down, acc_w, a_v, a_w, v_gain, w_gain, w_bias, half_tread, vmax,
+def drive_row(x, y, phi, v_ref, w_ref, v_b, w_b, v_l, v_r, cq, row, qpos, qlen, vc, wc, noise_l, noise_r,
+              n_sub, h, acc_up, acc_down, acc_w, a_v, a_w, v_gain, w_gain, w_bias, half_tread, vmax,
               lag):  # pragma: no cover - compiled
     """``n_sub`` physics substeps of one robot (the model of the module docstring).
 

@@ -332,7 +332,8 @@ class BatchSim:
         noisy = self._params[idx, _P_NOISE_ON] > 0
         draws = bool(cfg.random_start or cfg.start_offset_m or cfg.start_heading_rad)
         if draws or noisy.any():
-            # each row draws from its own generator, in this order: start station, offset, heading, kernel seed
+            # each row draws from its own generator, in this order: start station, offset, heading,
+            # kernel seed
             rngs, kseed = self.rngs, self._rng
             lo_o, lo_h = -cfg.start_offset_m, -cfg.start_heading_rad
             for j, i in enumerate(idx.tolist()):
@@ -420,8 +421,8 @@ class BatchSim:
     def _kernel_args(self) -> tuple:
         """The step kernel's arguments after (rows, actions): the sim's buffers and constants."""
         self._kargs = (
-            self.state, self.act_low, self.act_high, self._tol, self._params, self.cq, self.qpos, self.substep,
-            self._rng, self._noise, self._has_wheel_noise, self._geo, float(self.track.ds),
+            self.state, self.act_low, self.act_high, self._tol, self._params, self.cq, self.qpos,
+            self.substep, self._rng, self._noise, self._has_wheel_noise, self._geo, float(self.track.ds),
             self.length, self._road[0], self._road[1], self._dist, self._la[0], self._la[1], self._fused,
             self.targets, self.left_seen, self.right_seen, self._fifo_rel, self._fifo_tg, self._fifo_seen,
             self._fifo_head, self._fifo_cnt, self._cap, self._cap_n, self._cmd, self._lim, self.hit_counts,
@@ -435,13 +436,14 @@ class BatchSim:
         if tpl is None:
             f, b, cmd, lim = self._f, self._b, self._cmd, self._lim
             tpl = self._info_template = dict(
-                s=self.s, lap=self._lap, progress=self.progress, e_y=self.e_y, e_psi=self.e_psi, rho=f[:, _RHO],
-                alpha=f[:, _ALPHA], beta=f[:, _BETA], v=f[:, _V], omega=f[:, _OMEGA], v_cmd=cmd[:, 0],
-                omega_cmd=cmd[:, 1], v_limit=lim[:, 0], omega_limit=lim[:, 1], accel_limit=lim[:, 2],
-                wheel_limit=b[:, _WHEEL], off_road=b[:, _TERM], in_lane=b[:, _IN_LANE], lines_seen=self._lines,
-                t=self.t, reward_terms={"progress": f[:, _R_PROG], "lateral": f[:, _R_LAT],
-                                        "heading": f[:, _R_HEAD], "smoothness": f[:, _R_SMOOTH],
-                                        "departure": f[:, _R_DEP], "speed": f[:, _R_SPEED]})
+                s=self.s, lap=self._lap, progress=self.progress, e_y=self.e_y, e_psi=self.e_psi,
+                rho=f[:, _RHO], alpha=f[:, _ALPHA], beta=f[:, _BETA], v=f[:, _V], omega=f[:, _OMEGA],
+                v_cmd=cmd[:, 0], omega_cmd=cmd[:, 1], v_limit=lim[:, 0], omega_limit=lim[:, 1],
+                accel_limit=lim[:, 2], wheel_limit=b[:, _WHEEL], off_road=b[:, _TERM], in_lane=b[:, _IN_LANE],
+                lines_seen=self._lines, t=self.t,
+                reward_terms={"progress": f[:, _R_PROG], "lateral": f[:, _R_LAT], "heading": f[:, _R_HEAD],
+                              "smoothness": f[:, _R_SMOOTH], "departure": f[:, _R_DEP],
+                              "speed": f[:, _R_SPEED]})
             self._step_out = (f[:, _REWARD], b[:, _TERM], b[:, _TRUNC])
             tpl["_row"] = self._info_row_values
         info = _new_step_info(StepInfo)
@@ -457,11 +459,11 @@ class BatchSim:
         c = self._cmd[i].tolist()
         lim = self._lim[i].tolist()
         b = self._b[i].tolist()
-        return {"s": st[_S], "lap": self._lap.item(i), "progress": st[_PROG], "e_y": st[_EY], "e_psi": st[_EPSI],
-                "rho": f[_RHO], "alpha": f[_ALPHA], "beta": f[_BETA], "v": f[_V], "omega": f[_OMEGA],
-                "v_cmd": c[0], "omega_cmd": c[1], "v_limit": lim[0], "omega_limit": lim[1], "accel_limit": lim[2],
-                "wheel_limit": b[_WHEEL], "off_road": b[_TERM], "in_lane": b[_IN_LANE],
-                "lines_seen": self._lines.item(i), "t": st[_T],
+        return {"s": st[_S], "lap": self._lap.item(i), "progress": st[_PROG], "e_y": st[_EY],
+                "e_psi": st[_EPSI], "rho": f[_RHO], "alpha": f[_ALPHA], "beta": f[_BETA], "v": f[_V],
+                "omega": f[_OMEGA], "v_cmd": c[0], "omega_cmd": c[1], "v_limit": lim[0],
+                "omega_limit": lim[1], "accel_limit": lim[2], "wheel_limit": b[_WHEEL], "off_road": b[_TERM],
+                "in_lane": b[_IN_LANE], "lines_seen": self._lines.item(i), "t": st[_T],
                 "reward_terms": {"progress": f[_R_PROG], "lateral": f[_R_LAT], "heading": f[_R_HEAD],
                                  "smoothness": f[_R_SMOOTH], "departure": f[_R_DEP], "speed": f[_R_SPEED]}}
 
@@ -761,8 +763,9 @@ def _step_kernel(rows, a, st, low, high, tol, P, cq, qpos, substep, rng, noise, 
                     end_capture = True
                 else:
                     s_c, _e, _h = project_row(st[i, _X], st[i, _Y], s_old, G, ds, length, window)
-                    _capture(i, st[i, _X], st[i, _Y], st[i, _PHI], s_c, m, P, fused, st, rng, dist, G, ds, length,
-                             la_stride, la_steps, fifo_rel, fifo_tg3, fifo_seen, fifo_head, fifo_cnt, cap, cap_n)
+                    _capture(i, st[i, _X], st[i, _Y], st[i, _PHI], s_c, m, P, fused, st, rng, dist, G, ds,
+                             length, la_stride, la_steps, fifo_rel, fifo_tg3, fifo_seen, fifo_head, fifo_cnt,
+                             cap, cap_n)
         qpos[i] = q
         substep[i] = m
         lim[i, 2] = ah
@@ -781,13 +784,14 @@ def _step_kernel(rows, a, st, low, high, tol, P, cq, qpos, substep, rng, noise, 
         steps[i] += 1
         if end_capture:
             _capture(i, st[i, _X], st[i, _Y], st[i, _PHI], s_new, m, P, fused, st, rng, dist, G, ds, length,
-                     la_stride, la_steps, fifo_rel, fifo_tg3, fifo_seen, fifo_head, fifo_cnt, cap, cap_n)
+                     la_stride, la_steps, fifo_rel, fifo_tg3, fifo_seen, fifo_head, fifo_cnt, cap,
+                     cap_n)
         if fused:
             _release(i, m, targets, left_seen, right_seen, fifo_rel, fifo_tg, fifo_seen, fifo_head, fifo_cnt)
             if P[i, _P_GYRO] > 0:
                 st[i, _GYRO] = P[i, _P_GYRO] * _normal(rng, i)
-            _post_row(i, st, P, length, ds, road_l, road_r, targets, cmd, left_seen[i], right_seen[i], obs, f, b,
-                      lap, lines, done)
+            _post_row(i, st, P, length, ds, road_l, road_r, targets, cmd, left_seen[i], right_seen[i], obs,
+                      f, b, lap, lines, done)
     return -1
 
 
@@ -823,8 +827,8 @@ def _post_kernel(rows, st, P, substep, rng, length, ds, road_l, road_r, targets,
         _release(i, substep[i], targets, left_seen, right_seen, fifo_rel, fifo_tg, fifo_seen, fifo_head, fifo_cnt)
         if P[i, _P_GYRO] > 0:
             st[i, _GYRO] = P[i, _P_GYRO] * _normal(rng, i)
-        _post_row(i, st, P, length, ds, road_l, road_r, targets, cmd, left_seen[i], right_seen[i], obs, f, b,
-                  lap, lines, done)
+        _post_row(i, st, P, length, ds, road_l, road_r, targets, cmd, left_seen[i], right_seen[i], obs, f,
+                  b, lap, lines, done)
 
 
 @njit(cache=True, nogil=True, error_model="numpy", inline="always")

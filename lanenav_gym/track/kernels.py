@@ -101,7 +101,8 @@ def project_row(x, y, s_guess, G, ds, length, window):  # pragma: no cover - com
 @njit(cache=True, nogil=True, error_model="numpy", inline="always")
 def lookahead_row(px, py, phi, s, dist, G, ds, length, stride, n_steps, out,
                   o):  # pragma: no cover - compiled
-    """Robot-frame points (``out[o]`` (K, 2) of ``out`` (R, K, 2)) where the reference crosses x_robot = dist[k].
+    """Robot-frame points (``out[o]`` (K, 2) of ``out`` (R, K, 2)) where the reference crosses
+    x_robot = dist[k].
 
     Searches forward from station s, every ``stride`` samples over ``n_steps`` steps, for the first
     sample pair with x_prev < d <= x_next and interpolates linearly; without a crossing, the reference
