@@ -72,9 +72,7 @@ def test_batched_policy_rows_equal_single_policies():
 
 
 def test_every_builtin_controller_with_tunables_builds_a_space():
-    for name in agents.names():
-        if name in ("ppo", "sac", "td3"):  # registered RL agents: no tunable gains
-            continue
+    for name in agents.controller_names():   # registered RL agents (ppo, ppo-pixels, ...): no gains
         cls = agents.get_class(name)
         if cls.tunable():
             sp = GainSpace.from_controller(name)
