@@ -44,7 +44,7 @@ from lanenav_gym.perception.base import GroundTruthPerception, PerceptionResult,
 from lanenav_gym.robot import DriveState
 from lanenav_gym.robot.drive import drive_row, lag_coefficient
 from lanenav_gym.track.core import check_drivable
-from lanenav_gym.track.kernels import lookahead_row, project_row
+from lanenav_gym.track.kernels import imod, lookahead_row, pmod, project_row
 from lanenav_gym.sim.config import SimConfig
 from lanenav_gym.sim.obs import OBS_EXT_SIZE, OBS_SIZE
 
@@ -75,6 +75,18 @@ class StepInfo:
     t: NDArray              # time since reset [s]
     reward_terms: dict[str, NDArray]
     world: dict[str, NDArray] | None = None   # world objects (issue 12): ObjectWorld.info(), else None
+
+    def row(self, i: int) -> dict[str, Any]:
+        """Row i as Python scalars: ``{field: float | int | bool, ..., "reward_terms": {term: float}}``."""
+        fast = self.__dict__.get("_row")  # set by BatchSim: reads the same buffers, one tolist() each
+        if fast is not None:
+            return fast(i)
+        out: dict[str, Any] = {f: getattr(self, f).item(i) for f in _STEP_FIELDS}
+        out["reward_terms"] = {k: v.item(i) for k, v in self.reward_terms.items()}
+        return out
+
+
+_STEP_FIELDS = tuple(f for f in StepInfo.__dataclass_fields__ if f not in ("reward_terms", "world"))
 
 
 def make_perception(cfg: SimConfig) -> PerceptionStage:
@@ -180,7 +192,7 @@ class BatchSim:
         self._fifo_head = np.zeros(n, dtype=np.int64)
         self._fifo_cnt = np.zeros(n, dtype=np.int64)
         self._cap_n = np.zeros(n, dtype=np.int64)
-        from lanenav_gym.track.kernels import LOOKAHEAD_STRIDE, kernel_arrays, lookahead_steps
+        from lanenav_gym.track.kernels import LOOKAHEAD_STRIDE, kernel_matrix, lookahead_steps
 
         self._dist = np.asarray(cfg.lookahead_m, dtype=np.float64)
         self._stack()
@@ -211,6 +223,7 @@ class BatchSim:
         self.hit_counts = np.zeros((n, 3), dtype=np.int64)  # v, omega, accel limit hits since reset
         self._m = len(self.track.s)
         self._inv_ds = 1.0 / float(self.track.ds)
+        self._lap_len = self.length   # StepInfo.lap counts laps of the config's track (as before per-row tracks)
         self.world = None   # world objects (lanenav_gym.world.sim.ObjectWorld) when cfg.obstacles is set
         if cfg.obstacles is not None:
             from lanenav_gym.world.scenario import resolve
@@ -218,6 +231,11 @@ class BatchSim:
             from lanenav_gym.world.sim import ObjectWorld
 
             self.world = ObjectWorld(resolve(cfg.obstacles), self.track, n, sensor=make_sensor(cfg))
+        self._lap = np.zeros(n, dtype=np.int64)            # StepInfo.lap / lines_seen, filled by the kernels
+        self._lines = np.zeros(n, dtype=np.int64)
+        self._ashape = (n, 2)
+        self._kargs: tuple | None = None                   # the step kernel's fixed arguments (after a, rows)
+        self._info_template: dict[str, Any] | None = None  # StepInfo fields: views of the step buffers
 
     # ------------------------------------------------------------------ per-row parameters
     def _build_params(self) -> None:
@@ -292,20 +310,23 @@ class BatchSim:
             self._cap = np.zeros((n, cmax, 5))
             self._cap_n[:] = 0
         self._cam_offsets = bool((P[:, _P_CAMYAW] != 0).any() or (P[:, _P_CAMPITCH] != 0).any())
+        self._kargs = None  # buffers may have been resized: rebuilt by the next step
 
     def _stack(self) -> None:
-        """Concatenate the kernel arrays of the tracks in use (one slice per track, offsets per row)."""
-        from lanenav_gym.track.kernels import kernel_arrays
+        """Concatenate the kernel matrices of the tracks in use into one (6, M_total) matrix (the columns
+        of track j from ``_track_off[j]``; rows index it by the offset in their parameter row)."""
+        from lanenav_gym.track.kernels import kernel_matrix
 
-        geos = [kernel_arrays(t) for t in self._tracks]
+        geos = [kernel_matrix(t) for t in self._tracks]
         roads = [(np.ascontiguousarray(t.road_left), np.ascontiguousarray(t.road_right)) for t in self._tracks]
         if len(geos) == 1:
             self._geo, self._road = geos[0], roads[0]
         else:
-            self._geo = tuple(np.concatenate([g[k] for g in geos]) for k in range(6))
-            self._road = tuple(np.concatenate([r[k] for r in roads]) for k in range(2))
+            self._geo = np.ascontiguousarray(np.concatenate(geos, axis=1))
+            self._road = tuple(np.ascontiguousarray(np.concatenate([r[k] for r in roads])) for k in range(2))
         sizes = np.array([len(t.s) for t in self._tracks], dtype=np.int64)
         self._track_off = np.concatenate([[0], np.cumsum(sizes)[:-1]]).astype(np.int64)
+        self._kargs = None  # the kernel arguments hold the stacked arrays: rebuilt by the next step
 
     def _episode_columns(self, rows: NDArray) -> None:
         """The parameter columns of the rows' track and target speed (set at reset when drawn per episode)."""
@@ -443,18 +464,42 @@ class BatchSim:
                 self.rngs[i] = np.random.default_rng(sd)
         if self._pool or cfg.speed_range is not None or cfg.param_ranges:
             self._draw_episodes(idx)
-        noisy = self._params[:, _P_NOISE_ON] > 0
-        for i in idx:
-            rng = self.rngs[i]
-            tr = self._tracks[self.track_id[i]]
-            s0 = rng.uniform(0.0, float(tr.length)) if cfg.random_start else float(tr.start_s)
-            off = rng.uniform(-cfg.start_offset_m, cfg.start_offset_m) if cfg.start_offset_m else 0.0
-            dpsi = rng.uniform(-cfg.start_heading_rad, cfg.start_heading_rad) if cfg.start_heading_rad else 0.0
-            x, y, h = tr.pose_at(np.array([s0]), np.array([off]))
-            self.drive.pose[i] = (float(x[0]), float(y[0]), float(h[0]) + dpsi)
-            self.s[i] = s0
-            if noisy[i]:
-                self._rng[i] = np.uint64(rng.integers(2**63))
+        k = len(idx)
+        tid_rows = self.track_id[idx]
+        single = len(self._tracks) == 1 or bool((tid_rows == tid_rows[0]).all()) if k else True
+        tracks = self._tracks
+        s0 = (np.full(k, float(tracks[int(tid_rows[0])].start_s)) if single and k
+              else np.array([float(tracks[t].start_s) for t in tid_rows.tolist()]))
+        off = np.zeros(k)
+        dpsi = np.zeros(k)
+        noisy = self._params[idx, _P_NOISE_ON] > 0
+        draws = bool(cfg.random_start or cfg.start_offset_m or cfg.start_heading_rad)
+        if draws or noisy.any():
+            # each row draws from its own generator, in this order (after _draw_episodes' track, v_t and
+            # parameters): start station, offset, heading, kernel seed
+            rngs, kseed, lens = self.rngs, self._rng, self._params[:, _P_LEN]
+            lo_o, lo_h = -cfg.start_offset_m, -cfg.start_heading_rad
+            for j, i in enumerate(idx.tolist()):
+                rng = rngs[i]
+                if draws:
+                    if cfg.random_start:
+                        s0[j] = rng.uniform(0.0, float(lens[i]))
+                    if cfg.start_offset_m:
+                        off[j] = rng.uniform(lo_o, cfg.start_offset_m)
+                    if cfg.start_heading_rad:
+                        dpsi[j] = rng.uniform(lo_h, cfg.start_heading_rad)
+                if noisy[j]:
+                    kseed[i] = np.uint64(rng.integers(2**63))
+        pose = self.drive.pose
+        groups = [(int(tid_rows[0]) if k else 0, slice(None))] if single else [
+            (int(t), np.flatnonzero(tid_rows == t)) for t in np.unique(tid_rows)]
+        for tid, js in groups:   # one compiled call per track in use (the same point_at per row)
+            x, y, h = tracks[tid].pose_at(s0[js], off[js])
+            rows_t = idx[js]
+            pose[rows_t, 0] = x
+            pose[rows_t, 1] = y
+            pose[rows_t, 2] = h + dpsi[js]
+        self.s[idx] = s0
         v0 = cfg.initial_speed
         self.drive.ref[idx] = (v0, 0.0)
         self.drive.wheels[idx] = v0
@@ -466,12 +511,17 @@ class BatchSim:
         self.steps[idx] = 0
         self.done[idx] = False
         self.hit_counts[idx] = 0
-        for tid in np.unique(self.track_id[idx]):
-            sel = idx[self.track_id[idx] == tid]
-            s, e_y, href = self._tracks[tid].project(self.drive.pose[sel, :2], self.s[sel])
+        for tid, js in groups:
+            sel = idx[js]
+            s, e_y, href = tracks[tid].project(self.drive.pose[sel, :2], self.s[sel])
             self.s[sel], self.e_y[sel] = s, e_y
             self.e_psi[sel] = wrap_angle(self.drive.pose[sel, 2] - href)
-        self.perception.reset(np.isin(np.arange(self.num), idx))
+        if mask is None:
+            sel = np.ones(self.num, dtype=bool)
+        else:
+            sel = np.zeros(self.num, dtype=bool)
+            sel[idx] = True
+        self.perception.reset(sel)
         if self.world is not None:   # layouts drawn after the start pose, from the same row generators
             self.world.reset(idx, [self.rngs[i] for i in idx], self.state)
         self._observe(None if mask is None else idx)
@@ -480,18 +530,25 @@ class BatchSim:
     # ------------------------------------------------------------------ step
     def check_actions(self, actions: Any) -> NDArray[np.float64]:
         """Actions as an (N, 2) float array; NaN/inf or a wrong shape raise ValueError."""
-        a = np.asarray(actions, dtype=np.float64)
-        if a.shape != (self.num, 2):
-            if a.size == 2 * self.num:
-                a = a.reshape(self.num, 2)
-            else:
-                raise ValueError(f"actions must have shape ({self.num}, 2) = (v [m/s], omega [rad/s]) per "
-                                 f"robot, got shape {np.shape(actions)}")
+        a = self._shaped_actions(actions)
         if not np.isfinite(a).all():
             bad = np.argwhere(~np.isfinite(a))[0]
             raise ValueError(f"action {a[bad[0]].tolist()} of robot {bad[0]} is not finite; (v, omega) must "
                              f"be finite numbers (v in [{self.act_low[0]}, {self.act_high[0]}] m/s, "
                              f"|omega| <= {self.act_high[1]} rad/s; larger values are clipped)")
+        return a
+
+    def _shaped_actions(self, actions: Any) -> NDArray[np.float64]:
+        """Actions as an (N, 2) float64 array (a wrong shape raises ValueError; finiteness is not checked)."""
+        if type(actions) is np.ndarray and actions.dtype is _F64 and actions.shape == self._ashape:
+            return actions
+        a = np.asarray(actions, dtype=np.float64)
+        if a.shape != self._ashape:
+            if a.size == 2 * self.num:
+                a = a.reshape(self.num, 2)
+            else:
+                raise ValueError(f"actions must have shape ({self.num}, 2) = (v [m/s], omega [rad/s]) per "
+                                 f"robot, got shape {np.shape(actions)}")
         return a
 
     def step(self, actions: Any, active: NDArray[np.bool_] | None = None,
@@ -504,67 +561,103 @@ class BatchSim:
         For speed the returned arrays (and the ``StepInfo`` fields) are views of internal buffers that
         the next ``step``/``reset`` overwrites; copy what you keep (the Gymnasium front ends do).
         """
-        a = self.check_actions(actions)
+        # the step kernel checks that every action is finite before it changes anything; the wheel noise
+        # is drawn before the kernel, so then the full check runs first (a bad action draws nothing)
+        a = self.check_actions(actions) if self._has_wheel_noise else self._shaped_actions(actions)
         if active is None or active.all():
             return self._step_rows(a, None)
         idx = np.flatnonzero(active)
         return self._step_rows(a, idx)
 
+    def _kernel_args(self) -> tuple:
+        """The step kernel's arguments after (rows, actions): the sim's buffers and constants."""
+        self._kargs = (
+            self.state, self._params, self.cq, self.qpos, self.substep, self._rng, self._noise,
+            self._has_wheel_noise, self._geo, self._road[0], self._road[1], self._dist, self._la[0],
+            self._lap_len, self._fused, self.targets, self.left_seen, self.right_seen, self._fifo_rel,
+            self._fifo_tg, self._fifo_seen, self._fifo_head, self._fifo_cnt, self._cap, self._cap_n, self._cmd, self._lim, self.hit_counts,
+            self.obs, self._f, self._b, self.steps, self._lap, self._lines, self.done)
+        return self._kargs
+
+    def _step_info(self) -> StepInfo:
+        """A StepInfo of views of the step buffers (a new object with its own ``reward_terms`` dict each
+        step; the arrays are the same views)."""
+        tpl = self._info_template
+        if tpl is None:
+            f, b, cmd, lim = self._f, self._b, self._cmd, self._lim
+            tpl = self._info_template = dict(
+                s=self.s, lap=self._lap, progress=self.progress, e_y=self.e_y, e_psi=self.e_psi,
+                rho=f[:, _RHO], alpha=f[:, _ALPHA], beta=f[:, _BETA], v=f[:, _V], omega=f[:, _OMEGA],
+                v_cmd=cmd[:, 0], omega_cmd=cmd[:, 1], v_limit=lim[:, 0], omega_limit=lim[:, 1],
+                accel_limit=lim[:, 2], wheel_limit=b[:, _WHEEL], off_road=b[:, _TERM], in_lane=b[:, _IN_LANE],
+                lines_seen=self._lines, t=self.t,
+                reward_terms={"progress": f[:, _R_PROG], "lateral": f[:, _R_LAT], "heading": f[:, _R_HEAD],
+                              "smoothness": f[:, _R_SMOOTH], "departure": f[:, _R_DEP],
+                              "speed": f[:, _R_SPEED]})
+            self._step_out = (f[:, _REWARD], b[:, _TERM], b[:, _TRUNC])
+            tpl["_row"] = self._info_row_values
+        info = _new_step_info(StepInfo)
+        d = info.__dict__
+        d.update(tpl)
+        d["reward_terms"] = tpl["reward_terms"].copy()
+        return info
+
+    def _info_row_values(self, i: int) -> dict[str, Any]:
+        """``StepInfo.row(i)`` of the step buffers: one ``tolist()`` per buffer row."""
+        st = self.state[i].tolist()
+        f = self._f[i].tolist()
+        c = self._cmd[i].tolist()
+        lim = self._lim[i].tolist()
+        b = self._b[i].tolist()
+        return {"s": st[_S], "lap": self._lap.item(i), "progress": st[_PROG], "e_y": st[_EY],
+                "e_psi": st[_EPSI], "rho": f[_RHO], "alpha": f[_ALPHA], "beta": f[_BETA], "v": f[_V],
+                "omega": f[_OMEGA], "v_cmd": c[0], "omega_cmd": c[1], "v_limit": lim[0],
+                "omega_limit": lim[1], "accel_limit": lim[2], "wheel_limit": b[_WHEEL], "off_road": b[_TERM],
+                "in_lane": b[_IN_LANE], "lines_seen": self._lines.item(i), "t": st[_T],
+                "reward_terms": {"progress": f[_R_PROG], "lateral": f[_R_LAT], "heading": f[_R_HEAD],
+                                 "smoothness": f[_R_SMOOTH], "departure": f[_R_DEP], "speed": f[_R_SPEED]}}
+
     def _step_rows(self, a: NDArray, idx: NDArray | None):
         rows = self._rows if idx is None else idx
-        noise = self._noise
-        std = self._wheel_std
-        has_noise = self._has_wheel_noise
-        if has_noise:
+        if self._has_wheel_noise:
+            noise, std, rngs = self._noise, self._wheel_std, self.rngs
             for i in rows:
                 if std[i] > 0:
-                    noise[i] = self.rngs[i].normal(0.0, std[i], 2)
-        fused = self._fused
-        f, b = self._f, self._b
-        xs, ys, hd, kp, ch, sh = self._geo
-        fifo = (self._fifo_rel, self._fifo_tg, self._fifo_seen, self._fifo_head, self._fifo_cnt)
+                    noise[i] = rngs[i].normal(0.0, std[i], 2)
         s_prev = None if self.world is None else self.s.copy()
-        _step_kernel(rows, self.state, a, self._params, self.cq,
-                     self.qpos, self.substep, self._rng, noise, has_noise, xs, ys, hd, kp, ch, sh,
-                     self._road[0], self._road[1], self._dist, self._la[0], fused,
-                     self.targets, self.left_seen, self.right_seen, *fifo, self._cap, self._cap_n, self._cmd,
-                     self._lim, self.hit_counts, self.obs, f, b)
-        if not fused:
+        kargs = self._kargs or self._kernel_args()
+        if _step_kernel(rows, a, *kargs) >= 0:
+            self.check_actions(a)   # raises: an action is not finite (nothing was stepped)
+        if not self._fused:
             self._perceive_captures(rows)
-            _post_kernel(rows, self.state, self._params, self.substep, self._rng,
-                         self._road[0], self._road[1], self.targets, self.left_seen, self.right_seen, *fifo,
-                         self._cmd, self.obs, f, b)
+            _post_kernel(rows, self.state, self._params, self.substep, self._rng, self._lap_len,
+                         self._road[0], self._road[1], self.targets, self.left_seen, self.right_seen,
+                         self._fifo_rel, self._fifo_tg, self._fifo_seen, self._fifo_head, self._fifo_cnt,
+                         self._cmd, self.obs, self._f, self._b, self._lap, self._lines, self.done)
+        info = self._step_info()
         if self.world is not None:
             self.world.images = self.images
-            self.world.step(rows, self.state, s_prev, self._params, f, b)
-        if idx is None:
-            self.steps += 1
-        else:
-            self.steps[idx] += 1
+            b = self._b
+            self.world.step(rows, self.state, s_prev, self._params, self._f, b)
+            self.done[rows] = b[rows, _TERM] | b[rows, _TRUNC]   # the world may end episodes (collisions)
+        if idx is not None:
+            f, b = self._f, self._b
             inactive = np.ones(self.num, dtype=bool)
             inactive[idx] = False
             f[inactive] = 0.0
             b[inactive] = False
             self._lim[inactive] = False
             self._cmd[inactive] = 0.0
-        terminated, truncated = b[:, _TERM], b[:, _TRUNC]
-        if idx is None:
-            self.done = terminated | truncated
-        else:
-            self.done[idx] = terminated[idx] | truncated[idx]
-        lines = self.left_seen.astype(np.int64) + self.right_seen
-        info = StepInfo(
-            s=self.s, lap=(np.maximum(self.progress, 0.0) // self.length).astype(np.int64),
-            progress=self.progress, e_y=self.e_y, e_psi=self.e_psi, rho=f[:, _RHO], alpha=f[:, _ALPHA],
-            beta=f[:, _BETA], v=f[:, _V], omega=f[:, _OMEGA], v_cmd=self._cmd[:, 0], omega_cmd=self._cmd[:, 1],
-            v_limit=self._lim[:, 0], omega_limit=self._lim[:, 1], accel_limit=self._lim[:, 2],
-            wheel_limit=b[:, _WHEEL], off_road=b[:, _TERM] if self.world is None else self.world.off_road(b[:, _TERM]),
-            in_lane=b[:, _IN_LANE], lines_seen=lines,
-            t=self.t, reward_terms={"progress": f[:, _R_PROG], "lateral": f[:, _R_LAT], "heading": f[:, _R_HEAD],
-                                    "smoothness": f[:, _R_SMOOTH], "departure": f[:, _R_DEP],
-                                    "speed": f[:, _R_SPEED]},
-            world=None if self.world is None else self.world.info())
-        return self.obs, f[:, _REWARD], terminated, truncated, info
+            # rows not stepped: laps and lines from their current state (they may have been reset)
+            self._lap[inactive] = (np.maximum(self.progress[inactive], 0.0) // self._lap_len).astype(np.int64)
+            self._lines[inactive] = self.left_seen[inactive].astype(np.int64) + self.right_seen[inactive]
+        if self.world is not None:   # off_road: not when a collision ended the episode; row(i) reads the fields
+            d = info.__dict__
+            d["off_road"] = self.world.off_road(self._b[:, _TERM])
+            d["world"] = self.world.info()
+            d["_row"] = None
+        reward, terminated, truncated = self._step_out
+        return self.obs, reward, terminated, truncated, info
 
     # ------------------------------------------------------------------ observe
     def _perceive_captures(self, rows: NDArray) -> None:
@@ -635,6 +728,9 @@ class BatchSim:
 
 
 
+_F64 = np.dtype(np.float64)
+_new_step_info = object.__new__
+
 # columns of the state matrix
 (_X, _Y, _PHI, _VREF, _WREF, _VL, _VR, _S, _PROG, _T, _EY, _EPSI, _PV, _PW, _VB, _WB, _BX, _BY,
  _GYRO, _TREL, _TAGE) = range(21)
@@ -654,26 +750,38 @@ _NP = 50
 
 
 # ---------------------------------------------------------------------- per-row generator (splitmix64)
+# the helpers below touch the state array once per draw and do the arithmetic on scalars (every array an
+# inlined helper takes costs two atomic reference-count updates per call)
 @njit(cache=True, nogil=True, inline="always")
-def _next_u64(state, i):  # pragma: no cover - compiled
-    z = state[i] + np.uint64(0x9E3779B97F4A7C15)
-    state[i] = z
+def _mix64(z):  # pragma: no cover - compiled
+    """The splitmix64 output function of the advanced state z."""
     z = (z ^ (z >> np.uint64(30))) * np.uint64(0xBF58476D1CE4E5B9)
     z = (z ^ (z >> np.uint64(27))) * np.uint64(0x94D049BB133111EB)
     return z ^ (z >> np.uint64(31))
 
 
 @njit(cache=True, nogil=True, inline="always")
+def _unit(z):  # pragma: no cover - compiled
+    """Uniform in (0, 1] from the advanced state z."""
+    return (float(_mix64(z) >> np.uint64(11)) + 1.0) * (1.0 / 9007199254740992.0)
+
+
+@njit(cache=True, nogil=True, inline="always")
 def _uniform(state, i):  # pragma: no cover - compiled
     """Uniform in (0, 1]."""
-    return (float(_next_u64(state, i) >> np.uint64(11)) + 1.0) * (1.0 / 9007199254740992.0)
+    z = state[i] + np.uint64(0x9E3779B97F4A7C15)
+    state[i] = z
+    return _unit(z)
 
 
 @njit(cache=True, nogil=True, inline="always")
 def _normal(state, i):  # pragma: no cover - compiled
-    """Standard normal (Box-Muller, one value per call)."""
-    u1 = _uniform(state, i)
-    u2 = _uniform(state, i)
+    """Standard normal (Box-Muller, one value per call: two uniforms)."""
+    z1 = state[i] + np.uint64(0x9E3779B97F4A7C15)
+    z2 = z1 + np.uint64(0x9E3779B97F4A7C15)
+    state[i] = z2
+    u1 = _unit(z1)
+    u2 = _unit(z2)
     return math.sqrt(-2.0 * math.log(u1)) * math.cos(2.0 * math.pi * u2)
 
 
@@ -715,31 +823,32 @@ def _fifo_slot(i, release, fifo_rel, fifo_head, fifo_cnt):  # pragma: no cover -
 
 
 @njit(cache=True, nogil=True, error_model="numpy", inline="always")
-def _capture(i, x, y, phi, s, m, p, fused, st, rng, dist, xs, ys, hd, kp, ch, sh, ds, length, la_stride, la_steps,
-             fifo_rel, fifo_tg, fifo_seen, fifo_head, fifo_cnt, cap, cap_n):  # pragma: no cover - compiled
+def _capture(i, x, y, phi, s, m, P, fused, st, rng, dist, G, o, tm, ds, length, la_stride, la_steps,
+             fifo_rel, fifo_tg3, fifo_seen, fifo_head, fifo_cnt, cap, cap_n):  # pragma: no cover - compiled
     """A capture at substep m: preset mode perceives now (from the GNSS/INS estimate) into the FIFO;
-    otherwise the pose is recorded for the perception stage (unless the frame is dropped)."""
+    otherwise the pose is recorded for the perception stage (unless the frame is dropped).
+    ``fifo_tg3`` is the FIFO targets (N, F, K, 2) seen as (N * F, K, 2)."""
     if fused:
         xe, ye, pe = x, y, phi
-        if p[_P_GBIAS] > 0:
-            st[i, _BX] = st[i, _BX] * p[_P_GDECAY] + p[_P_GSQ] * _normal(rng, i)
-            st[i, _BY] = st[i, _BY] * p[_P_GDECAY] + p[_P_GSQ] * _normal(rng, i)
+        if P[i, _P_GBIAS] > 0:
+            st[i, _BX] = st[i, _BX] * P[i, _P_GDECAY] + P[i, _P_GSQ] * _normal(rng, i)
+            st[i, _BY] = st[i, _BY] * P[i, _P_GDECAY] + P[i, _P_GSQ] * _normal(rng, i)
             xe += st[i, _BX]
             ye += st[i, _BY]
-        if p[_P_GNSS] > 0:
-            xe += p[_P_GNSS] * _normal(rng, i)
-            ye += p[_P_GNSS] * _normal(rng, i)
-        if p[_P_HBIAS] != 0.0:
-            pe += p[_P_HBIAS]
-        if p[_P_HNOISE] > 0:
-            pe += p[_P_HNOISE] * _normal(rng, i)
-        slot = _fifo_slot(i, m + int(p[_P_LS]), fifo_rel, fifo_head, fifo_cnt)
-        lookahead_row(xe, ye, pe, s, dist, xs, ys, hd, kp, ch, sh, ds, length, la_stride, la_steps,
-                      fifo_tg[i, slot])
+        if P[i, _P_GNSS] > 0:
+            xe += P[i, _P_GNSS] * _normal(rng, i)
+            ye += P[i, _P_GNSS] * _normal(rng, i)
+        if P[i, _P_HBIAS] != 0.0:
+            pe += P[i, _P_HBIAS]
+        if P[i, _P_HNOISE] > 0:
+            pe += P[i, _P_HNOISE] * _normal(rng, i)
+        slot = _fifo_slot(i, m + int(P[i, _P_LS]), fifo_rel, fifo_head, fifo_cnt)
+        lookahead_row(xe, ye, pe, s, dist, G, o, tm, ds, length, la_stride, la_steps,
+                      fifo_tg3, i * fifo_rel.shape[1] + slot)
         fifo_seen[i, slot, 0] = True
         fifo_seen[i, slot, 1] = True
     else:
-        if p[_P_PDROP] > 0 and _uniform(rng, i) <= p[_P_PDROP]:
+        if P[i, _P_PDROP] > 0 and _uniform(rng, i) <= P[i, _P_PDROP]:
             return
         k = cap_n[i]
         cap[i, k, 0] = x
@@ -751,7 +860,7 @@ def _capture(i, x, y, phi, s, m, p, fused, st, rng, dist, xs, ys, hd, kp, ch, sh
 
 
 @njit(cache=True, nogil=True, error_model="numpy", inline="always")
-def _release(i, m, st, p, targets, left_seen, right_seen, fifo_rel, fifo_tg, fifo_seen, fifo_head,
+def _release(i, m, st, P, targets, left_seen, right_seen, fifo_rel, fifo_tg, fifo_seen, fifo_head,
              fifo_cnt):  # pragma: no cover - compiled
     """Pop every FIFO entry released by substep m; the newest becomes the row's targets (their age [s]
     since capture goes to the state column _TAGE)."""
@@ -767,33 +876,38 @@ def _release(i, m, st, p, targets, left_seen, right_seen, fifo_rel, fifo_tg, fif
         st[i, _TREL] = fifo_rel[i, slot]
         fifo_head[i] = (slot + 1) % cap
         fifo_cnt[i] -= 1
-    st[i, _TAGE] = (m - st[i, _TREL] + p[_P_LS]) * p[_P_H]
+    st[i, _TAGE] = (m - st[i, _TREL] + P[i, _P_LS]) * P[i, _P_H]
 
 
 @njit(cache=True, nogil=True, error_model="numpy")
-def _step_kernel(rows, st, a, P, cq, qpos, substep, rng, noise, has_noise, xs_all, ys_all, hd_all, kp_all, ch_all,
-                 sh_all, road_l_all, road_r_all, dist, la_stride, fused, targets, left_seen, right_seen,
+def _step_kernel(rows, a, st, P, cq, qpos, substep, rng, noise, has_noise, G, road_l, road_r, dist, la_stride,
+                 lap_len, fused, targets, left_seen, right_seen,
                  fifo_rel, fifo_tg, fifo_seen, fifo_head, fifo_cnt, cap, cap_n, cmd, lim, hit_counts, obs, f,
-                 b):  # pragma: no cover - compiled
+                 b, steps, lap, lines, done):  # pragma: no cover - compiled
     """One control period for the given rows: clip, hold, physics substeps (delay line and ``drive_row``)
     with captures at the perception instants, project (and, when ``fused``, release the targets, rewards
-    and observations). Rows are independent; each drives its own slice of the stacked track arrays
-    (offset, samples, ds, length and look-ahead steps in its parameter row) and has its own bounds."""
+    and observations). Rows are independent; each drives its own track, the ``_P_TM`` columns of the stacked
+    geometry matrix ``G`` (and road widths) from column ``_P_TOFF`` (ds, length and look-ahead steps also
+    in its parameter row), and has its own bounds.
+
+    Returns -1, or the first row of ``a`` (all N rows are checked, before anything changes) whose action
+    is not finite (then nothing was stepped)."""
+    for r in range(a.shape[0]):
+        if not (math.isfinite(a[r, 0]) and math.isfinite(a[r, 1])):
+            return r
+    fifo_tg3 = fifo_tg.reshape((fifo_tg.shape[0] * fifo_tg.shape[1], fifo_tg.shape[2], 2))
     for r in range(rows.shape[0]):
         i = rows[r]
-        p = P[i]
-        o = int(p[_P_TOFF])
-        e = o + int(p[_P_TM])
-        xs, ys, hd, kp, ch, sh = xs_all[o:e], ys_all[o:e], hd_all[o:e], kp_all[o:e], ch_all[o:e], sh_all[o:e]
-        road_l, road_r = road_l_all[o:e], road_r_all[o:e]
-        ds = p[_P_DS]
-        length = p[_P_LEN]
-        la_steps = int(p[_P_LASTEPS])
-        n_sub = int(p[_P_NSUB])
-        window = int(p[_P_WINDOW])
-        pc = int(p[_P_PC])
-        qlen = int(p[_P_QLEN])
-        v_lo, v_hi, w_hi = p[_P_VMIN], p[_P_VMAXCMD], p[_P_WMAX]
+        o = int(P[i, _P_TOFF])
+        tm = int(P[i, _P_TM])
+        ds = P[i, _P_DS]
+        length = P[i, _P_LEN]
+        la_steps = int(P[i, _P_LASTEPS])
+        n_sub = int(P[i, _P_NSUB])
+        window = int(P[i, _P_WINDOW])
+        pc = int(P[i, _P_PC])
+        qlen = int(P[i, _P_QLEN])
+        v_lo, v_hi, w_hi = P[i, _P_VMIN], P[i, _P_VMAXCMD], P[i, _P_WMAX]
         tol_v = 1e-9 + 1e-9 * abs(v_hi)
         tol_w = 1e-9 + 1e-9 * abs(w_hi)
         v, w = a[i, 0], a[i, 1]
@@ -812,52 +926,59 @@ def _step_kernel(rows, st, a, P, cq, qpos, substep, rng, noise, has_noise, xs_al
         wh = False
         end_capture = False
         cap_n[i] = 0
+        ph = m % pc  # phase in the perception period (m >= 0), kept up to date below without divisions
         while remaining > 0:
-            n = pc - m % pc
+            n = pc - ph
             if n > remaining:
                 n = remaining
             (st[i, _X], st[i, _Y], st[i, _PHI], st[i, _VREF], st[i, _WREF], st[i, _VB], st[i, _WB], st[i, _VL],
              st[i, _VR], q, ah1, wh1) = drive_row(
                 st[i, _X], st[i, _Y], st[i, _PHI], st[i, _VREF], st[i, _WREF], st[i, _VB], st[i, _WB], st[i, _VL],
-                st[i, _VR], cq[i], q, qlen, v, w, nl, nr, n, p[_P_H], p[_P_ACCV], p[_P_ACCDOWN], p[_P_ACCW],
-                p[_P_AV], p[_P_AW], p[_P_VGAIN], p[_P_WGAIN], p[_P_WBIAS], p[_P_HALFTREAD], p[_P_VMAX], p[_P_LAG])
+                st[i, _VR], cq, i, q, qlen, v, w, nl, nr, n, P[i, _P_H], P[i, _P_ACCV], P[i, _P_ACCDOWN],
+                P[i, _P_ACCW], P[i, _P_AV], P[i, _P_AW], P[i, _P_VGAIN], P[i, _P_WGAIN], P[i, _P_WBIAS],
+                P[i, _P_HALFTREAD], P[i, _P_VMAX], P[i, _P_LAG])
             ah = ah or ah1
             wh = wh or wh1
             m += n
             remaining -= n
-            if m % pc == 0:
+            ph += n
+            if ph == pc:  # m % pc == 0
+                ph = 0
                 if remaining == 0:
                     end_capture = True
                 else:
-                    s_c, _e, _h = project_row(st[i, _X], st[i, _Y], s_old, xs, ys, hd, kp, ch, sh, ds, length,
-                                              window)
-                    _capture(i, st[i, _X], st[i, _Y], st[i, _PHI], s_c, m, p, fused, st, rng, dist, xs, ys, hd,
-                             kp, ch, sh, ds, length, la_stride, la_steps, fifo_rel, fifo_tg, fifo_seen,
-                             fifo_head, fifo_cnt, cap, cap_n)
+                    s_c, _e, _h = project_row(st[i, _X], st[i, _Y], s_old, G, o, tm, ds, length, window)
+                    _capture(i, st[i, _X], st[i, _Y], st[i, _PHI], s_c, m, P, fused, st, rng, dist, G, o, tm, ds,
+                             length, la_stride, la_steps, fifo_rel, fifo_tg3, fifo_seen, fifo_head, fifo_cnt,
+                             cap, cap_n)
         qpos[i] = q
         substep[i] = m
         lim[i, 2] = ah
         b[i, _WHEEL] = wh
-        s_new, e_y, href = project_row(st[i, _X], st[i, _Y], s_old, xs, ys, hd, kp, ch, sh, ds, length, window)
-        ds_ = (s_new - s_old + 0.5 * length) % length - 0.5 * length
+        s_new, e_y, href = project_row(st[i, _X], st[i, _Y], s_old, G, o, tm, ds, length, window)
+        ds_ = pmod(s_new - s_old + 0.5 * length, length) - 0.5 * length
         st[i, _S] = s_new
         st[i, _EY] = e_y
-        st[i, _EPSI] = (st[i, _PHI] - href + math.pi) % (2.0 * math.pi) - math.pi
+        st[i, _EPSI] = pmod(st[i, _PHI] - href + math.pi, 2.0 * math.pi) - math.pi
         st[i, _PROG] += ds_
-        st[i, _T] += p[_P_DT]
+        st[i, _T] += P[i, _P_DT]
         f[i, _R_PROG] = ds_  # progress [m] this period; turned into the reward term by _post_row
         hit_counts[i, 0] += lim[i, 0]
         hit_counts[i, 1] += lim[i, 1]
         hit_counts[i, 2] += ah
+        steps[i] += 1
         if end_capture:
-            _capture(i, st[i, _X], st[i, _Y], st[i, _PHI], s_new, m, p, fused, st, rng, dist, xs, ys, hd, kp,
-                     ch, sh, ds, length, la_stride, la_steps, fifo_rel, fifo_tg, fifo_seen, fifo_head, fifo_cnt,
-                     cap, cap_n)
+            _capture(i, st[i, _X], st[i, _Y], st[i, _PHI], s_new, m, P, fused, st, rng, dist, G, o, tm, ds, length,
+                     la_stride, la_steps, fifo_rel, fifo_tg3, fifo_seen, fifo_head, fifo_cnt, cap,
+                     cap_n)
         if fused:
-            _release(i, m, st, p, targets, left_seen, right_seen, fifo_rel, fifo_tg, fifo_seen, fifo_head, fifo_cnt)
-            if p[_P_GYRO] > 0:
-                st[i, _GYRO] = p[_P_GYRO] * _normal(rng, i)
-            _post_row(i, st, p, length, ds, road_l, road_r, targets, cmd, left_seen[i], right_seen[i], obs, f, b)
+            _release(i, m, st, P, targets, left_seen, right_seen, fifo_rel, fifo_tg, fifo_seen, fifo_head,
+                     fifo_cnt)
+            if P[i, _P_GYRO] > 0:
+                st[i, _GYRO] = P[i, _P_GYRO] * _normal(rng, i)
+            _post_row(i, st, P, o, tm, length, ds, lap_len, road_l, road_r, targets, cmd, left_seen[i],
+                      right_seen[i], obs, f, b, lap, lines, done)
+    return -1
 
 
 @njit(cache=True, nogil=True, error_model="numpy")
@@ -867,10 +988,9 @@ def _push_kernel(crow, ck, res_targets, res_left, res_right, cap, P, rng, fifo_r
     nk = res_targets.shape[1]
     for j in range(crow.shape[0]):
         i = crow[j]
-        p = P[i]
         m = int(cap[i, ck[j], 4])
-        slot = _fifo_slot(i, m + int(p[_P_LS]), fifo_rel, fifo_head, fifo_cnt)
-        sd = p[_P_TNOISE]
+        slot = _fifo_slot(i, m + int(P[i, _P_LS]), fifo_rel, fifo_head, fifo_cnt)
+        sd = P[i, _P_TNOISE]
         for k in range(nk):
             tx = res_targets[j, k, 0]
             ty = res_targets[j, k, 1]
@@ -884,41 +1004,39 @@ def _push_kernel(crow, ck, res_targets, res_left, res_right, cap, P, rng, fifo_r
 
 
 @njit(cache=True, nogil=True, error_model="numpy")
-def _post_kernel(rows, st, P, substep, rng, road_l_all, road_r_all, targets, left_seen, right_seen, fifo_rel,
-                 fifo_tg, fifo_seen, fifo_head, fifo_cnt, cmd, obs, f, b):  # pragma: no cover - compiled
+def _post_kernel(rows, st, P, substep, rng, lap_len, road_l, road_r, targets, left_seen, right_seen, fifo_rel,
+                 fifo_tg, fifo_seen, fifo_head, fifo_cnt, cmd, obs, f, b, lap, lines,
+                 done):  # pragma: no cover - compiled
     """Release targets, rewards, termination and observations after a separate perception stage."""
     for r in range(rows.shape[0]):
         i = rows[r]
-        p = P[i]
-        o = int(p[_P_TOFF])
-        e = o + int(p[_P_TM])
-        road_l, road_r = road_l_all[o:e], road_r_all[o:e]
-        length, ds = p[_P_LEN], p[_P_DS]
-        _release(i, substep[i], st, p, targets, left_seen, right_seen, fifo_rel, fifo_tg, fifo_seen, fifo_head,
+        _release(i, substep[i], st, P, targets, left_seen, right_seen, fifo_rel, fifo_tg, fifo_seen, fifo_head,
                  fifo_cnt)
-        if p[_P_GYRO] > 0:
-            st[i, _GYRO] = p[_P_GYRO] * _normal(rng, i)
-        _post_row(i, st, p, length, ds, road_l, road_r, targets, cmd, left_seen[i], right_seen[i], obs, f, b)
+        if P[i, _P_GYRO] > 0:
+            st[i, _GYRO] = P[i, _P_GYRO] * _normal(rng, i)
+        _post_row(i, st, P, int(P[i, _P_TOFF]), int(P[i, _P_TM]), P[i, _P_LEN], P[i, _P_DS], lap_len, road_l,
+                  road_r, targets, cmd, left_seen[i], right_seen[i], obs, f, b, lap, lines, done)
 
 
 @njit(cache=True, nogil=True, error_model="numpy", inline="always")
-def _post_row(i, st, p, length, ds, road_l, road_r, targets, cmd, left, right, obs, f,
-              b):  # pragma: no cover - compiled
-    """Reward terms (formulas in lanenav_gym.envs.lanenav), termination, diagnostics, observation row."""
-    m = road_l.shape[0]
+def _post_row(i, st, P, o, tm, length, ds, lap_len, road_l, road_r, targets, cmd, left, right, obs, f, b, lap,
+              lines, done):  # pragma: no cover - compiled
+    """Reward terms (formulas in lanenav_gym.envs.lanenav), termination, diagnostics (completed laps, lines
+    seen, done), observation row. The row's track is ``tm`` samples of the stacked road widths from ``o``;
+    completed laps count ``lap_len`` [m] each."""
     ey = st[i, _EY]
     e_psi = st[i, _EPSI]
-    k = int(st[i, _S] / ds) % m
+    k = o + imod(int(st[i, _S] / ds), tm)
     off = ey > road_l[k] or -ey > road_r[k]
-    half_lane = p[_P_HALFLANE]
-    step_t = p[_P_VT] * p[_P_DT]
-    r_prog = p[_P_WPROG] * min(f[i, _R_PROG], p[_P_PCAP] * step_t) / step_t
-    r_lat = p[_P_WLAT] * (ey / p[_P_LATTOL]) ** 2
-    r_head = p[_P_WHEAD] * (e_psi / 0.5) ** 2
-    r_smooth = p[_P_WSMOOTH] * abs(cmd[i, 1] - st[i, _PW]) / p[_P_WMAX]
-    r_dep = p[_P_WDEP] if off else 0.0
+    half_lane = P[i, _P_HALFLANE]
+    step_t = P[i, _P_VT] * P[i, _P_DT]
+    r_prog = P[i, _P_WPROG] * min(f[i, _R_PROG], P[i, _P_PCAP] * step_t) / step_t
+    r_lat = P[i, _P_WLAT] * (ey / P[i, _P_LATTOL]) ** 2
+    r_head = P[i, _P_WHEAD] * (e_psi / 0.5) ** 2
+    r_smooth = P[i, _P_WSMOOTH] * abs(cmd[i, 1] - st[i, _PW]) / P[i, _P_WMAX]
+    r_dep = P[i, _P_WDEP] if off else 0.0
     v_now = 0.5 * (st[i, _VL] + st[i, _VR])
-    r_speed = p[_P_WSPEED] * abs(v_now - p[_P_VT]) / p[_P_VT]
+    r_speed = P[i, _P_WSPEED] * abs(v_now - P[i, _P_VT]) / P[i, _P_VT]
     st[i, _PV], st[i, _PW] = cmd[i, 0], cmd[i, 1]
     f[i, _REWARD] = r_prog - r_lat - r_head - r_smooth - r_dep - r_speed
     f[i, _R_PROG], f[i, _R_LAT], f[i, _R_HEAD], f[i, _R_SMOOTH], f[i, _R_DEP], f[i, _R_SPEED] = (
@@ -929,30 +1047,34 @@ def _post_row(i, st, p, length, ds, road_l, road_r, targets, cmd, left, right, o
     phi_t = math.atan2(by - ay, bx - ax)
     f[i, _RHO] = math.hypot(ax, ay)
     f[i, _ALPHA] = alpha
-    f[i, _BETA] = (alpha - phi_t + math.pi) % (2.0 * math.pi) - math.pi
+    f[i, _BETA] = pmod(alpha - phi_t + math.pi, 2.0 * math.pi) - math.pi
     v = 0.5 * (st[i, _VL] + st[i, _VR])
-    om = (st[i, _VR] - st[i, _VL]) / (2.0 * p[_P_HALFTREAD])
+    om = (st[i, _VR] - st[i, _VL]) / (2.0 * P[i, _P_HALFTREAD])
     f[i, _V] = v
     f[i, _OMEGA] = om
     b[i, _TERM] = off
-    b[i, _TRUNC] = (not off) and (st[i, _PROG] >= p[_P_GOAL] or st[i, _T] >= p[_P_TMAX] - 1e-9)
+    b[i, _TRUNC] = (not off) and (st[i, _PROG] >= P[i, _P_GOAL] or st[i, _T] >= P[i, _P_TMAX] - 1e-9)
     b[i, _IN_LANE] = abs(ey) <= half_lane
-    _obs_row(i, st, p, targets, left, right, obs)
+    done[i] = b[i, _TERM] or b[i, _TRUNC]
+    prog = max(st[i, _PROG], 0.0)
+    lap[i] = 0 if prog < lap_len else int(prog // lap_len)  # == np.maximum(progress, 0) // lap_len
+    lines[i] = (1 if left else 0) + (1 if right else 0)
+    _obs_row(i, st, P, targets, left, right, obs)
 
 
 @njit(cache=True, nogil=True, error_model="numpy", inline="always")
-def _obs_row(i, st, p, targets, left, right, obs):  # pragma: no cover - compiled
+def _obs_row(i, st, P, targets, left, right, obs):  # pragma: no cover - compiled
     """Observation row i (layout in lanenav_gym.sim.obs)."""
     nk = targets.shape[1]
     for k in range(nk):
         obs[i, 2 * k] = targets[i, k, 0]
         obs[i, 2 * k + 1] = targets[i, k, 1]
     obs[i, 2 * nk] = 0.5 * (st[i, _VL] + st[i, _VR])
-    om = (st[i, _VR] - st[i, _VL]) / (2.0 * p[_P_HALFTREAD])
+    om = (st[i, _VR] - st[i, _VL]) / (2.0 * P[i, _P_HALFTREAD])
     if st[i, _GYRO] != 0.0:
         om += st[i, _GYRO]  # gyro noise of this period (measured omega)
     obs[i, 2 * nk + 1] = om
-    obs[i, 2 * nk + 2] = p[_P_VT]
+    obs[i, 2 * nk + 2] = P[i, _P_VT]
     obs[i, 2 * nk + 3] = 1.0 if left else 0.0
     obs[i, 2 * nk + 4] = 1.0 if right else 0.0
     if obs.shape[1] > 2 * nk + 5:   # obs="extended" (layout in lanenav_gym.sim.obs)
@@ -970,4 +1092,4 @@ def _obs_row(i, st, p, targets, left, right, obs):  # pragma: no cover - compile
 def _obs_kernel(rows, st, P, targets, left_seen, right_seen, obs):  # pragma: no cover - compiled
     for r in range(rows.shape[0]):
         i = rows[r]
-        _obs_row(i, st, P[i], targets, left_seen[i], right_seen[i], obs)
+        _obs_row(i, st, P, targets, left_seen[i], right_seen[i], obs)

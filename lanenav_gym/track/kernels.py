@@ -21,39 +21,62 @@ LOOKAHEAD_STRIDE = 1
 
 
 @njit(cache=True, nogil=True, error_model="numpy", inline="always")
-def point_at(xs, ys, hd, kp, ch, sh, ds, length, s):  # pragma: no cover - compiled
-    """World (x, y, heading) of the reference at station s (osculating-circle model, s wrapped).
-
-    ``ch``, ``sh`` are cos and sin of the sample headings ``hd`` (precomputed).
-    """
-    m = xs.shape[0]
-    u = (s % length) / ds
-    jr = math.floor(u + 0.5)
-    du = (u - jr) * ds
-    j = int(jr) % m
-    c, sn = ch[j], sh[j]
-    k = kp[j]
-    b = 0.5 * k * du * du
-    return xs[j] + c * du - sn * b, ys[j] + sn * du + c * b, hd[j] + k * du
+def pmod(x, y):  # pragma: no cover - compiled
+    """``x % y`` (Python semantics) for a finite ``y > 0``, bit for bit, without the ``fmod`` call when
+    ``x`` lies within one period of ``[0, y)`` (the usual case: then fmod(x, y) is x exactly)."""
+    if 0.0 < x < y:
+        return x
+    if -y < x < 0.0:
+        return x + y
+    return x % y
 
 
 @njit(cache=True, nogil=True, error_model="numpy", inline="always")
-def project_row(x, y, s_guess, xs, ys, hd, kp, ch, sh, ds, length, window):  # pragma: no cover - compiled
+def imod(j, m):  # pragma: no cover - compiled
+    """``j % m`` (Python semantics) for ``m > 0``, without the division when ``0 <= j < m``."""
+    if 0 <= j < m:
+        return j
+    return j % m
+
+
+@njit(cache=True, nogil=True, error_model="numpy", inline="always")
+def point_at(G, o, m, ds, length, s):  # pragma: no cover - compiled
+    """World (x, y, heading) of the reference at station s (osculating-circle model, s wrapped).
+
+    ``G`` is the (6, M) matrix of ``kernel_matrix``: rows x, y, heading, curvature, cos and sin heading;
+    the track is its ``m`` columns from column ``o`` (stacked tracks: one matrix, an offset per track).
+    """
+    u = pmod(s, length) / ds
+    jr = math.floor(u + 0.5)
+    du = (u - jr) * ds
+    j = o + imod(int(jr), m)
+    c, sn = G[4, j], G[5, j]
+    k = G[3, j]
+    b = 0.5 * k * du * du
+    return G[0, j] + c * du - sn * b, G[1, j] + sn * du + c * b, G[2, j] + k * du
+
+
+@njit(cache=True, nogil=True, error_model="numpy", inline="always")
+def project_row(x, y, s_guess, G, o, m, ds, length, window):  # pragma: no cover - compiled
     """Frenet coordinates of world point (x, y) near station ``s_guess``.
 
     The nearest sample is found by a descent from s_guess over at most ``window`` samples either way (so
     the local branch is kept where a track crosses itself), then the foot point on that sample's
     osculating circle gives (s [m] in [0, length), e_y [m] left positive, reference heading [rad]).
+    The track is the ``m`` columns of ``G`` from column ``o`` (``point_at``).
     """
-    m = xs.shape[0]
-    jb = int((s_guess % length) / ds) % m
-    dx, dy = xs[jb] - x, ys[jb] - y
+    jb = imod(int(pmod(s_guess, length) / ds), m)
+    dx, dy = G[0, o + jb] - x, G[1, o + jb] - y
     best = dx * dx + dy * dy
     for direction in (1, -1):
         moved = False
         for _ in range(window):
-            j = (jb + direction) % m
-            dx, dy = xs[j] - x, ys[j] - y
+            j = jb + direction  # (jb + direction) % m for jb in [0, m)
+            if j >= m:
+                j -= m
+            elif j < 0:
+                j += m
+            dx, dy = G[0, o + j] - x, G[1, o + j] - y
             d2 = dx * dx + dy * dy
             if d2 < best:
                 best, jb, moved = d2, j, True
@@ -61,23 +84,25 @@ def project_row(x, y, s_guess, xs, ys, hd, kp, ch, sh, ds, length, window):  # p
                 break
         if moved:
             break
-    c, sn = ch[jb], sh[jb]
-    dx, dy = x - xs[jb], y - ys[jb]
+    c, sn = G[4, o + jb], G[5, o + jb]
+    dx, dy = x - G[0, o + jb], y - G[1, o + jb]
     a = c * dx + sn * dy
     b = -sn * dx + c * dy
-    k = kp[jb]
+    k = G[3, o + jb]
     u = a / max(1.0 - k * b, 0.5)
     if u > ds:
         u = ds
     elif u < -ds:
         u = -ds
     ku = k * u
-    return (jb * ds + u) % length, b - ku * (a - 0.5 * u), hd[jb] + ku
+    return pmod(jb * ds + u, length), b - ku * (a - 0.5 * u), G[2, o + jb] + ku
 
 
 @njit(cache=True, nogil=True, error_model="numpy", inline="always")
-def lookahead_row(px, py, phi, s, dist, xs, ys, hd, kp, ch, sh, ds, length, stride, n_steps, out):  # pragma: no cover
-    """Robot-frame points (``out`` (K, 2)) where the reference crosses x_robot = dist[k].
+def lookahead_row(px, py, phi, s, dist, G, go, m, ds, length, stride, n_steps, out,
+                  o):  # pragma: no cover - compiled
+    """Robot-frame points (``out[o]`` (K, 2) of ``out`` (R, K, 2)) where the reference crosses
+    x_robot = dist[k]; the track is the ``m`` columns of ``G`` from column ``go`` (``point_at``).
 
     Searches forward from station s, every ``stride`` samples over ``n_steps`` steps, for the first
     sample pair with x_prev < d <= x_next and interpolates linearly; without a crossing, the reference
@@ -85,27 +110,26 @@ def lookahead_row(px, py, phi, s, dist, xs, ys, hd, kp, ch, sh, ds, length, stri
     sigma + |p(s) - robot|, no crossing can lie before sigma = dist[0] - |p(s) - robot|: the search
     starts there.
     """
-    m = xs.shape[0]
     nk = dist.shape[0]
     c, sn = math.cos(phi), math.sin(phi)
-    j0 = int((s % length) / ds) % m
-    gap = math.hypot(xs[j0] - px, ys[j0] - py)
+    j0 = imod(int(pmod(s, length) / ds), m)
+    gap = math.hypot(G[0, go + j0] - px, G[1, go + j0] - py)
     first = max(0, int((dist[0] - gap) / (ds * stride)) - 1)
     left = nk
     found = 0  # bit mask of the distances already found (K <= 62)
     xp = 0.0
     yp = 0.0
-    j = (j0 + first * stride) % m
+    j = imod(j0 + first * stride, m)
     for step in range(first, n_steps):
-        dx, dy = xs[j] - px, ys[j] - py
+        dx, dy = G[0, go + j] - px, G[1, go + j] - py
         xr = c * dx + sn * dy
         yr = -sn * dx + c * dy
         if step > first:
             for k in range(nk):
                 if not (found >> k) & 1 and xp < dist[k] <= xr:
                     t = (dist[k] - xp) / (xr - xp)
-                    out[k, 0] = dist[k]
-                    out[k, 1] = yp + t * (yr - yp)
+                    out[o, k, 0] = dist[k]
+                    out[o, k, 1] = yp + t * (yr - yp)
                     found |= 1 << k
                     left -= 1
             if left == 0:
@@ -116,36 +140,36 @@ def lookahead_row(px, py, phi, s, dist, xs, ys, hd, kp, ch, sh, ds, length, stri
             j -= m
     for k in range(nk):
         if not (found >> k) & 1:
-            fx, fy, _ = point_at(xs, ys, hd, kp, ch, sh, ds, length, s + dist[k])
+            fx, fy, _ = point_at(G, go, m, ds, length, s + dist[k])
             dx, dy = fx - px, fy - py
-            out[k, 0] = c * dx + sn * dy
-            out[k, 1] = -sn * dx + c * dy
+            out[o, k, 0] = c * dx + sn * dy
+            out[o, k, 1] = -sn * dx + c * dy
 
 
 @njit(cache=True, nogil=True, error_model="numpy")
-def project_batch(xy, s_guess, xs, ys, hd, kp, ch, sh, ds, length, window, out_s, out_e,
+def project_batch(xy, s_guess, G, ds, length, window, out_s, out_e,
                   out_h):  # pragma: no cover - compiled
     """``project_row`` for every row of xy (N, 2)."""
     for i in range(xy.shape[0]):
-        out_s[i], out_e[i], out_h[i] = project_row(xy[i, 0], xy[i, 1], s_guess[i], xs, ys, hd, kp, ch, sh, ds,
+        out_s[i], out_e[i], out_h[i] = project_row(xy[i, 0], xy[i, 1], s_guess[i], G, 0, G.shape[1], ds,
                                                    length, window)
 
 
 @njit(cache=True, nogil=True, error_model="numpy")
-def lookahead_batch(pose, s, dist, xs, ys, hd, kp, ch, sh, ds, length, stride, n_steps,
+def lookahead_batch(pose, s, dist, G, ds, length, stride, n_steps,
                     out):  # pragma: no cover - compiled
     """``lookahead_row`` for every row of pose (N, 3)."""
     for i in range(pose.shape[0]):
-        lookahead_row(pose[i, 0], pose[i, 1], pose[i, 2], s[i], dist, xs, ys, hd, kp, ch, sh, ds, length,
-                      stride, n_steps, out[i])
+        lookahead_row(pose[i, 0], pose[i, 1], pose[i, 2], s[i], dist, G, 0, G.shape[1], ds, length,
+                      stride, n_steps, out, i)
 
 
 @njit(cache=True, nogil=True, error_model="numpy")
-def pose_batch(s, offset, xs, ys, hd, kp, ch, sh, ds, length, out_x, out_y,
+def pose_batch(s, offset, G, ds, length, out_x, out_y,
                out_h):  # pragma: no cover - compiled
     """``point_at`` for every station, shifted ``offset`` [m] along the left normal."""
     for i in range(s.shape[0]):
-        x, y, h = point_at(xs, ys, hd, kp, ch, sh, ds, length, s[i])
+        x, y, h = point_at(G, 0, G.shape[1], ds, length, s[i])
         out_x[i] = x - offset[i] * math.sin(h)
         out_y[i] = y + offset[i] * math.cos(h)
         out_h[i] = h
@@ -165,4 +189,19 @@ def kernel_arrays(track) -> tuple[np.ndarray, ...]:
         got = (np.ascontiguousarray(track.xy[:, 0]), np.ascontiguousarray(track.xy[:, 1]), hd,
                np.ascontiguousarray(track.curvature, dtype=np.float64), np.cos(hd), np.sin(hd))
         track.__dict__["_kernel_arrays"] = got
+    return got
+
+
+#: rows of ``kernel_matrix``
+G_X, G_Y, G_HEADING, G_CURVATURE, G_COS, G_SIN = range(6)
+
+
+def kernel_matrix(track) -> np.ndarray:
+    """The ``kernel_arrays`` as one (6, M) C-contiguous float64 matrix, the geometry argument ``G`` of the
+    compiled kernels (one array argument instead of six: each array an inlined kernel takes costs two
+    atomic reference-count updates per call). Cached on the Track."""
+    got = track.__dict__.get("_kernel_matrix")
+    if got is None:
+        got = np.ascontiguousarray(np.stack(kernel_arrays(track)))
+        track.__dict__["_kernel_matrix"] = got
     return got

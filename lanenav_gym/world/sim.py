@@ -211,13 +211,13 @@ def _world_kernel(rows, st, s_prev, P, f, b, move, allo, geo, consts, cl, flags,
     nf = OBJ_FIELDS + MOT_FIELDS
     nc = (consts.shape[0] - 7) // 2
     _world_rows(rows, st, s_prev, allo[:, :, :OBJ_FIELDS], allo[:, :, OBJ_FIELDS:nf], allo[:, :, nf], consts[0:2],
-                consts[7:7 + nc], consts[7 + nc:7 + 2 * nc], geo[0], geo[1], geo[2], geo[3], geo[4], geo[5],
+                consts[7:7 + nc], consts[7 + nc:7 + 2 * nc], geo,
                 consts[2], consts[3], geo[6], geo[7], geo[8], consts[4:7], P, f, b, move, cl[:, 0], cl[:, 1],
                 flags[:, 0], flags[:, 1], nviol, obs, scene, scratch[0], scratch[1])
 
 
 @njit(cache=True, nogil=True, error_model="numpy")
-def _world_rows(rows, st, s_prev, objs, mot, speed, robot, circle, blocking, xs, ys, hd, kp, ch, sh, ds, length,
+def _world_rows(rows, st, s_prev, objs, mot, speed, robot, circle, blocking, G, ds, length,
                 road_l, road_r, alt, zebra, P, f, b, move, clear, min_clear, coll, viol, nviol, obs, scene, dist,
                 taken):  # pragma: no cover - compiled
     X, Y, PHI, S, T, EY = _X, _Y, _PHI, _S, _T, _EY   # core state / output columns (lanenav_gym.sim.core)
@@ -241,7 +241,7 @@ def _world_rows(rows, st, s_prev, objs, mot, speed, robot, circle, blocking, xs,
                 v = mot[i, k, M_SPEED]
                 h = dt / FOLLOW_SUBSTEPS
                 for _ in range(FOLLOW_SUBSTEPS):
-                    px, py, ph = point_at(xs, ys, hd, kp, ch, sh, ds, length, mot[i, k, M_S] + FOLLOW_LOOKAHEAD_M)
+                    px, py, ph = point_at(G, 0, m, ds, length, mot[i, k, M_S] + FOLLOW_LOOKAHEAD_M)
                     tx = px - math.sin(ph) * mot[i, k, M_D] - objs[i, k, 0]
                     ty = py + math.cos(ph) * mot[i, k, M_D] - objs[i, k, 1]
                     yl = -math.sin(objs[i, k, 2]) * tx + math.cos(objs[i, k, 2]) * ty
@@ -251,7 +251,7 @@ def _world_rows(rows, st, s_prev, objs, mot, speed, robot, circle, blocking, xs,
                     objs[i, k, 0] += v * math.cos(objs[i, k, 2]) * h
                     objs[i, k, 1] += v * math.sin(objs[i, k, 2]) * h
                     mot[i, k, M_S] += v * h   # station estimate for the next look-ahead point; projected below
-                s_o, e_o, _h = project_row(objs[i, k, 0], objs[i, k, 1], mot[i, k, M_S], xs, ys, hd, kp, ch, sh, ds, length, 20)
+                s_o, e_o, _h = project_row(objs[i, k, 0], objs[i, k, 1], mot[i, k, M_S], G, 0, m, ds, length, 20)
                 mot[i, k, M_S] = s_o
                 mot[i, k, M_DNOW] = e_o
                 speed[i, k] = v
@@ -290,7 +290,7 @@ def _world_rows(rows, st, s_prev, objs, mot, speed, robot, circle, blocking, xs,
                     else:
                         d = d0
                         sgn = 1.0
-                px, py, ph = point_at(xs, ys, hd, kp, ch, sh, ds, length, mot[i, k, M_S])
+                px, py, ph = point_at(G, 0, m, ds, length, mot[i, k, M_S])
                 objs[i, k, 0] = px - math.sin(ph) * d
                 objs[i, k, 1] = py + math.cos(ph) * d
                 objs[i, k, 2] = ph + (0.5 * math.pi if (d1 - d0) * sgn > 0 else -0.5 * math.pi)
