@@ -205,6 +205,8 @@ class VisionPerception:
     # ------------------------------------------------------------------------------------ protocol
     #: per-row parameters the core passes to :meth:`observe` (``params``), with the rows of the frames
     row_params = ("sensors.camera_lateral_offset_m", "sensors.lane_track_gate_m", "sensors.target_smoothing")
+    #: the core passes the world's objects (``ObjectWorld.camera_objects``) to :meth:`observe`
+    draws_objects = True
 
     def reset(self, mask: NDArray[np.bool_]) -> None:
         """Forget the lane tracking state of the rows where ``mask`` is True."""
@@ -225,7 +227,8 @@ class VisionPerception:
 
     def observe(self, track, pose: NDArray[np.float64], s: NDArray[np.float64],
                 rngs: list[np.random.Generator], camera_offsets: NDArray[np.float64] | None = None,
-                rows: NDArray[np.int64] | None = None, params: dict[str, NDArray] | None = None
+                rows: NDArray[np.int64] | None = None, params: dict[str, NDArray] | None = None,
+                objects: NDArray[np.float64] | None = None, signal_green: NDArray[np.bool_] | None = None
                 ) -> PerceptionResult:
         """Render, segment and fit a batch of M frames (poses (M, 3) world, stations (M,), one generator each).
 
@@ -235,6 +238,10 @@ class VisionPerception:
         names of :attr:`row_params`): the lateral camera offset [m] (frames rendered from a camera shifted
         left), lane tracking and target smoothing (``pipeline.LaneTracker``). Without them, or all zero,
         every frame is processed on its own from a centred camera.
+        ``objects`` (M, K, 7) world-frame object rows (``lanenav_gym.world.objects``) drawn into each frame, with
+        ``signal_green`` (M, K) the lamp of signal rows; then ``extras`` holds ``frames`` (the camera frames,
+        also when the returned images are resampled) and ``objects`` (per frame ``camera.objects.ObjectLabels``).
+        None: no objects (frames exactly as without the arguments).
         """
         pose = np.asarray(pose, dtype=float).reshape(-1, 3)
         n = pose.shape[0]
@@ -242,7 +249,7 @@ class VisionPerception:
         cfg = self._pipe_cfg[id(track)]
         t0 = time.thread_time()
         if not self.lanes:
-            return self._observe_images(track, rd, pose, s, rngs, camera_offsets, t0)
+            return self._observe_images(track, rd, pose, s, rngs, camera_offsets, t0, objects, signal_green)
         need_label = self.perception == "oracle" or self.keep_labels
         cams = [None] * n if camera_offsets is None else [self._misaligned(*o) for o in np.asarray(camera_offsets)]
         zero = np.zeros(n)
@@ -260,7 +267,8 @@ class VisionPerception:
             from lanenav_gym.perception.pipeline import LaneTracker
 
             self._tracker = LaneTracker(cfg)
-        frames = [rd.render(rpose[i], rngs[i] if rngs is not None else None, label=need_label, camera=cams[i])
+        frames = [rd.render(rpose[i], rngs[i] if rngs is not None else None, label=need_label, camera=cams[i],
+                            **_object_kw(objects, signal_green, i))
                   for i in range(n)]
         images = np.stack([f.image for f in frames])
         t1 = time.thread_time()
@@ -290,6 +298,10 @@ class VisionPerception:
             extras = {"masks": masks, "lanes": ests, "camera": self.camera}
             if need_label:
                 extras["labels"] = np.stack([f.label for f in frames])
+        if objects is not None:
+            extras = {} if extras is None else extras
+            extras["frames"] = images
+            extras["objects"] = [f.objects for f in frames]
         out = None
         if self.render_images:
             out = images if self.image_camera is None else self._resample(images)
@@ -300,7 +312,8 @@ class VisionPerception:
         cam = self.image_camera
         return road_images(images, (cam.width, cam.height), self._img_crop / self.camera.height)
 
-    def _observe_images(self, track, rd, pose, s, rngs, camera_offsets, t0: float) -> PerceptionResult:
+    def _observe_images(self, track, rd, pose, s, rngs, camera_offsets, t0: float, objects=None,
+                        signal_green=None) -> PerceptionResult:
         """Images only (``lanes=False``): each frame rendered directly by the image camera, no segmenter and
         no pipeline; ground-truth targets."""
         n = pose.shape[0]
@@ -308,7 +321,8 @@ class VisionPerception:
         cams = ([base] * n if camera_offsets is None
                 else [self._misaligned(*o, base=base) or base for o in np.asarray(camera_offsets)])
         images = np.stack([rd.render(pose[i], rngs[i] if rngs is not None else None, label=False,
-                                     camera=cams[i]).image for i in range(n)])
+                                     camera=cams[i], **_object_kw(objects, signal_green, i)).image
+                           for i in range(n)])
         t1 = time.thread_time()
         res = self._truth.observe(track, pose, s, rngs)
         tm = self._times
@@ -345,6 +359,13 @@ class VisionPerception:
         if self.perception == "classical":
             return np.stack([self._classical.segment(im) for im in images])
         return self._net.segment(images)
+
+
+def _object_kw(objects: NDArray | None, signal_green: NDArray | None, i: int) -> dict[str, Any]:
+    """``Renderer.render`` keyword arguments drawing frame ``i``'s objects (none without objects)."""
+    if objects is None:
+        return {}
+    return {"objects": objects[i], "signal_green": False if signal_green is None else signal_green[i]}
 
 
 def draw_overlay(image: NDArray[np.uint8], mask: NDArray[np.bool_] | None, lane: LaneEstimate | None,

@@ -18,6 +18,8 @@ PERCEPTIONS = ("net", "classical", "oracle")
 OBS_KINDS = ("vector", "extended", "image", "dict")
 ACTIONS = ("physical", "normalized")
 EFFECTS = ("none", "default", "dr", "glare", "shadows")
+#: where the obstacle part of the observation comes from (``lanenav_gym.world.sensor``)
+OBSTACLE_SENSORS = ("truth", "detect")
 #: bounds that keep a run finite: physics substeps per control period, control steps per episode
 MAX_SUBSTEPS = 1000
 MAX_EPISODE_STEPS = 10_000_000
@@ -125,6 +127,9 @@ class SimConfig:
             lighting, colours, camera perturbation; ``"none"``, ``"glare"``, ``"shadows"``).
         obstacles: world objects (issue 12): None (none, no cost), a built-in scenario name
             (``lanenav_gym.world.scenario.BUILTINS``), a scenario TOML path or a ``Scenario``.
+        obstacle_sensor: the obstacle part of the observation: ``"truth"`` (default: the true objects) or
+            ``"detect"`` (vision mode with obstacles: the multi-task net's detections in the camera frames,
+            ``lanenav_gym.perception.obstacle_sensor``; the scene part stays ground truth).
     """
 
     track: Any = "ai-formula"
@@ -162,6 +167,7 @@ class SimConfig:
     image_crop_top: float = param(0.44, lo=0.0, hi=0.9, unit="1", doc="camera rows above the image obs (fraction)")
     effects: str = "default"
     obstacles: Any = None
+    obstacle_sensor: str = "truth"
 
     def __post_init__(self) -> None:
         from lanenav_gym.track import Track
@@ -173,6 +179,10 @@ class SimConfig:
         check_choice("SimConfig.obs", self.obs, OBS_KINDS)
         check_choice("SimConfig.effects", self.effects, EFFECTS)
         check_choice("SimConfig.action", self.action, ACTIONS)
+        check_choice("SimConfig.obstacle_sensor", self.obstacle_sensor, OBSTACLE_SENSORS)
+        if self.obstacle_sensor == "detect" and (self.mode != "vision" or self.obstacles is None):
+            raise ConfigError(f"obstacle_sensor='detect' needs mode='vision' and obstacles (camera frames to detect "
+                              f"in), got mode={self.mode!r}, obstacles={self.obstacles!r}")
         check_type("SimConfig.track", self.track, (str, os.PathLike, Track),
                    "a track name (lanenav_gym.tracks.names()), a CSV path or a Track")
         check_type("SimConfig.robot", self.robot, DiffDriveParams, "a DiffDriveParams (or a mapping of its fields)")

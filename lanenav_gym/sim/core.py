@@ -590,8 +590,12 @@ class BatchSim:
         if names:
             kw["rows"] = crow
             kw["params"] = {k: self._raw[k][crow] for k in names}
+        if self.world is not None and getattr(self.perception, "draws_objects", False):   # objects in the frames
+            kw.update(self.world.camera_objects(crow, self.state[crow, _T] - self._params[crow, _P_DT]))
         res = self.perception.observe(self.track, poses, ss, rngs, **kw)
         self.last = res
+        if self.world is not None:
+            self.world.capture(crow, poses, res)
         _push_kernel(crow, ck, np.ascontiguousarray(res.targets, dtype=np.float64),
                      np.asarray(res.left_seen, dtype=np.bool_), np.asarray(res.right_seen, dtype=np.bool_),
                      self._cap, self._params, self._rng, self._fifo_rel, self._fifo_tg, self._fifo_seen,
@@ -610,14 +614,20 @@ class BatchSim:
                 self._observe(rows[self.track_id[rows] == tid])
             return
         track = self._tracks[int(self.track_id[0 if idx is None or len(idx) == 0 else idx[0]])]
+        kw: dict = {}
+        rows = self._rows if idx is None else np.asarray(idx, dtype=np.int64)
+        if self.world is not None and getattr(self.perception, "draws_objects", False):   # objects in the frames
+            kw = self.world.camera_objects(rows, self.state[rows, _T])
         if idx is None:
-            res = self.perception.observe(track, self.drive.pose, self.s, self.rngs)
+            res = self.perception.observe(track, self.drive.pose, self.s, self.rngs, **kw)
             sel = slice(None)
         else:
             res = self.perception.observe(track, self.drive.pose[idx], self.s[idx],
-                                          [self.rngs[i] for i in idx])
+                                          [self.rngs[i] for i in idx], **kw)
             sel = idx
         self.last = res
+        if self.world is not None:
+            self.world.capture(rows, self.drive.pose[rows], res, self.state)
         self.targets[sel] = res.targets
         self.left_seen[sel] = res.left_seen
         self.right_seen[sel] = res.right_seen

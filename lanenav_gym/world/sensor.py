@@ -1,6 +1,6 @@
 """Where the obstacle part of the observation comes from: the ``ObstacleSensor`` protocol.
 
-``GroundTruthObstacleSensor`` (preset mode, and vision mode until a detector is registered) keeps what the
+``GroundTruthObstacleSensor`` (preset mode, and vision mode with ``obstacle_sensor="truth"``) keeps what the
 world kernel computes from the true object states (``lanenav_gym.world.sim``: the K nearest blocking
 objects in the robot frame, seen = 1). A detection-based sensor (the YOLOP detection head: boxes turned into
 ground positions by the bottom-centre homography) implements ``observe`` and registers itself with
@@ -8,6 +8,12 @@ ground positions by the bottom-centre homography) implements ``observe`` and reg
 ``observe`` receives the world, the core's state matrix, the rows stepped and the camera frames captured
 this period (``BatchSim.images``, or None) and overwrites ``world.obstacles[rows]`` (same layout:
 ``OBSTACLE_NAMES``; undetected objects are rows with seen = 0).
+
+Registered here for vision mode: ``lanenav_gym.perception.obstacle_sensor.factory`` (imported when a
+vision-mode world is built, so ``import lanenav_gym`` does not import torch): the multi-task net's
+detections for ``SimConfig(obstacle_sensor="detect")``, ground truth for ``"truth"`` (the default). A
+sensor may also implement ``on_frames(world, rows, poses, frames)`` (called by ``ObjectWorld.capture``
+with every batch of camera frames and their world poses) and ``forget(world, rows)`` (episode reset).
 """
 
 from __future__ import annotations
@@ -50,3 +56,12 @@ def make_sensor(cfg: Any) -> ObstacleSensor:
 
 def sensor_name(cfg: Any) -> str:
     return make_sensor(cfg).name
+
+
+def _vision_factory(cfg: Any) -> ObstacleSensor:
+    from lanenav_gym.perception.obstacle_sensor import factory   # lazy: torch
+
+    return factory(cfg)
+
+
+register_sensor("vision", _vision_factory)

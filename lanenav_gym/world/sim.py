@@ -76,6 +76,8 @@ class ObjectWorld:
         self.scenario = scenario
         self._table = scenario.table(track)
         self.images = None   # the camera frames of the period (set by the core in vision mode), for a sensor
+        self.frames = None   # (N, H, W, 3) each row's newest camera frame at the camera's size (``capture``)
+        self.frame_pose = np.zeros((num, 3))   # the world pose [m, m, rad] each row's frame was taken at
         self.track = track
         self.num = n = num
         self.k = K = len(scenario)
@@ -135,6 +137,8 @@ class ObjectWorld:
         self.violation[idx] = False
         self.violations[idx] = 0
         self._run(np.asarray(idx, dtype=np.int64), state, state[:, _S].copy(), None, None, None, False)
+        if self.sensor is not None and hasattr(self.sensor, "forget"):
+            self.sensor.forget(self, idx)   # a detector's memory of the old episode
         if self.sensor is not None:
             self.sensor.observe(self, state, np.asarray(idx, dtype=np.int64), self.images)
 
@@ -153,6 +157,38 @@ class ObjectWorld:
             f = np.zeros((self.num, _NF))
             b = np.zeros((self.num, _NB), dtype=np.bool_)
         _world_kernel(rows, state, s_prev, params, f, b, move, *self._args)
+
+    def camera_objects(self, rows: NDArray[np.int64], t: NDArray[np.float64]) -> dict[str, NDArray]:
+        """What the camera of frames of ``rows`` (M,) sees: ``objects`` (M, K, 7) world-frame state rows (as they
+        are now: in a step, at the start of the control period) and ``signal_green`` (M, K) bool, each
+        signal's lamp at time ``t`` (M,) [s]; the keyword arguments of ``VisionPerception.observe``."""
+        rows = np.asarray(rows, dtype=np.int64)
+        mot = self.motion[rows]
+        cyc = mot[:, :, M_RED] + mot[:, :, M_GREEN]
+        with np.errstate(divide="ignore", invalid="ignore"):
+            ph = np.mod(np.asarray(t, dtype=float)[:, None] + mot[:, :, M_T0], np.where(cyc > 0, cyc, 1.0))
+        green = (mot[:, :, M_TYPE] == MOT_SIGNAL) & (ph >= mot[:, :, M_RED])
+        return {"objects": self.objects[rows], "signal_green": green}
+
+    def capture(self, rows: NDArray[np.int64], poses: NDArray[np.float64], result, state: NDArray | None = None
+                ) -> None:
+        """The camera frames of a perception call (``rows`` (M,), capture poses (M, 3) world, the
+        PerceptionResult): kept in :attr:`frames` / :attr:`frame_pose` (a row's newest wins) and handed to a
+        sensor with ``on_frames`` (a detector). With ``state`` (the reset observation) the sensor then also
+        fills the obstacle part of those rows."""
+        ex = result.extras or {}
+        frames = ex.get("frames", result.image)
+        if frames is None:
+            return
+        rows = np.asarray(rows, dtype=np.int64)
+        if self.frames is None or self.frames.shape[1:] != frames.shape[1:]:
+            self.frames = np.zeros((self.num,) + frames.shape[1:], dtype=np.uint8)
+        self.frames[rows] = frames
+        self.frame_pose[rows] = poses
+        if self.sensor is not None and hasattr(self.sensor, "on_frames"):
+            self.sensor.on_frames(self, rows, np.asarray(poses, dtype=float), frames)
+            if state is not None:
+                self.sensor.observe(self, state, np.unique(rows), None)
 
     def off_road(self, terminated: NDArray[np.bool_]) -> NDArray[np.bool_]:
         """Which terminated rows left the road (a collision also terminates): the core's off-road flag."""
