@@ -7,8 +7,9 @@ Per cell (scenario, controller, filter) ``--episodes`` seeded layouts run as one
 the course with the objects at their start positions, and the frame where the robot passed closest to one).
 
 Vision mode: ``--mode vision`` runs the same table with the camera lane pipeline; the obstacle part of the
-observation then comes from the world's ``ObstacleSensor`` (``lanenav_gym.world.sensor``: ground truth
-until a detection sensor is registered for vision mode), and the table says which sensor was used.
+observation then comes from the world's ``ObstacleSensor`` (``lanenav_gym.world.sensor``): ground truth, or
+with ``--obstacle-sensor detect`` the multi-task net's detections in the camera frames (which show the
+objects); the table says which sensor was used.
 """
 
 from __future__ import annotations
@@ -37,6 +38,9 @@ def add_args(p: argparse.ArgumentParser) -> None:
                    help="safety filters of --obstacles: none, avoid (lane change and stops), cbf (default none cbf)")
     p.add_argument("--episodes", type=Bounded(int, 1, 10000, "episodes"), default=20,
                    help="seeded layouts per cell of --obstacles (rows seed .. seed + episodes - 1; default 20)")
+    p.add_argument("--obstacle-sensor", choices=("truth", "detect"), default="truth",
+                   help="obstacle part of the observation in --mode vision: truth (the true objects, default) or "
+                        "detect (the multi-task net's detections in the camera frames)")
     p.add_argument("--obstacle-speed", type=Bounded(float, 0.1, 10.0, "m/s", lo_open=True), default=2.0,
                    help="target speed of --obstacles [m/s] (default 2.0)")
 
@@ -155,6 +159,10 @@ def run(args: argparse.Namespace) -> int:
     controllers = list(CONTROLLERS) if list(args.controllers) == list(THESIS_CONTROLLERS) else list(args.controllers)
     base = SimConfig(track=track, mode=args.mode, perception=args.perception, target_speed=args.obstacle_speed,
                      profile=args.profile, v_min=0.0)
+    if args.obstacle_sensor == "detect" and args.mode != "vision":
+        from lanenav_gym.cli import UsageError
+
+        raise UsageError("reproduce: --obstacle-sensor detect needs --mode vision (camera frames to detect in)")
     for c in controllers:   # bad names fail before the output folder exists
         make_policy(c, base)
     out.mkdir(parents=True, exist_ok=True)
@@ -162,14 +170,14 @@ def run(args: argparse.Namespace) -> int:
     rows = []
     cells = [(s, c, f) for s in args.scenarios for c in controllers for f in args.filters]
     for scen, c, filt in tqdm(cells, desc="reproduce --obstacles", unit="cell", disable=None):
-        cfg = make_config(base, obstacles=scen)
+        cfg = make_config(base, obstacles=scen, obstacle_sensor=args.obstacle_sensor)
         metrics, pol = _cell(c, cfg, filt, args.episodes, args.seed)
         row = {"scenario": scen, "controller": c, "filter": filt, **summarise(metrics, free[c])}
         cbf = getattr(pol, "cbf", None)
         if cbf is not None:
             row["qp"] = cbf.stats()
         rows.append(row)
-    sensor = sensor_name(base)
+    sensor = sensor_name(make_config(base, obstacles=args.scenarios[0], obstacle_sensor=args.obstacle_sensor))
     title = (f"Obstacle scenarios, {args.mode} mode ({'obstacle sensor: ' + sensor}), {track.name}, "
              f"v_t = {args.obstacle_speed} m/s, profile {args.profile}, seeds {args.seed}..{args.seed + args.episodes - 1}")
     table = markdown(rows, title)
@@ -178,7 +186,8 @@ def run(args: argparse.Namespace) -> int:
                                       "speed": args.obstacle_speed, "seed": args.seed, "episodes": args.episodes,
                                       "profile": profile_record(base), "results": rows})
     fig_scen = "mixed" if "mixed" in args.scenarios else args.scenarios[0]
-    topdown_figure(controllers[0], make_config(base, obstacles=fig_scen), args.filters[-1], args.seed,
+    topdown_figure(controllers[0], make_config(base, obstacles=fig_scen, obstacle_sensor=args.obstacle_sensor),
+                   args.filters[-1], args.seed,
                    out / "topdown.png")
     print(table)
     print(f"wrote {out}/table.md, results.json, topdown.png")
