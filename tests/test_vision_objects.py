@@ -111,6 +111,8 @@ def test_detect_needs_vision_and_obstacles():
         SimConfig(mode="vision", obstacle_sensor="detect")
     with pytest.raises(ConfigError, match="obstacle_sensor"):
         SimConfig(mode="vision", obstacles="cones", obstacle_sensor="radar")
+    with pytest.raises(ConfigError, match="obstacle_sensor"):
+        SimConfig(mode="vision", obstacles="cones", obs="image", obstacle_sensor="detect")
 
 
 def test_detection_sensor_finds_the_near_cone():

@@ -180,9 +180,11 @@ class SimConfig:
         check_choice("SimConfig.effects", self.effects, EFFECTS)
         check_choice("SimConfig.action", self.action, ACTIONS)
         check_choice("SimConfig.obstacle_sensor", self.obstacle_sensor, OBSTACLE_SENSORS)
-        if self.obstacle_sensor == "detect" and (self.mode != "vision" or self.obstacles is None):
-            raise ConfigError(f"obstacle_sensor='detect' needs mode='vision' and obstacles (camera frames to detect "
-                              f"in), got mode={self.mode!r}, obstacles={self.obstacles!r}")
+        if self.obstacle_sensor == "detect" and (self.mode != "vision" or self.obstacles is None
+                                                 or self.obs == "image"):
+            raise ConfigError(f"obstacle_sensor='detect' needs mode='vision', obstacles and obs other than 'image' "
+                              f"(full camera frames to detect in), got mode={self.mode!r}, obs={self.obs!r}, "
+                              f"obstacles={self.obstacles!r}")
         check_type("SimConfig.track", self.track, (str, os.PathLike, Track),
                    "a track name (lanenav_gym.tracks.names()), a CSV path or a Track")
         check_type("SimConfig.robot", self.robot, DiffDriveParams, "a DiffDriveParams (or a mapping of its fields)")
