@@ -1,3 +1,7 @@
+"""Vision obstacle measurement (docs/obstacles.md): thesis + cbf on seeded mixed layouts, vision mode.
+
+Usage: PYTHONPATH=. python docs/results/obstacles/vision/measure.py OUT.json detect|truth EPISODES_PER_BATCH BATCHES
+(rows seeded 0 .. EPISODES_PER_BATCH * BATCHES - 1, as one batch of that size would be)."""
 import json, sys, time
 import numpy as np
 from lanenav_gym.commands.obstacles import _cell, summarise
