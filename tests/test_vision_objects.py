@@ -127,3 +127,12 @@ def test_detection_sensor_finds_the_near_cone():
         assert np.hypot(*(ob[0, :2] - true)) < 1.5
         assert ob[0, 5] == 0.0   # class cone
         assert abs(ob[0, 8] - ob[0, 0]) < 0.5 and abs(ob[0, 9] - 0.3) < 0.7   # ds ~ x on a straight, d ~ offset
+
+
+def test_one_detection_per_place():
+    pytest.importorskip("torch")
+    from lanenav_gym.perception.obstacle_sensor import _one_per_place
+
+    # x, y, length, width, class, score: a box seen as box (0.6) and robot (0.8), and a cone 2 m away
+    d = np.array([[10.0, 1.0, 0.5, 0.5, 1, 0.6], [10.2, 1.1, 1.0, 0.7, 2, 0.8], [12.0, 1.0, 0.3, 0.3, 0, 0.4]])
+    assert _one_per_place(d)[:, 4].tolist() == [2, 0]

@@ -14,7 +14,8 @@ row's newest detections seen from the robot's current pose:
   gives no velocity);
 - ds, d: station ahead of the robot (wrapped to (-L/2, L/2]) and lateral offset of the detection's
   projection onto the reference line;
-- blocking classes only (no signals), sorted by distance, the K nearest; unfilled rows all zero (seen 0).
+- blocking classes only (no signals), one per place (detections of different classes within SAME_PLACE_M
+  = 0.5 m of a higher-scoring one are dropped: the net's NMS is per class), sorted by distance, the K nearest; unfilled rows all zero (seen 0).
 
 The pose used is the core's pose (the one the frame was rendered at), so between frames (a dropped frame,
 a perception period longer than the control period) old detections move with the robot's exact motion.
@@ -28,7 +29,8 @@ from typing import Any
 import numpy as np
 from numpy.typing import NDArray
 
-from lanenav_gym.perception.detect import DET_CLASS, DET_FIELDS, DET_X, DET_Y, DetectionObstacleSensor
+from lanenav_gym.perception.detect import (DET_CLASS, DET_FIELDS, DET_SCORE, DET_X, DET_Y,
+                                          DetectionObstacleSensor)
 from lanenav_gym.world.geometry import BLOCKING
 
 
@@ -52,7 +54,7 @@ class VisionObstacleSensor:
         """Detect in the frames (M, H, W, 3) taken at world ``poses`` (M, 3) by ``rows`` (M,); a row's newest wins."""
         dets = self.detector.observe(np.asarray(frames))
         for i, p, d in zip(np.asarray(rows).tolist(), poses, dets):
-            d = d[BLOCKING[d[:, DET_CLASS].astype(np.int64)] > 0] if len(d) else d
+            d = _one_per_place(d[BLOCKING[d[:, DET_CLASS].astype(np.int64)] > 0]) if len(d) else d
             c, s = np.cos(p[2]), np.sin(p[2])
             w = d.copy()
             w[:, DET_X] = p[0] + c * d[:, DET_X] - s * d[:, DET_Y]
@@ -91,6 +93,20 @@ class VisionObstacleSensor:
             obs[i, :n, 6] = 1.0
             obs[i, :n, 8] = (so - s_r + 0.5 * length) % length - 0.5 * length
             obs[i, :n, 9] = eo
+
+
+#: detections of one frame closer than this [m] on the ground are one object (the net's NMS is per class)
+SAME_PLACE_M = 0.5
+
+
+def _one_per_place(d: NDArray[np.float64]) -> NDArray[np.float64]:
+    """Greedy class-agnostic suppression: by falling score, drop a detection within SAME_PLACE_M of a kept one."""
+    order = np.argsort(-d[:, DET_SCORE], kind="stable")
+    keep: list[int] = []
+    for j in order.tolist():
+        if all(np.hypot(d[j, DET_X] - d[q, DET_X], d[j, DET_Y] - d[q, DET_Y]) >= SAME_PLACE_M for q in keep):
+            keep.append(j)
+    return d[np.sort(np.asarray(keep, dtype=np.int64))]
 
 
 def factory(cfg: Any):

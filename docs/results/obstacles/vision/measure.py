@@ -3,7 +3,6 @@
 Usage: PYTHONPATH=. python docs/results/obstacles/vision/measure.py OUT.json detect|truth EPISODES_PER_BATCH BATCHES
 (rows seeded 0 .. EPISODES_PER_BATCH * BATCHES - 1, as one batch of that size would be)."""
 import json, sys, time
-import numpy as np
 from lanenav_gym.commands.obstacles import _cell, summarise
 from lanenav_gym.envs.lanenav import make_config
 from lanenav_gym.sim import SimConfig
