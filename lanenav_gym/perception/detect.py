@@ -92,9 +92,7 @@ class DetectionObstacleSensor:
         self.config = cfg
         self.infer = fuse_for_inference(self.model)
         self.camera = camera if camera is not None else Camera()
-        cam = self.camera
-        self.box = Letterbox.fit(cam.width, cam.height, cfg.input_width, cfg.input_height,
-                                 crop_top=int(round(cfg.crop_top_frac * cam.height)))
+        self.box = Letterbox.for_net(self.camera, cfg)
         self.score_threshold, self.iou, self.max_range_m = float(score_threshold), float(iou), float(max_range_m)
         self.threads = threads
         self._det_index = list(cfg.heads).index("detect")

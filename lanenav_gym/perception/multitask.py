@@ -284,27 +284,8 @@ def default_weights() -> Path:
 
 
 def benchmark(model: MultiTaskNet | None = None, n: int = 100, fused: bool = True) -> dict:
-    """Batch-1 inference throughput on one torch thread (process CPU time), all heads, no decoding."""
-    import time
+    """Batch-1 inference throughput on one torch thread (process CPU time), all heads, no decoding
+    (:func:`lanenav_gym.perception.net.benchmark`)."""
+    from lanenav_gym.perception.net import benchmark as net_benchmark
 
-    from lanenav_gym.perception.net import fuse_for_inference
-
-    model = model if model is not None else MultiTaskNet().eval()
-    m = fuse_for_inference(model) if fused else model
-    old = torch.get_num_threads()
-    torch.set_num_threads(1)
-    try:
-        cfg = model.mt_config
-        x = torch.randn(1, 3, cfg.input_height, cfg.input_width)
-        with torch.inference_mode():
-            for _ in range(5):
-                m(x)
-            c0, t0 = time.process_time(), time.perf_counter()
-            for _ in range(n):
-                m(x)
-            dt = (time.process_time() - c0) / n
-            wall = (time.perf_counter() - t0) / n
-    finally:
-        torch.set_num_threads(old)
-    return {"ms": 1e3 * dt, "fps": 1.0 / dt, "wall_fps": 1.0 / wall, "input": (cfg.input_width, cfg.input_height),
-            "params": int(sum(p.numel() for p in model.parameters()))}
+    return net_benchmark(model if model is not None else MultiTaskNet().eval(), n=n, threads=1, fused=fused)

@@ -253,12 +253,14 @@ def default_weights() -> Path:
     return Path(__file__).resolve().parent.parent / "models" / "lane_net.pt"
 
 
-def benchmark(model: LaneNet | None = None, n: int = 50, threads: int = 1) -> dict:
+def benchmark(model: LaneNet | None = None, n: int = 50, threads: int = 1, fused: bool = False) -> dict:
     """Batch-1 inference throughput on ``threads`` CPU threads: {'ms', 'fps'} from process CPU time (robust
-    to other load on a shared machine) and 'wall_fps' from wall-clock time."""
+    to other load on a shared machine) and 'wall_fps' from wall-clock time; ``fused``: of
+    :func:`fuse_for_inference` (the model the vision stages run). Any LaneNet subclass (the multi-task net)."""
     import time
 
     model = model if model is not None else LaneNet().eval()
+    run = fuse_for_inference(model) if fused else model
     old = torch.get_num_threads()
     torch.set_num_threads(threads)
     try:
@@ -266,10 +268,10 @@ def benchmark(model: LaneNet | None = None, n: int = 50, threads: int = 1) -> di
         x = torch.randn(1, 3, cfg.input_height, cfg.input_width)
         with torch.inference_mode():
             for _ in range(5):
-                model(x)
+                run(x)
             t0, c0 = time.perf_counter(), time.process_time()
             for _ in range(n):
-                model(x)
+                run(x)
             dt = (time.process_time() - c0) / n
             wall = (time.perf_counter() - t0) / n
     finally:

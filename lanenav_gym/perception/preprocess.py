@@ -41,6 +41,13 @@ class Letterbox:
         nw, nh = int(round(src_w * r)), int(round(ch * r))
         return cls(src_w, src_h, dst_w, dst_h, r, (dst_w - nw) // 2, (dst_h - nh) // 2, int(crop_top))
 
+    @classmethod
+    def for_net(cls, camera, cfg) -> Letterbox:
+        """The letterbox of a net's input (``cfg``: input_width, input_height, crop_top_frac) for frames of
+        ``camera`` (width, height [px]): the top ``crop_top_frac`` of the frame (sky) is cropped first."""
+        return cls.fit(camera.width, camera.height, cfg.input_width, cfg.input_height,
+                       crop_top=int(round(cfg.crop_top_frac * camera.height)))
+
     @property
     def inner(self) -> tuple[int, int]:
         """Resized image size (w, h) inside the padding."""

@@ -58,6 +58,28 @@ def lane_loss(logits, target, valid, iou_weight: float = 1.0):
     return ce + iou_weight * (1.0 - iou), float(iou.detach())
 
 
+def _one_cycle(lr: float, frac: float) -> float:
+    """Learning rate at fraction ``frac`` of a run: linear warm-up over the first 5 %, cosine decay to 2 %."""
+    return lr * (frac / 0.05 if frac < 0.05 else 0.02 + 0.98 * 0.5 * (1 + math.cos(math.pi * (frac - 0.05) / 0.95)))
+
+
+def _start(model, lr: float, minutes: float, steps: int | None, progress: bool, desc: str, log):
+    """What every training run starts with: AdamW, the time budget [s], the start time, a tqdm bar (or None)
+    and the JSONL log file (or None)."""
+    import torch
+
+    opt = torch.optim.AdamW(model.parameters(), lr=lr, weight_decay=1e-4)
+    budget = 60.0 * float(minutes)
+    bar = None
+    if progress:
+        from tqdm import tqdm
+
+        bar = tqdm(total=steps if steps is not None else int(budget), unit="step" if steps else "s",
+                   desc=desc, dynamic_ncols=True)
+    logf = open(log, "w") if log else None
+    return opt, budget, time.perf_counter(), bar, logf
+
+
 def train(out: str | Path = "lanenav_gym/models/lane_net.pt", seed: int = 0, minutes: float = 18.0,
           threads: int = 1, batch: int = 16, lr: float = 4e-3, steps: int | None = None,
           tracks: Sequence[str] | None = None, widths: Sequence[int] = (8, 16, 32, 64),
@@ -95,19 +117,9 @@ def train(out: str | Path = "lanenav_gym/models/lane_net.pt", seed: int = 0, min
     cfg = NetConfig(widths=tuple(int(w) for w in widths), input_width=int(input_size[0]),
                     input_height=int(input_size[1]), crop_top_frac=float(crop_top_frac))
     cam = sampler.cameras[0]
-    box = Letterbox.fit(cam.width, cam.height, cfg.input_width, cfg.input_height,
-                        crop_top=int(round(cfg.crop_top_frac * cam.height)))
+    box = Letterbox.for_net(cam, cfg)
     model = LaneNet(cfg)
-    opt = torch.optim.AdamW(model.parameters(), lr=lr, weight_decay=1e-4)
-    budget = 60.0 * float(minutes)
-    t0 = time.perf_counter()
-    bar = None
-    if progress:
-        from tqdm import tqdm
-
-        bar = tqdm(total=steps if steps is not None else int(budget), unit="step" if steps else "s",
-                   desc="lane-net", dynamic_ncols=True)
-    logf = open(log, "w") if log else None
+    opt, budget, t0, bar, logf = _start(model, lr, minutes, steps, progress, "lane-net", log)
     step, images, ema_loss, ema_iou = 0, 0, None, None
     model.train()
     last_tick = 0
@@ -116,10 +128,8 @@ def train(out: str | Path = "lanenav_gym/models/lane_net.pt", seed: int = 0, min
         frac = (step / steps) if steps is not None else (elapsed / budget)
         if frac >= 1.0:
             break
-        # one-cycle: warm-up 5 %, cosine decay to 2 %
-        lr_now = lr * (frac / 0.05 if frac < 0.05 else 0.02 + 0.98 * 0.5 * (1 + math.cos(math.pi * (frac - 0.05) / 0.95)))
         for g in opt.param_groups:
-            g["lr"] = lr_now
+            g["lr"] = _one_cycle(lr, frac)
         x, t, v = _batch(sampler, rng, batch, box)
         logits = model(torch.from_numpy(x))
         loss, iou = lane_loss(logits, torch.from_numpy(t), torch.from_numpy(v))
@@ -246,19 +256,9 @@ def train_multitask(out: str | Path = "lanenav_gym/models/yolop_tiny.pt", heads:
     sampler = scenes.FrameSampler(track_names, effects="dr", seed=int(seed),
                                   objects=scenes.ObjectSampling(max_objects=int(max_objects)))
     cam = sampler.cameras[0]
-    box = Letterbox.fit(cam.width, cam.height, cfg.input_width, cfg.input_height,
-                        crop_top=int(round(cfg.crop_top_frac * cam.height)))
+    box = Letterbox.for_net(cam, cfg)
     model = mtn.MultiTaskNet(cfg)
-    opt = torch.optim.AdamW(model.parameters(), lr=lr, weight_decay=1e-4)
-    budget = 60.0 * float(minutes)
-    t0 = time.perf_counter()
-    bar = None
-    if progress:
-        from tqdm import tqdm
-
-        bar = tqdm(total=steps if steps is not None else int(budget), unit="step" if steps else "s",
-                   desc="yolop-tiny", dynamic_ncols=True)
-    logf = open(log, "w") if log else None
+    opt, budget, t0, bar, logf = _start(model, lr, minutes, steps, progress, "yolop-tiny", log)
     step, images, ema = 0, 0, {}
     last_tick = 0
     model.train()
@@ -268,9 +268,8 @@ def train_multitask(out: str | Path = "lanenav_gym/models/yolop_tiny.pt", heads:
         frac = (step / steps) if steps is not None else (elapsed / budget)
         if frac >= 1.0:
             break
-        lr_now = lr * (frac / 0.05 if frac < 0.05 else 0.02 + 0.98 * 0.5 * (1 + math.cos(math.pi * (frac - 0.05) / 0.95)))
         for g in opt.param_groups:
-            g["lr"] = lr_now
+            g["lr"] = _one_cycle(lr, frac)
         x, lt, lv, dt, dv, bx, bc = _mt_batch(sampler, rng, batch, box)
         outs = model.outputs(torch.from_numpy(x))
         terms = {}

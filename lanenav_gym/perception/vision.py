@@ -91,8 +91,7 @@ class NetSegmenter:
         cfg = self.model.config
         self.infer = net.fuse_for_inference(self.model)
         cam = camera if camera is not None else Camera()
-        self.box = Letterbox.fit(cam.width, cam.height, cfg.input_width, cfg.input_height,
-                                 crop_top=int(round(cfg.crop_top_frac * cam.height)))
+        self.box = Letterbox.for_net(cam, cfg)
         self.threshold = float(threshold)
 
     def probabilities(self, images: NDArray[np.uint8]) -> NDArray[np.float32]:
