@@ -638,6 +638,7 @@ class BatchSim:
         if self.world is not None:
             self.world.images = self.images
             b = self._b
+            off = b[:, _TERM].copy()   # the kernel's off-road flags, before collisions also terminate
             self.world.step(rows, self.state, s_prev, self._params, self._f, b)
             self.done[rows] = b[rows, _TERM] | b[rows, _TRUNC]   # the world may end episodes (collisions)
         if idx is not None:
@@ -653,7 +654,7 @@ class BatchSim:
             self._lines[inactive] = self.left_seen[inactive].astype(np.int64) + self.right_seen[inactive]
         if self.world is not None:   # off_road: not when a collision ended the episode; row(i) reads the fields
             d = info.__dict__
-            d["off_road"] = self.world.off_road(self._b[:, _TERM])
+            d["off_road"] = off & self._b[:, _TERM]   # (rows not stepped: False)
             d["world"] = self.world.info()
             d["_row"] = None
         reward, terminated, truncated = self._step_out

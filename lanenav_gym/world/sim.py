@@ -146,7 +146,6 @@ class ObjectWorld:
              b: NDArray) -> None:
         """Objects to the new time, collisions (terminate), violations, observation parts (rows only;
         ``s_prev`` (N,) the stations before the step)."""
-        self._state_ref = state
         _world_kernel(rows, state, s_prev, params, f, b, True, *self._args)
         if self.sensor is not None:
             self.sensor.observe(self, state, rows, self.images)
@@ -189,16 +188,6 @@ class ObjectWorld:
             self.sensor.on_frames(self, rows, np.asarray(poses, dtype=float), frames)
             if state is not None:
                 self.sensor.observe(self, state, np.unique(rows), None)
-
-    def off_road(self, terminated: NDArray[np.bool_]) -> NDArray[np.bool_]:
-        """Which terminated rows left the road (a collision also terminates): the core's off-road flag."""
-        if not self.collision.any():
-            return terminated
-        return terminated & (~self.collision | self._beyond_edge(self._state_ref[:, _EY]))
-
-    def _beyond_edge(self, e_y: NDArray) -> NDArray[np.bool_]:
-        j = (np.asarray(self._state_ref[:, _S]) / self.track.ds).astype(np.int64) % len(self.track.s)
-        return (e_y > self._road[0][j]) | (-e_y > self._road[1][j])
 
     def info(self) -> dict[str, NDArray]:
         """Per-row step diagnostics (views): collision, clearance_m, min_clearance_m (episode),
