@@ -289,7 +289,6 @@ class BatchSim:
         for col in (_P_GYRO, _P_GNSS, _P_GBIAS, _P_HNOISE, _P_TNOISE, _P_PDROP):
             noisy |= P[:, col] > 0
         P[:, _P_NOISE_ON] = noisy
-        self._params = P
         self._wheel_std = raw["robot.wheel_noise_std_mps"].copy()
         self._has_wheel_noise = bool((self._wheel_std > 0).any())
         self._noise[self._wheel_std <= 0] = 0.0
