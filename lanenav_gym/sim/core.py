@@ -249,6 +249,28 @@ class BatchSim:
         return self._threads if (self.num if rows is None else int(rows)) >= self._par_rows else 1
 
     # ------------------------------------------------------------------ per-row parameters
+    @staticmethod
+    def _gnss_offset_params(P: NDArray, raw: Mapping[str, NDArray], dt: float) -> None:
+        """The GNSS/INS offset's columns (``_estimate``): per control period dt, the driving state u (OU,
+        decay a = exp(-dt/tau)) and, with smoothing T > 0, the offset y <- c y + (1 - c) u, c = exp(-dt/T).
+        The driving std s_u is chosen so that y has the stationary std sigma exactly in discrete time:
+        Var y = s_u^2 (1 - c)(1 + a c) / ((1 - a c)(1 + c)); at reset (u, y) is drawn from their joint
+        stationary law (Cov(u, y) = (1 - c) s_u^2 / (1 - a c)), scaled by the initial fraction."""
+        sigma = raw["sensors.gnss_bias_std_m"]
+        a = np.exp(-dt / raw["sensors.gnss_bias_time_constant_s"])
+        smooth = raw["sensors.gnss_bias_smoothing_s"]
+        c = np.where(smooth > 0, np.exp(-dt / np.where(smooth > 0, smooth, 1.0)), 0.0)
+        f = raw["sensors.gnss_bias_initial_fraction"]
+        var_ratio = (1.0 - c) * (1.0 + a * c) / ((1.0 - a * c) * (1.0 + c))   # Var y / s_u^2 (1 at c = 0)
+        s_u = np.where(smooth > 0, sigma / np.sqrt(var_ratio), sigma)
+        beta = (1.0 - c) / (1.0 - a * c)                                       # Cov(u, y) / Var u
+        P[:, _P_GDECAY] = a
+        P[:, _P_GSQ] = np.sqrt(1.0 - a * a) * s_u
+        P[:, _P_GFILT] = c
+        P[:, _P_GB0] = f * np.where(smooth > 0, s_u, sigma)   # reset: u (smoothed) or the offset itself
+        P[:, _P_GBETA] = beta
+        P[:, _P_GYRES] = f * np.sqrt(np.maximum(sigma * sigma - beta * beta * s_u * s_u, 0.0))
+
     def _build_params(self) -> None:
         """The (N, P) parameter matrix and buffer sizes from the per-row raw values."""
         cfg, raw, n = self.cfg, self._raw, self.num
@@ -287,9 +309,7 @@ class BatchSim:
         P[:, _P_GYRO] = raw["sensors.gyro_noise_std_radps"]
         P[:, _P_GNSS] = raw["sensors.gnss_noise_std_m"]
         P[:, _P_GBIAS] = raw["sensors.gnss_bias_std_m"]
-        decay = np.exp(-dt / raw["sensors.gnss_bias_time_constant_s"])   # OU step: one control period
-        P[:, _P_GDECAY] = decay
-        P[:, _P_GSQ] = np.sqrt(1.0 - decay * decay) * raw["sensors.gnss_bias_std_m"]
+        self._gnss_offset_params(P, raw, dt)
         P[:, _P_HNOISE] = raw["sensors.heading_noise_std_rad"]
         P[:, _P_HBIAS] = raw["sensors.heading_bias_rad"]
         P[:, _P_TNOISE] = raw["sensors.target_noise_std_m"]
@@ -782,8 +802,8 @@ def _kernel_seed(rng: np.random.Generator) -> int:
 
 # columns of the state matrix
 (_X, _Y, _PHI, _VREF, _WREF, _VL, _VR, _S, _PROG, _T, _EY, _EPSI, _PV, _PW, _VB, _WB, _BX, _BY,
- _GYRO, _TREL, _TAGE) = range(21)
-_NS = 21
+ _GYRO, _TREL, _TAGE, _UX, _UY) = range(23)
+_NS = 23
 # columns of the float / bool step outputs
 (_REWARD, _R_PROG, _R_LAT, _R_HEAD, _R_SMOOTH, _R_DEP, _RHO, _ALPHA, _BETA, _V, _OMEGA, _R_SPEED, _EYM,
  _EPSIM) = range(14)
@@ -795,8 +815,9 @@ _NB = 4
  _P_WPROG, _P_WLAT, _P_WHEAD, _P_WSMOOTH, _P_WDEP, _P_HALFLANE, _P_VMIN, _P_VMAXCMD, _P_WINDOW,
  _P_WSPEED, _P_ACCDOWN, _P_AV, _P_AW, _P_VGAIN, _P_WGAIN, _P_WBIAS, _P_QLEN, _P_PC, _P_LS, _P_GYRO, _P_GNSS,
  _P_GBIAS, _P_GDECAY, _P_GSQ, _P_HNOISE, _P_HBIAS, _P_TNOISE, _P_PDROP, _P_CAMYAW, _P_CAMPITCH,
- _P_NOISE_ON, _P_PCAP, _P_LATTOL, _P_TOFF, _P_TM, _P_DS, _P_LEN, _P_LASTEPS, _P_EST_ON) = range(51)
-_NP = 51
+ _P_NOISE_ON, _P_PCAP, _P_LATTOL, _P_TOFF, _P_TM, _P_DS, _P_LEN, _P_LASTEPS, _P_EST_ON,
+ _P_GFILT, _P_GB0, _P_GBETA, _P_GYRES) = range(55)
+_NP = 55
 
 
 # ---------------------------------------------------------------------- per-row generator (splitmix64)
@@ -854,11 +875,19 @@ def _reset_kernel(rows, st, P, cq, qpos, substep, rng, rng_est, fifo_head, fifo_
         st[i, _GYRO] = 0.0
         st[i, _BX] = 0.0
         st[i, _BY] = 0.0
+        st[i, _UX] = 0.0
+        st[i, _UY] = 0.0
         st[i, _TREL] = P[i, _P_LS]   # the reset targets count as captured at substep 0
         st[i, _TAGE] = 0.0
         if P[i, _P_GBIAS] > 0:
-            st[i, _BX] = P[i, _P_GBIAS] * _normal(rng_est, i)
-            st[i, _BY] = P[i, _P_GBIAS] * _normal(rng_est, i)
+            if P[i, _P_GFILT] > 0:   # smoothed: the driving state and the offset, jointly stationary
+                st[i, _UX] = P[i, _P_GB0] * _normal(rng_est, i)
+                st[i, _BX] = P[i, _P_GBETA] * st[i, _UX] + P[i, _P_GYRES] * _normal(rng_est, i)
+                st[i, _UY] = P[i, _P_GB0] * _normal(rng_est, i)
+                st[i, _BY] = P[i, _P_GBETA] * st[i, _UY] + P[i, _P_GYRES] * _normal(rng_est, i)
+            else:
+                st[i, _BX] = P[i, _P_GB0] * _normal(rng_est, i)
+                st[i, _BY] = P[i, _P_GB0] * _normal(rng_est, i)
 
 
 @njit(cache=True, nogil=True, error_model="numpy", inline="always")
@@ -926,7 +955,9 @@ def _estimate(i, st, P, rng_est, s, href, G, o, tm, ds, length, window, f):  # p
 
     The position offset (``_BX``, ``_BY``, world frame [m]) is an Ornstein-Uhlenbeck process stepped once
     per control period dt: b <- b exp(-dt/tau) + sigma sqrt(1 - exp(-2 dt/tau)) n (stationary std sigma =
-    ``gnss_bias_std_m`` per axis, drawn at reset). The estimate at the end of the period is the true pose
+    ``gnss_bias_std_m`` per axis, drawn at reset), or with ``gnss_bias_smoothing_s`` T > 0 that process
+    (state ``_UX``, ``_UY``) through a first-order filter, b <- c b + (1 - c) u with c = exp(-dt/T), its
+    drive scaled so that b keeps the stationary std sigma (``BatchSim._gnss_offset_params``). The estimate at the end of the period is the true pose
     plus that offset plus white position noise (``gnss_noise_std_m`` per axis) and the heading bias plus
     white heading noise (``heading_noise_std_rad``), all from the estimate stream ``rng_est`` (preset
     captures use the same offset and bias). The measured lateral error ``f[_EYM]`` is the exact signed
@@ -935,8 +966,15 @@ def _estimate(i, st, P, rng_est, s, href, G, o, tm, ds, length, window, f):  # p
     heading error ``f[_EPSIM]`` the heading estimate minus the reference heading at that foot point."""
     x, y = st[i, _X], st[i, _Y]
     if P[i, _P_GBIAS] > 0:
-        st[i, _BX] = st[i, _BX] * P[i, _P_GDECAY] + P[i, _P_GSQ] * _normal(rng_est, i)
-        st[i, _BY] = st[i, _BY] * P[i, _P_GDECAY] + P[i, _P_GSQ] * _normal(rng_est, i)
+        c = P[i, _P_GFILT]
+        if c > 0:   # second-order Gauss-Markov: the OU state u seen through a first-order filter
+            st[i, _UX] = st[i, _UX] * P[i, _P_GDECAY] + P[i, _P_GSQ] * _normal(rng_est, i)
+            st[i, _UY] = st[i, _UY] * P[i, _P_GDECAY] + P[i, _P_GSQ] * _normal(rng_est, i)
+            st[i, _BX] = c * st[i, _BX] + (1.0 - c) * st[i, _UX]
+            st[i, _BY] = c * st[i, _BY] + (1.0 - c) * st[i, _UY]
+        else:
+            st[i, _BX] = st[i, _BX] * P[i, _P_GDECAY] + P[i, _P_GSQ] * _normal(rng_est, i)
+            st[i, _BY] = st[i, _BY] * P[i, _P_GDECAY] + P[i, _P_GSQ] * _normal(rng_est, i)
     xe, ye, pe = _estimated_pose(i, x, y, st[i, _PHI], st, P, rng_est)
     guess = s + (xe - x) * math.cos(href) + (ye - y) * math.sin(href)
     _s, e_m, h_m = project_row(xe, ye, guess, G, o, tm, ds, length, window)

@@ -70,6 +70,12 @@ class SensorParams:
         gnss_bias_std_m: stationary std per axis of the slowly wandering GNSS/INS position offset [m]
             (both modes: preset targets and the measured errors; it cancels in preset mode's measured error).
         gnss_bias_time_constant_s: correlation time of that offset (Ornstein-Uhlenbeck) [s].
+        gnss_bias_smoothing_s: when > 0 the offset is the Ornstein-Uhlenbeck state passed through a
+            first-order filter of this time constant [s] (a second-order Gauss-Markov process: smooth, its
+            increments over dt scale with dt rather than sqrt(dt)); the driving noise is scaled so that the
+            offset keeps the stationary std ``gnss_bias_std_m`` exactly (discrete time). 0: the plain offset.
+        gnss_bias_initial_fraction: the offset (and its driving state) at reset is this fraction of a draw
+            from the stationary law (1: stationary; 0: the estimate starts exact and wanders off).
         heading_noise_std_rad: white noise on the GNSS/INS heading, per capture and per sample [rad].
         heading_bias_rad: constant heading (IMU yaw) bias of the GNSS/INS [rad] (preset targets and the
             measured heading error).
@@ -93,6 +99,14 @@ class SensorParams:
     gnss_bias_std_m: float = param(0.0, lo=0.0, hi=5.0, unit="m", doc="GNSS/INS wandering offset std")
     gnss_bias_time_constant_s: float = param(30.0, lo=0.1, hi=1e4, unit="s",
                                              doc="GNSS/INS offset correlation time")
+    gnss_bias_smoothing_s: float = param(0.0, lo=0.0, hi=1e3, unit="s",
+                                         doc="time constant of the first-order filter the GNSS/INS offset is "
+                                             "seen through (second-order Gauss-Markov; same stationary std; "
+                                             "0: the plain Ornstein-Uhlenbeck offset)")
+    gnss_bias_initial_fraction: float = param(1.0, lo=0.0, hi=1.0, unit="-",
+                                              doc="the offset at reset is this fraction of a stationary draw "
+                                                  "(1: stationary; 0: starts at 0, as a GNSS/INS aligned at the "
+                                                  "start)")
     heading_noise_std_rad: float = param(0.0, lo=0.0, hi=0.5, unit="rad", doc="INS heading white noise")
     heading_bias_rad: float = param(0.0, lo=-0.5, hi=0.5, unit="rad", doc="INS heading bias")
     camera_yaw_offset_rad: float = param(0.0, lo=-0.3, hi=0.3, unit="rad", doc="camera yaw misalignment")
