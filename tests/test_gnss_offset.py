@@ -20,7 +20,7 @@ DT = 0.1   # the field profile's control period
 
 def _cfg(**sensors) -> SimConfig:
     base = dict(gnss_noise_std_m=0.0, heading_noise_std_rad=0.0, gnss_bias_std_m=SIG,
-                gnss_bias_time_constant_s=TAU)
+                gnss_bias_time_constant_s=TAU, gnss_bias_smoothing_s=0.0, gnss_bias_initial_fraction=1.0)
     return SimConfig(profile="field", track="ai-formula", mode="preset", target_speed=1.5,
                      sensors={**base, **sensors})
 

@@ -83,19 +83,23 @@ def test_vision_trajectory_does_not_depend_on_the_gnss_bias_but_the_measured_err
 
 
 def test_preset_measured_error_does_not_grow_with_the_bias_while_the_true_one_does() -> None:
-    """Preset mode steers the *estimate* onto the path: the offset cancels in the measured error and appears
-    in the true one (2 seeds x half a lap, thesis gains, field profile)."""
+    """Preset mode steers the *estimate* onto the path: a slow smooth offset (field's form: second-order, from
+    0 at the start) largely cancels in the measured error and appears in the true one (2 seeds x half a lap,
+    thesis gains, field profile)."""
     res = {}
     for std in (0.0, 0.6):
-        cfg = _cfg(sensors=dict(gnss_bias_std_m=std, gnss_bias_time_constant_s=20.0))
+        cfg = _cfg(sensors=dict(gnss_bias_std_m=std, gnss_bias_time_constant_s=60.0, gnss_bias_smoothing_s=5.0,
+                                gnss_bias_initial_fraction=0.0))   # the smooth offset, from 0 at the start
         sim = BatchSim(cfg, 2)
         sim.seed(11)
         m = run_rows(sim, _policy(cfg), 0.5 * sim.length)[0]
         res[std] = (np.mean([r["mae_lateral_m"] for r in m]), np.mean([r["mae_lateral_true_m"] for r in m]))
     (meas0, true0), (meas1, true1) = res[0.0], res[0.6]
     assert abs(meas0 - true0) < 0.01           # without an offset only the 2 cm white noise separates them
-    assert true1 > true0 + 0.15                # the robot drives the offset off the path
-    assert meas1 < meas0 + 0.1                 # the measured error stays (it is the controller's own)
+    assert true1 > true0 + 0.05                # the robot drives (part of) the offset off the path
+    # the measured error grows far less than an offset that did not cancel would add (mean |b_n| ~ 0.8 sigma
+    # stationary, ~0.3 m over this half lap from 0): the loop follows the slow offset with a lag
+    assert meas1 < meas0 + 0.15
 
 
 def test_metrics_and_info_keys() -> None:
