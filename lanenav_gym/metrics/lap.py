@@ -47,12 +47,15 @@ compare with the thesis, ``mae_lateral_m`` and ``mae_heading_rad``, are of the *
     e^m_psi,k = wrap(phi_k + b_psi + n_psi,k - path heading at that foot point) [rad]
 
 with b the GNSS/INS offset (an Ornstein-Uhlenbeck process of stationary std ``sensors.gnss_bias_std_m``
-per axis and time constant ``sensors.gnss_bias_time_constant_s``), n white noise
+per axis and time constant ``sensors.gnss_bias_time_constant_s``, in ``field`` seen through a first-order
+filter of ``sensors.gnss_bias_smoothing_s`` and started at 0: ``lanenav_gym.sim.core._estimate``), n white noise
 (``sensors.gnss_noise_std_m``, ``sensors.heading_noise_std_rad``) and b_psi ``sensors.heading_bias_rad``.
 With all of them 0 (``ideal``) the measured errors are the true ones exactly. The ``_true`` keys
 (``mae_lateral_true_m``, ``mae_heading_true_rad``) are of the true pose; every other metric (max and RMS
 lateral error, lane departures, accumulated heading) is of the true pose too. Tuning optimises the true
-error (``tuning.objective``): a gain schedule should track the road, not the sensor's offset.
+error (``tuning.objective``): a gain schedule should track the road, not the sensor's offset (in preset
+mode the offset part of the true error is the same for every candidate under common seeds: the offset does
+not depend on the trajectory; docs/fidelity.md, "Tuning under the offset").
 
 **Launch rule.** The thesis's robot started from rest, yet its proposed controller's preset "RMSE v" is
 0.013-0.014 m/s: a launch from 0 to v_t cannot be in it (in this simulator the 1.4-1.9 s ramp is ~99 % of the whole-run variance of v:
