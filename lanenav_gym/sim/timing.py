@@ -15,7 +15,9 @@ Timing model (one env ``step()`` = one control period ``SimConfig.dt``, split in
   the newest captured frame, without the perception latency (only the targets are delayed).
 
 Sensor model: the GNSS/INS estimate of the pose is a per-row state in both modes (true pose + an
-Ornstein-Uhlenbeck position offset stepped once per control period + a constant heading bias, plus white
+Ornstein-Uhlenbeck position offset stepped once per control period, optionally seen through a first-order
+filter (``gnss_bias_smoothing_s``: a smooth, second-order offset) and started at a fraction of a stationary
+draw (``gnss_bias_initial_fraction``) + a constant heading bias, plus white
 position and heading noise per sample; ``lanenav_gym.sim.core._estimate``). The measured lateral and
 heading errors (``StepInfo.e_y_meas`` / ``e_psi_meas``, the thesis-compared lap metrics) are of that
 estimate in both modes; preset mode also perceives from it (each capture: the current offset and bias,
