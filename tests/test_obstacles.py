@@ -179,7 +179,8 @@ def test_cbf_keeps_barrier_where_thesis_collides():
     pytest.importorskip("cvxpy")
     from lanenav_gym.sim.rollout import run_episodes
 
-    cfg = SimConfig(obstacles=HEAD_ON, target_speed=2.0, v_min=0.0, max_time_s=25.0)
+    # the robot on its lane centre (no GNSS/INS offset moving its preset path off the oncoming box)
+    cfg = SimConfig(obstacles=HEAD_ON, target_speed=2.0, v_min=0.0, max_time_s=25.0, sensors={"gnss_bias_std_m": 0.0})
     alone = run_episodes(agents.make("thesis", dt=cfg.dt), cfg, 1, seed=0).metrics[0]
     assert alone["collisions"] == 1
     pol = agents.make("thesis", dt=cfg.dt, safety_filter="cbf", safety_options={"avoid": False, "stop": False})

@@ -39,7 +39,7 @@ def test_common_random_numbers_and_seed_effect():
 
 
 def test_exact_values_match_members_path_and_bad_gains_cost_more():
-    sc = Scenarios(lap_fraction=0.05, perturbations=(Perturbation("nominal"),))
+    sc = Scenarios(lap_fraction=0.15, perturbations=(Perturbation("nominal"),))
     vals = np.vstack([SP.defaults(), [0.005, 0.02, 0.001]])
     res = run_task(EvalTask(SP, SP.to_unit(vals), 2.0, sc, (0,), Weights(), values=vals))
     mem, traces = evaluate_members("thesis", 2.0, sc, (0,), [{}, dict(zip(SP.names, vals[1]))], record=1)
