@@ -268,6 +268,33 @@ def test_kernel_seed_is_the_generators_integers_draw():
     assert core._kernel_seed(mt) == np.random.Generator(np.random.MT19937(3)).integers(2**63)
 
 
+def test_estimate_seeds_are_the_seed_sequences_spawned_children():
+    """lanenav_gym.sim.seeds: the k-th reset's estimate seed is child k of the row's seed sequence, as
+    ``SeedSequence.spawn(1)[0].generate_state(1, np.uint64)[0]`` gives it (fast rows and NumPy's path)."""
+    from lanenav_gym.sim.seeds import ChildSeeds
+
+    seqs = [np.random.SeedSequence(e) for e in (0, 1, 2**32 - 1, 2**32, 2**64 + 5, 2**127 + 11, None, [1, 2],
+                                                 [3, 2**33])]
+    seqs += [np.random.SeedSequence(9, spawn_key=(3, 2**35)), np.random.SeedSequence(4, n_children_spawned=7),
+             np.random.SeedSequence(5, n_children_spawned=2**32 - 2),   # child indices of one and two words
+             np.random.SeedSequence(np.array([5, 6], dtype=np.uint32)),  # NumPy's path (an array entropy)
+             np.random.SeedSequence(6, pool_size=8)]                    # NumPy's path (another pool size)
+    ref = [np.random.SeedSequence(q.entropy, spawn_key=q.spawn_key, pool_size=q.pool_size,
+                                  n_children_spawned=q.n_children_spawned) for q in seqs]
+    rngs = [np.random.Generator(np.random.PCG64(q)) for q in seqs]
+    n = len(rngs)
+    got = ChildSeeds(n)
+    out = np.zeros(n, dtype=np.uint64)
+    for k in range(6):
+        rows = np.arange(n) if k % 2 == 0 else np.arange(1, n, 2)
+        got.next_states(rows, rngs, out)
+        for i in rows.tolist():
+            assert out[i] == ref[i].spawn(1)[0].generate_state(1, np.uint64)[0], (i, k)
+    rngs[0] = np.random.default_rng(0)   # a new generator: counted from its own seed sequence again
+    got.next_states(np.array([0]), rngs, out)
+    assert out[0] == np.random.SeedSequence(0).spawn(1)[0].generate_state(1, np.uint64)[0]
+
+
 def test_bench_reports_the_threads_the_step_used():
     from lanenav_gym.commands.bench import batch_rates
 

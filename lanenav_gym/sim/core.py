@@ -47,6 +47,7 @@ from lanenav_gym.robot.drive import drive_row, lag_coefficient
 from lanenav_gym.track.core import check_drivable
 from lanenav_gym.track.kernels import imod, lookahead_row, pmod, project_row
 from lanenav_gym.sim import threads as _threads
+from lanenav_gym.sim.seeds import ChildSeeds
 from lanenav_gym.sim.config import SimConfig
 from lanenav_gym.sim.obs import OBS_EXT_SIZE, OBS_SIZE
 
@@ -194,6 +195,7 @@ class BatchSim:
         self.substep = np.zeros(n, dtype=np.int64)         # physics substeps since reset
         self._rng = np.zeros(n, dtype=np.uint64)           # per-row kernel generator state (splitmix64)
         self._rng_est = np.zeros(n, dtype=np.uint64)       # per-row GNSS/INS estimate generator (its own stream)
+        self._child_seeds = ChildSeeds(n)                  # the estimate stream's seed at each reset
         self._fifo_head = np.zeros(n, dtype=np.int64)
         self._fifo_cnt = np.zeros(n, dtype=np.int64)
         self._cap_n = np.zeros(n, dtype=np.int64)
@@ -508,10 +510,8 @@ class BatchSim:
         if est.any():
             # the estimate stream: a child of the row's seed sequence (spawning draws nothing from the row's
             # generator, so the trajectory of a vision row does not depend on the GNSS/INS parameters)
-            for j in np.flatnonzero(est).tolist():
-                i = int(idx[j])
-                seq = self.rngs[i].bit_generator.seed_seq
-                self._rng_est[i] = seq.spawn(1)[0].generate_state(1, np.uint64)[0]
+            # (the next spawned child's state, computed in bulk: lanenav_gym.sim.seeds)
+            self._child_seeds.next_states(idx[est] if not est.all() else idx, self.rngs, self._rng_est)
         pose = self.drive.pose
         groups = [(int(tid_rows[0]) if k else 0, slice(None))] if single else [
             (int(t), np.flatnonzero(tid_rows == t)) for t in np.unique(tid_rows)]
