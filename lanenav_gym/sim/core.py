@@ -533,6 +533,7 @@ class BatchSim:
         self.steps[idx] = 0
         self.done[idx] = False
         self.hit_counts[idx] = 0
+        self._b[idx, _TGT_OK] = False   # new targets below: the next step recomputes rho/alpha/beta
         for tid, js in groups:
             sel = idx[js]
             s, e_y, href = tracks[tid].project(self.drive.pose[sel, :2], self.s[sel])
@@ -788,8 +789,8 @@ _NS = 21
 (_REWARD, _R_PROG, _R_LAT, _R_HEAD, _R_SMOOTH, _R_DEP, _RHO, _ALPHA, _BETA, _V, _OMEGA, _R_SPEED, _EYM,
  _EPSIM) = range(14)
 _NF = 14
-_TERM, _TRUNC, _IN_LANE, _WHEEL = range(4)
-_NB = 4
+_TERM, _TRUNC, _IN_LANE, _WHEEL, _TGT_OK = range(5)   # _TGT_OK: f's rho/alpha/beta are of the current targets
+_NB = 5
 # columns of the per-row parameter matrix
 (_P_NSUB, _P_H, _P_ACCV, _P_ACCW, _P_HALFTREAD, _P_VMAX, _P_LAG, _P_DT, _P_VT, _P_WMAX, _P_GOAL, _P_TMAX,
  _P_WPROG, _P_WLAT, _P_WHEAD, _P_WSMOOTH, _P_WDEP, _P_HALFLANE, _P_VMIN, _P_VMAXCMD, _P_WINDOW,
@@ -948,9 +949,10 @@ def _estimate(i, st, P, rng_est, s, href, G, o, tm, ds, length, window, f):  # p
 def _release(i, m, st, P, targets, left_seen, right_seen, fifo_rel, fifo_tg, fifo_seen, fifo_head,
              fifo_cnt):  # pragma: no cover - compiled
     """Pop every FIFO entry released by substep m; the newest becomes the row's targets (their age [s]
-    since capture goes to the state column _TAGE)."""
+    since capture goes to the state column _TAGE). Returns whether an entry was popped."""
     cap = fifo_rel.shape[1]
     nk = targets.shape[1]
+    popped = False
     while fifo_cnt[i] > 0 and fifo_rel[i, fifo_head[i]] <= m:
         slot = fifo_head[i]
         for k in range(nk):
@@ -961,7 +963,9 @@ def _release(i, m, st, P, targets, left_seen, right_seen, fifo_rel, fifo_tg, fif
         st[i, _TREL] = fifo_rel[i, slot]
         fifo_head[i] = (slot + 1) % cap
         fifo_cnt[i] -= 1
+        popped = True
     st[i, _TAGE] = (m - st[i, _TREL] + P[i, _P_LS]) * P[i, _P_H]
+    return popped
 
 
 @njit(cache=True, nogil=True, error_model="numpy")
@@ -1062,12 +1066,12 @@ def _step_kernel(rows, a, st, P, cq, qpos, substep, rng, rng_est, noise, has_noi
                      la_stride, la_steps, fifo_rel, fifo_tg3, fifo_seen, fifo_head, fifo_cnt, cap,
                      cap_n)
         if fused:
-            _release(i, m, st, P, targets, left_seen, right_seen, fifo_rel, fifo_tg, fifo_seen, fifo_head,
-                     fifo_cnt)
+            new = _release(i, m, st, P, targets, left_seen, right_seen, fifo_rel, fifo_tg, fifo_seen,
+                           fifo_head, fifo_cnt)
             if P[i, _P_GYRO] > 0:
                 st[i, _GYRO] = P[i, _P_GYRO] * _normal(rng, i)
             _post_row(i, st, P, o, tm, length, ds, lap_len, road_l, road_r, targets, cmd, left_seen[i],
-                      right_seen[i], obs, f, b, lap, lines, done)
+                      right_seen[i], new, obs, f, b, lap, lines, done)
     return -1
 
 
@@ -1112,20 +1116,23 @@ def _post_kernel(rows, st, P, substep, rng, lap_len, road_l, road_r, targets, le
     """Release targets, rewards, termination and observations after a separate perception stage."""
     for r in range(rows.shape[0]):
         i = rows[r]
-        _release(i, substep[i], st, P, targets, left_seen, right_seen, fifo_rel, fifo_tg, fifo_seen, fifo_head,
-                 fifo_cnt)
+        new = _release(i, substep[i], st, P, targets, left_seen, right_seen, fifo_rel, fifo_tg, fifo_seen,
+                       fifo_head, fifo_cnt)
         if P[i, _P_GYRO] > 0:
             st[i, _GYRO] = P[i, _P_GYRO] * _normal(rng, i)
         _post_row(i, st, P, int(P[i, _P_TOFF]), int(P[i, _P_TM]), P[i, _P_LEN], P[i, _P_DS], lap_len, road_l,
-                  road_r, targets, cmd, left_seen[i], right_seen[i], obs, f, b, lap, lines, done)
+                  road_r, targets, cmd, left_seen[i], right_seen[i], new, obs, f, b, lap, lines, done)
 
 
 @njit(cache=True, nogil=True, error_model="numpy", inline="always")
-def _post_row(i, st, P, o, tm, length, ds, lap_len, road_l, road_r, targets, cmd, left, right, obs, f, b, lap,
-              lines, done):  # pragma: no cover - compiled
+def _post_row(i, st, P, o, tm, length, ds, lap_len, road_l, road_r, targets, cmd, left, right, new, obs, f, b,
+              lap, lines, done):  # pragma: no cover - compiled
     """Reward terms (formulas in lanenav_gym.envs.lanenav), termination, diagnostics (completed laps, lines
     seen, done), observation row. The row's track is ``tm`` samples of the stacked road widths from ``o``;
-    completed laps count ``lap_len`` [m] each."""
+    completed laps count ``lap_len`` [m] each. rho, alpha and beta (functions of the targets only) are
+    recomputed when targets were released this period (``new``) or ``b[i, _TGT_OK]`` is False (reset,
+    rows not stepped: their f row is cleared); otherwise f holds them already (two atan2 and a hypot saved
+    in the periods between perception releases)."""
     ey = st[i, _EY]
     e_psi = st[i, _EPSI]
     k = o + imod(int(st[i, _S] / ds), tm)
@@ -1143,13 +1150,15 @@ def _post_row(i, st, P, o, tm, length, ds, lap_len, road_l, road_r, targets, cmd
     f[i, _REWARD] = r_prog - r_lat - r_head - r_smooth - r_dep - r_speed
     f[i, _R_PROG], f[i, _R_LAT], f[i, _R_HEAD], f[i, _R_SMOOTH], f[i, _R_DEP], f[i, _R_SPEED] = (
         r_prog, -r_lat, -r_head, -r_smooth, -r_dep, -r_speed)
-    ax, ay = targets[i, 0, 0], targets[i, 0, 1]
-    bx, by = targets[i, 1, 0], targets[i, 1, 1]
-    alpha = math.atan2(ay, ax)
-    phi_t = math.atan2(by - ay, bx - ax)
-    f[i, _RHO] = math.hypot(ax, ay)
-    f[i, _ALPHA] = alpha
-    f[i, _BETA] = pmod(alpha - phi_t + math.pi, 2.0 * math.pi) - math.pi
+    if new or not b[i, _TGT_OK]:
+        ax, ay = targets[i, 0, 0], targets[i, 0, 1]
+        bx, by = targets[i, 1, 0], targets[i, 1, 1]
+        alpha = math.atan2(ay, ax)
+        phi_t = math.atan2(by - ay, bx - ax)
+        f[i, _RHO] = math.hypot(ax, ay)
+        f[i, _ALPHA] = alpha
+        f[i, _BETA] = pmod(alpha - phi_t + math.pi, 2.0 * math.pi) - math.pi
+        b[i, _TGT_OK] = True
     v = 0.5 * (st[i, _VL] + st[i, _VR])
     om = (st[i, _VR] - st[i, _VL]) / (2.0 * P[i, _P_HALFTREAD])
     f[i, _V] = v
