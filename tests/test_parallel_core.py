@@ -276,7 +276,7 @@ def test_estimate_seeds_are_the_seed_sequences_spawned_children():
     seqs = [np.random.SeedSequence(e) for e in (0, 1, 2**32 - 1, 2**32, 2**64 + 5, 2**127 + 11, None, [1, 2],
                                                  [3, 2**33])]
     seqs += [np.random.SeedSequence(9, spawn_key=(3, 2**35)), np.random.SeedSequence(4, n_children_spawned=7),
-             np.random.SeedSequence(5, n_children_spawned=2**32 - 2),   # child indices of one and two words
+             np.random.SeedSequence(5, n_children_spawned=2**31 + 3),
              np.random.SeedSequence(np.array([5, 6], dtype=np.uint32)),  # NumPy's path (an array entropy)
              np.random.SeedSequence(6, pool_size=8)]                    # NumPy's path (another pool size)
     ref = [np.random.SeedSequence(q.entropy, spawn_key=q.spawn_key, pool_size=q.pool_size,

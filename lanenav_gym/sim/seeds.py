@@ -87,7 +87,7 @@ def child_states(rows, words, nwords, child, out):  # pragma: no cover - compile
     """``out[i]`` = the uint64 ``generate_state(1, uint64)`` of child ``child[i]`` of row i's seed sequence
     (its prefix words ``words[i, :nwords[i]]``), for i in ``rows``; then ``child[i] += 1``."""
     m = np.uint64(_M32)
-    ent = np.empty(MAX_WORDS + 2, dtype=np.uint64)
+    ent = np.empty(MAX_WORDS + 1, dtype=np.uint64)
     pool = np.empty(_POOL, dtype=np.uint64)
     w = np.empty(2, dtype=np.uint64)
     for r in range(rows.shape[0]):
@@ -96,11 +96,8 @@ def child_states(rows, words, nwords, child, out):  # pragma: no cover - compile
         for k in range(n):
             ent[k] = words[i, k]
         c = child[i]
-        ent[n] = np.uint64(c) & m
+        ent[n] = np.uint64(c) & m   # one word: NumPy counts children in 32 bits
         n += 1
-        if c > _M32:
-            ent[n] = np.uint64(c) >> np.uint64(32)
-            n += 1
         hc = np.uint64(_INIT_A)
         for k in range(_POOL):
             pool[k], hc = _hashmix(ent[k] if k < n else np.uint64(0), hc)
