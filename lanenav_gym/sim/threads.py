@@ -45,7 +45,10 @@ from lanenav_gym.errors import ConfigError
 #: (load average 1.2, field profile, `lanenav bench --repeat 3 --sizes 1024 4096 --threads 1|2`) two threads
 #: did not beat the serial kernel at N = 1024 (1.00-1.08 M vs 1.11 M robot-steps/s) and were within noise at
 #: N = 4096 (0.95-1.29 M vs 1.13 M), so auto stays serial below 8192 rows; ``threads=2`` (or
-#: ``LANENAV_THREADS=2``) asks for the threads on a machine where they pay
+#: ``LANENAV_THREADS=2``) asks for the threads on a machine where they pay. Re-measured at load 10 after the
+#: reset speed-up (docs/results/bench.json ``core_speed_ab``): two threads 0.85-1.04 M robot-steps per
+#: CPU-second and 0.37-0.44 M wall against 1.25 M and 0.51-0.63 M serial at N = 1024: each step waits for
+#: its slower block (a descheduled thread stalls the step), and resets and the Python part stay serial
 PARALLEL_MIN_ROWS = 8192
 #: the environment override of ``SimConfig.threads = 0`` (an integer >= 0; 0 = auto)
 THREADS_ENV = "LANENAV_THREADS"
