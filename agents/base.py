@@ -269,6 +269,16 @@ class Policy:
             if bs is not None and bs != n:
                 raise ValueError(f"{what} arrays have batch size {bs} but the observation batch is {n}")
 
+    def _call_params(self, prm: NDArray[np.float64], n: int) -> NDArray[np.float64]:
+        """The parameter rows of this call (a policy with per-row state, ``mpc``, appends it); default ``prm``."""
+        return prm
+
+    def bind(self, config: Any) -> None:
+        """Called by the episode loop (``lanenav_gym.sim.rollout.drive_episodes``) with the ``SimConfig`` of
+        the simulation the policy is about to drive, before its first step. Built-in controllers ignore it,
+        except ``mpc``, whose robot model takes the timing and the yaw-rate lag from it (``agents.convex``)."""
+        return None
+
     def _fast_done(self, n: int, fails: int, seconds: float) -> None:
         """Hook after a compiled evaluation of ``n`` rows (solver statistics)."""
 
@@ -290,6 +300,7 @@ class Policy:
                 g = self.gains_for(v_t)
                 self._check_batch(g, n)
                 prm = self._param_rows(g, n)
+            prm = self._call_params(prm, n)
             out = np.empty((n, ACT_SIZE), dtype=np.float64)
             t0 = time.perf_counter()
             fails = kernel(np.ascontiguousarray(a), prm, law, out)

@@ -34,18 +34,21 @@ non-finite entry gives a NaN action row (as for every policy, ``Policy.act``).
 
 from __future__ import annotations
 
+import math
 import time
 import warnings
 from collections import deque
+from dataclasses import dataclass, replace
 from typing import Any, ClassVar
 
 import numpy as np
 from numpy.typing import NDArray
 
 from lanenav_gym.errors import ConfigError
+from lanenav_gym.spec import param, validate
 
 from agents import fastpath
-from agents.base import OBS_OMEGA, OBS_VT, Policy
+from agents.base import OBS_OMEGA, OBS_V, OBS_VT, Policy, raw_obs_batch
 from agents.classical import estimate_from_obs
 from agents.gains import ClfQpGains, MpcGains
 from agents.lyapunov import polar_state, speed_law
@@ -234,19 +237,90 @@ class ClfQpPolicy(_ConvexPolicy):
         return sat.clip_v(v_out, v_t), sat.clip_omega(w_out)
 
 
-class MpcPolicy(_ConvexPolicy):
-    """``mpc``: linear Frenet MPC on the estimated path (see module docstring).
+@dataclass(frozen=True, kw_only=True)
+class RobotModel:
+    """What the ``mpc`` controller knows of the robot and timing it drives (``lanenav_gym.sim.timing``).
 
-    Options: ``horizon`` (steps, default 20), ``dt_model`` [s] (default 0.1), ``solver`` ("fast" or cvxpy).
+    Attributes:
+        yaw_time_constant_s: first-order lag of the yaw rate behind the command [s] (0 = none).
+        target_latency_s: capture (frame or pose) to observation delay of the target points [s].
+        target_period_s: time between target updates [s] (0 = a new capture every control period).
+        command_latency_s: policy output to wheel command delay [s].
+        control_period_s: the policy's call period (one env step) [s].
+    """
+
+    yaw_time_constant_s: float = param(0.0, lo=0.0, hi=5.0, unit="s", doc="yaw-rate lag behind the command")
+    target_latency_s: float = param(0.0, lo=0.0, hi=5.0, unit="s", doc="capture to observation delay")
+    target_period_s: float = param(0.0, lo=0.0, hi=10.0, unit="s", doc="time between target updates")
+    command_latency_s: float = param(0.0, lo=0.0, hi=5.0, unit="s", doc="command to wheel delay")
+    control_period_s: float = param(0.1, lo=0.0, hi=1.0, lo_open=True, unit="s", doc="policy call period")
+
+    def __post_init__(self) -> None:
+        validate(self)
+
+    @classmethod
+    def of_config(cls, cfg: Any) -> RobotModel:
+        """The nominal model of a ``SimConfig`` (its profile's lag and timing, rounded to whole physics
+        substeps as the core rounds them)."""
+        h = float(cfg.robot.physics_dt_s)
+        dt = float(cfg.dt)
+        n_sub = max(1, round(dt / h))
+
+        def sub(x: float) -> float:
+            return round(float(x) / h) * h
+
+        period = float(cfg.timing.perception_period_s or 0.0)
+        return cls(yaw_time_constant_s=float(cfg.robot.yaw_time_constant_s),
+                   target_latency_s=sub(cfg.timing.perception_latency_s),
+                   target_period_s=max(h, sub(period)) if period > 0 else 0.0,
+                   command_latency_s=int(cfg.robot.latency_steps) * n_sub * h + sub(cfg.timing.command_latency_s),
+                   control_period_s=dt)
+
+    @property
+    def trivial(self) -> bool:
+        """No lag and no delay: the kinematic model is the robot."""
+        every = self.target_period_s <= self.control_period_s
+        return (self.yaw_time_constant_s == 0.0 and self.target_latency_s == 0.0 and every
+                and self.command_latency_s == 0.0)
+
+    def first_age_s(self) -> float:
+        """Age [s] of a target set in the first observation that holds it: the latency plus, for captures
+        between control instants, half a control period (the mean wait for the next step's end)."""
+        dt = self.control_period_s
+        if self.target_period_s <= dt:  # captured at the end of a control period: released on the grid
+            return math.ceil(self.target_latency_s / dt - 1e-9) * dt
+        return self.target_latency_s + 0.5 * dt
+
+    def max_age_steps(self) -> int:
+        """Control periods a target set is held at most (without dropped frames) after its first step."""
+        return max(0, math.ceil(self.target_period_s / self.control_period_s - 1e-9))
+
+
+_MODEL_KEYS = ("yaw_time_constant_s", "target_latency_s", "target_period_s", "command_latency_s")
+
+
+class MpcPolicy(_ConvexPolicy):
+    """``mpc``: linear Frenet MPC on the estimated path (see module docstring), optionally with the robot
+    model (yaw-rate lag, latency compensation).
+
+    Options: ``horizon`` (steps, default 20), ``dt_model`` [s] (default 0.1), ``solver`` ("fast" or cvxpy),
+    ``robot_model`` (``"auto"`` (default), True, False) and the model's times ``yaw_time_constant_s``,
+    ``target_latency_s``, ``target_period_s``, ``command_latency_s`` [s] (None: from the simulation the
+    episode loop binds, :meth:`bind`, else from the default profile). ``"auto"``: the robot model when its
+    times are known (given, or bound) and not all zero, else the kinematic model. State (robot model only):
+    the commands sent, the measured (v, omega) and the age of the targets per row (``reset(mask)``).
     """
 
     name: ClassVar[str] = "mpc"
     gains_cls: ClassVar[type] = MpcGains
     FAST_LAW = fastpath.LAW_MPC
-    OPTIONS: ClassVar[tuple[str, ...]] = ("solver", "horizon", "dt_model")
+    OPTIONS: ClassVar[tuple[str, ...]] = ("solver", "horizon", "dt_model", "robot_model", *_MODEL_KEYS)
     TUNABLE = {"q_y": (0.5, 100.0, "log"), "q_psi": (0.1, 50.0, "log"), "r_dw": (0.1, 50.0, "log")}
 
-    def __init__(self, *, horizon: int = 20, dt_model: float = 0.1, **kwargs: Any) -> None:
+    def __init__(self, *, horizon: int = 20, dt_model: float = 0.1, robot_model: bool | str = "auto",
+                 yaw_time_constant_s: float | None = None, target_latency_s: float | None = None,
+                 target_period_s: float | None = None, command_latency_s: float | None = None,
+                 **kwargs: Any) -> None:
         int_like = isinstance(horizon, (int, np.integer)) and not isinstance(horizon, bool)
         if not int_like or not 2 <= int(horizon) <= 200:
             raise ConfigError(f"horizon must be an integer in [2, 200] steps, got {horizon!r}")
@@ -256,21 +330,183 @@ class MpcPolicy(_ConvexPolicy):
             raise ConfigError(f"dt_model must be a number [s], got {dt_model!r}") from None
         if not np.isfinite(dtm) or not 0 < dtm <= 1.0:
             raise ConfigError(f"dt_model must be in (0, 1] s, got {dt_model!r}")
+        if not (robot_model == "auto" or isinstance(robot_model, (bool, np.bool_))):
+            raise ConfigError(f"robot_model must be 'auto', True or False, got {robot_model!r}")
+        given = {k: v for k, v in zip(_MODEL_KEYS, (yaw_time_constant_s, target_latency_s, target_period_s,
+                                                    command_latency_s)) if v is not None}
         self.horizon = int(horizon)
         self.dt_model = dtm
+        self.robot_model = robot_model if robot_model == "auto" else bool(robot_model)
+        self._given = given
         super().__init__(**kwargs)
+        RobotModel(**given)  # validates the given times (ConfigError naming the field and value)
+        self._bound: RobotModel | None = None
+        self._refresh()
+
+    # ------------------------------------------------------------------ the robot model
+    def _resolve(self) -> RobotModel | None:
+        """The model in use (None: the kinematic model)."""
+        if self.robot_model is False or (self.robot_model == "auto" and not self._given and self._bound is None):
+            return None
+        if self._bound is not None:
+            base = self._bound
+        elif self.robot_model is True:
+            from lanenav_gym.sim import SimConfig
+
+            base = RobotModel.of_config(SimConfig())  # the default profile's robot
+        else:
+            base = RobotModel(control_period_s=self.dt)
+        m = replace(base, **self._given)
+        return None if self.robot_model == "auto" and m.trivial else m
+
+    @property
+    def model(self) -> RobotModel | None:
+        """The robot model the MPC predicts with (None: the kinematic model of the module docstring)."""
+        return self._model
+
+    def bind(self, config: Any) -> None:
+        """Take the nominal lag and timing of the simulation ``config`` (a ``SimConfig``) for the options left
+        at None (``robot_model`` False: ignored)."""
+        self._bound = RobotModel.of_config(config)
+        self._refresh()
+
+    def _refresh(self) -> None:
+        self._model = self._resolve()
+        self._state_n = -1
+        if self._fast_prm is not None:   # the compiled parameter rows carry the model (_fast_extra)
+            self._fast_prm = self._param_rows(self._gains, self._fast_prm.shape[0])
 
     def _fast_extra(self) -> tuple[float, ...]:
-        return (float(self.horizon), self.dt_model)
+        m = getattr(self, "_model", None)
+        tau = 0.0 if m is None else m.yaw_time_constant_s
+        return (float(self.horizon), self.dt_model, float(m is not None), tau, 0.0)
+
+    def reset(self, mask: Any = None) -> None:
+        """Forget the commands, measurements and target ages of the rows in ``mask`` (all if None)."""
+        if self._state_n < 0:
+            return
+        sel = slice(None) if mask is None else np.asarray(mask, dtype=bool)
+        self._steps[sel] = 0
+        for a in (self._hist_u, self._hist_v, self._hist_w, self._age):
+            a[sel] = 0
+
+    def _init_state(self, n: int) -> None:
+        m = self._model
+        assert m is not None
+        dt = m.control_period_s
+        k = max(2, math.ceil((m.first_age_s() + m.max_age_steps() * dt + m.command_latency_s) / dt) + 2)
+        self._hist_u = np.zeros((n, k))   # commands sent, newest first [rad/s]
+        self._hist_v = np.zeros((n, k))   # measured speed, newest (this call) first [m/s]
+        self._hist_w = np.zeros((n, k))   # measured yaw rate [rad/s]
+        self._age = np.zeros(n, dtype=np.int64)  # control periods since the targets last changed
+        self._steps = np.zeros(n, dtype=np.int64)  # calls since the reset
+        self._prev = np.full((n, 6), np.nan)
+        self._state_n = n
+
+    def predict_observation(self, obs: NDArray[np.float64]) -> NDArray[np.float64]:
+        """Latency compensation: the observation (N, 11) as of the instant the next command acts.
+
+        The targets of ``obs`` were computed from the pose at the capture, ``age`` s ago (the model's
+        latency, plus a control period per call they have been held: a change of A, B, C marks a new
+        set); the pose is propagated from the capture to ``command_latency_s`` from now with the yaw
+        rate of the lag model (from the yaw rate measured nearest the capture, driven by the commands
+        sent, each acting ``command_latency_s`` after its call for one control period) and the speeds
+        measured, and A, B, C are expressed in the propagated robot frame; the yaw rate entry becomes
+        the model's at that instant. Updates the per-row state (call once per control period).
+        """
+        m = self._model
+        assert m is not None
+        n = obs.shape[0]
+        if self._state_n != n:
+            self._init_state(n)
+        dt, tau, cl = m.control_period_s, m.yaw_time_constant_s, m.command_latency_s
+        k = self._hist_u.shape[1]
+        # this call's measurements, newest first
+        for hist, col in ((self._hist_v, OBS_V), (self._hist_w, OBS_OMEGA)):
+            hist[:, 1:] = hist[:, :-1]
+            hist[:, 0] = np.nan_to_num(obs[:, col])
+        tgt = obs[:, :6]
+        if m.target_period_s <= dt:
+            self._age[:] = 0
+        else:
+            same = np.all(tgt == self._prev, axis=1) & (self._steps > 0)
+            self._age = np.where(same, np.minimum(self._age + 1, k - 2), 0)
+        self._prev = tgt.copy()
+        age = m.first_age_s() + self._age * dt              # (N,) s since the capture
+        j0 = np.minimum(np.rint(age / dt).astype(np.int64), self._steps)   # measurement nearest the capture
+        j0 = np.minimum(j0, k - 1)
+        rows = np.arange(n)
+        w = self._hist_w[rows, j0]
+        x = np.zeros(n)
+        y = np.zeros(n)
+        phi = np.zeros(n)
+        t = -age
+        h_max = min(0.02, dt / 2.0)
+        while True:
+            left = cl - t
+            run = left > 1e-9
+            if not run.any():
+                break
+            # the command acting at t: sent i calls ago acts on [-i dt + cl, -(i-1) dt + cl)
+            i = np.ceil((cl - t) / dt - 1e-9).astype(np.int64)
+            seg_end = cl - (i - 1) * dt
+            h = np.where(run, np.minimum(np.minimum(h_max, seg_end - t), left), 0.0)
+            h = np.maximum(h, 0.0)
+            sent = (i >= 1) & (i <= self._steps)
+            u = np.where(sent, self._hist_u[rows, np.clip(i - 1, 0, k - 1)], 0.0)
+            jv = np.clip(np.rint(-t / dt).astype(np.int64), 0, np.minimum(self._steps, k - 1))
+            v = self._hist_v[rows, jv]
+            if tau > 0.0:
+                e = np.exp(-h / tau)
+                dphi = u * h + (w - u) * tau * (1.0 - e)
+                w = u + (w - u) * e
+            else:
+                dphi = u * h
+                w = np.where(h > 0, u, w)
+            mid = phi + 0.5 * dphi
+            x += v * h * np.cos(mid)
+            y += v * h * np.sin(mid)
+            phi += dphi
+            t = t + h
+        out = obs.copy()
+        c, s = np.cos(phi), np.sin(phi)
+        for p in range(3):
+            dx, dy = obs[:, 2 * p] - x, obs[:, 2 * p + 1] - y
+            out[:, 2 * p] = c * dx + s * dy
+            out[:, 2 * p + 1] = -s * dx + c * dy
+        out[:, OBS_OMEGA] = w
+        self._steps += 1
+        return out
+
+    def act(self, obs: Any) -> NDArray[np.float64]:
+        """As :meth:`Policy.act`; with the robot model the observation is first compensated for the latency
+        (:meth:`predict_observation`) and the command is recorded."""
+        if self._model is None:
+            return super().act(obs)
+        a, single = raw_obs_batch(obs)
+        pred = self.predict_observation(a)
+        self._u_prev = self._hist_u[:, 0].copy()   # the last command sent (the rate penalty's omega_{-1})
+        out = np.atleast_2d(super().act(pred))
+        self._hist_u[:, 1:] = self._hist_u[:, :-1]
+        self._hist_u[:, 0] = np.nan_to_num(out[:, 1])
+        return out[0] if single else out
+
+    def _call_params(self, prm: NDArray[np.float64], n: int) -> NDArray[np.float64]:
+        if self._model is None:
+            return prm
+        rows = np.array(np.broadcast_to(prm, (n, prm.shape[1])))
+        rows[:, -1] = self._u_prev
+        return rows
 
     def _build(self) -> None:
         cp = self._cp
-        H, dt = self.horizon, self.dt_model
+        H = self.horizon
         ey = cp.Variable(H + 1, name="e_y")
         ep = cp.Variable(H + 1, name="e_psi")
+        wb = cp.Variable(H + 1, name="w_body")
         w = cp.Variable(H, name="omega")
-        names = ("ey0", "ep0", "vdt", "hv", "cy", "cpsi", "w_max", "c_w", "c_dw", "sq_y", "sq_psi",
-                 "sq_yN", "sq_psiN", "sr_w", "sr_dw")
+        names = ("ey0", "ep0", "wb0", "a_yp", "a_yw", "b_y", "a_pw", "b_p", "a_ww", "b_w", "cy", "cpsi", "w_max",
+                 "c_w", "c_dw", "sq_y", "sq_psi", "sq_yN", "sq_psiN", "sr_w", "sr_dw")
         nonneg = ("w_max", "sq_y", "sq_psi", "sq_yN", "sq_psiN", "sr_w", "sr_dw")
         P = {k: cp.Parameter(name=k, nonneg=k in nonneg) for k in names}
         self._p = P
@@ -278,8 +514,10 @@ class MpcPolicy(_ConvexPolicy):
         cons = [
             ey[0] == P["ey0"],
             ep[0] == P["ep0"],
-            ey[1:] == ey[:-1] + P["vdt"] * ep[:-1] + P["hv"] * w - P["cy"],
-            ep[1:] == ep[:-1] + dt * w - P["cpsi"],
+            wb[0] == P["wb0"],
+            ey[1:] == ey[:-1] + P["a_yp"] * ep[:-1] + P["a_yw"] * wb[:-1] + P["b_y"] * w - P["cy"],
+            ep[1:] == ep[:-1] + P["a_pw"] * wb[:-1] + P["b_p"] * w - P["cpsi"],
+            wb[1:] == P["a_ww"] * wb[:-1] + P["b_w"] * w,
             w <= P["w_max"],
             w >= -P["w_max"],
         ]
@@ -300,19 +538,32 @@ class MpcPolicy(_ConvexPolicy):
         est = estimate_from_obs(obs)
         v_t = obs[:, OBS_VT]
         v = sat.clip_v(v_t, v_t)
-        kv = est.kappa * v
         w_max = _col(sat.omega_max, n)
-        w_prev = np.clip(obs[:, OBS_OMEGA], -w_max, w_max)
+        m = self._model
+        if m is None:   # the kinematic model: commanded speed, the measured yaw rate as omega_{-1}
+            vm = v
+            w0 = u_prev = np.clip(obs[:, OBS_OMEGA], -w_max, w_max)
+            tau = 0.0
+        else:           # the robot model: measured speed, the model's yaw rate, the last command
+            _, v_hi = sat.v_bounds(v_t)
+            vm = np.clip(obs[:, OBS_V], 0.0, v_hi)
+            w0 = obs[:, OBS_OMEGA]
+            u_prev = np.clip(_col(self._u_prev, n), -w_max, w_max)
+            tau = m.yaw_time_constant_s
+        kv = est.kappa * vm
         sq_y, sq_psi, sr_w, sr_dw, term = (np.sqrt(_col(x, n)) for x in
                                            (gains.q_y, gains.q_psi, gains.r_w, gains.r_dw, gains.terminal))
         P = self._p
         w_out = np.empty(n)
         for i in range(n):
+            a_yp, a_yw, b_y, a_pw, b_p, a_ww, b_w = fastpath.mpc_model(float(vm[i]), dt, tau)
             P["ey0"].value = est.e_y[i]
             P["ep0"].value = est.e_psi[i]
-            P["vdt"].value = v[i] * dt
-            P["hv"].value = 0.5 * v[i] * dt * dt
-            P["cy"].value = 0.5 * v[i] * dt * dt * kv[i]
+            P["wb0"].value = w0[i]
+            P["a_yp"].value, P["a_yw"].value, P["b_y"].value = a_yp, a_yw, b_y
+            P["a_pw"].value, P["b_p"].value = a_pw, b_p
+            P["a_ww"].value, P["b_w"].value = a_ww, b_w
+            P["cy"].value = 0.5 * vm[i] * dt * dt * kv[i]
             P["cpsi"].value = dt * kv[i]
             P["w_max"].value = w_max[i]
             P["sq_y"].value = sq_y[i]
@@ -322,6 +573,6 @@ class MpcPolicy(_ConvexPolicy):
             P["sr_w"].value = sr_w[i]
             P["c_w"].value = sr_w[i] * kv[i]
             P["sr_dw"].value = sr_dw[i]
-            P["c_dw"].value = sr_dw[i] * w_prev[i]
+            P["c_dw"].value = sr_dw[i] * u_prev[i]
             w_out[i] = float(self._omega.value[0]) if self._solve() else kv[i]
         return v, sat.clip_omega(w_out)

@@ -5,7 +5,9 @@ observation rows ``(N, 11)`` for one control law (``law`` = one of the ``LAW_*``
 matrix ``prm`` of shape ``(1, P)`` (the same parameters for every row) or ``(N, P)`` (one parameter set
 per row: a tuning population or a gain schedule). Layout of a parameter row:
 ``[v_min, v_max_offset, omega_max, blind_fallback (0/1), dt, gains...]`` with the gains in the gain
-dataclass's field order (MPC: then ``horizon``, ``dt_model``); ``Policy._param_rows`` builds it.
+dataclass's field order (MPC: then ``horizon``, ``dt_model``, the robot-model flag (0/1), the yaw-rate lag
+``tau`` [s] and the last command [rad/s], a per-row column: ``agents.convex.MpcPolicy``); ``Policy._param_rows``
+builds it.
 
 Each row goes through the same steps as the numpy path of :meth:`agents.base.Policy.act`: observation
 sanitisation (:func:`agents.base.as_obs_batch`; a row with a non-finite entry gives a NaN action), the
@@ -21,8 +23,9 @@ QPs (``agents.convex``):
   quadratic ``w_v (v - v_ref)^2 + w_omega (omega - omega_ref)^2 + p (a.z - rhs)^2`` (interior point or
   the best of the four edge minimisers): exact, no iterations.
 * ``mpc``: condensed to ``min 1/2 u'Pu + c'u, lo <= u <= hi`` in ``u_k = omega_k - kappa v`` (H x H,
-  P from v, dt_model and the weights; c from the state; built in O(H^2)), solved exactly by a primal
-  active-set method (:func:`box_qp`), cold-started from the clipped unconstrained optimum (stateless,
+  P from v, dt_model, the yaw-rate lag and the weights; c from the state; built in O(H^2) from the one
+  model step :func:`mpc_model`, which the cvxpy version uses too), solved exactly by a primal
+  active-set method (:func:`box_qp`), cold-started from the clipped unconstrained optimum (no warm start,
   like the cvxpy version).
 """
 
@@ -240,45 +243,72 @@ def box_qp(P, c, lo, hi, x):
 
 
 @njit(**_JIT)
-def mpc_omega(e_y, e_psi, v, kv, w_prev, w_max, q_y, q_psi, r_w, r_dw, terminal, H, dt):
-    """First input omega_0 [rad/s] of the condensed Frenet MPC (agents.convex); (omega_0, iterations)."""
-    # e_y,k = e_y + k vdt e_psi + a sum_{i<k} (k - i - 1/2) u_i (a = v dt^2),
-    # e_psi,k = e_psi + dt sum_{i<k} u_i:
-    # P_ij = sum_{k > max(i,j)} wy_k a^2 (k - c_i)(k - c_j) + wp_k dt^2, c_i = i + 1/2, from suffix sums of
-    # wy_k k^m (m = 0, 1, 2) and wp_k; likewise c_i. O(H^2) instead of O(H^3).
-    vdt = v * dt
-    a = vdt * dt
-    b = vdt * e_psi
-    s0 = np.zeros(H + 2)
-    s1 = np.zeros(H + 2)
-    s2 = np.zeros(H + 2)
-    sp = np.zeros(H + 2)
-    for k in range(H, 0, -1):  # suffix sums over k' >= k
-        wy = q_y * terminal if k == H else q_y
-        wp = q_psi * terminal if k == H else q_psi
-        s0[k] = s0[k + 1] + wy
-        s1[k] = s1[k + 1] + wy * k
-        s2[k] = s2[k + 1] + wy * k * k
-        sp[k] = sp[k + 1] + wp
+def mpc_model(v, h, tau):
+    """Coefficients of one step of the MPC's Frenet model with a first-order yaw-rate lag (exact
+    zero-order-hold discretisation over ``h`` [s]; ``tau`` [s] the lag, 0 = none; ``v`` [m/s])::
+
+        w+     = a w + (1 - a) u                                          a = exp(-h / tau)
+        e_psi+ = e_psi + tau (1 - a) w + beta u - h kappa v               beta = h - tau (1 - a)
+        e_y+   = e_y + v h e_psi + v tau beta w + v (h^2/2 - tau beta) u - v h^2/2 kappa v
+
+    (w the body yaw rate [rad/s], u the commanded one; with tau = 0 the kinematic model:
+    e_psi+ = e_psi + h (u - kappa v), e_y+ = e_y + v h e_psi + v h^2/2 (u - kappa v)).
+    Returns ``(a_yp, a_yw, b_y, a_pw, b_p, a_ww, b_w)``: the e_y row (e_psi and w coefficients, input),
+    the e_psi row (w coefficient, input) and the w row."""
+    if tau > 0.0:
+        om = -math.expm1(-h / tau)  # 1 - a
+        a = 1.0 - om
+        beta = h - tau * om
+        return v * h, v * tau * beta, v * (0.5 * h * h - tau * beta), tau * om, beta, a, om
+    return v * h, 0.0, 0.5 * v * h * h, 0.0, h, 0.0, 1.0
+
+
+@njit(**_JIT)
+def mpc_omega(e_y, e_psi, w0, v, kv, u_prev, w_max, q_y, q_psi, r_w, r_dw, terminal, H, dt, tau):
+    """First input omega_0 [rad/s] of the condensed Frenet MPC (agents.convex); (omega_0, iterations).
+
+    State deviations x = (e_y, e_psi, w - kappa v), input deviations d_k = u_k - kappa v, one step
+    x+ = A x + B d (:func:`mpc_model`), so x_k = A^k x_0 + sum_{i<k} m_{k-1-i} d_i with m_j = A^j B.
+    Cost (times 1/2) 1/2 d'Pd + c'd: P_ij = sum_{k > max(i,j)} m_{k-1-i}' W_k m_{k-1-j} + R_ij,
+    W_k = diag(q_y, q_psi, 0) (times ``terminal`` at k = H), R = r_w I + r_dw (first differences,
+    the first one against ``u_prev``); c_i = sum_{k > i} (A^k x_0)' W_k m_{k-1-i}. With r = H-1-i,
+    s = H-1-j: P(r, s) = terminal D(r, s) + T(r-1, s-1), T(r, s) = D(r, s) + T(r-1, s-1),
+    D(r, s) = m_r' W m_s: O(H^2).
+    """
+    a_yp, a_yw, b_y, a_pw, b_p, a_ww, b_w = mpc_model(v, dt, tau)
+    m = np.empty((H, 3))  # m_j = A^j B
+    m[0, 0], m[0, 1], m[0, 2] = b_y, b_p, b_w
+    for j in range(1, H):
+        y, p, w = m[j - 1, 0], m[j - 1, 1], m[j - 1, 2]
+        m[j, 0] = y + a_yp * p + a_yw * w
+        m[j, 1] = p + a_pw * w
+        m[j, 2] = a_ww * w
+    T = np.empty((H, H))  # T[r, s], r <= s
     P = np.empty((H, H))
-    c = np.empty(H)
-    for i in range(H):
-        ci = i + 0.5
-        for j in range(i + 1):
-            cj = j + 0.5
-            m = i + 1  # k > max(i, j) = i
-            pij = a * a * (s2[m] - (ci + cj) * s1[m] + ci * cj * s0[m]) + dt * dt * sp[m]
+    for r in range(H):
+        for s in range(r, H):
+            d = q_y * m[r, 0] * m[s, 0] + q_psi * m[r, 1] * m[s, 1]
+            prev = T[r - 1, s - 1] if r > 0 else 0.0
+            T[r, s] = d + prev
+            pij = terminal * d + prev
+            i, j = H - 1 - r, H - 1 - s  # i >= j
             P[i, j] = pij
             P[j, i] = pij
-        m = i + 1
-        # sum_k wy_k a (k - c_i)(e_y + k b) + wp_k dt e_psi
-        c[i] = a * (b * s2[m] + (e_y - ci * b) * s1[m] - ci * e_y * s0[m]) + dt * e_psi * sp[m]
+    c = np.zeros(H)
+    y, p, w = e_y, e_psi, w0 - kv  # g_k = A^k x_0
+    for k in range(1, H + 1):
+        y, p, w = y + a_yp * p + a_yw * w, p + a_pw * w, a_ww * w
+        wy = q_y * terminal if k == H else q_y
+        wp = q_psi * terminal if k == H else q_psi
+        gy, gp = wy * y, wp * p
+        for i in range(k):
+            c[i] += gy * m[k - 1 - i, 0] + gp * m[k - 1 - i, 1]
     for i in range(H):
         P[i, i] += r_w + (2.0 * r_dw if i < H - 1 else r_dw)
         if i > 0:
             P[i, i - 1] -= r_dw
             P[i - 1, i] -= r_dw
-    c[0] += r_dw * (kv - w_prev)
+    c[0] += r_dw * (kv - u_prev)
     lo = np.full(H, -w_max - kv)
     hi = np.full(H, w_max - kv)
     u = np.empty(H)
@@ -450,10 +480,16 @@ def _row_qp(o, p, law):
     else:  # LAW_MPC
         e_y, e_psi, kappa, psi_a = path_estimate_row(ax, ay, bx, by, cx, cy)
         v = _min(_max(v_t, v_lo), v_hi)
-        kv = kappa * v
-        w_prev = _clip(o[7], -w_max, w_max)
-        w, it = mpc_omega(e_y, e_psi, v, kv, w_prev, w_max, p[g], p[g + 1], p[g + 2], p[g + 3],
-                          p[g + 4], int(p[g + 5]), p[g + 6])
+        if p[g + 7] > 0.5:  # the robot model: measured speed, lagged yaw rate o[7], the last command
+            vm = _clip(o[6], 0.0, v_hi)
+            w0, u_prev, tau = o[7], _clip(p[g + 9], -w_max, w_max), p[g + 8]
+        else:  # the kinematic model: commanded speed, measured yaw rate as the previous input
+            vm = v
+            w0 = u_prev = _clip(o[7], -w_max, w_max)
+            tau = 0.0
+        kv = kappa * vm
+        w, it = mpc_omega(e_y, e_psi, w0, vm, kv, u_prev, w_max, p[g], p[g + 1], p[g + 2], p[g + 3],
+                          p[g + 4], int(p[g + 5]), p[g + 6], tau)
     return v, _clip(w, -w_max, w_max), it
 
 

@@ -233,6 +233,11 @@ class FilteredPolicy:
             self._delta[sel] = 0.0
             self._hold[sel] = False
 
+    def bind(self, config: Any) -> None:
+        """Pass the simulation's config to the inner policy (``agents.Policy.bind``)."""
+        if callable(getattr(self.inner, "bind", None)):
+            self.inner.bind(config)
+
     def predict(self, observation, state=None, episode_start=None, deterministic=True):
         """SB3-style ``predict``: (actions, state)."""
         return self.act(observation), state

@@ -125,6 +125,9 @@ def drive_episodes(sim: BatchSim, policy: ActsOnBatch, distance_m: float | None 
     obs = sim.reset()  # the core's observation buffer: refreshed in place by every step
     if wants_images and sim.images is None:
         raise ValueError(f"policy {getattr(policy, 'name', policy)!r} takes camera images: use mode='vision'")
+    bind = getattr(policy, "bind", None)
+    if callable(bind):   # a policy whose model follows the robot (agents.Policy.bind) reads the config
+        bind(cfg)
     policy.reset()
     acc = LapAccumulator(sim.pose, cfg.target_speed, cfg.dt)
     wacc = None
