@@ -199,12 +199,11 @@ def run(args: argparse.Namespace) -> int:
     roll = evaluate(args.controller, cfg, seed=args.seed, schedule=args.schedule, video=args.video,
                     video_seconds=args.video_seconds, progress=True, safety_filter=args.safety_filter)
     m = roll.metrics[0]
-    if cfg.obstacles is not None:   # time lost against the same lap without the objects
-        from lanenav_gym.envs.lanenav import make_config
-        from lanenav_gym.metrics.obstacles import time_lost
+    if cfg.obstacles is not None:   # time lost against the same lap (controller, filter) without the objects
+        from lanenav_gym.metrics.obstacles import free_config, time_lost
 
-        free = evaluate(args.controller, make_config(cfg, obstacles=None), seed=args.seed, schedule=args.schedule,
-                        record=False, safety_filter=None)
+        free = evaluate(args.controller, free_config(cfg, args.safety_filter), seed=args.seed,
+                        schedule=args.schedule, record=False, safety_filter=args.safety_filter)
         m["time_lost_s"] = time_lost(m, free.metrics[0])
     metrics_table([(args.controller, m)], title=f"{cfg.mode} mode, {getattr(cfg.track, 'name', cfg.track)}, "
                                                  f"v_t = {cfg.target_speed} m/s, profile {cfg.profile_name}")

@@ -2,8 +2,8 @@
 
 Per cell (scenario, controller, filter, obstacle sensor) ``--seeds`` seeded layouts run as one batch (one
 ``BatchSim`` of that many rows, row i seeded ``seed + i``); the obstacle-free lap of the same controller,
-mode and seeds gives the time lost (run once per controller and reused by every scenario, filter and
-sensor). Metrics: ``lanenav_gym.metrics.obstacles``; "off-road ends" counts the episodes that ended
+filter, mode and seeds gives the time lost (``free_laps``: run once per controller and filter and reused by
+every scenario and sensor). Metrics: ``lanenav_gym.metrics.obstacles``; "off-road ends" counts the episodes that ended
 beyond the road edge without a collision. Outputs in ``--out``: ``table.md``, ``results.json`` (with the
 ``"profile"``), ``results.csv`` (one line per cell) and ``topdown.png`` (the first ``mixed`` episode of the
 first controller with the last filter: the trace over the course with the objects at their start
@@ -95,6 +95,16 @@ def _cell(controller: str, cfg, filt: str, episodes: int, seed: int, desc: str |
     return roll.metrics, pol, (None if tracking is None else tracking.results())
 
 
+def free_laps(controller: str, base, filt: str, episodes: int, seed: int, desc: str | None = None) -> list[dict]:
+    """The obstacle-free laps of a cell (the reference of its time lost): the same controller, filter, mode
+    and seeds on the course without objects. With a filter the world is present but empty (a scenario with
+    no objects), so that the filter runs as in the cell (its lane logic re-targets a robot more than 0.5 m
+    off the lane centre even with nothing to avoid); without one, the config without a world."""
+    from lanenav_gym.metrics.obstacles import free_config
+
+    return _cell(controller, free_config(base, filt), filt, episodes, seed, desc)[0]
+
+
 def summarise(metrics: list[dict], free: list[dict]) -> dict[str, Any]:
     """One cell's numbers from its episodes' metrics (``free``: the same seeds without objects)."""
     from lanenav_gym.metrics.obstacles import time_lost
@@ -130,7 +140,7 @@ def markdown(rows: list[dict], title: str, sensor_column: bool = False) -> str:
                      f"{r['off_road_ends']} |")
     lines += ["", "Definitions: lanenav_gym.metrics.obstacles (collisions end an episode; min clearance = "
               "footprint-to-footprint distance [m]; time lost = lap time minus the obstacle-free lap time of "
-              "the same controller, mode and seed, completed laps only; off-road ends = episodes ended beyond "
+              "the same controller, filter, mode and seed, completed laps only; off-road ends = episodes ended beyond "
               "the road edge without a collision). Filters: none = the controller alone; "
               "avoid = lane-change avoidance and stops; cbf = avoid plus the CBF-QP (agents.safety)."]
     tracked = [r for r in rows if r.get("velocity_error")]
@@ -251,9 +261,9 @@ def run(args: argparse.Namespace) -> int:
     def desc(what: str) -> str | None:
         return what if vision else None   # a bar over the steps of a (slow) vision batch
 
-    # the obstacle-free laps: once per controller, shared by every scenario, filter and sensor
-    free = {c: _cell(c, base, "none", args.episodes, args.seed, desc(f"{c} obstacle-free"))[0]
-            for c in controllers}
+    # the obstacle-free laps: once per controller and filter, shared by every scenario and sensor
+    free = {(c, f): free_laps(c, base, f, args.episodes, args.seed, desc(f"{c} {f} obstacle-free"))
+            for c in controllers for f in args.filters}
     rows = []
     names = {z: sensor_name(make_config(base, obstacles=args.scenarios[0], obstacle_sensor=z)) for z in sensors}
     cells = [(s, c, f, z) for s in args.scenarios for c in controllers for f in args.filters for z in sensors]
@@ -261,7 +271,7 @@ def run(args: argparse.Namespace) -> int:
         cfg = make_config(base, obstacles=scen, obstacle_sensor=z)
         metrics, pol, tracking = _cell(c, cfg, filt, args.episodes, args.seed, desc(f"{scen} {c} {filt} {z}"))
         row = {"scenario": scen, "controller": c, "filter": filt, "obstacle_sensor": names[z],
-               **summarise(metrics, free[c])}
+               **summarise(metrics, free[(c, filt)])}
         if tracking is not None:
             row["velocity_error"] = tracking
         row["per_episode"] = [{"seed": args.seed + i, **{k: m.get(k) for k in EPISODE_KEYS}}
@@ -282,7 +292,8 @@ def run(args: argparse.Namespace) -> int:
                                       "track": track.name, "obstacle_sensor": sensor_txt,
                                       "speed": args.obstacle_speed, "seed": args.seed, "episodes": args.episodes,
                                       "max_time_s": args.max_time, "profile": profile_record(base),
-                                      "free_laps": {c: [m["completion_time_s"] for m in ms] for c, ms in free.items()},
+                                      "free_laps": {f"{c}+{f}": [m["completion_time_s"] for m in ms]
+                                                    for (c, f), ms in free.items()},
                                       "results": rows})
     write_csv(out / "results.csv", rows)
     files = "table.md, results.json, results.csv"

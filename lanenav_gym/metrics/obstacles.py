@@ -9,8 +9,11 @@
 - ``stops``: entries into v_k < ``STOP_SPEED`` = 0.05 m/s after the robot first reached 0.5 m/s (the launch
   from rest is not a stop); ``stopped_time_s`` = dt x the number of such steps with v_k < STOP_SPEED [s].
 - ``time_lost_s`` (computed by the callers that also run the obstacle-free lap, ``time_lost``):
-  T_obstacles - T_free, the completion times of the same controller, seed and config with and without the
-  objects [s]; None unless both laps were completed.
+  T_obstacles - T_free, the completion times of the same controller, safety filter, seed and config with
+  and without the objects [s] (``free_config``: with a filter, the obstacle-free lap has a world without
+  objects, so that the filter runs in it as it does with them); None unless both laps were completed.
+  It can be negative: the filter's lane change may take a lap in the shorter inner lane, and its
+  re-targeting of a robot far off the lane centre (``agents.safety``) acts in both laps alike.
 """
 
 from __future__ import annotations
@@ -55,6 +58,17 @@ class ObstacleAccumulator:
                  "min_clearance_m": None if not np.isfinite(self.min_clear[i]) else float(self.min_clear[i]),
                  "signal_violations": int(self.violations[i]), "stops": int(self.stops[i]),
                  "stopped_time_s": float(self.stopped_steps[i] * self.dt)} for i in range(len(self.collision))]
+
+
+def free_config(cfg: Any, safety_filter: str | None) -> Any:
+    """The config of the obstacle-free reference lap of ``cfg`` (a ``SimConfig`` with objects) driven with
+    ``safety_filter`` (None / "none": no filter): no world without a filter, an empty one with it (the filter
+    runs on the world's observation parts; its lane logic acts on a free road too)."""
+    from lanenav_gym.envs.lanenav import make_config
+    from lanenav_gym.world.scenario import Scenario
+
+    empty = safety_filter not in (None, "none")
+    return make_config(cfg, obstacles=Scenario("empty", ()) if empty else None)
 
 
 def time_lost(with_obstacles: dict[str, Any], free: dict[str, Any]) -> float | None:
