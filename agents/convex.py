@@ -29,7 +29,13 @@ non-finite entry gives a NaN action row (as for every policy, ``Policy.act``).
       J = sum_k q_y e_y^2 + q_psi e_psi^2 (x terminal at k = H) + r_w (omega - kappa v)^2
           + r_dw (omega_k - omega_{k-1})^2,  omega_{-1} = measured omega,  |omega_k| <= omega_max
 
-  The first input is applied (stateless: re-solved every call). Fallback: ``clip(kappa v)``.
+  The first input is applied (re-solved every call). Fallback: ``clip(kappa v)``.
+  With the robot model (:class:`RobotModel`; ``robot_model="auto"`` takes it from the simulation the
+  episode loop binds when that has a lag or a delay): the targets are first moved to the instant the
+  command acts (latency compensation with the commands sent, :meth:`MpcPolicy.predict_observation`), the
+  model gets a third state, the body yaw rate w with ``w' = (omega - w)/tau`` (exact step:
+  ``fastpath.mpc_model``), ``v`` in the model is the measured speed and ``omega_{-1}`` the last command
+  (docs/controllers.md section 7).
 """
 
 from __future__ import annotations
