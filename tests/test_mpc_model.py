@@ -164,3 +164,19 @@ def test_state_is_per_row_and_reset_forgets_it():
     fresh.bind(FIELD)
     o = seq[0]
     np.testing.assert_array_equal(batch.act(o)[mask], fresh.act(o[mask]))
+
+
+def test_time_lost_reference_lap_keeps_the_filter():
+    """The obstacle-free lap of a filtered cell has a world without objects (the filter runs in it as in
+    the cell); an unfiltered cell's has no world."""
+    from lanenav_gym.metrics.obstacles import free_config
+    from lanenav_gym.sim.core import BatchSim
+
+    cfg = SimConfig(track="ai-formula", target_speed=2.0, obstacles="cones", v_min=0.0)
+    assert free_config(cfg, None).obstacles is None and free_config(cfg, "none").obstacles is None
+    free = free_config(cfg, "cbf")
+    assert free.obstacles is not None and len(free.obstacles.objects) == 0
+    sim = BatchSim(free, 2)
+    sim.reset()
+    assert sim.world is not None and not (sim.world.obstacles[..., 6] > 0.5).any()
+    assert free.v_min == 0.0 and free.target_speed == 2.0

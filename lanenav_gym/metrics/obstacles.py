@@ -65,10 +65,13 @@ def free_config(cfg: Any, safety_filter: str | None) -> Any:
     ``safety_filter`` (None / "none": no filter): no world without a filter, an empty one with it (the filter
     runs on the world's observation parts; its lane logic acts on a free road too)."""
     from lanenav_gym.envs.lanenav import make_config
-    from lanenav_gym.world.scenario import Scenario
+    from lanenav_gym.world.scenario import Scenario, resolve
 
-    empty = safety_filter not in (None, "none")
-    return make_config(cfg, obstacles=Scenario("empty", ()) if empty else None)
+    if safety_filter in (None, "none") or cfg.obstacles is None:
+        return make_config(cfg, obstacles=None)
+    sc = resolve(cfg.obstacles)   # the same ego footprint, no objects
+    return make_config(cfg, obstacles=Scenario("empty", (), robot_length_m=sc.robot_length_m,
+                                               robot_width_m=sc.robot_width_m))
 
 
 def time_lost(with_obstacles: dict[str, Any], free: dict[str, Any]) -> float | None:
