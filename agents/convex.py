@@ -408,6 +408,8 @@ class MpcPolicy(_ConvexPolicy):
         self._steps = np.zeros(n, dtype=np.int64)  # calls since the reset
         self._prev = np.full((n, 6), np.nan)
         self._state_n = n
+        self._rows_buf: NDArray[np.float64] | None = None
+        self._rows_src: NDArray[np.float64] | None = None
 
     def predict_observation(self, obs: NDArray[np.float64]) -> NDArray[np.float64]:
         """Latency compensation: the observation (N, 11) as of the instant the next command acts.
@@ -425,63 +427,11 @@ class MpcPolicy(_ConvexPolicy):
         n = obs.shape[0]
         if self._state_n != n:
             self._init_state(n)
-        dt, tau, cl = m.control_period_s, m.yaw_time_constant_s, m.command_latency_s
-        k = self._hist_u.shape[1]
-        # this call's measurements, newest first
-        for hist, col in ((self._hist_v, OBS_V), (self._hist_w, OBS_OMEGA)):
-            hist[:, 1:] = hist[:, :-1]
-            hist[:, 0] = np.nan_to_num(obs[:, col])
-        tgt = obs[:, :6]
-        if m.target_period_s <= dt:
-            self._age[:] = 0
-        else:
-            same = np.all(tgt == self._prev, axis=1) & (self._steps > 0)
-            self._age = np.where(same, np.minimum(self._age + 1, k - 2), 0)
-        self._prev = tgt.copy()
-        age = m.first_age_s() + self._age * dt              # (N,) s since the capture
-        j0 = np.minimum(np.rint(age / dt).astype(np.int64), self._steps)   # measurement nearest the capture
-        j0 = np.minimum(j0, k - 1)
-        rows = np.arange(n)
-        w = self._hist_w[rows, j0]
-        x = np.zeros(n)
-        y = np.zeros(n)
-        phi = np.zeros(n)
-        t = -age
-        h_max = min(0.02, dt / 2.0)
-        while True:
-            left = cl - t
-            run = left > 1e-9
-            if not run.any():
-                break
-            # the command acting at t: sent i calls ago acts on [-i dt + cl, -(i-1) dt + cl)
-            i = np.ceil((cl - t) / dt - 1e-9).astype(np.int64)
-            seg_end = cl - (i - 1) * dt
-            h = np.where(run, np.minimum(np.minimum(h_max, seg_end - t), left), 0.0)
-            h = np.maximum(h, 0.0)
-            sent = (i >= 1) & (i <= self._steps)
-            u = np.where(sent, self._hist_u[rows, np.clip(i - 1, 0, k - 1)], 0.0)
-            jv = np.clip(np.rint(-t / dt).astype(np.int64), 0, np.minimum(self._steps, k - 1))
-            v = self._hist_v[rows, jv]
-            if tau > 0.0:
-                e = np.exp(-h / tau)
-                dphi = u * h + (w - u) * tau * (1.0 - e)
-                w = u + (w - u) * e
-            else:
-                dphi = u * h
-                w = np.where(h > 0, u, w)
-            mid = phi + 0.5 * dphi
-            x += v * h * np.cos(mid)
-            y += v * h * np.sin(mid)
-            phi += dphi
-            t = t + h
-        out = obs.copy()
-        c, s = np.cos(phi), np.sin(phi)
-        for p in range(3):
-            dx, dy = obs[:, 2 * p] - x, obs[:, 2 * p + 1] - y
-            out[:, 2 * p] = c * dx + s * dy
-            out[:, 2 * p + 1] = -s * dx + c * dy
-        out[:, OBS_OMEGA] = w
-        self._steps += 1
+        dt = m.control_period_s
+        out = np.empty((n, obs.shape[1]))
+        fastpath.mpc_observe_rows(np.ascontiguousarray(obs, dtype=np.float64), self._hist_v, self._hist_w,
+                                  self._prev, self._age, self._steps, m.target_period_s <= dt, self._hist_u,
+                                  m.first_age_s(), dt, m.yaw_time_constant_s, m.command_latency_s, out)
         return out
 
     def act(self, obs: Any) -> NDArray[np.float64]:
@@ -493,14 +443,19 @@ class MpcPolicy(_ConvexPolicy):
         pred = self.predict_observation(a)
         self._u_prev = self._hist_u[:, 0].copy()   # the last command sent (the rate penalty's omega_{-1})
         out = np.atleast_2d(super().act(pred))
-        self._hist_u[:, 1:] = self._hist_u[:, :-1]
-        self._hist_u[:, 0] = np.nan_to_num(out[:, 1])
+        fastpath.mpc_record_rows(self._hist_u, out)
         return out[0] if single else out
 
     def _call_params(self, prm: NDArray[np.float64], n: int) -> NDArray[np.float64]:
         if self._model is None:
             return prm
-        rows = np.array(np.broadcast_to(prm, (n, prm.shape[1])))
+        if prm is self._fast_prm:   # fixed gains: one preallocated row per batch row
+            rows = self._rows_buf
+            if rows is None or rows.shape != (n, prm.shape[1]) or self._rows_src is not prm:
+                rows = self._rows_buf = np.repeat(prm, n // prm.shape[0], axis=0)
+                self._rows_src = prm
+        else:
+            rows = np.repeat(prm, n // prm.shape[0], axis=0)
         rows[:, -1] = self._u_prev
         return rows
 

@@ -316,6 +316,93 @@ def mpc_omega(e_y, e_psi, w0, v, kv, u_prev, w_max, q_y, q_psi, r_w, r_dw, termi
     return u[0] + kv, it
 
 
+@njit(**_JIT)
+def mpc_observe_rows(obs, hist_v, hist_w, prev, age_steps, steps, every, hist_u, first_age, dt, tau, cl, out):
+    """One call of the MPC's robot-model state (``agents.convex.MpcPolicy``) per row of ``obs`` (N, 11):
+    push the measured (v, omega) onto ``hist_v``/``hist_w`` (newest first; NaN as 0), update the targets'
+    age (``every``: a new set every call; else a set equal to ``prev`` is one call older, at most
+    ``k - 2`` calls), then :func:`mpc_predict_rows` into ``out`` and count the call in ``steps``."""
+    n = obs.shape[0]
+    k = hist_v.shape[1]
+    for r in range(n):
+        for j in range(k - 1, 0, -1):
+            hist_v[r, j] = hist_v[r, j - 1]
+            hist_w[r, j] = hist_w[r, j - 1]
+        v, w = obs[r, 6], obs[r, 7]
+        hist_v[r, 0] = v if math.isfinite(v) else 0.0
+        hist_w[r, 0] = w if math.isfinite(w) else 0.0
+        same = steps[r] > 0 and not every
+        for j in range(6):
+            same = same and obs[r, j] == prev[r, j]
+            prev[r, j] = obs[r, j]
+        age_steps[r] = min(age_steps[r] + 1, k - 2) if same else 0
+    mpc_predict_rows(obs, hist_u, hist_v, hist_w, age_steps, steps, first_age, dt, tau, cl, out)
+    for r in range(n):
+        steps[r] += 1
+
+
+@njit(**_JIT)
+def mpc_record_rows(hist_u, act):
+    """Push the commanded yaw rates ``act[:, 1]`` onto ``hist_u`` (newest first; NaN as 0)."""
+    k = hist_u.shape[1]
+    for r in range(hist_u.shape[0]):
+        for j in range(k - 1, 0, -1):
+            hist_u[r, j] = hist_u[r, j - 1]
+        u = act[r, 1]
+        hist_u[r, 0] = u if math.isfinite(u) else 0.0
+
+
+@njit(**_JIT)
+def mpc_predict_rows(obs, hist_u, hist_v, hist_w, age_steps, steps, first_age, dt, tau, cl, out):
+    """Latency compensation of the MPC's robot model (``agents.convex.MpcPolicy.predict_observation``) for
+    rows ``obs`` (N, 11) into ``out``: the pose is propagated from the capture (``first_age + age_steps dt``
+    s ago) to ``cl`` s from now in substeps of at most min(0.02, dt/2) s: yaw rate ``w`` of the lag model
+    (``tau`` [s]; from ``hist_w`` at the sample nearest the capture) driven by the command acting at each
+    instant (``hist_u[:, i-1]``, sent i calls ago, acts on [cl - i dt, cl - (i-1) dt); none before the
+    reset), speed ``hist_v`` at the nearest sample (newest first; ``steps`` calls since the reset), exact
+    yaw integration and midpoint positions; A, B, C are expressed in the propagated frame and ``out[:, 7]``
+    is the model's yaw rate at the end."""
+    n = obs.shape[0]
+    k = hist_u.shape[1]
+    h_max = min(0.02, 0.5 * dt)
+    for r in range(n):
+        for j in range(obs.shape[1]):
+            out[r, j] = obs[r, j]
+        age = first_age + age_steps[r] * dt
+        st = min(steps[r], k - 1)
+        j0 = min(int(np.rint(age / dt)), st)
+        w = hist_w[r, j0]
+        x = 0.0
+        y = 0.0
+        phi = 0.0
+        t = -age
+        while cl - t > 1e-9:
+            left = cl - t
+            i = int(math.ceil(left / dt - 1e-9))
+            h = min(h_max, left - (i - 1) * dt, left)
+            u = hist_u[r, min(i - 1, k - 1)] if 1 <= i <= steps[r] else 0.0
+            jv = min(max(int(np.rint(-t / dt)), 0), st)
+            v = hist_v[r, jv]
+            if tau > 0.0:
+                e = math.exp(-h / tau)
+                dphi = u * h + (w - u) * tau * (1.0 - e)
+                w = u + (w - u) * e
+            else:
+                dphi = u * h
+                w = u
+            mid = phi + 0.5 * dphi
+            x += v * h * math.cos(mid)
+            y += v * h * math.sin(mid)
+            phi += dphi
+            t += h
+        c, s = math.cos(phi), math.sin(phi)
+        for p in range(3):
+            dx, dy = obs[r, 2 * p] - x, obs[r, 2 * p + 1] - y
+            out[r, 2 * p] = c * dx + s * dy
+            out[r, 2 * p + 1] = -s * dx + c * dy
+        out[r, 7] = w
+
+
 @njit(inline="always", **_JIT)
 def _q2(z1, z2, wa, wb, r1, r2, p, a1, a2, rhs):
     e = a1 * z1 + a2 * z2 - rhs
