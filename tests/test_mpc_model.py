@@ -180,3 +180,5 @@ def test_time_lost_reference_lap_keeps_the_filter():
     sim.reset()
     assert sim.world is not None and not (sim.world.obstacles[..., 6] > 0.5).any()
     assert free.v_min == 0.0 and free.target_speed == 2.0
+    base = free_config(cfg, None)   # reproduce --obstacles passes its config without objects
+    assert free_config(base, "cbf").obstacles is not None and free_config(base, "none").obstacles is None

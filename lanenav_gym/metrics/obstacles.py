@@ -61,14 +61,17 @@ class ObstacleAccumulator:
 
 
 def free_config(cfg: Any, safety_filter: str | None) -> Any:
-    """The config of the obstacle-free reference lap of ``cfg`` (a ``SimConfig`` with objects) driven with
-    ``safety_filter`` (None / "none": no filter): no world without a filter, an empty one with it (the filter
-    runs on the world's observation parts; its lane logic acts on a free road too)."""
+    """The config of the obstacle-free reference lap of ``cfg`` (a ``SimConfig``, with or without objects)
+    driven with ``safety_filter`` (None / "none": no filter): no world without a filter, an empty one (the
+    scenario's ego footprint) with it (the filter runs on the world's observation parts; its lane logic acts
+    on a free road too)."""
     from lanenav_gym.envs.lanenav import make_config
     from lanenav_gym.world.scenario import Scenario, resolve
 
-    if safety_filter in (None, "none") or cfg.obstacles is None:
+    if safety_filter in (None, "none"):
         return make_config(cfg, obstacles=None)
+    if cfg.obstacles is None:     # a config without objects: an empty world with the default ego footprint
+        return make_config(cfg, obstacles=Scenario("empty", ()))
     sc = resolve(cfg.obstacles)   # the same ego footprint, no objects
     return make_config(cfg, obstacles=Scenario("empty", (), robot_length_m=sc.robot_length_m,
                                                robot_width_m=sc.robot_width_m))
