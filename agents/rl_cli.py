@@ -127,6 +127,15 @@ def register(sub) -> None:
     p.add_argument("--episode-time", type=Bounded(float, 0.0, 1e5, "s", lo_open=True), default=None, help="training episode limit [s] (default 60)")
     p.add_argument("--hp", action="append", default=[], metavar="KEY=VALUE",
                    help="SB3 hyperparameter override, e.g. --hp learning_rate=1e-4 --hp n_steps=512")
+    p.add_argument("--init", default=None, metavar="ZIP",
+                   help="fine-tune: start from this model's weights and VecNormalize statistics (e.g. "
+                        "agents/models/ppo_lanenav.zip or a checkpoint; same observation, action map and network)")
+    p.add_argument("--speed-bound", choices=("target", "map"), default=None,
+                   help="speed-command bound of the training rows: target = each episode's v_t + v_max_offset, "
+                        "as evaluate drives (default); map = the top of the fixed action map for every v_t")
+    p.add_argument("--reward", action="append", default=[], metavar="KEY=VALUE",
+                   help="reward weight override of the training and evaluation envs (RewardWeights), "
+                        "e.g. --reward smoothness=0.2")
     p.add_argument("--export", default=None, metavar="ZIP",
                    help="copy the best model (+ statistics, metadata) here at the end, e.g. agents/models/ppo_lanenav.zip")
     p.add_argument("--profile", default=None, metavar="NAME|PATH",
@@ -219,6 +228,14 @@ def run_train(args: argparse.Namespace) -> int:
             opts["perception"] = args.perception
         if args.profile is not None:
             opts["profile"] = args.profile
+        if args.init is not None:
+            opts["init"] = args.init
+        if args.speed_bound is not None:
+            opts["speed_bound"] = args.speed_bound
+        if args.reward:
+            from lanenav_gym.commands.common import parse_sets
+
+            opts["reward"] = parse_sets(list(args.reward), flag="--reward")
         if args.image_downscale is not None:
             opts["image_downscale"] = args.image_downscale
         if args.grayscale:

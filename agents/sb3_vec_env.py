@@ -21,9 +21,11 @@ speed ``v_max`` (the same in every episode whatever its v_t; :func:`unit_to_phys
     v     = v_min + (a0 + 1) / 2 * (v_max - v_min)      [m/s], v_max = highest v_t + v_max_offset
     omega = a1 * omega_max                              [rad/s]
 
-The training rows run ``action="normalized"`` (the kernel bounds v by v_max); fixed evaluation configs
-(``group_configs``) run the default ``action="physical"`` (bound v_t + v_max_offset, as ``lanenav evaluate``
-and ``lanenav compare`` drive the policy) with the same map (``action_v_max``).
+The training rows bound v by the top of the map (``DomainRandomization.speed_bound = "map"``, default:
+``action="normalized"``, v_max for every v_t) or by their episode's v_t + v_max_offset (``"target"``: the
+env's ``action="physical"`` bound, the one ``lanenav evaluate`` and ``lanenav compare`` drive the policy
+under; ``lanenav train`` uses it); fixed evaluation configs (``group_configs``) run the default ``action="physical"`` (bound v_t +
+v_max_offset) with the same map (``action_v_max``). The map is the same whatever the bound.
 
 Domain randomisation (:class:`DomainRandomization`) is the env's own per-row, per-episode randomisation
 (one path): the adapter's config gets ``tracks=`` (the pool) and ``target_speed=(low, high)``, and every row
@@ -84,6 +86,10 @@ def physical_to_unit(u: NDArray, v_t: NDArray | float, v_min: float, v_max_offse
     return out
 
 
+#: where the training rows bound the speed command (DomainRandomization.speed_bound)
+SPEED_BOUNDS = ("target", "map")
+
+
 @dataclass(frozen=True, kw_only=True)
 class DomainRandomization:
     """What the adapter randomises between episodes (SI units), through the env's per-row randomisation.
@@ -96,10 +102,14 @@ class DomainRandomization:
             (``SimConfig.target_speed=(low, high)``); None = the base config's ``target_speed``.
         switch_every_s: removed (tracks and speeds are drawn per episode now; episodes end by
             ``SimConfig.max_time_s``): anything but None raises ConfigError.
+        speed_bound: the speed command's upper bound in the rows: ``"target"`` = the episode's v_t +
+            v_max_offset (``action="physical"``, as evaluation drives), ``"map"`` = the map's top v_max for
+            every v_t (``action="normalized"``; how models were trained before issue 11's fair fine-tune).
     """
 
     tracks: tuple[Any, ...] = ()
     speed_range: tuple[float, float] | None = None
+    speed_bound: str = "map"
     switch_every_s: float | None = param(None, kind="float", lo=0.0, hi=1000000.0, unit="s", lo_open=True, optional=True)
 
     def __post_init__(self) -> None:
@@ -108,6 +118,8 @@ class DomainRandomization:
                               f"target speeds are drawn per row and episode by the env (SimConfig.tracks, "
                               f"target_speed=(low, high)); bound the episodes with SimConfig.max_time_s")
         validate(self)
+        if self.speed_bound not in SPEED_BOUNDS:
+            raise ConfigError(f"speed_bound must be one of {SPEED_BOUNDS}, got {self.speed_bound!r}")
         if isinstance(self.tracks, (str, bytes)):
             raise ConfigError(f"tracks must be a sequence of track names, got the string {self.tracks!r}")
         object.__setattr__(self, "tracks", tuple(self.tracks))
@@ -129,8 +141,9 @@ class DomainRandomization:
         return len(self.tracks) > 0 or self.speed_range is not None
 
     def apply(self, cfg: SimConfig) -> SimConfig:
-        """``cfg`` with the pool and speed range as the env's per-row randomisation, ``action="normalized"``."""
-        changes: dict[str, Any] = {"action": "normalized"}
+        """``cfg`` with the pool and speed range as the env's per-row randomisation and the speed bound
+        (``action="physical"`` for ``speed_bound="target"``, ``"normalized"`` for ``"map"``)."""
+        changes: dict[str, Any] = {"action": "normalized" if self.speed_bound == "map" else "physical"}
         if self.tracks:
             changes["tracks"] = self.tracks
         if self.speed_range is not None:
@@ -219,7 +232,7 @@ class LaneNavSB3VecEnv(_VecEnvBase):  # type: ignore[misc,valid-type]
         n_groups: number of BatchSims the envs are split into (default 1; rows draw their own tracks and
             speeds whatever the grouping, so it changes the cost, not the draws).
         randomization: tracks / speeds drawn per row and episode (:class:`DomainRandomization`); the rows
-            then run ``action="normalized"``.
+            then run ``action="normalized"`` (``"physical"`` with ``speed_bound="target"``).
         seed: optional seed applied at the first ``reset()`` (as ``seed(seed)``).
         group_configs: fixed per-group configs instead (e.g. evaluation laps at two speeds); sets
             ``n_groups = len(group_configs)``; incompatible with ``randomization``.

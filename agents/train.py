@@ -128,6 +128,15 @@ class TrainConfig:
         eval_freq, checkpoint_freq: in env steps. n_eval_episodes: default one lap per eval speed.
         hyperparams: SB3 keyword overrides (e.g. ``{"learning_rate": 1e-4}``).
         progress_bar: SB3's tqdm/rich bar.
+        speed_bound: upper bound of the speed command in the training rows (vector observations):
+            ``"target"`` (default) = the episode's v_t + v_max_offset, the bound ``lanenav evaluate`` and
+            ``compare`` drive under (the same MDP in training and evaluation); ``"map"`` = the top of the
+            fixed action map for every v_t (how runs before it trained; a config without the key reads as
+            ``"map"``). The action map is the same either way.
+        init: a model zip (``agents/models/ppo_lanenav.zip``, a checkpoint) whose weights and VecNormalize
+            statistics start the run (fine-tuning; same algorithm, observation and network shape), or None.
+        reward: ``RewardWeights`` overrides of the training and evaluation envs (e.g. ``{"smoothness":
+            0.2}``); empty = the env's default reward.
     """
 
     algo: str = "ppo"
@@ -160,6 +169,9 @@ class TrainConfig:
     n_eval_episodes: int | None = param(None, kind="int", lo=1, hi=1000, optional=True)
     hyperparams: Mapping[str, Any] = field(default_factory=dict)
     progress_bar: bool = param(True, kind="bool")
+    speed_bound: str = "target"
+    init: str | None = None
+    reward: Mapping[str, Any] = field(default_factory=dict)
 
     def __post_init__(self) -> None:
         validate(self)
@@ -255,6 +267,27 @@ class TrainConfig:
             if key in HYPERPARAM_SPECS:
                 hp[key] = check_value(f"hyperparameter {key}", value, HYPERPARAM_SPECS[key])
         object.__setattr__(self, "hyperparams", hp)
+        from agents.sb3_vec_env import SPEED_BOUNDS
+
+        if self.speed_bound not in SPEED_BOUNDS:
+            raise ConfigError(f"speed_bound must be one of {SPEED_BOUNDS}, got {self.speed_bound!r}")
+        if self.init is not None:
+            if self.obs == "image":
+                raise ConfigError(f"init={self.init!r}: fine-tuning is implemented for vector observations only")
+            init = Path(str(self.init)).with_suffix(".zip")
+            if not init.is_file():
+                raise ConfigError(f"init model {str(init)!r} does not exist (give a model .zip, e.g. a checkpoint)")
+            object.__setattr__(self, "init", str(init))
+        if not isinstance(self.reward, Mapping):
+            raise ConfigError(f"reward must be a mapping of RewardWeights fields, got {type(self.reward).__name__}")
+        from lanenav_gym.sim.config import RewardWeights
+
+        object.__setattr__(self, "reward", dict(self.reward))
+        try:
+            RewardWeights(**self.reward)   # ConfigError / TypeError for a bad weight or an unknown name
+        except TypeError:
+            check_known_keys("reward weight", self.reward, [f.name for f in dataclasses.fields(RewardWeights)])
+            raise
 
     @property
     def image_shape(self) -> tuple[int, int, int]:
@@ -276,6 +309,7 @@ class TrainConfig:
     def from_dict(cls, data: Mapping[str, Any]) -> TrainConfig:
         check_known_keys("training option", data, [f.name for f in dataclasses.fields(cls)])
         kw = dict(data)
+        kw.setdefault("speed_bound", "map")   # runs before the option trained with the map's bound
         for k in ("speed_range", "train_tracks", "eval_speeds", "image_size"):
             if kw.get(k) is not None:
                 kw[k] = tuple(kw[k])
@@ -303,6 +337,10 @@ def sim_config(tc: TrainConfig, *, train: bool, speed: float | None = None, trac
     from lanenav_gym.sim import SimConfig
 
     img = ({"image_width": tc.image_size[0], "image_height": tc.image_size[1]} if tc.obs == "image" else {})
+    if tc.reward:
+        from lanenav_gym.sim.config import RewardWeights
+
+        img["reward"] = RewardWeights(**tc.reward)
     if train:
         if tc.obs == "image":
             img["effects"] = tc.effects
@@ -382,7 +420,8 @@ def make_train_env(tc: TrainConfig):
         return _image_vec_env(cfgs, tc, tc.seed)
     from agents.sb3_vec_env import DomainRandomization, LaneNavSB3VecEnv
 
-    dr = DomainRandomization(tracks=tc.train_tracks, speed_range=tc.speed_range or (tc.speed, tc.speed))
+    dr = DomainRandomization(tracks=tc.train_tracks, speed_range=tc.speed_range or (tc.speed, tc.speed),
+                             speed_bound=tc.speed_bound)
     return LaneNavSB3VecEnv(sim_config(tc, train=True, speed=_top_speed(tc)), tc.n_envs, n_groups=tc.n_groups,
                             randomization=dr, seed=tc.seed)
 
@@ -441,6 +480,7 @@ def model_metadata(tc: TrainConfig, num_timesteps: int | None = None) -> dict[st
         observation = {"kind": "vector", "size": OBS_SIZE, "names": list(OBS_NAMES), "mode": tc.mode,
                        "lookahead_m": list(base.lookahead_m)}
         action["v_max"] = action_v_max(tc)   # the fixed map of action="normalized"
+        action["train_bound"] = "v_t + v_max_offset" if tc.speed_bound == "target" else "v_max"
         action["map"] = "v = v_min + (a0+1)/2*(v_max - v_min); omega = a1*omega_max"
         if tc.mode == "vision":
             observation["perception"] = tc.perception
@@ -534,6 +574,44 @@ def _wrap_env(tc: TrainConfig, env, training: bool):
     return env
 
 
+def init_model(tc: TrainConfig, venv, tb_log: str | None = None):
+    """A new model of ``tc`` on ``venv`` (the wrapped training env): with ``tc.init``, its weights (policy,
+    value net, log-std, optimiser state) and VecNormalize statistics come from that model, the
+    hyperparameters (learning rate, clip range, ...) from ``tc``. Before any update it acts as the loaded
+    model does (``agents.make("ppo:" + tc.init)``)."""
+    model = _build_model(tc, venv, tb_log)
+    if tc.init is None:
+        return model
+    import pickle
+
+    from agents.rl import companion_paths, read_metadata
+
+    src, pkl, _ = companion_paths(tc.init)
+    meta, meta_path = read_metadata(src)
+    if meta.get("algo") != tc.algo:
+        raise ConfigError(f"init model {src} is a {meta.get('algo')!r} model, the run trains {tc.algo!r}")
+    mine = model_metadata(tc)
+    for key in ("kind", "size", "names", "mode"):
+        if meta["observation"].get(key) != mine["observation"].get(key):
+            raise ConfigError(f"init model {src} observes {key}={meta['observation'].get(key)!r}, the run "
+                              f"{mine['observation'].get(key)!r} ({meta_path})")
+    if abs(float(meta["action"].get("v_max", math.nan)) - mine["action"]["v_max"]) > 1e-9:
+        raise ConfigError(f"init model {src} maps actions to v in [v_min, {meta['action'].get('v_max')}] m/s, the "
+                          f"run to [v_min, {mine['action']['v_max']}] m/s (same speed range and v_max_offset needed)")
+    try:
+        model.set_parameters(str(src), exact_match=True, device="cpu")
+    except (RuntimeError, ValueError) as exc:   # another network shape
+        raise ConfigError(f"init model {src} does not fit the run's network: {exc}") from None
+    vn = model.get_vec_normalize_env()
+    if vn is not None:
+        if not pkl.is_file():
+            raise FileNotFoundError(f"init model {src}: VecNormalize statistics {pkl} are missing")
+        with open(pkl, "rb") as fh:
+            old = pickle.load(fh)
+        vn.obs_rms, vn.ret_rms = old.obs_rms, old.ret_rms
+    return model
+
+
 def find_last_checkpoint(out: str | Path, algo: str) -> tuple[Path, int] | None:
     """The newest ``checkpoints/<algo>_<N>_steps.zip`` of a run and N, or None."""
     best: tuple[Path, int] | None = None
@@ -624,7 +702,7 @@ def train(algo: str = "ppo", mode: str = "preset", speed: float = 2.0, timesteps
                               f"--timesteps to continue")
     else:
         venv = _wrap_env(tc, env, training=True)
-        model = _build_model(tc, venv, tb)
+        model = init_model(tc, venv, tb)
         _write_json(out / "train_config.json", {"train_config": tc.to_dict(),
                                                 "hyperparams": tc.resolved_hyperparams()})
     _write_json(out / "model_meta.json", model_metadata(tc))

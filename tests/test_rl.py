@@ -386,6 +386,86 @@ def test_bad_arguments_give_clear_errors(short_run, tmp_path):
         agents.make(f"ppo:{bad / 'm.zip'}")
 
 
+@pytest.mark.parametrize("bound", ["target", "map"])
+def test_training_rows_bound_the_speed_as_configured(bound, track):
+    """speed_bound="target": each row's speed command is clipped at its episode's v_t + v_max_offset (the
+    bound lanenav evaluate drives under); "map": at the map's top (3.25 m/s) whatever v_t. Same map."""
+    dr = DomainRandomization(speed_range=(1.0, 3.0), speed_bound=bound)
+    env = LaneNavSB3VecEnv(SimConfig(track=track, max_time_s=5.0), 4, randomization=dr, seed=0)
+    assert env.base_config.action == ("physical" if bound == "target" else "normalized")
+    assert env.action_v_max == pytest.approx(3.25)
+    obs = env.reset()
+    v_t = obs[:, 8].astype(np.float64)
+    assert np.ptp(v_t) > 0.2                       # the rows drew different target speeds
+    env.step(np.tile([1.0, 0.0], (4, 1)))          # full speed: the map's 3.25 m/s
+    cmd = env.get_attr("sim")[0]._cmd[:, 0]
+    want = v_t + 0.25 if bound == "target" else np.full(4, 3.25)
+    np.testing.assert_allclose(cmd, want, rtol=1e-6)   # v_t from the float32 observation
+
+
+def test_train_config_speed_bound_init_and_reward(short_run, tmp_path):
+    from agents.train import TrainConfig, sim_config
+
+    out, _ = short_run
+    assert TrainConfig().speed_bound == "target"
+    assert TrainConfig.from_dict({"algo": "ppo"}).speed_bound == "map"   # runs before the option
+    with pytest.raises(ConfigError, match="speed_bound must be one of"):
+        TrainConfig(speed_bound="v_t")
+    with pytest.raises(ConfigError, match="init model .* does not exist"):
+        TrainConfig(init=str(tmp_path / "none.zip"))
+    with pytest.raises(ConfigError, match="reward weight 'smoothnes'"):
+        TrainConfig(reward={"smoothnes": 0.2})
+    with pytest.raises(ConfigError, match="smoothness"):
+        TrainConfig(reward={"smoothness": -1.0})
+    tc = TrainConfig(reward={"smoothness": 0.2}, init=str(out / "final_model"))
+    assert tc.init == str(out / "final_model.zip")
+    for train in (True, False):
+        assert sim_config(tc, train=train).reward.smoothness == 0.2
+
+
+def test_init_starts_from_the_models_weights_and_statistics(short_run, tmp_path):
+    """--init: the new run's model has the loaded model's weights and VecNormalize statistics (and so acts
+    as agents.make("ppo:PATH") before any update), the run's own hyperparameters, and trains on."""
+    import pickle
+
+    import torch
+    from stable_baselines3 import PPO
+
+    from agents.train import TrainConfig, _wrap_env, init_model, make_train_env, train
+
+    out, _ = short_run
+    src = out / "final_model.zip"
+    kw = dict(speed=1.5, n_envs=8, train_tracks=("ai-formula",), eval_track="ai-formula", episode_time_s=15.0,
+              progress_bar=False, hyperparams={"n_steps": 128, "batch_size": 256, "learning_rate": 1e-4})
+    tc = TrainConfig(init=str(src), **kw)
+    env = make_train_env(tc)
+    venv = _wrap_env(tc, env, training=False)
+    model = init_model(tc, venv)
+    ref = PPO.load(str(src), device="cpu")
+    ours, theirs = model.policy.state_dict(), ref.policy.state_dict()
+    assert ours.keys() == theirs.keys()
+    assert all(torch.equal(ours[k], theirs[k]) for k in ours)
+    with open(out / "final_model_vecnormalize.pkl", "rb") as fh:
+        stats = pickle.load(fh)
+    np.testing.assert_array_equal(venv.obs_rms.mean, stats.obs_rms.mean)
+    np.testing.assert_array_equal(venv.obs_rms.var, stats.obs_rms.var)
+    assert model.learning_rate == 1e-4
+    obs = env.reset()
+    raw, _ = model.predict(venv.normalize_obs(obs), deterministic=True)
+    np.testing.assert_allclose(env.to_physical(raw), agents.make(f"ppo:{src}").act(obs), rtol=1e-5, atol=1e-5)
+    fresh = init_model(TrainConfig(**kw), venv)     # without init: another policy (the check can fail)
+    assert not np.allclose(fresh.predict(venv.normalize_obs(obs), deterministic=True)[0], raw)
+    # through train(): the run records the init and continues from it
+    summary = train(out=tmp_path / "ft", timesteps=2048, init=str(src), eval_freq=1024, checkpoint_freq=2048,
+                    **{k: v for k, v in kw.items() if k not in ("speed", "n_envs")}, n_envs=8, speed=1.5)
+    assert summary["num_timesteps"] >= 2048
+    cfg = json.loads((tmp_path / "ft" / "train_config.json").read_text())["train_config"]
+    assert cfg["init"] == str(src) and cfg["speed_bound"] == "target"
+    with pytest.raises(ConfigError, match="maps actions"):   # another action map (v in [0.6, 3.25])
+        init_model(TrainConfig(init=str(src), speed_range=(1.0, 3.0), n_envs=8),
+                   _wrap_env(tc, env, training=False))
+
+
 def test_model_for_another_observation_layout_is_rejected(short_run, tmp_path):
     from stable_baselines3 import PPO
 
