@@ -588,3 +588,34 @@ def test_compare_tables_put_mean_speed_beside_the_errors_and_flag_rows_off_v_t()
     assert "**off -10.0 %**" in lines["pure-pursuit"]
     assert [_off(r) for r in rows] == [False, True, True]
     assert TEST_METRICS[0] == "mean_speed_mps"               # the paired differences show it too
+
+
+FINETUNE = ROOT / "docs" / "results" / "rl" / "finetune" / "ppo_lanenav_ft.zip"
+
+
+@pytest.mark.skipif(not FINETUNE.is_file(), reason="fine-tuned candidate not in the tree")
+@pytest.mark.slow
+def test_default_bound_caps_2_5_below_the_band_and_the_fine_tune_rides_it(track):
+    """Under field and the default bound v_t + 0.25, commanding the bound for the whole lap from rest drives
+    more than 5 % below v_t = 2.5 m/s (docs/rl.md: -5.6 %), so no controller meets that speed row; the
+    candidate trained under this bound (speed_bound="target") gets within 0.5 % of that ceiling."""
+    from lanenav_gym.sim.rollout import run_episodes
+
+    class AtBound:
+        def __init__(self, policy):
+            self.policy = policy
+
+        def reset(self, mask=None):
+            self.policy.reset(mask)
+
+        def act(self, obs):
+            a = np.array(self.policy.act(obs), dtype=float).reshape(-1, 2)
+            a[:, 0] = 10.0   # clipped by the env to v_t + v_max_offset
+            return a
+
+    cfg = SimConfig(track=track, target_speed=2.5)
+    ceiling = run_episodes(AtBound(agents.make("ppo")), cfg, num=1, seed=0).metrics[0]
+    assert ceiling["lap_completed"] and ceiling["mean_speed_mps"] < 0.95 * 2.5
+    m = run_episodes(agents.make(f"ppo:{FINETUNE}"), cfg, num=1, seed=0).metrics[0]
+    assert m["lap_completed"] and m["lane_departures"] == 0
+    assert m["mean_speed_mps"] >= ceiling["mean_speed_mps"] - 0.005 * 2.5
