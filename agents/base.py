@@ -21,7 +21,7 @@ from typing import Any, ClassVar, Mapping
 import numpy as np
 from numpy.typing import ArrayLike, NDArray
 
-from lanenav_gym.errors import ConfigError, unknown_key_error
+from lanenav_gym.errors import ConfigError, ControllerError, LanenavError, unknown_key_error
 
 # the observation layout has one source: lanenav_gym.sim.obs (re-exported here for the policies)
 from lanenav_gym.sim.obs import (  # noqa: F401
@@ -166,6 +166,7 @@ class Policy:
             raise ConfigError(f"dt must be a number [s], got {dt!r}") from None
         if not np.isfinite(dt_f) or not 0 < dt_f <= 1.0:
             raise ConfigError(f"dt must be a finite number in (0, 1] s, got {dt!r}")
+        src = f" {schedule}" if isinstance(schedule, (str, Path)) else ""
         if schedule is not None and not isinstance(schedule, Schedule):
             if isinstance(schedule, (str, Path)):
                 schedule = Schedule.load(schedule)
@@ -176,7 +177,13 @@ class Policy:
                     f"schedule must be a path, a dict or a Schedule, got {type(schedule).__name__}"
                 )
         if schedule is not None:
-            schedule.check_for(self.name, gain_names)
+            try:
+                schedule.check_for(self.name, gain_names)
+                # every table entry must be a valid gain (the gains class's own bounds), not only the
+                # values at the speeds a run happens to use
+                gains.replace(**{k: np.asarray(v) for k, v in schedule.gains.items()})
+            except ConfigError as exc:
+                raise ConfigError(f"gain schedule{src} (speeds {list(schedule.speeds)} m/s): {exc}") from None
         self._gains = gains
         self._saturation = saturation
         self._dt = dt_f
@@ -305,7 +312,10 @@ class Policy:
         g = self.gains_for(v_t)
         self._check_batch(g, n)
         sat = self._saturation
-        v, w = self._control(o, g, sat)
+        if self._user_law:
+            v, w = self._user_control(o, g, sat, bad)
+        else:
+            v, w = self._control(o, g, sat)
         v, w = sat.apply(np.asarray(v, dtype=np.float64), np.asarray(w, dtype=np.float64), v_t)
         if self._blind_fallback:
             blind = (o[:, OBS_LEFT_SEEN] < 0.5) & (o[:, OBS_RIGHT_SEEN] < 0.5)
@@ -323,6 +333,39 @@ class Policy:
 
     def _control(self, obs: NDArray[np.float64], gains: Any, sat: Any) -> tuple[NDArray, NDArray]:
         raise NotImplementedError
+
+    @property
+    def _user_law(self) -> bool:
+        """True for a controller defined outside the project (a plugin): its law is checked per call."""
+        return not type(self).__module__.startswith(("agents.", "lanenav_gym.", "tuning."))
+
+    def _user_control(self, o: NDArray[np.float64], g: Any, sat: Any,
+                      bad: NDArray[np.bool_]) -> tuple[NDArray, NDArray]:
+        """``_control`` of a user's controller: an exception, a wrong shape or a non-finite action for a
+        finite observation becomes one ControllerError naming the controller (and the line that raised)."""
+        import traceback
+
+        n = o.shape[0]
+        try:
+            v, w = self._control(o, g, sat)
+            v, w = np.asarray(v, dtype=np.float64), np.asarray(w, dtype=np.float64)
+        except LanenavError:
+            raise
+        except Exception as exc:
+            frame = traceback.extract_tb(exc.__traceback__)[-1]
+            raise ControllerError(f"controller {self.name!r} ({type(self).__module__}) raised "
+                                  f"{type(exc).__name__}: {exc} (at {frame.filename}:{frame.lineno})") from exc
+        for what, x in (("v", v), ("omega", w)):
+            if x.shape not in ((), (n,)):
+                raise ControllerError(f"controller {self.name!r} returned {what} of shape {x.shape} for {n} "
+                                      f"observation rows; expected shape ({n},)")
+            rows = ~np.isfinite(np.broadcast_to(x, (n,))) & ~bad
+            if rows.any():
+                i = int(np.flatnonzero(rows)[0])
+                raise ControllerError(f"controller {self.name!r} returned {what} = "
+                                      f"{float(np.broadcast_to(x, (n,))[i])} for the finite observation of row "
+                                      f"{i}; (v [m/s], omega [rad/s]) must be finite numbers")
+        return v, w
 
     def reset(self, mask: ArrayLike | None = None) -> None:
         """Reset internal state of the rows in ``mask`` (all rows if None). Built-in controllers are

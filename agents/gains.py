@@ -50,7 +50,7 @@ def _coerce(
         if arr.ndim == 0:
             raise ConfigError(f"{owner}.{name} must be finite and {allowed}, got {value!r}")
         i = int(np.flatnonzero(bad)[0])
-        raise ConfigError(f"{owner}.{name}[{i}] must be finite and {allowed}, got {arr[i]!r}")
+        raise ConfigError(f"{owner}.{name}[{i}] must be finite and {allowed}, got {float(arr[i])!r}")
     if arr.ndim == 0:
         return float(arr)
     if arr.shape[0] == 0:

@@ -21,6 +21,10 @@ class TrackError(LanenavError, ValueError):
     """A track that cannot be loaded or is malformed (names the file, the line and the reason)."""
 
 
+class ControllerError(LanenavError, ValueError):
+    """A user's controller (a plugin) raised or returned a bad action (names the controller and where)."""
+
+
 class MissingFileError(LanenavError, FileNotFoundError, ValueError):
     """An input file or folder that does not exist or is of the wrong kind (a ValueError for the API rule
     and a FileNotFoundError for callers that catch that)."""
@@ -66,7 +70,7 @@ def unknown_key_error(kind: str, key: str, allowed, error: type[Exception] = Con
     allowed = sorted(allowed)
     close = close_matches(key, allowed)
     hint = f" (did you mean {', '.join(close)}?)" if close else ""
-    return error(f"unknown {kind} {key!r}{hint}; allowed: {', '.join(allowed)}")
+    return error(f"unknown {kind} {key!r}{hint}; allowed: {', '.join(allowed) or 'none'}")
 
 
 def check_known_keys(kind: str, keys, allowed) -> None:

@@ -132,10 +132,12 @@ class TuneConfig:
         search = self.stage_search_budget()
         per_gen = self.scenarios.per_candidate * max(self.popsize or 2, 2 if is_population_method(self.method) else 1)
         if search < per_gen:
+            need = len(self.speeds) * (per_gen + self.reeval_evaluations())
             raise ConfigError(
-                f"budget {self.budget} is too small: {len(self.speeds)} speeds leave {search} search "
-                f"evaluations per speed, less than one generation ({per_gen} = popsize x "
-                f"{self.scenarios.per_candidate} scenarios); raise --budget or lower --popsize/--seeds")
+                f"budget {self.budget} is too small: {len(self.speeds)} speed(s) x ({per_gen} evaluations of one "
+                f"generation = popsize x {self.scenarios.per_candidate} scenarios, + "
+                f"{self.reeval_evaluations()} of the final re-evaluation of the top {self.top_k}) need at least "
+                f"{need}; raise --budget to >= {need} or lower --popsize/--seeds")
 
     # ------------------------------------------------------------------ derived
     def objective_for(self, require: tuple[str, ...]) -> Objective:

@@ -242,6 +242,26 @@ def info_row(sim: BatchSim, info: StepInfo, i: int) -> dict[str, Any]:
     return out
 
 
+def reset_options(options: Any, allowed: tuple[str, ...]) -> dict[str, Any]:
+    """``reset(options=...)`` as a dict: None or a mapping whose keys are in ``allowed`` (ConfigError)."""
+    if options is None:
+        return {}
+    if not isinstance(options, dict):
+        raise ConfigError(f"reset options must be a dict (keys: {', '.join(allowed) or 'none'}) or None, "
+                          f"got {options!r}")
+    check_known_keys("reset option", options, allowed)
+    return dict(options)
+
+
+def check_seed(seed: Any, what: str = "seed") -> int | None:
+    """A reset seed: None or an integer >= 0 (numpy integers become int); ConfigError otherwise."""
+    if seed is None:
+        return None
+    if isinstance(seed, (bool, np.bool_)) or not isinstance(seed, (int, np.integer)) or seed < 0:
+        raise ConfigError(f"{what} must be an integer >= 0 or None, got {seed!r}")
+    return int(seed)
+
+
 def reset_info_row(sim: BatchSim, i: int) -> dict[str, Any]:
     """The info dict ``reset`` returns for row i."""
     return {"s": float(sim.s[i]), "lateral_error": float(sim.e_y[i]), "heading_error": float(sim.e_psi[i]),
@@ -377,7 +397,8 @@ class LaneNavEnv(gym.Env):
 
     def reset(self, *, seed: int | None = None, options: dict | None = None):
         """Reset (no options are defined: any key raises ConfigError)."""
-        check_known_keys("reset option", options or {}, ())
+        reset_options(options, ())
+        seed = check_seed(seed)
         super().reset(seed=seed)
         if seed is not None:
             self.sim.seed([seed])
@@ -460,8 +481,7 @@ class LaneNavVectorEnv(gym.vector.VectorEnv):
         masked rows are re-seeded (the others keep their generators and trajectories). Infos follow the
         Gymnasium vector layout (``infos[key]`` and the mask ``infos["_" + key]``).
         """
-        options = dict(options or {})
-        check_known_keys("reset option", options, ("reset_mask",))
+        options = reset_options(options, ("reset_mask",))
         n = self.num_envs
         mask = options.get("reset_mask")
         if mask is not None:
@@ -472,10 +492,12 @@ class LaneNavVectorEnv(gym.vector.VectorEnv):
         idx = np.arange(n) if mask is None else np.flatnonzero(mask)
         seeds = None
         if seed is not None:
-            if isinstance(seed, (int, np.integer)):
-                all_seeds = [int(seed) + i for i in range(n)]
+            if isinstance(seed, (int, np.integer)) and not isinstance(seed, (bool, np.bool_)):
+                all_seeds = [check_seed(seed) + i for i in range(n)]
             else:
-                all_seeds = list(seed)
+                if not isinstance(seed, (list, tuple, np.ndarray)):
+                    raise ConfigError(f"seed must be an integer >= 0, a list of {n} seeds or None, got {seed!r}")
+                all_seeds = [check_seed(x, f"seed[{i}]") for i, x in enumerate(seed)]
                 if len(all_seeds) != n:
                     raise ConfigError(f"seed must be an int or a list of {n} seeds, got {len(all_seeds)} seeds")
             seeds = [all_seeds[i] for i in idx]

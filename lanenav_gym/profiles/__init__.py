@@ -231,6 +231,9 @@ def from_mapping(data: Mapping[str, Any], where: str, name: str) -> Profile:
                     ranges[k] = entry["range"]
             else:
                 values[k] = entry
+    for key in ("name", "description"):
+        if not isinstance(data.get(key, ""), str):
+            raise ConfigError(f"{where}: {key} must be a string, got {data[key]!r}")
     return Profile(name=str(data.get("name", name)), description=str(data.get("description", "")),
                    values=values, ranges=ranges, sources=sources, path=where)
 
@@ -258,6 +261,8 @@ def load(name_or_path: str | os.PathLike[str] | Profile) -> Profile:
         path = builtin
     else:
         path = Path(text)
+        if path.is_dir():
+            raise ConfigError(f"profile file {text!r} is a directory, not a .toml file")
         if not path.is_file():
             raise ConfigError(f"profile file {text!r} does not exist (built-ins: {', '.join(names())})")
     key = (str(path.resolve()), path.stat().st_mtime)
@@ -267,6 +272,10 @@ def load(name_or_path: str | os.PathLike[str] | Profile) -> Profile:
             data = tomllib.loads(path.read_text(encoding="utf-8"))
         except tomllib.TOMLDecodeError as exc:
             raise ConfigError(f"{text}: not valid TOML: {exc}") from None
+        except UnicodeDecodeError:
+            raise ConfigError(f"{text}: not a UTF-8 TOML text file") from None
+        except OSError as exc:
+            raise ConfigError(f"{text}: cannot read the profile: {exc.strerror or exc}") from None
         where = path.stem if path == builtin else text
         prof = from_mapping(data, where, path.stem)
         if path == builtin:

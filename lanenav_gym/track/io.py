@@ -107,6 +107,10 @@ def read_points(path: str | os.PathLike[str]) -> tuple[NDArray[np.float64], list
     return data, lines
 
 
+#: the longest centre line a track file may describe [m] (the Nordschleife is 20.8 km)
+MAX_LENGTH_M = 100_000.0
+
+
 def _is_float(s: str) -> bool:
     try:
         float(s)
@@ -133,6 +137,11 @@ def load_file(path: str | os.PathLike[str], *, lane_width: float = 3.5, line_wid
     check_option(f"{p}:", "smoothing_m", smoothing_m, 0.0, 20.0, "m", optional=True)
     check_option(f"{p}:", "allow_self_intersection", allow_self_intersection, None, None, kind="bool")
     data, lines = read_points(p)
+    closed = np.vstack([data[:, :2], data[:1, :2]])
+    perimeter = float(np.hypot(*np.diff(closed, axis=0).T).sum())
+    if not perimeter <= MAX_LENGTH_M:
+        raise TrackError(f"{p}: the centre line is {perimeter:.4g} m long; allowed at most {MAX_LENGTH_M:g} m "
+                         "(coordinates must be in metres)")
     if not allow_self_intersection:
         hit = find_self_intersection(data[:, :2])
         if hit is not None:

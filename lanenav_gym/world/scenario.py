@@ -45,6 +45,7 @@ import dataclasses
 import math
 import os
 from dataclasses import dataclass, field
+from pathlib import Path
 from typing import Any
 
 import numpy as np
@@ -102,6 +103,8 @@ class ObjectSpec:
 
     def __post_init__(self) -> None:
         check_choice("ObjectSpec.kind", self.kind, KINDS)
+        if not isinstance(self.name, str):
+            raise ConfigError(f"ObjectSpec.name must be a string, got {self.name!r}")
         validate(self)
         if self.s is not None and self.s_frac is not None:
             raise ConfigError(f"object {self.label}: give s or s_frac, not both")
@@ -337,8 +340,9 @@ def builtin(name: str) -> Scenario:
 _SPEC_KEYS = [f.name for f in dataclasses.fields(ObjectSpec)]
 
 
-def from_dict(data: dict[str, Any], source: str = "scenario") -> Scenario:
-    """A Scenario from a mapping (the TOML layout); unknown keys raise ConfigError naming them."""
+def from_dict(data: dict[str, Any], source: str = "scenario", default_name: str | None = None) -> Scenario:
+    """A Scenario from a mapping (the TOML layout); unknown keys raise ConfigError naming them.
+    ``default_name``: the name when the mapping has none (``source`` if None)."""
     check_known_keys(f"{source}: key", data, ("name", "object", "robot_length_m", "robot_width_m"))
     objs = data.get("object", [])
     if not isinstance(objs, list):
@@ -353,7 +357,13 @@ def from_dict(data: dict[str, Any], source: str = "scenario") -> Scenario:
         except ConfigError as e:
             raise ConfigError(f"{source}: object #{k}: {e}") from None
     extra = {k: data[k] for k in ("robot_length_m", "robot_width_m") if k in data}
-    return Scenario(str(data.get("name", source)), tuple(specs), **extra)
+    name = data.get("name", default_name or source)
+    if not isinstance(name, str):
+        raise ConfigError(f"{source}: name must be a string, got {name!r}")
+    try:
+        return Scenario(name, tuple(specs), **extra)
+    except ConfigError as e:
+        raise ConfigError(f"{source}: {e}") from None
 
 
 def load(path: str | os.PathLike) -> Scenario:
@@ -368,7 +378,7 @@ def load(path: str | os.PathLike) -> Scenario:
         raise ConfigError(f"scenario file {p}: cannot read it ({e.strerror})") from None
     except tomllib.TOMLDecodeError as e:
         raise ConfigError(f"scenario file {p}: not valid TOML ({e})") from None
-    return from_dict(data, f"scenario file {p}")
+    return from_dict(data, f"scenario file {p}", Path(p).stem)
 
 
 def resolve(obstacles: Any) -> Scenario | None:
