@@ -905,3 +905,249 @@ def test_library_errors_are_value_errors() -> None:
 
     for cls in (ConfigError, TrackError, UsageError):
         assert issubclass(cls, ValueError) and issubclass(cls, LanenavError)
+
+
+# ================================================================ class 8: held-out user files and Gymnasium calls
+FIELD_TOML = ROOT / "lanenav_gym" / "profiles" / "field.toml"
+
+
+def _profile(tmp_path: Path, name: str, edit: Callable[[str], str]) -> Path:
+    p = tmp_path / "in" / f"{name}.toml"
+    p.parent.mkdir(exist_ok=True)
+    p.write_text(edit(FIELD_TOML.read_text()))
+    return p
+
+
+def _sub(pattern: str, new: str) -> Callable[[str], str]:
+    """An edit of one line of field.toml (a regex, so that refitted values do not break the test)."""
+    import re
+
+    def edit(text: str) -> str:
+        out, n = re.subn(pattern, new, text, count=1, flags=re.M)
+        assert n == 1, pattern
+        return out
+    return edit
+
+
+PROFILE_CLI: list[tuple[str, Callable[[str], str] | bytes | None, str]] = [
+    ("typo key", _sub(r"^tread_m =", "tred_m ="), "did you mean tread_m"),
+    ("out of range", _sub(r"^tread_m = { value = [^,]+", "tread_m = { value = 60.0"), "robot.tread_m"),
+    ("wrong unit", _sub(r'^(tread_m = {[^}]*)unit = "m"', r'\1unit = "cm"'), "'cm'"),
+    ("wrong type", _sub(r"^tread_m = { value = [^,]+", 'tread_m = { value = "0.6"'), "robot.tread_m"),
+    ("unknown section", lambda t: t + '\n[lidar]\nrange_m = { value = 10.0, unit = "m" }\n', "'lidar'"),
+    ("outside its own range", _sub(r"^(yaw_rate_gain = {[^}]*)range = \[[^]]*\]", r"\1range = [1.9, 2.0]"),
+     "own range"),
+    ("reversed range", _sub(r"^(yaw_rate_gain = {[^}]*)range = \[[^]]*\]", r"\1range = [1.1, 0.9]"), "lo <= hi"),
+    ("section not a table", lambda t: "sim = 3\n", "[sim] must be a table"),
+    ("name not a string", lambda t: "name = 3\n", "name must be a string"),
+    ("not UTF-8", b"\xff\xfe garbage", "not a UTF-8"),
+    ("a directory", None, "is a directory"),
+]
+
+
+@pytest.mark.parametrize("edit, match", [c[1:] for c in PROFILE_CLI], ids=[c[0] for c in PROFILE_CLI])
+def test_user_profile_files_cli(edit, match: str, capsys, tmp_path: Path) -> None:
+    if edit is None:
+        p = tmp_path / "in" / "dir.toml"
+        p.mkdir(parents=True)
+    elif isinstance(edit, bytes):
+        p = tmp_path / "in" / "binary.toml"
+        p.parent.mkdir()
+        p.write_bytes(edit)
+    else:
+        p = _profile(tmp_path, "mine", edit)
+    line = cli_error(["evaluate", "--profile", str(p)], capsys, tmp_path)
+    assert match in line and str(p) in line, line
+
+
+def test_a_user_profile_without_units_or_tables_is_accepted(tmp_path: Path) -> None:
+    """Units and the { value = ... } table are optional: a bare value takes the declared unit."""
+    p = _profile(tmp_path, "bare", _sub(r"^tread_m = .*$", "tread_m = 0.55"))
+    cfg = SimConfig(profile=str(p))
+    assert cfg.robot.tread_m == 0.55 and cfg.profile_name == str(p)
+
+
+SCENARIO_CLI: list[tuple[str, str, str]] = [
+    ("off the road", '[[object]]\nkind = "cone"\ns = 40.0\noffset_m = 30.0\n', "off the course"),
+    ("station beyond the lap", '[[object]]\nkind = "cone"\ns = 4000.0\n', "off the course"),
+    ("overlapping boxes", '[[object]]\nkind = "box"\ns = 40.0\n[[object]]\nkind = "box"\ns = 40.2\n', "overlap"),
+    ("unknown class", '[[object]]\nkind = "tree"\ns = 40.0\n', "'tree'"),
+    ("negative size", '[[object]]\nkind = "box"\ns = 40.0\nlength_m = -1.0\n', "ObjectSpec.length_m"),
+    ("negative red phase", '[[object]]\nkind = "signal"\nred_s = -1.0\n', "ObjectSpec.red_s"),
+    ("zero phases", '[[object]]\nkind = "signal"\nred_s = 0.0\ngreen_s = 0.0\n', "ObjectSpec.red_s"),
+    ("phase a string", '[[object]]\nkind = "signal"\ngreen_s = "long"\n', "ObjectSpec.green_s"),
+    ("typo key", '[[object]]\nkind = "cone"\ns = 40.0\nofset_m = 0.2\n', "did you mean offset_m"),
+    ("object a table", '[object]\nkind = "cone"\ns = 4.0\n', "array of tables"),
+    ("object name a number", '[[object]]\nkind = "cone"\ns = 4.0\nname = 5\n', "ObjectSpec.name"),
+    ("scenario name a list", 'name = [1]\n', "name must be a string"),
+    ("negative footprint", "robot_length_m = -1\n", "Scenario.robot_length_m"),
+    ("not TOML", "garbage [[[", "not valid TOML"),
+]
+
+
+@pytest.mark.parametrize("text, match", [c[1:] for c in SCENARIO_CLI], ids=[c[0] for c in SCENARIO_CLI])
+def test_user_scenario_files_cli(text: str, match: str, capsys, tmp_path: Path) -> None:
+    p = tmp_path / "in" / "my_scenario.toml"
+    p.parent.mkdir()
+    p.write_text(text)
+    line = cli_error(["evaluate", "--obstacles", str(p)], capsys, tmp_path)
+    assert match in line, line
+    assert "my_scenario" in line and "scenario file scenario file" not in line, line
+
+
+def test_track_file_in_kilometres_of_coordinates_is_refused(tmp_path: Path) -> None:
+    """Coordinates in millimetres (or a unit slip) give a clear error, not a failed 600 GiB allocation;
+    a far-away origin (UTM-like coordinates) is fine."""
+    huge = _write_xy(tmp_path / "mm.csv", _ellipse() * 1e7)
+    msg = api_error(lambda: tracks.load(huge), "allowed at most 100000 m")
+    assert "mm.csv" in msg
+    far = _write_xy(tmp_path / "utm.csv", _ellipse() + 5e6)
+    assert tracks.load(far).length == pytest.approx(tracks.load(_write_xy(tmp_path / "o.csv", _ellipse())).length,
+                                                    rel=1e-6)
+
+
+def test_track_file_orientation_does_not_matter(tmp_path: Path) -> None:
+    """A clockwise file is the counter-clockwise loop driven the other way: same length, mirrored curvature."""
+    ccw = tracks.load(_write_xy(tmp_path / "ccw.csv", _ellipse()))
+    cw = tracks.load(_write_xy(tmp_path / "cw.csv", _ellipse()[::-1]))
+    assert cw.length == pytest.approx(ccw.length, rel=1e-6)
+    assert np.sign(ccw.curvature.mean()) == -np.sign(cw.curvature.mean()) != 0
+
+
+SCHEDULE_API: list[tuple[str, dict[str, Any], str]] = [
+    ("negative gain", {"gains": {"lambda_a": [10.0, -1.0, 14.0]}}, "ThesisGains.lambda_a[1]"),
+    ("gain 1e300", {"gains": {"lambda_a": [1e300, 1.0, 1.0]}}, "got 1e+300"),
+    ("unknown gain", {"gains": {"lambda_q": [1.0, 1.0, 1.0]}}, "lambda_q"),
+    ("unsorted speeds", {"speeds": [2.0, 1.5, 2.5]}, "strictly increasing"),
+    ("missing speeds", {"speeds": None}, "missing 'speeds'"),
+    ("other controller", {"controller": "huang2009"}, "huang2009"),
+]
+
+
+@pytest.mark.parametrize("change, match", [c[1:] for c in SCHEDULE_API], ids=[c[0] for c in SCHEDULE_API])
+def test_gain_schedule_entries_are_checked_at_every_speed(change: dict[str, Any], match: str, tmp_path: Path,
+                                                           capsys) -> None:
+    """Every entry of the table is a valid gain of the controller, not only the ones a run interpolates."""
+    data = {"controller": "thesis", "speeds": [1.5, 2.0, 2.5], "gains": {"lambda_a": [10.0, 12.0, 14.0]}}
+    data.update(change)
+    data = {k: v for k, v in data.items() if v is not None}
+    p = tmp_path / "in" / "sched.json"
+    p.parent.mkdir()
+    p.write_text(json.dumps(data))
+    msg = api_error(lambda: agents.make("thesis", schedule=str(p)), match)
+    assert "sched.json" in msg and "np.float64" not in msg
+    assert match in cli_error(["evaluate", "--speed", "1.5", "--schedule", str(p)], capsys, tmp_path)
+
+
+PLUGIN_SRC = '''
+from dataclasses import dataclass
+import numpy as np
+import agents
+from agents.base import Policy
+from agents.gains import Gains
+
+
+@dataclass(frozen=True, eq=False)
+class G(Gains):
+    k: float = 1.0
+
+
+class Raiser(Policy):
+    name = "raiser"
+    gains_cls = G
+    TUNABLE = {"k": (0.1, 2.0, "linear")}
+
+    def _control(self, obs, gains, sat):
+        raise RuntimeError("boom in user code")
+
+
+class NaNer(Raiser):
+    name = "nanner"
+
+    def _control(self, obs, gains, sat):
+        return np.full(obs.shape[0], np.nan), np.zeros(obs.shape[0])
+
+
+class Shaper(Raiser):
+    name = "shaper"
+
+    def _control(self, obs, gains, sat):
+        return np.ones(obs.shape[0] + 2), np.zeros(obs.shape[0])
+
+
+for cls in (Raiser, NaNer, Shaper):
+    agents.register(cls.name, cls, overwrite=True)
+'''
+
+
+@pytest.mark.parametrize("name, match", [("raiser", "raised RuntimeError: boom in user code (at "),
+                                         ("nanner", "returned v = nan for the finite observation of row 0"),
+                                         ("shaper", "returned v of shape (3,) for 1 observation rows")])
+def test_plugin_controller_failures_are_one_line(name: str, match: str, capsys, tmp_path: Path,
+                                                 monkeypatch) -> None:
+    monkeypatch.setattr(agents, "_REGISTRY", dict(agents._REGISTRY))   # the test's controllers do not
+    monkeypatch.setattr(agents, "_CONTROLLERS", dict(agents._CONTROLLERS))   # outlive it
+    plugin = tmp_path / "in" / "bad_controllers.py"
+    plugin.parent.mkdir()
+    plugin.write_text(PLUGIN_SRC)
+    line = cli_error(["evaluate", "--plugin", str(plugin), "--controller", name, "--set", "max_time_s=1"],
+                     capsys, tmp_path)
+    assert f"controller {name!r}" in line and match in line, line
+    if name == "raiser":
+        assert "bad_controllers.py:" in line          # the user's file and line
+    from lanenav_gym.errors import ControllerError
+
+    with pytest.raises(ControllerError, match=name):
+        agents.make(name).act(OBS0)
+
+
+def test_builtin_controllers_are_not_wrapped_as_user_laws() -> None:
+    assert not any(agents.make(n)._user_law for n in agents._BUILTIN)
+
+
+GYM_API: list[tuple[str, Callable[[Any], Any], str]] = [
+    ("options a string", lambda e: e.reset(options="junk"), "reset options must be a dict"),
+    ("options an int", lambda e: e.reset(options=5), "reset options must be a dict"),
+    ("unknown option", lambda e: e.reset(options={"start_s": 3.0}), "allowed: none"),
+    ("seed negative", lambda e: e.reset(seed=-1), "seed must be an integer >= 0"),
+    ("seed float", lambda e: e.reset(seed=1.5), "seed must be an integer >= 0"),
+    ("seed str", lambda e: e.reset(seed="1"), "seed must be an integer >= 0"),
+    ("seed bool", lambda e: e.reset(seed=True), "seed must be an integer >= 0"),
+    ("action NaN", lambda e: e.step(np.array([np.nan, 0.0])), "not finite"),
+    ("action shape", lambda e: e.step(np.array([1.0])), "shape (2,)"),
+    ("wrong kwarg type", lambda e: gym.make("LaneNav-v0", target_speed="fast"), "SimConfig.target_speed"),
+    ("unknown kwarg", lambda e: gym.make("LaneNav-v0", targt_speed=2.0), "did you mean target_speed"),
+    ("num_envs 0", lambda e: gym.make_vec("LaneNav-v0", num_envs=0, vectorization_mode="vector_entry_point"),
+     "num_envs"),
+    ("num_envs -1", lambda e: gym.make_vec("LaneNav-v0", num_envs=-1, vectorization_mode="vector_entry_point"),
+     "num_envs"),
+]
+
+try:
+    import gymnasium as gym
+except ImportError:  # pragma: no cover - gymnasium is a core dependency
+    gym = None
+
+
+@pytest.mark.parametrize("fn, match", [c[1:] for c in GYM_API], ids=[c[0] for c in GYM_API])
+def test_gymnasium_calls_with_bad_values(fn, match: str) -> None:
+    env = gym.make("LaneNav-v0")
+    env.reset(seed=0)
+    api_error(lambda: fn(env), match)
+
+
+def test_numpy_and_huge_seeds_are_seeds() -> None:
+    """A numpy integer seeds like the same Python int; seeds beyond 2**32 are valid (numpy's rule)."""
+    env = gym.make("LaneNav-v0", random_start=True)
+    a = env.reset(seed=np.int64(7))[0]
+    b = env.reset(seed=7)[0]
+    np.testing.assert_array_equal(a, b)
+    env.reset(seed=2**64)
+    venv = gym.make_vec("LaneNav-v0", num_envs=2, vectorization_mode="vector_entry_point")
+    with pytest.raises(ConfigError, match="seed must be an integer >= 0"):
+        venv.reset(seed=-5)
+    with pytest.raises(ConfigError, match=r"seed\[1\] must be an integer >= 0"):
+        venv.reset(seed=[1, -2])
+    with pytest.raises(ConfigError, match="reset options must be a dict"):
+        venv.reset(options=[True, False])
+    venv.reset(seed=[np.int64(1), None])
