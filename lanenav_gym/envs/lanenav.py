@@ -242,6 +242,19 @@ def info_row(sim: BatchSim, info: StepInfo, i: int) -> dict[str, Any]:
     return out
 
 
+def render_row0(env: Any, trace: NDArray | None) -> NDArray[np.uint8] | None:
+    """The top-down frame of row 0 of ``env.sim`` (``render_mode="rgb_array"``; None otherwise); the
+    renderer is built once per track and kept on ``env``."""
+    if env.render_mode != "rgb_array":
+        return None
+    from lanenav_gym.envs.render import TopDownRenderer, render_frame
+
+    if env._renderer is None or env._renderer_track is not env.sim.row_track(0):
+        env._renderer_track = env.sim.row_track(0)
+        env._renderer = TopDownRenderer(env._renderer_track)
+    return render_frame(env._renderer, env.sim, 0, trace)
+
+
 def reset_options(options: Any, allowed: tuple[str, ...]) -> dict[str, Any]:
     """``reset(options=...)`` as a dict: None or a mapping whose keys are in ``allowed`` (ConfigError)."""
     if options is None:
@@ -422,16 +435,7 @@ class LaneNavEnv(gym.Env):
         return self._obs(), float(reward[0]), bool(term[0]), bool(trunc[0]), info_row(self.sim, info, 0)
 
     def render(self):
-        if self.render_mode != "rgb_array":
-            return None
-        from lanenav_gym.envs.render import render_frame
-
-        if self._renderer is None or self._renderer_track is not self.sim.row_track(0):
-            from lanenav_gym.envs.render import TopDownRenderer
-
-            self._renderer_track = self.sim.row_track(0)
-            self._renderer = TopDownRenderer(self._renderer_track)
-        return render_frame(self._renderer, self.sim, 0, np.asarray(self._trace))
+        return render_row0(self, np.asarray(self._trace))
 
 
 class LaneNavVectorEnv(gym.vector.VectorEnv):
@@ -535,14 +539,7 @@ class LaneNavVectorEnv(gym.vector.VectorEnv):
         return self._obs(), reward.astype(np.float64), term.copy(), trunc.copy(), infos
 
     def render(self):
-        if self.render_mode != "rgb_array":
-            return None
-        from lanenav_gym.envs.render import TopDownRenderer, render_frame
-
-        if self._renderer is None or self._renderer_track is not self.sim.row_track(0):
-            self._renderer_track = self.sim.row_track(0)
-            self._renderer = TopDownRenderer(self._renderer_track)
-        return render_frame(self._renderer, self.sim, 0, None)
+        return render_row0(self, None)
 
 
 def make_vector_env(num_envs: int = 1, vector_wrappers: Any = (), **kwargs: Any) -> gym.vector.VectorEnv:
