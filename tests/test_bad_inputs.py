@@ -1151,3 +1151,20 @@ def test_numpy_and_huge_seeds_are_seeds() -> None:
     with pytest.raises(ConfigError, match="reset options must be a dict"):
         venv.reset(options=[True, False])
     venv.reset(seed=[np.int64(1), None])
+
+
+@pytest.mark.parametrize("header, rows", [
+    ("# s_m,x_m,y_m  (lane centre, CCW, 1 m apart)", lambda s, x, y: f"{s:.3f},{x:.6f},{y:.6f}"),
+    ("y,x", lambda s, x, y: f"{y:.6f},{x:.6f}"),
+    ("# x_m,y_m,z_m", lambda s, x, y: f"{x:.6f},{y:.6f},0.0"),
+])
+def test_track_columns_named_by_the_header(header: str, rows, tmp_path: Path) -> None:
+    """A header naming x and y selects those columns (the shared ai-formula lane_centre_1m.csv is s,x,y)."""
+    pts = _ellipse()
+    ref = tracks.load(_write_xy(tmp_path / "ref.csv", pts))
+    p = tmp_path / "named.csv"
+    p.write_text(header + "\n" + "\n".join(rows(float(i), x, y) for i, (x, y) in enumerate(pts)) + "\n")
+    t = tracks.load(p)
+    np.testing.assert_allclose(t.xy, ref.xy, rtol=0, atol=1e-9)
+    p.write_text("# s_m,u_m,v_m\n" + "\n".join(f"{i},{x},{y}" for i, (x, y) in enumerate(pts)) + "\n")
+    assert "header naming the columns x and y" in api_error(lambda: tracks.load(p), "got 3 columns")

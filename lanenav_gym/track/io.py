@@ -3,8 +3,10 @@
 Rows are points in driving order, closed implicitly (a repeated first point at the end is accepted and
 dropped; a large closing gap, i.e. an open polyline, is an error). A UTF-8 byte-order mark is ignored.
 Separators: comma, semicolon or whitespace; lines starting with ``#`` and blank lines are
-skipped; one non-numeric header line before the first data row is allowed. Every error is a TrackError
-naming the file, the line and the reason.
+skipped; one non-numeric header line before the first data row is allowed. A header (that line, or the
+last ``#`` comment before the data) naming the columns ``x`` and ``y`` (``x_m``, ``y_m``; and
+``w_tr_right``/``w_tr_left``) selects them from any number of columns, e.g. ``# s_m,x_m,y_m``. Every error
+is a TrackError naming the file, the line and the reason.
 """
 
 from __future__ import annotations
@@ -57,9 +59,13 @@ def read_points(path: str | os.PathLike[str]) -> tuple[NDArray[np.float64], list
     ncol = 0
     first_line = 0
     header_allowed = True
+    header: list[str] = []      # column names of the header line or of the last comment before the data
+    cols: list[int] | None = None
     for lineno, raw in enumerate(text.splitlines(), start=1):
         line = raw.strip()
         if not line or line.startswith("#"):
+            if line and header_allowed:
+                header = _names(line.lstrip("#")) or header
             continue
         fields = [f for f in _SPLIT.split(line) if f]
         try:
@@ -67,17 +73,22 @@ def read_points(path: str | os.PathLike[str]) -> tuple[NDArray[np.float64], list
         except ValueError:
             if header_allowed:
                 header_allowed = False
+                header = _names(line) or header
                 continue
             bad = next(f for f in fields if not _is_float(f))
             raise TrackError(f"{p}:{lineno}: cannot parse {bad!r} as a number") from None
         header_allowed = False
         if ncol == 0:
-            if len(vals) not in (2, 4):
+            cols = _named_columns(header, len(vals))
+            if cols is None and len(vals) not in (2, 4):
                 raise TrackError(f"{p}:{lineno}: expected 2 columns (x, y) or 4 columns "
-                                 f"(x, y, w_tr_right, w_tr_left), got {len(vals)}")
+                                 f"(x, y, w_tr_right, w_tr_left), or a header naming the columns x and y "
+                                 f"(e.g. s_m,x_m,y_m), got {len(vals)} columns")
             ncol, first_line = len(vals), lineno
         elif len(vals) != ncol:
             raise TrackError(f"{p}:{lineno}: expected {ncol} columns as on line {first_line}, got {len(vals)}")
+        if cols is not None:
+            vals = [vals[c] for c in cols]
         if not all(np.isfinite(vals)):
             bad = next(f for f, v in zip(fields, vals) if not np.isfinite(v))
             raise TrackError(f"{p}:{lineno}: non-finite value {bad!r}")
@@ -86,7 +97,7 @@ def read_points(path: str | os.PathLike[str]) -> tuple[NDArray[np.float64], list
         rows.append(vals)
         lines.append(lineno)
 
-    data = np.asarray(rows, dtype=np.float64).reshape(len(rows), ncol or 2)
+    data = np.asarray(rows, dtype=np.float64).reshape(len(rows), len(cols) if cols else (ncol or 2))
     if len(data) >= 2 and np.hypot(*(data[-1, :2] - data[0, :2])) <= DUPLICATE_TOL_M:
         data, lines = data[:-1], lines[:-1]            # explicitly closed: drop the repeated first point
     if len(data) < MIN_POINTS:
@@ -105,6 +116,24 @@ def read_points(path: str | os.PathLike[str]) -> tuple[NDArray[np.float64], list
                          f"{allowed:.2f} m ({CLOSING_GAP_FACTOR:g} x the median point spacing or 2 x the "
                          "longest segment); add the missing points or close the polyline")
     return data, lines
+
+
+def _names(line: str) -> list[str]:
+    """Column names of a header line (a parenthesised remark is dropped); [] if any field is a number."""
+    fields = [f for f in _SPLIT.split(re.sub(r"\(.*?\)", " ", line)) if f]
+    return [] if not fields or any(_is_float(f) for f in fields) else fields
+
+
+def _named_columns(header: list[str], n: int) -> list[int] | None:
+    """Indices of x, y (and w_tr_right, w_tr_left when both are named) when ``header`` names the ``n``
+    columns (``x``/``x_m``, ...), else None (the plain 2- or 4-column layout)."""
+    names = [re.sub(r"_m$", "", h.strip().lower()) for h in header]
+    if len(names) != n or "x" not in names or "y" not in names:
+        return None
+    cols = [names.index("x"), names.index("y")]
+    if "w_tr_right" in names and "w_tr_left" in names:
+        cols += [names.index("w_tr_right"), names.index("w_tr_left")]
+    return cols
 
 
 #: the longest centre line a track file may describe [m] (the Nordschleife is 20.8 km)
@@ -149,7 +178,8 @@ def load_file(path: str | os.PathLike[str], *, lane_width: float = 3.5, line_wid
             n = len(lines)
             raise TrackError(f"{p}:{lines[j]}: centre line intersects itself: segment line {lines[i]} -> "
                              f"line {lines[(i + 1) % n]} crosses segment line {lines[j]} -> "
-                             f"line {lines[(j + 1) % n]} (pass allow_self_intersection=True for bridges)")
+                             f"line {lines[(j + 1) % n]} (for a bridge pass allow_self_intersection=True; CLI: "
+                             "--track-option allow_self_intersection=true)")
     name = p.stem
     source = f"user file {p}"
     if data.shape[1] == 4:
