@@ -68,7 +68,10 @@ def raw_obs_batch(obs: ArrayLike) -> tuple[NDArray[np.float64], bool]:
             "got a 2-tuple: pass the observation only, not (obs, info) from env.reset(); "
             "e.g. obs, info = env.reset(); policy.predict(obs)"
         )
-    a = np.asarray(obs, dtype=np.float64)
+    try:
+        a = np.asarray(obs, dtype=np.float64)
+    except (TypeError, ValueError):
+        raise ValueError(f"observation must be numbers of shape ({OBS_SIZE},) or (N, {OBS_SIZE}), got {obs!r}") from None
     if a.ndim == 1 and a.shape[0] == OBS_SIZE:
         return a[None, :], True
     if a.ndim == 2 and a.shape[1] == OBS_SIZE:

@@ -423,7 +423,10 @@ class LaneNavEnv(gym.Env):
         return self._obs(), reset_info_row(self.sim, 0)
 
     def step(self, action):
-        a = np.asarray(action, dtype=np.float64)
+        try:
+            a = np.asarray(action, dtype=np.float64)
+        except (TypeError, ValueError):
+            raise ValueError(f"action must be (v [m/s], omega [rad/s]) numbers of shape (2,), got {action!r}") from None
         if a.shape != (2,):
             raise ValueError(f"action must be (v [m/s], omega [rad/s]) of shape (2,), got shape {a.shape}")
         if self.cfg.action == "normalized":
