@@ -15,7 +15,8 @@ from typing import Any, Sequence
 
 # modules that add subcommands: each has register(subparsers) and must import nothing heavy at import time
 PLUGINS = ("lanenav_gym.commands.evaluate", "lanenav_gym.commands.reproduce", "lanenav_gym.commands.bench",
-           "lanenav_gym.perception.cli", "tuning.cli", "tuning.calibrate_cli", "agents.rl_cli")
+           "lanenav_gym.perception.cli", "tuning.cli", "tuning.calibrate_cli", "agents.rl_cli",
+           "lanenav_gym.commands.names")
 
 
 from lanenav_gym.errors import UsageError  # noqa: E402  (re-exported: commands raise cli.UsageError)
@@ -23,7 +24,7 @@ from lanenav_gym.errors import UsageError  # noqa: E402  (re-exported: commands 
 #: commands that build policies: they take ``--plugin MODULE`` (repeatable) and load the
 #: ``lanenav.controllers`` entry points, in the CLI process and (``lanenav_gym.workers``) in every worker
 POLICY_COMMANDS = ("evaluate", "reproduce", "bench", "tune", "tune-report", "tune-bench", "calibrate",
-                   "compare", "train")
+                   "compare", "train", "list")
 PLUGIN_HELP = ("import a module that registers controllers (agents.register(NAME, PolicyClass)): a module "
                "name (searched on PYTHONPATH, then in the current directory) or a .py file; repeatable; "
                "worker processes and dask workers import it too")

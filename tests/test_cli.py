@@ -54,3 +54,23 @@ def test_reproduce_small(tmp_path):
     table = (tmp_path / "table.md").read_text()
     assert "| 2.0 | thesis | yes |" in table and "(136.60)" in table
     assert (tmp_path / "trajectory_v2.0.png").exists() and (tmp_path / "results.csv").exists()
+
+
+def test_list_names_what_every_option_accepts(capsys):
+    """`lanenav list` prints the built-in names; each of them loads (held-out runs start from this list)."""
+    from lanenav_gym import profiles, tracks
+    from lanenav_gym.world.scenario import BUILTINS
+
+    assert main(["list"]) == 0
+    out = capsys.readouterr().out
+    for name in tracks.names() + profiles.names() + list(BUILTINS) + ["thesis", "mpc", "ppo:PATH", "random:<seed>"]:
+        assert f" {name} " in f" {out} ".replace("\n", " "), name
+    assert main(["list", "profiles"]) == 0
+    out = capsys.readouterr().out
+    assert "field" in out and "suzuka" not in out
+
+
+def test_list_unknown_kind_exits_2(capsys):
+    assert main(["list", "trakcs"]) == 2
+    err = capsys.readouterr().err
+    assert err.startswith("lanenav: error:") and "did you mean tracks" in err and len(err.splitlines()) == 1
