@@ -23,7 +23,7 @@ from typing import Any, Iterable, Mapping
 import numpy as np
 from numpy.typing import ArrayLike, NDArray
 
-from lanenav_gym.errors import ConfigError
+from lanenav_gym.errors import ConfigError, read_text
 from lanenav_gym.spec import Spec, check_numbers
 
 
@@ -104,15 +104,7 @@ class Schedule:
         """Read a JSON schedule file."""
         p = Path(path)
         try:
-            d = json.loads(p.read_text(encoding="utf-8"))
-        except FileNotFoundError:
-            raise ConfigError(f"gain schedule file not found: {p}") from None
-        except IsADirectoryError:
-            raise ConfigError(f"gain schedule {p} is a directory, not a JSON file") from None
-        except UnicodeDecodeError:
-            raise ConfigError(f"gain schedule {p} is not a UTF-8 JSON text file") from None
-        except OSError as exc:
-            raise ConfigError(f"cannot read gain schedule {p}: {exc.strerror or exc}") from None
+            d = json.loads(read_text(p, "gain schedule (JSON file)"))
         except json.JSONDecodeError as exc:
             raise ConfigError(f"gain schedule {p} is not valid JSON: {exc}") from None
         try:

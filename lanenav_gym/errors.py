@@ -34,6 +34,25 @@ class MissingExtraError(LanenavError, ImportError):
     """An optional dependency is missing (names the feature and the ``pip install`` line)."""
 
 
+def read_text(path, what: str, error: type[Exception] = ConfigError, encoding: str = "utf-8") -> str:
+    """The text of a user's input file (``what``: e.g. "track file"). A missing file, a directory, bytes that
+    are not UTF-8 and any other OSError raise one ``error`` naming the file: the one file-reading rule."""
+    import os
+
+    p = os.fspath(path)
+    try:
+        with open(p, encoding=encoding) as fh:
+            return fh.read()
+    except FileNotFoundError:
+        raise error(f"{p}: {what} not found (cannot read it)") from None
+    except IsADirectoryError:
+        raise error(f"{p}: is a directory, not a {what}") from None
+    except UnicodeDecodeError as exc:
+        raise error(f"{p}: not a UTF-8 {what} ({exc.reason} at byte {exc.start})") from None
+    except OSError as exc:
+        raise error(f"{p}: cannot read the {what}: {exc.strerror or exc}") from None
+
+
 #: optional-dependency extras of pyproject.toml and the modules that need them
 EXTRAS = {"vision": ("torch", "imageio", "imageio_ffmpeg"), "rl": ("stable_baselines3", "torch"),
           "control": ("cvxpy",),

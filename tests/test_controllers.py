@@ -494,10 +494,9 @@ def test_schedule_errors(tmp_path):
     bad.write_text("{not json")
     with pytest.raises(ConfigError, match="not valid JSON"):
         agents.make("thesis", schedule=bad)
-    # a scheduled value that is invalid is caught when evaluated
-    pol = agents.make("thesis", schedule=Schedule(speeds=(1.5, 2.0), gains={"lambda_a": (-0.1, 0.1)}))
-    with pytest.raises(ConfigError, match="lambda_a"):
-        pol.act(line_obs(0.1, 0.0))
+    # a scheduled value that is invalid is caught when the policy is made (at every speed of the table)
+    with pytest.raises(ConfigError, match=r"lambda_a\[0\]"):
+        agents.make("thesis", schedule=Schedule(speeds=(1.5, 2.0), gains={"lambda_a": (-0.1, 0.1)}))
 
 
 # ------------------------------------------------------------------------------------- convex specifics

@@ -47,7 +47,7 @@ from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any, Mapping, Sequence
 
-from lanenav_gym.errors import ConfigError, check_known_keys, check_positive
+from lanenav_gym.errors import ConfigError, check_known_keys, check_positive, read_text
 
 
 @dataclass(frozen=True)
@@ -503,9 +503,7 @@ def load_toml(path: str | Path) -> dict[str, Any]:
 
     p = Path(path)
     try:
-        data = tomllib.loads(p.read_text())
-    except FileNotFoundError:
-        raise ConfigError(f"tuning config file not found: {p}") from None
+        data = tomllib.loads(read_text(p, "tuning config file"))
     except tomllib.TOMLDecodeError as exc:
         raise ConfigError(f"{p} is not valid TOML: {exc}") from None
     _check_keys(f"{p}: top-level table", data, TOML_TABLES)

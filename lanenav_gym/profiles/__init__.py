@@ -28,7 +28,7 @@ from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any, Mapping
 
-from lanenav_gym.errors import ConfigError, check_known_keys
+from lanenav_gym.errors import ConfigError, check_known_keys, read_text
 
 if sys.version_info >= (3, 11):
     import tomllib
@@ -269,13 +269,9 @@ def load(name_or_path: str | os.PathLike[str] | Profile) -> Profile:
     prof = _CACHE.get(key)
     if prof is None:
         try:
-            data = tomllib.loads(path.read_text(encoding="utf-8"))
+            data = tomllib.loads(read_text(path, "profile TOML file"))
         except tomllib.TOMLDecodeError as exc:
             raise ConfigError(f"{text}: not valid TOML: {exc}") from None
-        except UnicodeDecodeError:
-            raise ConfigError(f"{text}: not a UTF-8 TOML text file") from None
-        except OSError as exc:
-            raise ConfigError(f"{text}: cannot read the profile: {exc.strerror or exc}") from None
         where = path.stem if path == builtin else text
         prof = from_mapping(data, where, path.stem)
         if path == builtin:

@@ -19,7 +19,7 @@ from typing import Literal
 import numpy as np
 from numpy.typing import NDArray
 
-from lanenav_gym.errors import TrackError
+from lanenav_gym.errors import TrackError, read_text
 from lanenav_gym.track.core import Track
 from lanenav_gym.track.geometry import find_self_intersection
 from lanenav_gym.track.lanes import check_lane_options, check_option, lane_track, resample
@@ -43,16 +43,7 @@ def read_points(path: str | os.PathLike[str]) -> tuple[NDArray[np.float64], list
         number of columns, too few points, duplicate consecutive points.
     """
     p = Path(path)
-    try:
-        text = p.read_text(encoding="utf-8-sig")        # a UTF-8 byte-order mark is not part of row 1
-    except FileNotFoundError:
-        raise TrackError(f"{p}: track file not found") from None
-    except IsADirectoryError:
-        raise TrackError(f"{p}: is a directory, not a track file") from None
-    except UnicodeDecodeError as exc:
-        raise TrackError(f"{p}: not a UTF-8 text file ({exc.reason} at byte {exc.start})") from None
-    except OSError as exc:
-        raise TrackError(f"{p}: cannot read track file: {exc.strerror or exc}") from None
+    text = read_text(p, "track file", TrackError, "utf-8-sig")   # a UTF-8 byte-order mark is not part of row 1
 
     rows: list[list[float]] = []
     lines: list[int] = []

@@ -51,7 +51,7 @@ from typing import Any
 import numpy as np
 from numpy.typing import NDArray
 
-from lanenav_gym.errors import ConfigError, check_known_keys
+from lanenav_gym.errors import ConfigError, check_known_keys, read_text
 from lanenav_gym.spec import check_choice, param, validate
 from lanenav_gym.world.objects import (OBJ_CLASS, OBJ_FIELDS, OBJ_H, OBJ_L, OBJ_W, OBJ_X, OBJ_Y, OBJ_YAW,
                                        OBJECT_CLASSES, class_id)
@@ -372,10 +372,7 @@ def load(path: str | os.PathLike) -> Scenario:
 
     p = os.fspath(path)
     try:
-        with open(p, "rb") as fh:
-            data = tomllib.load(fh)
-    except OSError as e:
-        raise ConfigError(f"scenario file {p}: cannot read it ({e.strerror})") from None
+        data = tomllib.loads(read_text(p, "scenario TOML file"))
     except tomllib.TOMLDecodeError as e:
         raise ConfigError(f"scenario file {p}: not valid TOML ({e})") from None
     return from_dict(data, f"scenario file {p}", Path(p).stem)
