@@ -325,8 +325,11 @@ def compare(controllers: Sequence[str], speeds: Sequence[float], tracks: Sequenc
         _track(t)
     for v in speeds:
         SimConfig.from_dict(dict(base, track=_track(tracks[0]), target_speed=v))
+    cfg0 = SimConfig.from_dict(dict(base, track=_track(tracks[0])))
     for c in controllers:
-        agents.make(c, dt=SimConfig.from_dict(dict(base, track=_track(tracks[0]))).dt)
+        if getattr(agents.make(c, dt=cfg0.dt), "obs_kind", "vector") == "image" and cfg0.mode != "vision":
+            raise ConfigError(f"controller {c!r} takes camera images: compare it with --mode vision "
+                              f"(got --mode {cfg0.mode})")
     tasks = [{"controller": c, "speed": float(v), "track": t, "seed": s, "cfg": base, "trace": True}
              for t in tracks for v in speeds for c in controllers for s in range(seeds)]
     tasks.sort(key=lambda x: -_track(x["track"]).length / x["speed"])  # longest laps first
