@@ -360,6 +360,12 @@ def compare(controllers: Sequence[str], speeds: Sequence[float], tracks: Sequenc
         (t, v, c, s) for t in tracks for v in speeds for c in controllers for s in range(seeds))}
     rows.sort(key=lambda r: order[(r["controller"], r["speed"], r["track"], r["seed"])])
     write_outputs(rows, Path(out), controllers, speeds, tracks)
+    from lanenav_gym.cli import write_json
+    from lanenav_gym.commands.common import profile_record
+
+    write_json(Path(out) / "config.json", {"controllers": list(controllers), "speeds": list(speeds),
+                                           "tracks": list(tracks), "seeds": seeds, "config": base,
+                                           "profile": profile_record(cfg0)})
     return rows
 
 

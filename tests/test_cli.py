@@ -74,3 +74,14 @@ def test_list_unknown_kind_exits_2(capsys):
     assert main(["list", "trakcs"]) == 2
     err = capsys.readouterr().err
     assert err.startswith("lanenav: error:") and "did you mean tracks" in err and len(err.splitlines()) == 1
+
+
+def test_compare_records_the_profile(tmp_path):
+    """Every results-producing command names its profile in a JSON file (compare: config.json)."""
+    out = tmp_path / "cmp"
+    rc = main(["compare", "--controllers", "thesis", "--speeds", "2.0", "--profile", "ideal",
+               "--set", "max_time_s=2", "--out", str(out)])
+    assert rc == 0
+    data = json.loads((out / "config.json").read_text())
+    assert data["profile"]["name"] == "ideal" and data["controllers"] == ["thesis"]
+    assert data["profile"]["values"]["sim.dt"] == 0.02

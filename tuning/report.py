@@ -226,7 +226,7 @@ def write_report(run_dir: str | Path, *, out_dir: str | Path | None = None, unse
     path.write_text("\n".join(md) + "\n")
     (out / "validation.json").write_text(json.dumps(
         [{"track": c.track, "speed": c.speed, "kind": c.kind, "distance_m": c.distance_m,
-          "controller": cfg.controller, "defaults": c.defaults,
+          "controller": cfg.controller, "profile": cfg.scenarios.profile, "defaults": c.defaults,
           "tuned": c.tuned, "lateral_reduction_pct": c.lateral_gain_pct} for c in rows], indent=1) + "\n")
     return path
 
