@@ -76,6 +76,7 @@ def test_list_unknown_kind_exits_2(capsys):
     assert err.startswith("lanenav: error:") and "did you mean tracks" in err and len(err.splitlines()) == 1
 
 
+@pytest.mark.slow
 def test_compare_records_the_profile(tmp_path):
     """Every results-producing command names its profile in a JSON file (compare: config.json)."""
     out = tmp_path / "cmp"
