@@ -56,6 +56,8 @@ def _run(args: argparse.Namespace) -> int:
                              "table_seeds", "seed", "lap_fraction", "name") if getattr(args, n) is not None]
         if given or args.weight:
             raise UsageError(f"--resume continues the stored run; do not give --{given[0].replace('_', '-') if given else 'weight'}")
+        if not (out / "calibrate.json").is_file():
+            raise UsageError(f"--resume: {out} is not a calibration run directory (no calibrate.json)")
     else:
         if out.exists() and (not out.is_dir() or any(out.iterdir())):
             raise UsageError(f"--out {out} exists and is not an empty directory (use --resume to continue a run)")
