@@ -86,3 +86,13 @@ def test_compare_records_the_profile(tmp_path):
     data = json.loads((out / "config.json").read_text())
     assert data["profile"]["name"] == "ideal" and data["controllers"] == ["thesis"]
     assert data["profile"]["values"]["sim.dt"] == 0.02
+
+
+def test_obstacle_options_are_seen_by_the_set_values(tmp_path, capsys):
+    """--obstacles and --set obstacle_sensor=... build one SimConfig: the sensor check sees the objects."""
+    rc = main(["evaluate", "--obstacles", "signal", "--set", "obstacle_sensor=detect", "--set", "max_time_s=1"])
+    err = capsys.readouterr().err
+    assert rc == 2 and "obstacle_sensor='detect' needs mode='vision'" in err and "obstacles=None" not in err
+    js = tmp_path / "o.json"
+    assert main(["evaluate", "--obstacles", "cones", "--set", "max_time_s=1", "--json", str(js)]) == 0
+    assert json.loads(js.read_text())["config"]["v_min"] == 0.0

@@ -59,16 +59,15 @@ def add_obstacle_args(p) -> None:
                         "avoid = avoidance and stops only (agents.safety; default: none)")
 
 
-def obstacle_config(cfg, args):
-    """``cfg`` with ``args.obstacles`` (and v_min = 0 unless the user set it)."""
-    from lanenav_gym.envs.lanenav import make_config
-
+def obstacle_options(args) -> dict:
+    """The SimConfig options of ``args.obstacles`` (and v_min = 0 unless the user set it); given to
+    ``sim_config`` with the ``--set`` values, so that options that need obstacles (``obstacle_sensor``) see them."""
     if not getattr(args, "obstacles", None):
-        return cfg
+        return {}
     over = {"obstacles": args.obstacles}
     if not any(s.split("=", 1)[0].strip() == "v_min" for s in getattr(args, "set", [])):
         over["v_min"] = 0.0
-    return make_config(cfg, **over)
+    return over
 
 
 def evaluate(controller: str, cfg, seed: int = 0, schedule: str | None = None, record: bool = True,
@@ -195,7 +194,7 @@ def run(args: argparse.Namespace) -> int:
             if key in seen:
                 raise UsageError(f"{flag} and {seen[key]} would write the same file {path}")
             seen[key] = flag
-    cfg = obstacle_config(sim_config(args), args)
+    cfg = sim_config(args, **obstacle_options(args))
     roll = evaluate(args.controller, cfg, seed=args.seed, schedule=args.schedule, video=args.video,
                     video_seconds=args.video_seconds, progress=True, safety_filter=args.safety_filter)
     m = roll.metrics[0]
