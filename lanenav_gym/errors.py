@@ -21,6 +21,10 @@ class TrackError(LanenavError, ValueError):
     """A track that cannot be loaded or is malformed (names the file, the line and the reason)."""
 
 
+class ControllerError(LanenavError, ValueError):
+    """A user's controller (a plugin) raised or returned a bad action (names the controller and where)."""
+
+
 class MissingFileError(LanenavError, FileNotFoundError, ValueError):
     """An input file or folder that does not exist or is of the wrong kind (a ValueError for the API rule
     and a FileNotFoundError for callers that catch that)."""
@@ -28,6 +32,25 @@ class MissingFileError(LanenavError, FileNotFoundError, ValueError):
 
 class MissingExtraError(LanenavError, ImportError):
     """An optional dependency is missing (names the feature and the ``pip install`` line)."""
+
+
+def read_text(path, what: str, error: type[Exception] = ConfigError, encoding: str = "utf-8") -> str:
+    """The text of a user's input file (``what``: e.g. "track file"). A missing file, a directory, bytes that
+    are not UTF-8 and any other OSError raise one ``error`` naming the file: the one file-reading rule."""
+    import os
+
+    p = os.fspath(path)
+    try:
+        with open(p, encoding=encoding) as fh:
+            return fh.read()
+    except FileNotFoundError:
+        raise error(f"{p}: {what} not found (cannot read it)") from None
+    except IsADirectoryError:
+        raise error(f"{p}: is a directory, not a {what}") from None
+    except UnicodeDecodeError as exc:
+        raise error(f"{p}: not a UTF-8 {what} ({exc.reason} at byte {exc.start})") from None
+    except OSError as exc:
+        raise error(f"{p}: cannot read the {what}: {exc.strerror or exc}") from None
 
 
 #: optional-dependency extras of pyproject.toml and the modules that need them
@@ -66,7 +89,7 @@ def unknown_key_error(kind: str, key: str, allowed, error: type[Exception] = Con
     allowed = sorted(allowed)
     close = close_matches(key, allowed)
     hint = f" (did you mean {', '.join(close)}?)" if close else ""
-    return error(f"unknown {kind} {key!r}{hint}; allowed: {', '.join(allowed)}")
+    return error(f"unknown {kind} {key!r}{hint}; allowed: {', '.join(allowed) or 'none'}")
 
 
 def check_known_keys(kind: str, keys, allowed) -> None:

@@ -54,3 +54,45 @@ def test_reproduce_small(tmp_path):
     table = (tmp_path / "table.md").read_text()
     assert "| 2.0 | thesis | yes |" in table and "(136.60)" in table
     assert (tmp_path / "trajectory_v2.0.png").exists() and (tmp_path / "results.csv").exists()
+
+
+def test_list_names_what_every_option_accepts(capsys):
+    """`lanenav list` prints the built-in names; each of them loads (held-out runs start from this list)."""
+    from lanenav_gym import profiles, tracks
+    from lanenav_gym.world.scenario import BUILTINS
+
+    assert main(["list"]) == 0
+    out = capsys.readouterr().out
+    for name in tracks.names() + profiles.names() + list(BUILTINS) + ["thesis", "mpc", "ppo:PATH", "random:<seed>"]:
+        assert f" {name} " in f" {out} ".replace("\n", " "), name
+    assert main(["list", "profiles"]) == 0
+    out = capsys.readouterr().out
+    assert "field" in out and "suzuka" not in out
+
+
+def test_list_unknown_kind_exits_2(capsys):
+    assert main(["list", "trakcs"]) == 2
+    err = capsys.readouterr().err
+    assert err.startswith("lanenav: error:") and "did you mean tracks" in err and len(err.splitlines()) == 1
+
+
+@pytest.mark.slow
+def test_compare_records_the_profile(tmp_path):
+    """Every results-producing command names its profile in a JSON file (compare: config.json)."""
+    out = tmp_path / "cmp"
+    rc = main(["compare", "--controllers", "thesis", "--speeds", "2.0", "--profile", "ideal",
+               "--set", "max_time_s=2", "--out", str(out)])
+    assert rc == 0
+    data = json.loads((out / "config.json").read_text())
+    assert data["profile"]["name"] == "ideal" and data["controllers"] == ["thesis"]
+    assert data["profile"]["values"]["sim.dt"] == 0.02
+
+
+def test_obstacle_options_are_seen_by_the_set_values(tmp_path, capsys):
+    """--obstacles and --set obstacle_sensor=... build one SimConfig: the sensor check sees the objects."""
+    rc = main(["evaluate", "--obstacles", "signal", "--set", "obstacle_sensor=detect", "--set", "max_time_s=1"])
+    err = capsys.readouterr().err
+    assert rc == 2 and "obstacle_sensor='detect' needs mode='vision'" in err and "obstacles=None" not in err
+    js = tmp_path / "o.json"
+    assert main(["evaluate", "--obstacles", "cones", "--set", "max_time_s=1", "--json", str(js)]) == 0
+    assert json.loads(js.read_text())["config"]["v_min"] == 0.0

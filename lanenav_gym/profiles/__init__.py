@@ -28,7 +28,7 @@ from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any, Mapping
 
-from lanenav_gym.errors import ConfigError, check_known_keys
+from lanenav_gym.errors import ConfigError, check_known_keys, read_text
 
 if sys.version_info >= (3, 11):
     import tomllib
@@ -231,6 +231,9 @@ def from_mapping(data: Mapping[str, Any], where: str, name: str) -> Profile:
                     ranges[k] = entry["range"]
             else:
                 values[k] = entry
+    for key in ("name", "description"):
+        if not isinstance(data.get(key, ""), str):
+            raise ConfigError(f"{where}: {key} must be a string, got {data[key]!r}")
     return Profile(name=str(data.get("name", name)), description=str(data.get("description", "")),
                    values=values, ranges=ranges, sources=sources, path=where)
 
@@ -258,13 +261,15 @@ def load(name_or_path: str | os.PathLike[str] | Profile) -> Profile:
         path = builtin
     else:
         path = Path(text)
+        if path.is_dir():
+            raise ConfigError(f"profile file {text!r} is a directory, not a .toml file")
         if not path.is_file():
             raise ConfigError(f"profile file {text!r} does not exist (built-ins: {', '.join(names())})")
     key = (str(path.resolve()), path.stat().st_mtime)
     prof = _CACHE.get(key)
     if prof is None:
         try:
-            data = tomllib.loads(path.read_text(encoding="utf-8"))
+            data = tomllib.loads(read_text(path, "profile TOML file"))
         except tomllib.TOMLDecodeError as exc:
             raise ConfigError(f"{text}: not valid TOML: {exc}") from None
         where = path.stem if path == builtin else text
