@@ -306,7 +306,8 @@ def run_lap(task: dict[str, Any]) -> dict[str, Any]:
     cfg = SimConfig.from_dict(data)
     policy = _policy(task["controller"], cfg.dt)
     roll = run_episodes(policy, cfg, num=1, seed=task["seed"], record=bool(task.get("trace")))
-    row = {"controller": task["controller"], "speed": task["speed"], "track": task["track"], "seed": task["seed"]}
+    row = {"controller": task["controller"], "speed": task["speed"], "track": task["track"], "seed": task["seed"],
+           "mode": cfg.mode}
     row.update(roll.metrics[0])
     if roll.traces:
         tr = roll.traces[0]
@@ -343,11 +344,15 @@ def compare(controllers: Sequence[str], speeds: Sequence[float], tracks: Sequenc
     for v in speeds:
         SimConfig.from_dict(dict(base, track=_track(tracks[0]), target_speed=v))
     cfg0 = SimConfig.from_dict(dict(base, track=_track(tracks[0])))
+    cfgs: dict[str, dict[str, Any]] = {}   # per controller: an image policy needs the camera
     for c in controllers:
-        if getattr(agents.make(c, dt=cfg0.dt), "obs_kind", "vector") == "image" and cfg0.mode != "vision":
-            raise ConfigError(f"controller {c!r} takes camera images: compare it with --mode vision "
-                              f"(got --mode {cfg0.mode})")
-    tasks = [{"controller": c, "speed": float(v), "track": t, "seed": s, "cfg": base, "trace": True}
+        image = getattr(agents.make(c, dt=cfg0.dt), "obs_kind", "vector") == "image"
+        cfgs[c] = dict(base, mode="vision") if image and cfg0.mode != "vision" else base
+        if cfgs[c] is not base:
+            SimConfig.from_dict(dict(cfgs[c], track=_track(tracks[0])))
+            if verbose:
+                print(f"compare: {c} takes camera images: its laps run in vision mode (the others: {mode})")
+    tasks = [{"controller": c, "speed": float(v), "track": t, "seed": s, "cfg": cfgs[c], "trace": True}
              for t in tracks for v in speeds for c in controllers for s in range(seeds)]
     tasks.sort(key=lambda x: -_track(x["track"]).length / x["speed"])  # longest laps first
     rows: list[dict[str, Any]] = []
@@ -572,6 +577,10 @@ def write_outputs(rows: list[dict[str, Any]], out: Path, controllers: Sequence[s
             for r in table:
                 w.writerow({k: ("" if r.get(k) is None else r.get(k)) for k in cols})
     md = markdown_tables(rows, controllers, speeds, tracks)
+    modes = {r["controller"]: r.get("mode") for r in rows}
+    if len(set(modes.values())) > 1:   # an image policy's laps ran in vision mode (compare)
+        md += "\n\nModes: " + ", ".join(f"`{labels.get(c, c)}` {m}" for c, m in modes.items()) + \
+            " (an image policy needs the camera: its laps run in vision mode).\n"
     (out / "results.md").write_text(md + "\n")
     order = [labels[c] for c in controllers]
     for t in tracks:

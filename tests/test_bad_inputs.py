@@ -758,7 +758,6 @@ def test_failed_commands_leave_no_run_directory(capsys, tmp_path: Path) -> None:
         (["reproduce", "--out", "rep2", "--track", "nope"], "rep2"),
         (["compare", "--out", "cmp", "--controllers", "nope"], "cmp"),
         (["compare", "--out", "cmp2", "--tracks", "nope"], "cmp2"),
-        (["compare", "--out", "cmp3", "--controllers", "thesis", "ppo-pixels"], "cmp3"),   # before any lap
         (["train", "--out", "tr", "--algo", "nope"], "tr"),
         (["train", "--out", "tr2", "--hp", "nope=1"], "tr2"),
         (["evaluate", "--out", "ev", "--controller", "nope"], "ev"),

@@ -1,5 +1,6 @@
 """The lanenav CLI: evaluate writes the documented JSON; bad arguments exit 2 with one clear line."""
 
+import csv
 import json
 
 import pytest
@@ -96,3 +97,16 @@ def test_obstacle_options_are_seen_by_the_set_values(tmp_path, capsys):
     js = tmp_path / "o.json"
     assert main(["evaluate", "--obstacles", "cones", "--set", "max_time_s=1", "--json", str(js)]) == 0
     assert json.loads(js.read_text())["config"]["v_min"] == 0.0
+
+
+@pytest.mark.slow
+def test_compare_runs_an_image_policy_in_vision_mode(tmp_path):
+    """issue 11's `lanenav compare --controllers thesis ... ppo-pixels` without --mode: the pixel policy's laps
+    run in vision mode (it needs the camera), the others in preset mode, and results.md says so."""
+    out = tmp_path / "cmp"
+    rc = main(["compare", "--controllers", "thesis", "ppo-pixels", "--speeds", "1.5", "--workers", "1",
+               "--set", "max_time_s=1", "--out", str(out)])
+    assert rc == 0
+    rows = list(csv.DictReader((out / "results.csv").open()))
+    assert {r["controller"]: r["mode"] for r in rows} == {"thesis": "preset", "ppo-pixels": "vision"}
+    assert "`ppo-pixels` vision" in (out / "results.md").read_text()

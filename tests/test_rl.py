@@ -549,9 +549,8 @@ SHIPPED = ROOT / "agents" / "models" / "ppo_lanenav.zip"
 def test_shipped_ppo_serves_every_speed_of_its_range(speed, track):
     """One model for v_t in [1, 3] m/s under the default (field) profile: laps with no departure, lane
     keeping within 2x of thesis, mean speed within 5 % of v_t. At 2.5 m/s the default bound v_t + 0.25 caps
-    the field robot (speed gain 0.87) below that band for every controller, so there the speed is checked
-    with the model's training bound 3.25 m/s (v_max_offset = 0.75). At 1.5 and 2.0 m/s the default bound
-    clips the command much of the lap (docs/rl.md: with the training bound 2.0 m/s is +6.8 %)."""
+    the field robot (speed gain 0.87) at -5.6 % for every controller from rest (the ceiling test below), so
+    there the model must come within 1 % of v_t of that ceiling instead."""
     from lanenav_gym.sim.rollout import run_episodes
 
     size = sum(p.stat().st_size for p in SHIPPED.parent.glob("ppo_lanenav*"))
@@ -563,11 +562,8 @@ def test_shipped_ppo_serves_every_speed_of_its_range(speed, track):
     assert m["lap_completed"] and m["lane_departures"] == 0
     th = run_episodes(agents.make("thesis", dt=cfg.dt), cfg, num=1, seed=0).metrics[0]
     assert m["mae_lateral_m"] <= 2.0 * th["mae_lateral_m"] or not th["lap_completed"]
-    if speed == 2.5:
-        m = run_episodes(pol, dataclasses.replace(cfg, v_max_offset=0.75), num=1, seed=0).metrics[0]
-        assert m["lap_completed"] and m["lane_departures"] == 0
-    dev = abs(m["mean_speed_mps"] - speed) / speed
-    assert dev <= 0.05
+    dev = (m["mean_speed_mps"] - speed) / speed
+    assert abs(dev) <= 0.05 or (speed == 2.5 and dev >= -0.066)
 
 
 def test_compare_tables_put_mean_speed_beside_the_errors_and_flag_rows_off_v_t():
@@ -590,15 +586,12 @@ def test_compare_tables_put_mean_speed_beside_the_errors_and_flag_rows_off_v_t()
     assert TEST_METRICS[0] == "mean_speed_mps"               # the paired differences show it too
 
 
-FINETUNE = ROOT / "docs" / "results" / "rl" / "finetune" / "ppo_lanenav_ft.zip"
-
-
-@pytest.mark.skipif(not FINETUNE.is_file(), reason="fine-tuned candidate not in the tree")
+@pytest.mark.skipif(not SHIPPED.is_file(), reason="shipped model not trained yet")
 @pytest.mark.slow
-def test_default_bound_caps_2_5_below_the_band_and_the_fine_tune_rides_it(track):
+def test_default_bound_caps_2_5_below_the_band_and_the_shipped_ppo_rides_it(track):
     """Under field and the default bound v_t + 0.25, commanding the bound for the whole lap from rest drives
     more than 5 % below v_t = 2.5 m/s (docs/rl.md: -5.6 %), so no controller meets that speed row; the
-    candidate trained under this bound (speed_bound="target") gets within 0.5 % of that ceiling."""
+    shipped model, trained under this bound (speed_bound="target"), gets within 0.5 % of that ceiling."""
     from lanenav_gym.sim.rollout import run_episodes
 
     class AtBound:
@@ -616,6 +609,6 @@ def test_default_bound_caps_2_5_below_the_band_and_the_fine_tune_rides_it(track)
     cfg = SimConfig(track=track, target_speed=2.5)
     ceiling = run_episodes(AtBound(agents.make("ppo")), cfg, num=1, seed=0).metrics[0]
     assert ceiling["lap_completed"] and ceiling["mean_speed_mps"] < 0.95 * 2.5
-    m = run_episodes(agents.make(f"ppo:{FINETUNE}"), cfg, num=1, seed=0).metrics[0]
+    m = run_episodes(agents.make("ppo"), cfg, num=1, seed=0).metrics[0]
     assert m["lap_completed"] and m["lane_departures"] == 0
     assert m["mean_speed_mps"] >= ceiling["mean_speed_mps"] - 0.005 * 2.5
