@@ -64,6 +64,31 @@ def box_ground_points(boxes: ArrayLike, camera: Camera, classes: ArrayLike | Non
     return xy, ok
 
 
+def box_height_points(boxes: ArrayLike, camera: Camera, height_m: ArrayLike
+                      ) -> tuple[NDArray[np.float64], NDArray[np.bool_]]:
+    """Camera-pixel boxes ``[u0, v0, u1, v1)`` of upright objects of known height ``height_m`` (k,) [m]
+    -> robot-frame ground points (k, 2) [m] of their foot, ranged by the box's *height*: the rays through
+    the bottom- and top-centre pixels rise by ``tan(e_top) - tan(e_bottom) = H / r`` over the horizontal
+    range ``r`` from the camera, and the point lies at ``r`` along the bottom ray's bearing. For a tall,
+    thin object far away (a signal: 2 m, 9 px at 27 m) this is much less sensitive to a pixel of box error
+    than the bottom-edge back-projection (the bottom is a few pixels below the horizon there). ``ok``:
+    the box has height and its bottom ray is below the horizon."""
+    b = np.asarray(boxes, dtype=float).reshape(-1, 4)
+    uc = 0.5 * (b[:, 0] + b[:, 2]) - 0.5
+    q_b = np.column_stack((uc, b[:, 3] - 0.5, np.ones(len(b))))
+    q_t = np.column_stack((uc, b[:, 1] - 0.5, np.ones(len(b))))
+    d_b = q_b @ camera.K_inv.T @ camera.R.T
+    d_t = q_t @ camera.K_inv.T @ camera.R.T
+    hb = np.hypot(d_b[:, 0], d_b[:, 1])
+    ht = np.hypot(d_t[:, 0], d_t[:, 1])
+    with np.errstate(divide="ignore", invalid="ignore"):
+        rise = d_t[:, 2] / ht - d_b[:, 2] / hb
+        r = np.asarray(height_m, dtype=float) / rise
+        xy = camera.t[None, :2] + r[:, None] * d_b[:, :2] / hb[:, None]
+    ok = (rise > 1e-9) & (d_b[:, 2] < -1e-12) & np.isfinite(xy).all(axis=1)
+    return np.where(ok[:, None], xy, 0.0), ok
+
+
 class DetectionObstacleSensor:
     """Vision obstacle sensor: camera frames -> robot-frame obstacle rows from the multi-task net.
 

@@ -44,9 +44,11 @@ import numpy as np
 from numpy.typing import NDArray
 
 from lanenav_gym.perception.detect import (DET_CLASS, DET_FIELDS, DET_L, DET_SCORE, DET_W, DET_X, DET_Y,
-                                          DetectionObstacleSensor)
+                                          DetectionObstacleSensor, box_height_points)
+from lanenav_gym.perception.scene_sensor import SceneParams, ScenePerception, lamp_phase
 from lanenav_gym.spec import param, validate
 from lanenav_gym.world.geometry import BLOCKING
+from lanenav_gym.world.objects import OBJECT_CLASSES
 
 
 @dataclass(frozen=True, kw_only=True)
@@ -77,9 +79,32 @@ class TrackerParams:
                                       doc="velocity uncertainty of a new track (1 sigma per axis)")
     min_speed_mps: float = param(0.3, lo=0.0, hi=10.0, unit="m/s",
                                  doc="estimated speeds below this are reported as 0 (static objects)")
+    static_walk_mps: float = param(0.15, lo=0.0, hi=10.0, unit="m/s^0.5",
+                                   doc="position random walk of a static-class track (its variance grows by "
+                                       "this^2 per second: the detector's range bias shrinks on approach)")
+    #: classes that never move (their tracks have no velocity state: speed 0)
+    static_classes: tuple[str, ...] = ("cone", "box")
 
     def __post_init__(self) -> None:
         validate(self)
+        from lanenav_gym.errors import ConfigError
+        from lanenav_gym.world.objects import class_names
+
+        names = class_names()
+        if isinstance(self.static_classes, str) or not isinstance(self.static_classes, (tuple, list)):
+            raise ConfigError(f"TrackerParams.static_classes must be a tuple of class names, got "
+                              f"{self.static_classes!r}")
+        for c in self.static_classes:
+            if c not in names:
+                raise ConfigError(f"TrackerParams.static_classes: unknown class {c!r}; allowed: {', '.join(names)}")
+        object.__setattr__(self, "static_classes", tuple(self.static_classes))
+
+    def static_mask(self) -> NDArray[np.bool_]:
+        """(n_classes,) bool: which class ids are static (``static_classes``)."""
+        from lanenav_gym.world.objects import class_names
+
+        names = class_names()
+        return np.array([n in self.static_classes for n in names], dtype=bool)
 
     def noise(self, rel: NDArray[np.float64]) -> NDArray[np.float64]:
         """Measurement covariances (k, 2, 2) [m^2] of detections at ``rel`` (k, 2) [m] from the camera
@@ -116,6 +141,7 @@ class DetectionTracker:
         self.hits = np.zeros(0, dtype=np.int64)
         self.ids = np.zeros(0, dtype=np.int64)
         self._next = 0
+        self._static = self.params.static_mask()
 
     def __len__(self) -> int:
         return len(self.ids)
@@ -133,6 +159,10 @@ class DetectionTracker:
             Q[:, a, a] = q * dt ** 3 / 3.0
             Q[:, a, a + 2] = Q[:, a + 2, a] = q * dt ** 2 / 2.0
             Q[:, a + 2, a + 2] = q * dt
+        st = self._static[self.cls] if len(self.cls) else np.zeros(0, dtype=bool)
+        if st.any():   # static classes: position random walk, no velocity (kept at 0, variance 0)
+            Q[st] = 0.0
+            Q[st, 0, 0] = Q[st, 1, 1] = self.params.static_walk_mps ** 2 * dt[st]
         return x, F @ self.P @ F.transpose(0, 2, 1) + Q
 
     def update(self, t: float, dets: NDArray[np.float64], origin: NDArray[np.float64]) -> None:
@@ -167,7 +197,8 @@ class DetectionTracker:
             m = len(new)
             P0 = np.zeros((m, 4, 4))
             P0[:, :2, :2] = R[new]
-            P0[:, 2, 2] = P0[:, 3, 3] = p.init_speed_std_mps ** 2
+            moving = ~self._static[dets[new, DET_CLASS].astype(np.int64)]
+            P0[:, 2, 2] = P0[:, 3, 3] = np.where(moving, p.init_speed_std_mps ** 2, 0.0)
             x0 = np.zeros((m, 4))
             x0[:, :2] = dets[new][:, [DET_X, DET_Y]]
             self.x = np.concatenate([self.x, x0])
@@ -199,15 +230,20 @@ class DetectionTracker:
 class VisionObstacleSensor:
     """``ObstacleSensor`` from tracked camera detections (see the module docstring). ``detector``: a
     ``DetectionObstacleSensor`` (default: the shipped weights, nominal camera, score >= 0.3); ``tracker``:
-    the :class:`TrackerParams` of every row's tracker."""
+    the :class:`TrackerParams` of every row's tracker; ``scene``: the
+    :class:`~lanenav_gym.perception.scene_sensor.SceneParams` of the perceived scene part."""
 
     name = "detection (multi-task net, tracked)"
 
     def __init__(self, cfg: Any = None, detector: DetectionObstacleSensor | None = None,
-                 tracker: TrackerParams | None = None) -> None:
+                 tracker: TrackerParams | None = None, scene: SceneParams | None = None) -> None:
         self.detector = detector if detector is not None else DetectionObstacleSensor()
         self.tracker_params = tracker if tracker is not None else TrackerParams()
+        self.scene = ScenePerception(scene)
         self._trackers: dict[int, DetectionTracker] = {}   # row -> its tracks
+        #: row -> frames not yet released (release time [s], time shown [s], world detections, camera
+        #: origin, signal stations, station sigmas, phases), in capture order
+        self._pending: dict[int, list[tuple]] = {}
 
     def tracker(self, row: int) -> DetectionTracker:
         """The tracker of ``row`` (created empty on first use)."""
@@ -221,17 +257,64 @@ class VisionObstacleSensor:
         return self._trackers.get(int(row))
 
     def forget(self, world: Any, rows: NDArray[np.int64]) -> None:
-        """Drop the tracks of ``rows`` (a new episode)."""
+        """Drop the tracks, pending frames and remembered signals of ``rows`` (a new episode)."""
         for i in np.asarray(rows).tolist():
             self._trackers.pop(int(i), None)
+            self._pending.pop(int(i), None)
+        self.scene.forget(rows)
 
     def on_frames(self, world: Any, rows: NDArray[np.int64], poses: NDArray[np.float64],
-                  frames: NDArray[np.uint8]) -> None:
+                  frames: NDArray[np.uint8], release_s: NDArray[np.float64] | None = None) -> None:
         """Detect in the frames (M, H, W, 3) taken at world ``poses`` (M, 3) by ``rows`` (M,) (each row's
-        frames in time order) and update the rows' trackers (objects at ``world.time[row]``)."""
-        dets = self.detector.observe(np.asarray(frames))
-        for i, p, d in zip(np.asarray(rows).tolist(), poses, dets):
-            self.tracker(i).update(float(world.time[i]), world_detections(d, p), np.asarray(p[:2], dtype=float))
+        frames in time order; objects as at ``world.time[row]``). ``release_s`` (M,): when each frame's
+        result reaches the controller [s] (capture + ``timing.perception_latency_s``, as the lane targets;
+        None: at once, the reset frame); the trackers and signal memories take a frame when it is released
+        (:meth:`observe`)."""
+        from lanenav_gym.world.objects import class_id
+
+        frames = np.asarray(frames)
+        boxes_all = self.detector.detect(frames)
+        rows_all = self.detector.rows(boxes_all)
+        sig = class_id("signal")
+        track = world.track
+        for j, (i, p, d, (boxes, _scores, classes)) in enumerate(zip(np.asarray(rows).tolist(), poses, rows_all,
+                                                                     boxes_all)):
+            t = float(world.time[i])
+            origin = np.asarray(p[:2], dtype=float)
+            # signals: ground point (the pole), station, phase from the lamp pixels
+            m = np.flatnonzero(np.asarray(classes) == sig)
+            st = sd = ph = np.zeros(0)
+            if len(m):
+                xy, ok = box_height_points(boxes[m], self.detector.camera,
+                                           np.full(len(m), OBJECT_CLASSES[sig].height_m))
+                ok &= np.hypot(xy[:, 0], xy[:, 1]) <= self.detector.max_range_m
+                if ok.any():
+                    xy, mm = xy[ok], m[ok]
+                    c, s = np.cos(p[2]), np.sin(p[2])
+                    wx = p[0] + c * xy[:, 0] - s * xy[:, 1]
+                    wy = p[1] + s * xy[:, 0] + c * xy[:, 1]
+                    s_guess = np.full(len(xy), float(track.project(origin[None], None)[0][0])) + xy[:, 0]
+                    st = track.project(np.column_stack([wx, wy]), s_guess)[0]
+                    rng = np.hypot(xy[:, 0], xy[:, 1])
+                    sd = self.tracker_params.range_noise_m + self.tracker_params.range_noise_per_m * rng
+                    ph = np.array([lamp_phase(frames[j], boxes[q], self.scene.params) for q in mm.tolist()],
+                                  dtype=np.int64)
+            rel = -np.inf if release_s is None else float(release_s[j])
+            self._pending.setdefault(int(i), []).append((rel, t, world_detections(d, p), origin, st, sd, ph))
+            if release_s is None:
+                self._release(world, int(i), np.inf)
+
+    def _release(self, world: Any, i: int, t_now: float) -> None:
+        """Hand row ``i``'s frames released by ``t_now`` [s] to its tracker and signal memory."""
+        q = self._pending.get(i)
+        if not q:
+            return
+        length = float(world.track.length)
+        while q and q[0][0] <= t_now + 1e-6:
+            _rel, t, dets, origin, st, sd, ph = q.pop(0)
+            self.tracker(i).update(t, dets, origin)
+            if len(st):
+                self.scene.add(i, t, st, sd, ph, length)
 
     def detections(self, row: int) -> NDArray[np.float64]:
         """The live tracks of ``row`` as world-frame rows (T, 6): x, y [m], length, width [m], class, score
@@ -243,44 +326,53 @@ class VisionObstacleSensor:
 
     def observe(self, world: Any, state: NDArray, rows: NDArray, images: NDArray | None) -> None:
         from lanenav_gym.sim.core import _PHI, _S, _T, _X, _Y
+        from lanenav_gym.world.objects import class_id
 
         track = world.track
         length = float(track.length)
         obs = world.obstacles
         k_obs = obs.shape[1]
         vmin = self.tracker_params.min_speed_mps
+        ped = class_id("pedestrian")
+        half_l = float(world.scenario.robot_length_m) * 0.5
+        road_l, road_r = world._road
         for i in np.asarray(rows).tolist():
             obs[i] = 0.0
-            tr = self._trackers.get(int(i))
-            if tr is None:
-                continue
             t = float(state[i, _T])
-            tr.prune(t)
-            if not len(tr):
-                continue
-            xw, _P = tr.predict(t)
-            x, y, phi, s_r = state[i, _X], state[i, _Y], state[i, _PHI], state[i, _S]
-            c, s = np.cos(phi), np.sin(phi)
-            dx, dy = xw[:, 0] - x, xw[:, 1] - y
-            rx, ry = c * dx + s * dy, -s * dx + c * dy
-            order = np.argsort(np.hypot(rx, ry), kind="stable")[:k_obs]
-            so, eo, ho = track.project(xw[order, :2], s_r + rx[order])
-            n = len(order)
-            vx, vy = xw[order, 2], xw[order, 3]
-            sp = np.hypot(vx, vy)
-            moving = sp >= vmin
-            head = np.where(moving, np.arctan2(vy, vx), ho)
-            obs[i, :n, 0] = rx[order]
-            obs[i, :n, 1] = ry[order]
-            obs[i, :n, 2] = (head - phi + np.pi) % (2.0 * np.pi) - np.pi
-            obs[i, :n, 3] = tr.size[order, 0]
-            obs[i, :n, 4] = tr.size[order, 1]
-            obs[i, :n, 5] = tr.cls[order]
-            obs[i, :n, 6] = 1.0
-            obs[i, :n, 7] = np.where(moving, sp, 0.0)
-            obs[i, :n, 8] = (so - s_r + 0.5 * length) % length - 0.5 * length
-            obs[i, :n, 9] = eo
-            obs[i, :n, 10] = t - tr.last[order]
+            self._release(world, int(i), t)
+            tr = self._trackers.get(int(i))
+            peds = np.zeros((0, 3))
+            if tr is not None:
+                tr.prune(t)
+            if tr is not None and len(tr):
+                xw, _P = tr.predict(t)
+                x, y, phi, s_r = state[i, _X], state[i, _Y], state[i, _PHI], state[i, _S]
+                c, s = np.cos(phi), np.sin(phi)
+                dx, dy = xw[:, 0] - x, xw[:, 1] - y
+                rx, ry = c * dx + s * dy, -s * dx + c * dy
+                order = np.argsort(np.hypot(rx, ry), kind="stable")
+                so, eo, ho = track.project(xw[order, :2], s_r + rx[order])
+                vx, vy = xw[order, 2], xw[order, 3]
+                sp = np.hypot(vx, vy)
+                isped = tr.cls[order] == ped
+                peds = np.column_stack([so[isped], eo[isped], sp[isped]])
+                order, so, eo, ho, vx, vy, sp = (a[:k_obs] for a in (order, so, eo, ho, vx, vy, sp))
+                n = len(order)
+                moving = sp >= vmin
+                head = np.where(moving, np.arctan2(vy, vx), ho)
+                obs[i, :n, 0] = rx[order]
+                obs[i, :n, 1] = ry[order]
+                obs[i, :n, 2] = (head - phi + np.pi) % (2.0 * np.pi) - np.pi
+                obs[i, :n, 3] = tr.size[order, 0]
+                obs[i, :n, 4] = tr.size[order, 1]
+                obs[i, :n, 5] = tr.cls[order]
+                obs[i, :n, 6] = 1.0
+                obs[i, :n, 7] = np.where(moving, sp, 0.0)
+                obs[i, :n, 8] = (so - s_r + 0.5 * length) % length - 0.5 * length
+                obs[i, :n, 9] = eo
+                obs[i, :n, 10] = t - tr.last[order]
+            self.scene.fill(world.scene[i], int(i), t, float(state[i, _S]) + half_l, length, peds, road_l,
+                            road_r, float(track.ds), world._zebra, vmin)
 
 
 def world_detections(d: NDArray[np.float64], pose: NDArray[np.float64]) -> NDArray[np.float64]:

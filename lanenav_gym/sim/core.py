@@ -716,8 +716,10 @@ class BatchSim:
             kw.update(self.world.camera_objects(crow, self.state[crow, _T] - self._params[crow, _P_DT]))
         res = self.perception.observe(self.track, poses, ss, rngs, **kw)
         self.last = res
-        if self.world is not None:
-            self.world.capture(crow, poses, res)
+        if self.world is not None:   # results released perception_latency_s after the capture (as the targets)
+            P = self._params[crow]
+            rel = self.state[crow, _T] + (self._cap[crow, ck, 4] + P[:, _P_LS] - self.substep[crow]) * P[:, _P_H]
+            self.world.capture(crow, poses, res, release_s=rel)
         _push_kernel(crow, ck, np.ascontiguousarray(res.targets, dtype=np.float64),
                      np.asarray(res.left_seen, dtype=np.bool_), np.asarray(res.right_seen, dtype=np.bool_),
                      self._cap, self._params, self._rng, self._fifo_rel, self._fifo_tg, self._fifo_seen,

@@ -175,12 +175,13 @@ class ObjectWorld:
         green = (mot[:, :, M_TYPE] == MOT_SIGNAL) & (ph >= mot[:, :, M_RED])
         return {"objects": self.objects[rows], "signal_green": green}
 
-    def capture(self, rows: NDArray[np.int64], poses: NDArray[np.float64], result, state: NDArray | None = None
-                ) -> None:
+    def capture(self, rows: NDArray[np.int64], poses: NDArray[np.float64], result, state: NDArray | None = None,
+                release_s: NDArray[np.float64] | None = None) -> None:
         """The camera frames of a perception call (``rows`` (M,), capture poses (M, 3) world, the
         PerceptionResult): kept in :attr:`frames` / :attr:`frame_pose` (a row's newest wins) and handed to a
-        sensor with ``on_frames`` (a detector). With ``state`` (the reset observation) the sensor then also
-        fills the obstacle part of those rows."""
+        sensor with ``on_frames`` (a detector), with ``release_s`` (M,) the times [s] (state column ``_T``)
+        their results reach the controller (capture + perception latency; None: at once). With ``state``
+        (the reset observation) the sensor then also fills the obstacle part of those rows."""
         ex = result.extras or {}
         frames = ex.get("frames", result.image)
         if frames is None:
@@ -191,7 +192,7 @@ class ObjectWorld:
         self.frames[rows] = frames
         self.frame_pose[rows] = poses
         if self.sensor is not None and hasattr(self.sensor, "on_frames"):
-            self.sensor.on_frames(self, rows, np.asarray(poses, dtype=float), frames)
+            self.sensor.on_frames(self, rows, np.asarray(poses, dtype=float), frames, release_s=release_s)
             if state is not None:
                 self.sensor.observe(self, state, np.unique(rows), None)
 
