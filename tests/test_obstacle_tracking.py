@@ -187,3 +187,158 @@ def test_tracking_accumulator_velocity_error():
     world.time[0] = 6.2
     acc.update(SimpleNamespace(world=world))
     assert acc.results()["unmatched"] == 1
+
+
+# ------------------------------------------------------------------ static classes, perceived scene part
+def test_static_class_track_has_no_velocity():
+    """A cone whose detections drift towards the camera (the box-bottom range bias shrinking on approach)
+    keeps speed 0; a robot fed the same detections reads the drift as motion."""
+    cone, robot = DetectionTracker(), DetectionTracker()
+    for k in range(30):
+        t = k * DT
+        x = 20.0 - 0.1 * (20.0 - 2.0 * t)   # 10 % short range, the camera approaching at 2 m/s ...
+        x_cam = 2.0 * t
+        cone.update(t, _det(x + x_cam, 0.0, "cone"), np.array([x_cam, 0.0]))
+        robot.update(t, _det(x + x_cam, 0.0, "robot"), np.array([x_cam, 0.0]))
+    assert len(cone) == 1 and np.all(cone.x[0, 2:] == 0.0) and np.all(cone.P[0, 2:, :] == 0.0)
+    assert np.hypot(*robot.x[0, 2:]) > 0.1   # ... a moving-class track reports the 0.2 m/s drift
+    with pytest.raises(ConfigError, match="static_classes.*'tree'"):
+        TrackerParams(static_classes=("cone", "tree"))
+    with pytest.raises(ConfigError, match="TrackerParams.static_walk_mps"):
+        TrackerParams(static_walk_mps=-0.1)
+
+
+@pytest.fixture(scope="module")
+def course():
+    from lanenav_gym import tracks
+
+    return tracks.load("ai-formula")
+
+
+def _render_signal(course, ahead_m: float, green: bool):
+    """A frame of the real renderer with a signal ``ahead_m`` before the robot, 0.5 m beyond the left road
+    edge (where scenarios put it), and the signal's 2-D box from the labels."""
+    pytest.importorskip("cv2")
+    from lanenav_gym.camera.render import Effects, Renderer
+    from lanenav_gym.world.objects import OBJECT_CLASSES
+
+    s0 = 60.0
+    x, y, h = course.pose_at(np.array([s0]), np.array([-1.75]))
+    pose = np.array([x[0], y[0], h[0]])
+    j = int((s0 + ahead_m) / course.ds) % len(course.s)
+    sx, sy, sh = course.pose_at(np.array([s0 + ahead_m]), np.array([course.road_left[j] + 0.5]))
+    c = OBJECT_CLASSES[class_id("signal")]
+    obj = np.array([[sx[0], sy[0], sh[0], c.length_m, c.width_m, c.height_m, float(class_id("signal"))]])
+    fr = Renderer(course, seed=0).render(pose, np.random.default_rng(0), Effects.none(), objects=obj,
+                                         signal_green=green)
+    ol = fr.objects
+    assert list(ol.box_class) == [class_id("signal")]
+    return fr.image, ol.boxes[0], float(ol.box_range[0])
+
+
+@pytest.mark.parametrize("ahead_m", [6.0, 12.0, 20.0])
+def test_lamp_phase_on_rendered_frames(course, ahead_m):
+    from lanenav_gym.camera.model import Camera
+    from lanenav_gym.perception.detect import box_height_points
+    from lanenav_gym.perception.scene_sensor import (PHASE_GREEN, PHASE_RED, PHASE_UNKNOWN, SceneParams,
+                                                     lamp_phase)
+
+    p = SceneParams()
+    red_img, box, rng = _render_signal(course, ahead_m, green=False)
+    green_img, box_g, _ = _render_signal(course, ahead_m, green=True)
+    assert np.array_equal(box, box_g)
+    assert lamp_phase(red_img, box, p) == PHASE_RED
+    assert lamp_phase(green_img, box, p) == PHASE_GREEN
+    # the pole alone (the box's lower half) shows no lamp; nor does a box of plain road
+    low = np.array([box[0], 0.5 * (box[1] + box[3]), box[2], box[3]])
+    assert lamp_phase(red_img, low, p) == PHASE_UNKNOWN
+    assert lamp_phase(red_img, np.array([150.0, 150.0, 170.0, 170.0]), p) == PHASE_UNKNOWN
+    # ranged by its height, the signal's foot is within ~10 % of its true ground range (tight label box:
+    # one pixel of height is 2-10 % here)
+    xy, ok = box_height_points(box[None], Camera(), np.array([2.0]))
+    assert ok[0] and abs(np.hypot(*(xy[0] - Camera().t[:2])) - rng) < 0.1 * rng + 0.1
+
+
+def _scene_row():
+    from lanenav_gym.world.sim import SCENE_FIELDS
+
+    return np.zeros(SCENE_FIELDS, dtype=np.float32)
+
+
+def test_unknown_signal_counts_as_red_and_green_needs_an_observed_change():
+    from lanenav_gym.perception.scene_sensor import PHASE_GREEN, PHASE_RED, PHASE_UNKNOWN, ScenePerception, SceneParams
+    from lanenav_gym.world.sim import NONE_DIST, SC_RED, SC_SIGNAL, SC_STOP_DIST, SC_SWITCH
+
+    p = SceneParams()
+    sp = ScenePerception(p)
+    L = 200.0
+    road = np.full(2000, 5.0)
+    zebra = np.zeros(3)
+
+    def fill(t, front=50.0):
+        row = _scene_row()
+        sp.fill(row, 0, t, front, L, np.zeros((0, 3)), road, road, 0.1, zebra, 0.3)
+        return row
+
+    one = lambda ph: (np.array([70.0]), np.array([0.5]), np.array([ph]))   # noqa: E731
+    sp.add(0, 0.0, *one(PHASE_UNKNOWN), L)
+    sp.add(0, 0.1, *one(PHASE_UNKNOWN), L)
+    row = fill(0.1)
+    assert row[SC_SIGNAL] == 0.0 and row[SC_STOP_DIST] == NONE_DIST   # fewer than min_hits frames
+    sp.add(0, 0.2, *one(PHASE_UNKNOWN), L)
+    row = fill(0.2)
+    # seen but not classified: red (the safe default), at the line minus the view margin
+    assert row[SC_SIGNAL] == 1.0 and row[SC_RED] == 1.0 and row[SC_SWITCH] == 0.0
+    assert row[SC_STOP_DIST] == pytest.approx(20.0 - p.view_margin_m, abs=1e-5)
+    sp.add(0, 0.3, *one(PHASE_GREEN), L)   # green of unknown age: may turn red any moment
+    row = fill(0.3)
+    assert row[SC_RED] == 0.0 and row[SC_SWITCH] == 0.0
+    sp.add(0, 0.4, *one(PHASE_RED), L)
+    sp.add(0, 0.5, *one(PHASE_GREEN), L)   # an observed red -> green change at t = 0.5 s
+    row = fill(1.5)
+    assert row[SC_RED] == 0.0 and row[SC_SWITCH] == pytest.approx(p.green_assumed_s - 1.0, abs=1e-5)
+    assert fill(1.5 + p.coast_s + 0.1)[SC_SIGNAL] == 0.0   # not detected for longer than coast_s: forgotten
+    sp.forget([0])
+    assert sp.signals(0) == []
+    with pytest.raises(ConfigError, match="SceneParams.lamp_ratio_red"):
+        SceneParams(lamp_ratio_red=0.5)
+    with pytest.raises(ConfigError, match="SceneParams.min_hits"):
+        SceneParams(min_hits=0)
+
+
+def test_zebra_occupancy_from_a_real_pedestrian_track(course):
+    """Detections of a pedestrian walking across the course's zebra feed a DetectionTracker; the scene part
+    reports the crossing occupied while the track is on the road, and free once it is gone."""
+    from lanenav_gym.perception.scene_sensor import ScenePerception
+    from lanenav_gym.world.sim import SC_ZEBRA_OCC
+
+    z = course.markings.zebras[0]
+    s_mid = 0.5 * (z.s_start + z.s_end)
+    j = int(s_mid / course.ds)
+    left, right = course.road_left[j], course.road_right[j]
+    tr = DetectionTracker()
+    sp = ScenePerception()
+    zebra = np.array([1.0, z.s_start, z.s_end])
+    cam = np.array(course.pose_at(np.array([s_mid - 15.0]), np.array([-1.75]))[:2]).ravel()
+    occ = []
+    for k in range(40):   # from 2.5 m beyond the left edge across at 1.2 m/s, 0.1 s frames
+        t = k * DT
+        d = left + 2.5 - 1.2 * t
+        x, y, _ = course.pose_at(np.array([s_mid]), np.array([d]))
+        tr.update(t, _det(x[0], y[0], "pedestrian"), cam)
+        xw, _P = tr.predict(t)
+        so, eo, _h = course.project(xw[:, :2], np.full(len(xw), s_mid))
+        peds = np.column_stack([so, eo, np.hypot(xw[:, 2], xw[:, 3])])
+        row = _scene_row()
+        sp.fill(row, 0, t, s_mid - 14.5, course.length, peds, course.road_left, course.road_right, course.ds,
+                zebra, tr.params.min_speed_mps)
+        occ.append(row[SC_ZEBRA_OCC])
+        on_road = -right - 0.3 <= d <= left + 0.3
+        if on_road:
+            assert row[SC_ZEBRA_OCC] == 1.0, (k, d)
+    assert occ[0] == 0.0   # the first frame: at the curb, speed not yet known
+    tr.prune(40 * DT + tr.params.coast_s + 0.1)   # the pedestrian gone (no detections): free again
+    row = _scene_row()
+    sp.fill(row, 0, 5.5, s_mid - 14.5, course.length, np.zeros((0, 3)), course.road_left, course.road_right,
+            course.ds, zebra, 0.3)
+    assert len(tr) == 0 and row[SC_ZEBRA_OCC] == 0.0
