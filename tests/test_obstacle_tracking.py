@@ -342,3 +342,52 @@ def test_zebra_occupancy_from_a_real_pedestrian_track(course):
     sp.fill(row, 0, 5.5, s_mid - 14.5, course.length, np.zeros((0, 3)), course.road_left, course.road_right,
             course.ds, zebra, 0.3)
     assert len(tr) == 0 and row[SC_ZEBRA_OCC] == 0.0
+
+
+def _near_signal_sim(n: int):
+    """A vision sim (field profile: 3.1 Hz frames, 0.34 s latency) with a signal 20 m ahead of the start
+    (short phases, so that both lamps are seen) and a parked robot beside the road."""
+    from lanenav_gym.sim.config import SimConfig
+    from lanenav_gym.sim.core import BatchSim
+    from lanenav_gym.world.scenario import ObjectSpec, Scenario
+
+    sc = Scenario("near signal", objects=(ObjectSpec("signal", s=22.0, red_s=2.0, green_s=2.0, phase_jitter_s=2.0),
+                                          ObjectSpec("parked", s=14.0, offset_m=-5.5, s_jitter_m=1.0)))
+    cfg = SimConfig(mode="vision", obstacles=sc, obstacle_sensor="detect", profile="field", v_min=0.0,
+                    target_speed=1.0)
+    return BatchSim(cfg, n)
+
+
+@pytest.mark.slow
+def test_perceived_scene_batched_equals_single_and_waits_for_the_latency():
+    pytest.importorskip("torch")
+    from lanenav_gym.sim.core import _T
+    from lanenav_gym.world.sim import SC_SIGNAL
+
+    seeds = [3, 4]
+    steps = 40
+    act = np.array([[0.8, 0.0]])
+
+    def run(n, sd):
+        sim = _near_signal_sim(n)
+        sim.seed(sd)
+        sim.reset()
+        sens = sim.world.sensor
+        scene, obst, waited = [], [], 0
+        for _ in range(steps):
+            sim.step(np.repeat(act, n, axis=0))
+            scene.append(sim.world.scene.copy())
+            obst.append(sim.world.obstacles.copy())
+            for i in range(n):   # frames still pending are exactly those not yet released
+                q = sens._pending.get(i, [])
+                assert all(e[0] > sim.state[i, _T] + 1e-6 for e in q)
+                waited += len(q)
+        return np.array(scene), np.array(obst), waited
+
+    sb, ob, waited = run(2, seeds)
+    assert waited > 0   # with the field latency a captured frame reaches the tracker one release later
+    assert (sb[:, :, SC_SIGNAL] > 0).any(axis=0).all()   # each row perceived the signal
+    for r, sd in enumerate(seeds):
+        s1, o1, _ = run(1, [sd])
+        np.testing.assert_array_equal(sb[:, r], s1[:, 0])
+        np.testing.assert_array_equal(ob[:, r], o1[:, 0])

@@ -273,7 +273,9 @@ class VisionObstacleSensor:
         from lanenav_gym.world.objects import class_id
 
         frames = np.asarray(frames)
-        boxes_all = self.detector.detect(frames)
+        # one net call per frame: the multi-task net's float results depend on the batch size (not bit-equal
+        # between a batch and its frames alone), and a row of a batch must see what a single sim sees
+        boxes_all = [self.detector.detect(frames[j:j + 1])[0] for j in range(len(frames))]
         rows_all = self.detector.rows(boxes_all)
         sig = class_id("signal")
         track = world.track
