@@ -32,7 +32,18 @@ gates ``gate_sigmas`` and ``gate_m``; a matched track is updated, an unmatched d
 unmatched track coasts on its velocity and is dropped once it has not been detected for more than
 ``coast_s`` (so one missed frame keeps the object). The world frame is the one of the core's pose (the
 pose each frame was rendered at): the robot's exact odometry; GNSS/INS error is not applied to the
-obstacle part. The scene part (signal, zebra) stays ground truth.
+obstacle part. Tracks of ``static_classes`` (cone, box: they never move) have no velocity: a position
+filter with a small random walk ``static_walk_mps`` (the box-bottom range bias shrinks as the robot
+approaches, which a constant-velocity filter reads as motion), speed 0.
+
+**Latency**: a frame's detections reach the tracker (and the scene memory) when the frame is released,
+``perception_latency_s`` after its capture, as the lane targets (``on_frames(..., release_s)``; pending
+frames are applied in capture order at the next :meth:`~VisionObstacleSensor.observe` at or after their
+release; the reset frame at once).
+
+**Scene part**: the signal (phase from the lamp pixels, stop line from the signal's height-ranged ground
+position) and the zebra occupancy (from the pedestrian tracks) are perceived too:
+``lanenav_gym.perception.scene_sensor``.
 """
 
 from __future__ import annotations

@@ -133,7 +133,8 @@ class SimConfig:
             (``lanenav_gym.world.scenario.BUILTINS``), a scenario TOML path or a ``Scenario``.
         obstacle_sensor: the obstacle part of the observation: ``"truth"`` (default: the true objects) or
             ``"detect"`` (vision mode with obstacles: the multi-task net's detections in the camera frames,
-            ``lanenav_gym.perception.obstacle_sensor``; the scene part stays ground truth).
+            ``lanenav_gym.perception.obstacle_sensor``; the scene part's signal and zebra occupancy then come
+            from the camera too, ``lanenav_gym.perception.scene_sensor``).
         threads: threads of the batched step kernel, a speed setting (results are the same bit for bit):
             0 = auto (``LANENAV_THREADS`` if set, else all cores for steps of at least 8192 rows), 1 =
             serial, k = k threads (``lanenav_gym.sim.threads``).
