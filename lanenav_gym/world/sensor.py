@@ -12,10 +12,13 @@ this period (``BatchSim.images``, or None) and overwrites ``world.obstacles[rows
 Registered here for vision mode: ``lanenav_gym.perception.obstacle_sensor.factory`` (imported when a
 vision-mode world is built, so ``import lanenav_gym`` does not import torch): the multi-task net's
 detections, tracked across frames, for ``SimConfig(obstacle_sensor="detect")``, ground truth for
-``"truth"`` (the default). A sensor may also implement ``on_frames(world, rows, poses, frames)`` (called by
-``ObjectWorld.capture`` with every batch of camera frames and their world poses; the frames show the
-objects as at ``world.time[rows]``), ``forget(world, rows)`` (episode reset) and ``tracks(row)`` (its
-tracks, for ``metrics.obstacles.TrackingAccumulator``).
+``"truth"`` (the default). A sensor may also implement ``on_frames(world, rows, poses, frames, release_s=None)``
+(called by ``ObjectWorld.capture`` with every batch of camera frames and their world poses; the frames show
+the objects as at ``world.time[rows]``; ``release_s`` (M,) is when each frame's result reaches the
+controller, capture + ``timing.perception_latency_s``, None = at once), ``forget(world, rows)`` (episode
+reset) and ``tracks(row)`` (its tracks, for ``metrics.obstacles.TrackingAccumulator``). A sensor may also
+overwrite ``world.scene[rows]`` in ``observe`` (same layout, ``SCENE_NAMES``): the detection sensor
+perceives the signal and the zebra occupancy (``lanenav_gym.perception.scene_sensor``).
 """
 
 from __future__ import annotations
