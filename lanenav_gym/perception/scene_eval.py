@@ -126,7 +126,8 @@ def measure(scenario: str = "signal", seeds: list[int] | tuple[int, ...] = (100,
 
 
 def main(argv: list[str] | None = None) -> int:
-    ap = argparse.ArgumentParser(prog="python -m lanenav_gym.perception.scene_eval", description=__doc__.split("\n")[0])
+    ap = argparse.ArgumentParser(prog="python -m lanenav_gym.perception.scene_eval",
+                                 description=__doc__.split("\n")[0])
     ap.add_argument("--scenario", default="signal")
     ap.add_argument("--seeds", type=int, nargs="+", default=[100, 101, 102])
     ap.add_argument("--speed", type=float, default=2.0)
