@@ -30,7 +30,8 @@ detections are associated with the predicted tracks by greedy nearest neighbour 
 distance of the innovation (closest pair first, ties by index) with class gating (only the same class) and
 gates ``gate_sigmas`` and ``gate_m``; a matched track is updated, an unmatched detection starts a track (velocity 0, ``init_speed_std_mps``), an
 unmatched track coasts on its velocity and is dropped once it has not been detected for more than
-``coast_s`` (so one missed frame keeps the object). The world frame is the one of the core's pose (the
+``coast_s`` (so one missed frame keeps the object), or ``hidden_coast_s`` while it is outside the camera's
+field of view (an object being passed, beside the robot: it cannot be detected there). The world frame is the one of the core's pose (the
 pose each frame was rendered at): the robot's exact odometry; GNSS/INS error is not applied to the
 obstacle part. Tracks of ``static_classes`` (cone, box: they never move) have no velocity: a position
 filter with a small random walk ``static_walk_mps`` (the box-bottom range bias shrinks as the robot
@@ -93,6 +94,9 @@ class TrackerParams:
     static_walk_mps: float = param(0.15, lo=0.0, hi=10.0, unit="m/s^0.5",
                                    doc="position random walk of a static-class track (its variance grows by "
                                        "this^2 per second: the detector's range bias shrinks on approach)")
+    hidden_coast_s: float = param(6.0, lo=0.0, hi=60.0, unit="s",
+                                  doc="a track outside the camera's field of view (beside or behind the robot, "
+                                      "where it cannot be detected) is kept this long after its last detection")
     #: classes that never move (their tracks have no velocity state: speed 0)
     static_classes: tuple[str, ...] = ("cone", "box")
 
@@ -139,7 +143,7 @@ class DetectionTracker:
     track ids (in order of creation).
     """
 
-    _FIELDS = ("x", "P", "t", "cls", "size", "last", "hits", "ids")
+    _FIELDS = ("x", "P", "t", "cls", "size", "last", "hits", "ids", "hidden")
 
     def __init__(self, params: TrackerParams | None = None) -> None:
         self.params = params if params is not None else TrackerParams()
@@ -151,6 +155,7 @@ class DetectionTracker:
         self.last = np.zeros(0)
         self.hits = np.zeros(0, dtype=np.int64)
         self.ids = np.zeros(0, dtype=np.int64)
+        self.hidden = np.zeros(0, dtype=bool)   # outside the camera's view at the last observation
         self._next = 0
         self._static = self.params.static_mask()
 
@@ -220,6 +225,7 @@ class DetectionTracker:
             self.last = np.concatenate([self.last, np.full(m, float(t))])
             self.hits = np.concatenate([self.hits, np.ones(m, dtype=np.int64)])
             self.ids = np.concatenate([self.ids, self._next + np.arange(m)])
+            self.hidden = np.concatenate([self.hidden, np.zeros(m, dtype=bool)])
             self._next += m
         self.prune(t)
 
@@ -231,8 +237,10 @@ class DetectionTracker:
         self.P[a] = (np.eye(4) - K @ np.eye(2, 4)) @ P
 
     def prune(self, t: float) -> None:
-        """Drop the tracks not detected for more than ``coast_s`` at time ``t`` [s]."""
-        keep = float(t) - self.last <= self.params.coast_s + 1e-9
+        """Drop the tracks not detected for more than ``coast_s`` at time ``t`` [s] (``hidden_coast_s`` for
+        tracks marked ``hidden``: outside the camera's view, where no detection is expected)."""
+        age = float(t) - self.last
+        keep = (age <= self.params.coast_s + 1e-9) | (self.hidden & (age <= self.params.hidden_coast_s + 1e-9))
         if not keep.all():
             for name in self._FIELDS:
                 setattr(self, name, getattr(self, name)[keep])
@@ -329,6 +337,18 @@ class VisionObstacleSensor:
             if len(st):
                 self.scene.add(i, t, st, sd, ph, length)
 
+    def _in_view(self, xy: NDArray[np.float64], pose: NDArray[np.float64]) -> NDArray[np.bool_]:
+        """(T,) whether world points ``xy`` (T, 2) are inside the camera's horizontal field of view (with a
+        0.1 rad margin) and at least 1 m in front of it, seen from the robot at world ``pose`` (3,)."""
+        cam = self.detector.camera
+        c, s = np.cos(pose[2]), np.sin(pose[2])
+        dx, dy = xy[:, 0] - pose[0], xy[:, 1] - pose[1]
+        fx_, fy_ = c * dx + s * dy - cam.t[0], -s * dx + c * dy - cam.t[1]
+        fx, cx = float(cam.K[0, 0]), float(cam.K[0, 2])
+        left, right = np.arctan((cx + 0.5) / fx) - 0.1, np.arctan((cam.width - cx - 0.5) / fx) - 0.1
+        b = np.arctan2(fy_, fx_)
+        return (fx_ >= 1.0) & (b <= left) & (b >= -right)
+
     def detections(self, row: int) -> NDArray[np.float64]:
         """The live tracks of ``row`` as world-frame rows (T, 6): x, y [m], length, width [m], class, score
         (the score column holds the track's detection count)."""
@@ -355,6 +375,8 @@ class VisionObstacleSensor:
             self._release(world, int(i), t)
             tr = self._trackers.get(int(i))
             peds = np.zeros((0, 3))
+            if tr is not None and len(tr):
+                tr.hidden = ~self._in_view(tr.predict(t)[0][:, :2], state[i, [_X, _Y, _PHI]])
             if tr is not None:
                 tr.prune(t)
             if tr is not None and len(tr):
