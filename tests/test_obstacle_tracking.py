@@ -391,3 +391,20 @@ def test_perceived_scene_batched_equals_single_and_waits_for_the_latency():
         s1, o1, _ = run(1, [sd])
         np.testing.assert_array_equal(sb[:, r], s1[:, 0])
         np.testing.assert_array_equal(ob[:, r], o1[:, 0])
+
+
+def test_hidden_tracks_coast_longer():
+    """A track marked outside the camera's view (an object being passed) outlives coast_s, up to
+    hidden_coast_s; in view it is dropped after coast_s."""
+    p = TrackerParams()
+    for hidden, kept_at in ((False, p.coast_s), (True, p.hidden_coast_s)):
+        tr = DetectionTracker(p)
+        tr.update(0.0, _det(3.0, 2.0), ORIGIN)
+        tr.hidden[:] = hidden
+        tr.prune(kept_at)
+        assert len(tr) == 1
+        tr.prune(kept_at + 0.05)
+        assert len(tr) == 0
+    assert p.hidden_coast_s > p.coast_s
+    with pytest.raises(ConfigError, match="TrackerParams.hidden_coast_s"):
+        TrackerParams(hidden_coast_s=-1.0)
