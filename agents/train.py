@@ -753,6 +753,9 @@ def train(algo: str = "ppo", mode: str = "preset", speed: float = 2.0, timesteps
                "wall_time_s": wall, "steps_per_s": (steps - start_steps) / max(wall, 1e-9),
                "best_mean_reward": None if not math.isfinite(eval_cb.best_mean_reward) else eval_cb.best_mean_reward,
                "best_model": str(out / "best_model.zip"), "final_model": str(final)}
+    from lanenav_gym.commands.common import profile_record
+
+    summary["profile"] = profile_record(sim_config(tc, train=True))   # the training envs' robot
     if export:
         summary["exported"] = str(export_model(out / "best_model.zip", export))
     _write_json(out / "summary.json", summary)

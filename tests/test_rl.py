@@ -244,6 +244,7 @@ def short_run(tmp_path_factory):
 def test_short_training_beats_random_policy(short_run, track):
     out, summary = short_run
     assert summary["num_timesteps"] >= 16384
+    assert json.loads((out / "summary.json").read_text())["profile"]["name"] == "field"   # the default robot
     for name in ("best_model", "final_model"):
         assert (out / f"{name}.zip").is_file() and (out / f"{name}_vecnormalize.pkl").is_file()
         meta = json.loads((out / f"{name}.json").read_text())
