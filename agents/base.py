@@ -348,10 +348,13 @@ class Policy:
     def _control(self, obs: NDArray[np.float64], gains: Any, sat: Any) -> tuple[NDArray, NDArray]:
         raise NotImplementedError
 
-    @property
-    def _user_law(self) -> bool:
-        """True for a controller defined outside the project (a plugin): its law is checked per call."""
-        return not type(self).__module__.startswith(("agents.", "lanenav_gym.", "tuning."))
+    #: True for a controller defined outside the project (a plugin): its law is checked per call (set once per
+    #: class by ``__init_subclass__``, not per ``act``)
+    _user_law: bool = False
+
+    def __init_subclass__(cls, **kwargs: Any) -> None:
+        super().__init_subclass__(**kwargs)
+        cls._user_law = not cls.__module__.startswith(("agents.", "lanenav_gym.", "tuning."))
 
     def _user_control(self, o: NDArray[np.float64], g: Any, sat: Any,
                       bad: NDArray[np.bool_]) -> tuple[NDArray, NDArray]:
