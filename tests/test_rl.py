@@ -593,19 +593,15 @@ def test_default_bound_caps_2_5_below_the_band_and_the_shipped_ppo_rides_it(trac
     """Under field and the default bound v_t + 0.25, commanding the bound for the whole lap from rest drives
     more than 5 % below v_t = 2.5 m/s (docs/rl.md: -5.6 %), so no controller meets that speed row; the
     shipped model, trained under this bound (speed_bound="target"), gets within 0.5 % of that ceiling."""
+    import importlib.util
+
     from lanenav_gym.sim.rollout import run_episodes
 
-    class AtBound:
-        def __init__(self, policy):
-            self.policy = policy
-
-        def reset(self, mask=None):
-            self.policy.reset(mask)
-
-        def act(self, obs):
-            a = np.array(self.policy.act(obs), dtype=float).reshape(-1, 2)
-            a[:, 0] = 10.0   # clipped by the env to v_t + v_max_offset
-            return a
+    script = ROOT / "docs" / "results" / "rl" / "finetune" / "at_bound.py"   # the documented measurement
+    spec = importlib.util.spec_from_file_location("at_bound", script)
+    at_bound = importlib.util.module_from_spec(spec)
+    spec.loader.exec_module(at_bound)
+    AtBound = at_bound.AtBound
 
     cfg = SimConfig(track=track, target_speed=2.5)
     ceiling = run_episodes(AtBound(agents.make("ppo")), cfg, num=1, seed=0).metrics[0]

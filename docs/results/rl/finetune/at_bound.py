@@ -30,8 +30,13 @@ class AtBound:
         return a
 
 
-for vt in [float(x) for x in sys.argv[1:]] or [2.5]:
-    m = run_episodes(AtBound(agents.make("ppo")), SimConfig(track="ai-formula", target_speed=vt, laps=1),
-                     num=1, seed=0).metrics[0]
-    print(f"v_t {vt:.2f} m/s: lap {'done' if m['lap_completed'] else 'NOT done'}, mean speed "
-          f"{m['mean_speed_mps']:.3f} m/s ({100 * (m['mean_speed_mps'] / vt - 1):+.2f} % off v_t)")
+def main(argv: list[str]) -> None:
+    for vt in [float(x) for x in argv] or [2.5]:
+        m = run_episodes(AtBound(agents.make("ppo")), SimConfig(track="ai-formula", target_speed=vt, laps=1),
+                         num=1, seed=0).metrics[0]
+        print(f"v_t {vt:.2f} m/s: lap {'done' if m['lap_completed'] else 'NOT done'}, mean speed "
+              f"{m['mean_speed_mps']:.3f} m/s ({100 * (m['mean_speed_mps'] / vt - 1):+.2f} % off v_t)")
+
+
+if __name__ == "__main__":
+    main(sys.argv[1:])
